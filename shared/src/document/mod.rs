@@ -1,0 +1,13 @@
+//! The two JSON documents of formats.md: the scenario a user gives and the schedule the planner
+//! answers. These are plain serde types with `deny_unknown_fields`; a parsed document is not yet
+//! trusted: [`crate::fleet::Fleet::from_scenario`] validates a scenario, and
+//! [`crate::profile::Profile::new`] validates phases.
+
+mod scenario;
+mod schedule;
+
+pub use scenario::{
+    CarSpec, LimitsSpec, MovingObstacleSpec, PathPrimitive, PathSpec, RobotSpec, SCENARIO_FORMAT,
+    ScenarioDoc,
+};
+pub use schedule::{Phase, RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};

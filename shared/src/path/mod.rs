@@ -1,0 +1,469 @@
+//! Arc-length parameterised robot paths: lines, arcs, clothoids, pose polylines and rounded
+//! waypoint polylines, all reduced to one [`Path`] with exact pose, tangent and curvature lookup.
+//!
+//! When to use: anything that needs "where is robot i at arc length s" (zone sampling, the
+//! schedule validator, the executor's setpoint poses) goes through [`Path::pose_at`].
+
+mod clothoid;
+mod pose;
+mod waypoints;
+
+pub use clothoid::Clothoid;
+pub use pose::{Pose, sinc, wrap_angle};
+
+use crate::document::{PathPrimitive, PathSpec};
+
+/// Two consecutive poses or waypoints closer than this (metres) coincide.
+pub const COINCIDENT_TOLERANCE: f64 = 1e-9;
+
+/// Why a path description does not describe a usable path. Field names follow formats.md.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PathError {
+    /// None or more than one of `segments`, `poses`, `waypoints` is given.
+    #[error("path must have exactly one of `segments` (with `start`), `poses` or `waypoints`")]
+    AmbiguousKind,
+    /// A field that does not belong to the chosen path kind.
+    #[error("path field `{field}` does not belong to a `{kind}` path")]
+    FieldNotAllowed {
+        /// The stray field.
+        field: &'static str,
+        /// The path kind in use.
+        kind: &'static str,
+    },
+    /// A required field is missing.
+    #[error("path field `{field}` is required for a `{kind}` path")]
+    MissingField {
+        /// The missing field.
+        field: &'static str,
+        /// The path kind in use.
+        kind: &'static str,
+    },
+    /// A number is NaN or infinite.
+    #[error("path field `{field}` is not a finite number")]
+    NonFinite {
+        /// Field path, for example `segments[2].arc.radius`.
+        field: String,
+    },
+    /// A number that must be positive is not.
+    #[error("path field `{field}` must be > 0, got {value}")]
+    NonPositive {
+        /// Field path.
+        field: String,
+        /// The offending value.
+        value: f64,
+    },
+    /// A list is shorter than allowed.
+    #[error("path field `{field}` needs at least {min} entries, got {got}")]
+    TooFew {
+        /// Field name.
+        field: &'static str,
+        /// Minimum count.
+        min: usize,
+        /// Count given.
+        got: usize,
+    },
+    /// A primitive of zero length.
+    #[error("path primitive segments[{index}] has zero length")]
+    ZeroLength {
+        /// Index into `segments`.
+        index: usize,
+    },
+    /// Two consecutive points coincide.
+    #[error("path {field}[{index}] and {field}[{next}] coincide", next = index + 1)]
+    Coincident {
+        /// `poses` or `waypoints`.
+        field: &'static str,
+        /// Index of the first of the two points.
+        index: usize,
+    },
+    /// A waypoint where the polyline turns back on itself.
+    #[error("path waypoints[{index}] is a reversal (the path turns back by 180 degrees)")]
+    Reversal {
+        /// Index of the corner waypoint.
+        index: usize,
+    },
+    /// A rounded corner does not fit within its legs.
+    #[error(
+        "path waypoints[{index}]: the corner turn needs {needed:.4} m of leg waypoints[{leg_from}]..waypoints[{leg_to}], which is {available:.4} m long (shared with the neighbouring corner)"
+    )]
+    CornerDoesNotFit {
+        /// Index of the corner waypoint.
+        index: usize,
+        /// Start waypoint of the leg that is too short.
+        leg_from: usize,
+        /// End waypoint of that leg.
+        leg_to: usize,
+        /// Leg length the turns need.
+        needed: f64,
+        /// Leg length available.
+        available: f64,
+    },
+}
+
+/// One piece of a path, in world coordinates.
+#[derive(Debug, Clone, PartialEq)]
+enum Piece {
+    Line { start: Pose, length: f64 },
+    Arc { start: Pose, kappa: f64, length: f64 },
+    Clothoid(Clothoid),
+    /// Linear position interpolation with heading interpolated linearly (shorter turn).
+    PoseLerp { from: Pose, to: Pose, length: f64, dtheta: f64 },
+}
+
+impl Piece {
+    fn length(&self) -> f64 {
+        match self {
+            Piece::Line { length, .. }
+            | Piece::Arc { length, .. }
+            | Piece::PoseLerp { length, .. } => *length,
+            Piece::Clothoid(c) => c.length(),
+        }
+    }
+
+    fn pose(&self, u: f64) -> Pose {
+        match self {
+            Piece::Line { start, .. } => start.advance_straight(u),
+            Piece::Arc { start, kappa, .. } => start.advance_arc(*kappa, u),
+            Piece::Clothoid(c) => c.pose(u),
+            Piece::PoseLerp {
+                from,
+                to,
+                length,
+                dtheta,
+            } => {
+                let f = u / length;
+                Pose::new(
+                    from.x + f * (to.x - from.x),
+                    from.y + f * (to.y - from.y),
+                    from.theta + f * dtheta,
+                )
+            }
+        }
+    }
+
+    fn curvature(&self, u: f64) -> f64 {
+        match self {
+            Piece::Line { .. } => 0.0,
+            Piece::Arc { kappa, .. } => *kappa,
+            Piece::Clothoid(c) => c.curvature(u),
+            Piece::PoseLerp { length, dtheta, .. } => dtheta / length,
+        }
+    }
+}
+
+/// An arc-length parameterised path `gamma: [0, L] -> SE(2)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Path {
+    /// Pieces with their start arc length.
+    pieces: Vec<(f64, Piece)>,
+    length: f64,
+}
+
+impl Path {
+    /// Builds the path a scenario's `path` object describes.
+    pub fn from_spec(spec: &PathSpec) -> Result<Path, PathError> {
+        let kinds = [
+            spec.segments.is_some(),
+            spec.poses.is_some(),
+            spec.waypoints.is_some(),
+        ];
+        if kinds.iter().filter(|k| **k).count() != 1 {
+            return Err(PathError::AmbiguousKind);
+        }
+        let stray = |present: bool, field, kind| {
+            if present {
+                Err(PathError::FieldNotAllowed { field, kind })
+            } else {
+                Ok(())
+            }
+        };
+        if let Some(segments) = &spec.segments {
+            stray(spec.kappa_max.is_some(), "kappa_max", "segments")?;
+            stray(spec.sigma_max.is_some(), "sigma_max", "segments")?;
+            let start = spec.start.ok_or(PathError::MissingField {
+                field: "start",
+                kind: "segments",
+            })?;
+            check_finite(&start, "start")?;
+            return Path::from_primitives(Pose::new(start[0], start[1], start[2]), segments);
+        }
+        stray(spec.start.is_some(), "start", "poses/waypoints")?;
+        if let Some(poses) = &spec.poses {
+            stray(spec.kappa_max.is_some(), "kappa_max", "poses")?;
+            stray(spec.sigma_max.is_some(), "sigma_max", "poses")?;
+            return Path::from_poses(poses);
+        }
+        let waypoints = spec.waypoints.as_deref().unwrap_or_default();
+        let kappa_max = spec.kappa_max.ok_or(PathError::MissingField {
+            field: "kappa_max",
+            kind: "waypoints",
+        })?;
+        waypoints::build(waypoints, kappa_max, spec.sigma_max)
+    }
+
+    /// A path of primitives (lines, arcs, clothoids) from `start`.
+    pub fn from_primitives(start: Pose, primitives: &[PathPrimitive]) -> Result<Path, PathError> {
+        if primitives.is_empty() {
+            return Err(PathError::TooFew {
+                field: "segments",
+                min: 1,
+                got: 0,
+            });
+        }
+        let mut pieces = Vec::with_capacity(primitives.len());
+        let mut pose = start;
+        let mut s = 0.0;
+        for (index, prim) in primitives.iter().enumerate() {
+            let field = |name: &str| format!("segments[{index}].{name}");
+            let piece = match *prim {
+                PathPrimitive::Line(length) => {
+                    positive(length, || field("line"))?;
+                    Piece::Line {
+                        start: pose,
+                        length,
+                    }
+                }
+                PathPrimitive::Arc { radius, angle } => {
+                    positive(radius, || field("arc.radius"))?;
+                    finite(angle, || field("arc.angle"))?;
+                    if angle == 0.0 {
+                        return Err(PathError::ZeroLength { index });
+                    }
+                    Piece::Arc {
+                        start: pose,
+                        kappa: angle.signum() / radius,
+                        length: radius * angle.abs(),
+                    }
+                }
+                PathPrimitive::Clothoid { length, k0, k1 } => {
+                    positive(length, || field("clothoid.length"))?;
+                    finite(k0, || field("clothoid.k0"))?;
+                    finite(k1, || field("clothoid.k1"))?;
+                    Piece::Clothoid(Clothoid::new(pose, k0, k1, length))
+                }
+            };
+            let length = piece.length();
+            if !(length > 0.0) || !length.is_finite() {
+                return Err(PathError::ZeroLength { index });
+            }
+            pose = piece.pose(length);
+            pieces.push((s, piece));
+            s += length;
+        }
+        Ok(Path { pieces, length: s })
+    }
+
+    /// A pose polyline: position linear between poses, heading along the shorter turn.
+    pub fn from_poses(poses: &[[f64; 3]]) -> Result<Path, PathError> {
+        if poses.len() < 2 {
+            return Err(PathError::TooFew {
+                field: "poses",
+                min: 2,
+                got: poses.len(),
+            });
+        }
+        for (i, p) in poses.iter().enumerate() {
+            check_finite(p, &format!("poses[{i}]"))?;
+        }
+        let mut pieces = Vec::with_capacity(poses.len() - 1);
+        let mut s = 0.0;
+        for (index, w) in poses.windows(2).enumerate() {
+            let from = Pose::new(w[0][0], w[0][1], w[0][2]);
+            let to = Pose::new(w[1][0], w[1][1], w[1][2]);
+            let length = from.distance_to(&to);
+            if length <= COINCIDENT_TOLERANCE {
+                return Err(PathError::Coincident {
+                    field: "poses",
+                    index,
+                });
+            }
+            let dtheta = wrap_angle(to.theta - from.theta);
+            pieces.push((
+                s,
+                Piece::PoseLerp {
+                    from,
+                    to,
+                    length,
+                    dtheta,
+                },
+            ));
+            s += length;
+        }
+        Ok(Path { pieces, length: s })
+    }
+
+    /// Total arc length in metres.
+    pub fn length(&self) -> f64 {
+        self.length
+    }
+
+    /// Index of the piece holding arc length `s` (already clamped) and the local offset.
+    fn locate(&self, s: f64) -> (&Piece, f64) {
+        let i = self
+            .pieces
+            .partition_point(|(start, _)| *start <= s)
+            .saturating_sub(1);
+        let (start, piece) = &self.pieces[i];
+        (piece, (s - start).min(piece.length()))
+    }
+
+    /// Pose at arc length `s`, clamped to `[0, L]`.
+    pub fn pose_at(&self, s: f64) -> Pose {
+        let (piece, u) = self.locate(s.clamp(0.0, self.length));
+        piece.pose(u)
+    }
+
+    /// Signed curvature at arc length `s` (of the piece starting there at a junction).
+    pub fn curvature_at(&self, s: f64) -> f64 {
+        let (piece, u) = self.locate(s.clamp(0.0, self.length));
+        piece.curvature(u)
+    }
+
+    /// Unit tangent at arc length `s`. For pose polylines this is the direction of travel,
+    /// which may differ from the interpolated heading.
+    pub fn tangent_at(&self, s: f64) -> [f64; 2] {
+        let (piece, u) = self.locate(s.clamp(0.0, self.length));
+        if let Piece::PoseLerp {
+            from, to, length, ..
+        } = piece
+        {
+            return [(to.x - from.x) / length, (to.y - from.y) / length];
+        }
+        let th = piece.pose(u).theta;
+        [th.cos(), th.sin()]
+    }
+
+    /// Largest `|curvature|` on `[s0, s1]` (curvature is piecewise linear in s, so the
+    /// maximum is at an interval end or a piece junction).
+    pub fn max_abs_curvature(&self, s0: f64, s1: f64) -> f64 {
+        let (s0, s1) = (s0.max(0.0), s1.min(self.length));
+        let mut best: f64 = 0.0;
+        for (start, piece) in &self.pieces {
+            let end = start + piece.length();
+            if end < s0 || *start > s1 {
+                continue;
+            }
+            let a = (s0 - start).max(0.0);
+            let b = (s1 - start).min(piece.length());
+            best = best
+                .max(piece.curvature(a).abs())
+                .max(piece.curvature(b).abs());
+        }
+        best
+    }
+
+    /// Junctions between pieces as `(s, curvature before, curvature after)`.
+    pub fn junctions(&self) -> impl Iterator<Item = (f64, f64, f64)> + '_ {
+        self.pieces.windows(2).map(|w| {
+            let (_, prev) = &w[0];
+            let (s, next) = &w[1];
+            (*s, prev.curvature(prev.length()), next.curvature(0.0))
+        })
+    }
+
+    /// The first arc length where `|curvature|` exceeds `bound`, with the curvature there.
+    pub fn first_curvature_above(&self, bound: f64) -> Option<(f64, f64)> {
+        for (start, piece) in &self.pieces {
+            let len = piece.length();
+            let (k_a, k_b) = (piece.curvature(0.0), piece.curvature(len));
+            if k_a.abs() > bound {
+                return Some((*start, k_a));
+            }
+            if k_b.abs() > bound {
+                // Curvature is linear on the piece: solve |k_a + (k_b - k_a) u / len| = bound.
+                let target = bound.copysign(k_b);
+                let u = len * (target - k_a) / (k_b - k_a);
+                let u = u.clamp(0.0, len);
+                return Some((start + u, piece.curvature(u)));
+            }
+        }
+        None
+    }
+}
+
+fn finite(v: f64, field: impl FnOnce() -> String) -> Result<(), PathError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(PathError::NonFinite { field: field() })
+    }
+}
+
+fn positive(v: f64, field: impl Fn() -> String) -> Result<(), PathError> {
+    finite(v, &field)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(PathError::NonPositive {
+            field: field(),
+            value: v,
+        })
+    }
+}
+
+fn check_finite(values: &[f64], field: &str) -> Result<(), PathError> {
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(PathError::NonFinite {
+            field: field.to_string(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::FRAC_PI_2;
+
+    #[test]
+    fn line_arc_line_has_expected_length_and_end() {
+        let path = Path::from_primitives(
+            Pose::new(0.0, 0.0, 0.0),
+            &[
+                PathPrimitive::Line(2.0),
+                PathPrimitive::Arc {
+                    radius: 1.0,
+                    angle: FRAC_PI_2,
+                },
+                PathPrimitive::Line(3.0),
+            ],
+        )
+        .expect("valid path");
+        assert!((path.length() - (5.0 + FRAC_PI_2)).abs() < 1e-12);
+        let end = path.pose_at(path.length());
+        assert!((end.x - 3.0).abs() < 1e-12 && (end.y - 4.0).abs() < 1e-12);
+        assert!((end.theta - FRAC_PI_2).abs() < 1e-12);
+        assert_eq!(path.curvature_at(2.5), 1.0);
+        assert_eq!(path.max_abs_curvature(0.0, 1.0), 0.0);
+        assert_eq!(path.max_abs_curvature(1.0, 2.1), 1.0);
+    }
+
+    #[test]
+    fn poses_heading_takes_the_shorter_turn() {
+        let path = Path::from_poses(&[[0.0, 0.0, 3.0], [1.0, 0.0, -3.0]]).expect("valid");
+        // from 3.0 to -3.0 the shorter way is +0.283 through pi.
+        let mid = path.pose_at(0.5);
+        assert!((wrap_angle(mid.theta) - std::f64::consts::PI).abs() < 1e-9);
+    }
+
+    #[test]
+    fn first_curvature_above_finds_clothoid_crossing() {
+        let path = Path::from_primitives(
+            Pose::new(0.0, 0.0, 0.0),
+            &[
+                PathPrimitive::Line(1.0),
+                PathPrimitive::Clothoid {
+                    length: 2.0,
+                    k0: 0.0,
+                    k1: 1.0,
+                },
+            ],
+        )
+        .expect("valid");
+        let (s, k) = path.first_curvature_above(0.25).expect("exceeds");
+        assert!((s - 1.5).abs() < 1e-12, "s = {s}");
+        assert!((k - 0.25).abs() < 1e-12);
+        assert!(path.first_curvature_above(1.0).is_none());
+    }
+}

@@ -1,0 +1,294 @@
+//! Validated piecewise-constant-acceleration profiles (the phase format of formats.md) and
+//! their evaluation. Moving obstacles' motions and schedules' robot motions are profiles.
+
+use crate::document::Phase;
+use crate::dynamics::Limits;
+
+/// Tolerance of formats.md for continuity, limits and arrival.
+pub const PROFILE_TOLERANCE: f64 = 1e-6;
+
+/// Position, speed and acceleration of a body along its path at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionState {
+    /// Arc length, m.
+    pub s: f64,
+    /// Speed, m/s.
+    pub v: f64,
+    /// Acceleration, m/s^2.
+    pub a: f64,
+}
+
+/// Why a phase list is not a valid profile. `phase` indexes the phase list.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ProfileError {
+    /// No phases at all.
+    #[error("profile has no phases")]
+    Empty,
+    /// A phase holds a NaN or infinite number.
+    #[error("phases[{phase}].{field} is not a finite number")]
+    NonFinite {
+        /// Phase index.
+        phase: usize,
+        /// `t`, `s`, `v` or `a`.
+        field: &'static str,
+    },
+    /// The first phase is not `t = 0, s = 0, v = 0`.
+    #[error("phases[0] must start at t = 0, s = 0, v = 0 (got t = {t}, s = {s}, v = {v})")]
+    BadStart {
+        /// Its t.
+        t: f64,
+        /// Its s.
+        s: f64,
+        /// Its v.
+        v: f64,
+    },
+    /// Phase times do not strictly increase.
+    #[error("phases[{phase}].t = {t} does not follow phases[{prev}].t = {prev_t}", prev = phase - 1)]
+    TimeNotIncreasing {
+        /// Phase index.
+        phase: usize,
+        /// Its t.
+        t: f64,
+        /// The previous phase's t.
+        prev_t: f64,
+    },
+    /// A phase's s or v differs from the previous phase carried to its t.
+    #[error("phases[{phase}].{field} = {got} but the previous phase reaches {expected} at t = {t}")]
+    Discontinuous {
+        /// Phase index.
+        phase: usize,
+        /// `s` or `v`.
+        field: &'static str,
+        /// The carried value.
+        expected: f64,
+        /// The stated value.
+        got: f64,
+        /// The phase's t.
+        t: f64,
+    },
+    /// Speed leaves `[0, v_max]`.
+    #[error("speed {v} at t = {t} (phases[{phase}]) leaves [0, {v_max}]")]
+    SpeedOutOfRange {
+        /// Phase index.
+        phase: usize,
+        /// Time of the violation.
+        t: f64,
+        /// Speed there.
+        v: f64,
+        /// The limit (infinite where no limit applies).
+        v_max: f64,
+    },
+    /// Acceleration leaves `[-d_max, a_max]`.
+    #[error("phases[{phase}].a = {a} at t = {t} leaves [-{d_max}, {a_max}]")]
+    AccelerationOutOfRange {
+        /// Phase index.
+        phase: usize,
+        /// Its t.
+        t: f64,
+        /// Its a.
+        a: f64,
+        /// Braking limit.
+        d_max: f64,
+        /// Acceleration limit.
+        a_max: f64,
+    },
+    /// The last phase is not the arrival `s = length, v = 0, a = 0`.
+    #[error("last phase must be the arrival s = {length}, v = 0, a = 0 (got s = {s}, v = {v}, a = {a})")]
+    NotArrived {
+        /// Path length.
+        length: f64,
+        /// Its s.
+        s: f64,
+        /// Its v.
+        v: f64,
+        /// Its a.
+        a: f64,
+    },
+}
+
+/// A validated profile: it starts at rest at s = 0, is continuous, stays within limits and
+/// ends at rest at the path's end, where it holds forever.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Profile {
+    phases: Vec<Phase>,
+}
+
+impl Profile {
+    /// Validates `phases` against the path `length` and, when given, the robot's `limits`
+    /// (without limits, only `v >= 0` is required).
+    pub fn new(
+        phases: Vec<Phase>,
+        length: f64,
+        limits: Option<&Limits>,
+    ) -> Result<Profile, ProfileError> {
+        let tol = PROFILE_TOLERANCE;
+        let first = phases.first().ok_or(ProfileError::Empty)?;
+        for (phase, p) in phases.iter().enumerate() {
+            for (field, value) in [("t", p.t), ("s", p.s), ("v", p.v), ("a", p.a)] {
+                if !value.is_finite() {
+                    return Err(ProfileError::NonFinite { phase, field });
+                }
+            }
+        }
+        if first.t != 0.0 || first.s.abs() > tol || first.v.abs() > tol {
+            return Err(ProfileError::BadStart {
+                t: first.t,
+                s: first.s,
+                v: first.v,
+            });
+        }
+        let v_max = limits.map_or(f64::INFINITY, |l| l.v_max);
+        let speed_ok = |v: f64| v >= -tol && v <= v_max + tol;
+        for (phase, p) in phases.iter().enumerate() {
+            if let Some(l) = limits
+                && (p.a > l.a_max + tol || p.a < -l.d_max - tol)
+            {
+                return Err(ProfileError::AccelerationOutOfRange {
+                    phase,
+                    t: p.t,
+                    a: p.a,
+                    d_max: l.d_max,
+                    a_max: l.a_max,
+                });
+            }
+            if !speed_ok(p.v) {
+                return Err(ProfileError::SpeedOutOfRange {
+                    phase,
+                    t: p.t,
+                    v: p.v,
+                    v_max,
+                });
+            }
+            if phase == 0 {
+                continue;
+            }
+            let prev = &phases[phase - 1];
+            if !(p.t > prev.t) {
+                return Err(ProfileError::TimeNotIncreasing {
+                    phase,
+                    t: p.t,
+                    prev_t: prev.t,
+                });
+            }
+            let carried = carry(prev, p.t);
+            // The speed is linear within a phase: checking both ends covers the phase.
+            if !speed_ok(carried.v) {
+                return Err(ProfileError::SpeedOutOfRange {
+                    phase: phase - 1,
+                    t: p.t,
+                    v: carried.v,
+                    v_max,
+                });
+            }
+            for (field, expected, got) in [("s", carried.s, p.s), ("v", carried.v, p.v)] {
+                if (expected - got).abs() > tol * (1.0 + expected.abs()) {
+                    return Err(ProfileError::Discontinuous {
+                        phase,
+                        field,
+                        expected,
+                        got,
+                        t: p.t,
+                    });
+                }
+            }
+        }
+        let last = phases.last().ok_or(ProfileError::Empty)?;
+        if (last.s - length).abs() > tol * (1.0 + length) || last.v.abs() > tol || last.a != 0.0 {
+            return Err(ProfileError::NotArrived {
+                length,
+                s: last.s,
+                v: last.v,
+                a: last.a,
+            });
+        }
+        Ok(Profile { phases })
+    }
+
+    /// The phases.
+    pub fn phases(&self) -> &[Phase] {
+        &self.phases
+    }
+
+    /// Time of arrival (the last phase's start).
+    pub fn arrival_time(&self) -> f64 {
+        self.phases.last().map_or(0.0, |p| p.t)
+    }
+
+    /// State at time `t`; before 0 the body rests at s = 0, after arrival at the path's end.
+    pub fn state_at(&self, t: f64) -> MotionState {
+        let i = self.phases.partition_point(|p| p.t <= t).saturating_sub(1);
+        let p = &self.phases[i];
+        if t < p.t {
+            return MotionState {
+                s: p.s,
+                v: 0.0,
+                a: 0.0,
+            };
+        }
+        let state = carry(p, t);
+        if i + 1 == self.phases.len() {
+            MotionState { a: 0.0, ..state }
+        } else {
+            state
+        }
+    }
+}
+
+/// The state of phase `p` carried to time `t`.
+pub fn carry(p: &Phase, t: f64) -> MotionState {
+    let dt = t - p.t;
+    MotionState {
+        s: p.s + p.v * dt + 0.5 * p.a * dt * dt,
+        v: p.v + p.a * dt,
+        a: p.a,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trapezoid() -> Vec<Phase> {
+        vec![
+            Phase { t: 0.0, s: 0.0, v: 0.0, a: 0.5 },
+            Phase { t: 2.0, s: 1.0, v: 1.0, a: 0.0 },
+            Phase { t: 20.0, s: 19.0, v: 1.0, a: -0.5 },
+            Phase { t: 22.0, s: 20.0, v: 0.0, a: 0.0 },
+        ]
+    }
+
+    const LIMITS: Limits = Limits { v_max: 1.0, a_max: 0.5, d_max: 0.5 };
+
+    #[test]
+    fn formats_md_example_is_valid_and_evaluates() {
+        let p = Profile::new(trapezoid(), 20.0, Some(&LIMITS)).expect("valid");
+        assert_eq!(p.arrival_time(), 22.0);
+        let m = p.state_at(1.0);
+        assert!((m.s - 0.25).abs() < 1e-12 && (m.v - 0.5).abs() < 1e-12);
+        assert_eq!(p.state_at(100.0), MotionState { s: 20.0, v: 0.0, a: 0.0 });
+    }
+
+    #[test]
+    fn speed_discontinuity_is_named() {
+        let mut phases = trapezoid();
+        phases[1].v = 0.9;
+        let err = Profile::new(phases, 20.0, Some(&LIMITS)).expect_err("jump");
+        assert!(matches!(err, ProfileError::Discontinuous { phase: 1, field: "v", .. }), "{err}");
+    }
+
+    #[test]
+    fn acceleration_above_limit_is_named() {
+        let mut phases = trapezoid();
+        phases[0].a = 0.6;
+        let err = Profile::new(phases, 20.0, Some(&LIMITS)).expect_err("too hard");
+        assert!(matches!(err, ProfileError::AccelerationOutOfRange { phase: 0, .. }), "{err}");
+    }
+
+    #[test]
+    fn missing_arrival_is_named() {
+        let mut phases = trapezoid();
+        phases.pop();
+        let err = Profile::new(phases, 20.0, Some(&LIMITS)).expect_err("no arrival");
+        assert!(matches!(err, ProfileError::NotArrived { .. }), "{err}");
+    }
+}
