@@ -57,8 +57,13 @@ pub enum FootprintError {
 #[derive(Debug, Clone)]
 pub struct Footprint {
     vertices: Vec<[f64; 2]>,
+    /// Unit outward normal of edge `i` (from vertex `i` to `i + 1`), body frame.
+    normals: Vec<[f64; 2]>,
     shape: ConvexPolygon,
     radius: f64,
+    centroid: [f64; 2],
+    inner_radius: f64,
+    outer_radius: f64,
 }
 
 /// A footprint's placement in the world, ready for repeated queries.
@@ -83,10 +88,35 @@ impl Footprint {
             .iter()
             .map(|v| v[0].hypot(v[1]))
             .fold(0.0, f64::max);
+        let n = vertices.len();
+        let normals = (0..n)
+            .map(|i| {
+                let (a, b) = (vertices[i], vertices[(i + 1) % n]);
+                let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+                let len = dx.hypot(dy);
+                [dy / len, -dx / len]
+            })
+            .collect();
+        let centroid = polygon_centroid(vertices);
+        let inner_radius = vertices
+            .iter()
+            .zip(&normals)
+            .map(|(v, n): (&[f64; 2], &[f64; 2])| {
+                n[0] * (v[0] - centroid[0]) + n[1] * (v[1] - centroid[1])
+            })
+            .fold(f64::INFINITY, f64::min);
+        let outer_radius = vertices
+            .iter()
+            .map(|v| (v[0] - centroid[0]).hypot(v[1] - centroid[1]))
+            .fold(0.0, f64::max);
         Ok(Footprint {
             vertices: vertices.to_vec(),
+            normals,
             shape,
             radius,
+            centroid,
+            inner_radius,
+            outer_radius,
         })
     }
 
@@ -119,6 +149,45 @@ impl Footprint {
         b
     }
 
+    /// Area centroid, body frame.
+    pub fn centroid(&self) -> [f64; 2] {
+        self.centroid
+    }
+
+    /// Radius of a disk around the centroid inside the footprint.
+    pub fn inner_radius(&self) -> f64 {
+        self.inner_radius
+    }
+
+    /// Radius of the disk around the centroid containing the footprint.
+    pub fn outer_radius(&self) -> f64 {
+        self.outer_radius
+    }
+
+    /// Number of vertices.
+    pub fn vertex_count(&self) -> usize {
+        self.vertices.len()
+    }
+
+    /// Appends the world-frame vertices, face normals and face offsets at `pose` to the given
+    /// buffers (one entry per vertex each), for [`sat_separation`].
+    pub fn place_faces(
+        &self,
+        pose: &Pose,
+        vertices: &mut Vec<[f64; 2]>,
+        normals: &mut Vec<[f64; 2]>,
+        offsets: &mut Vec<f64>,
+    ) {
+        let (sin, cos) = pose.theta.sin_cos();
+        for (v, n) in self.vertices.iter().zip(&self.normals) {
+            let w = pose.transform_point(*v);
+            let nw = [cos * n[0] - sin * n[1], sin * n[0] + cos * n[1]];
+            vertices.push(w);
+            normals.push(nw);
+            offsets.push(nw[0] * w[0] + nw[1] * w[1]);
+        }
+    }
+
     /// Distance between two placed footprints; 0 when they touch or overlap.
     pub fn distance(a: &Footprint, pa: &Placement, b: &Footprint, pb: &Placement) -> f64 {
         // Convex polygon pairs are always supported by parry's dispatcher.
@@ -134,6 +203,154 @@ impl Footprint {
             Err(_) => true,
         }
     }
+}
+
+/// A convex polygon in the world frame (for example a footprint's swept hull), with the
+/// face data the separating-axis test needs and a parry shape for exact distances.
+#[derive(Debug, Clone)]
+pub struct WorldPolygon {
+    shape: ConvexPolygon,
+    offsets: Vec<f64>,
+}
+
+impl WorldPolygon {
+    /// The convex hull of `points`, or `None` if it has no area.
+    pub fn hull(points: &[[f64; 2]]) -> Option<WorldPolygon> {
+        let hull = convex_hull(points);
+        let shape = ConvexPolygon::from_convex_polyline(
+            hull.iter().map(|p| Point::new(p[0], p[1])).collect(),
+        )?;
+        let offsets = shape
+            .points()
+            .iter()
+            .zip(shape.normals())
+            .map(|(p, n)| n.x * p.x + n.y * p.y)
+            .collect();
+        Some(WorldPolygon { shape, offsets })
+    }
+
+    /// Axis-aligned bounding box `[min_x, min_y, max_x, max_y]`.
+    pub fn aabb(&self) -> [f64; 4] {
+        let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+        for p in self.shape.points() {
+            b = [b[0].min(p.x), b[1].min(p.y), b[2].max(p.x), b[3].max(p.y)];
+        }
+        b
+    }
+
+    /// Separating-axis value of two world polygons (see [`sat_separation`]).
+    pub fn sat_separation(&self, other: &WorldPolygon) -> f64 {
+        fn one_way(a: &WorldPolygon, b: &WorldPolygon) -> f64 {
+            let mut best = f64::NEG_INFINITY;
+            for (n, off) in a.shape.normals().iter().zip(&a.offsets) {
+                let mut min_b = f64::INFINITY;
+                for v in b.shape.points() {
+                    min_b = min_b.min(n.x * v.x + n.y * v.y);
+                }
+                best = best.max(min_b - off);
+            }
+            best
+        }
+        one_way(self, other).max(one_way(other, self))
+    }
+
+    /// Exact distance between two world polygons; 0 when they touch or overlap.
+    pub fn distance(&self, other: &WorldPolygon) -> f64 {
+        let identity = Isometry::identity();
+        query::distance(&identity, &self.shape, &identity, &other.shape).unwrap_or(0.0)
+    }
+}
+
+/// Convex hull (Andrew's monotone chain), counter-clockwise, without collinear points.
+pub fn convex_hull(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let mut pts = points.to_vec();
+    pts.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    pts.dedup();
+    if pts.len() < 3 {
+        return pts;
+    }
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
+    let mut hull: Vec<[f64; 2]> = Vec::with_capacity(2 * pts.len());
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &[f64; 2]>> = if pass == 0 {
+            Box::new(pts.iter())
+        } else {
+            Box::new(pts.iter().rev())
+        };
+        for &p in iter {
+            while hull.len() >= start + 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
+                hull.pop();
+            }
+            hull.push(p);
+        }
+        hull.pop();
+    }
+    hull
+}
+
+/// World-frame faces of a placed convex polygon (see [`Footprint::place_faces`]).
+#[derive(Debug, Clone, Copy)]
+pub struct PlacedFaces<'a> {
+    /// Vertices, counter-clockwise.
+    pub vertices: &'a [[f64; 2]],
+    /// Unit outward normal of each edge.
+    pub normals: &'a [[f64; 2]],
+    /// `normal . vertex` of each edge.
+    pub offsets: &'a [f64],
+}
+
+/// Separating-axis value of two placed convex polygons over all their face normals.
+///
+/// When it is `<= 0` the polygons touch or overlap (in 2D the face normals of two convex
+/// polygons are a complete set of candidate axes); when positive it is a lower bound on their
+/// distance (exact unless the closest features are two vertices). So `> eps` proves a
+/// clearance above `eps` and `<= 0` proves contact, leaving only `(0, eps]` to an exact
+/// distance query.
+pub fn sat_separation(a: &PlacedFaces<'_>, b: &PlacedFaces<'_>) -> f64 {
+    // Rectangles and other quadrilaterals are the common footprint: a fixed-size copy lets
+    // the compiler unroll both loops.
+    if let (Ok(av), Ok(an), Ok(ao), Ok(bv), Ok(bn), Ok(bo)) = (
+        <&[[f64; 2]; 4]>::try_from(a.vertices),
+        <&[[f64; 2]; 4]>::try_from(a.normals),
+        <&[f64; 4]>::try_from(a.offsets),
+        <&[[f64; 2]; 4]>::try_from(b.vertices),
+        <&[[f64; 2]; 4]>::try_from(b.normals),
+        <&[f64; 4]>::try_from(b.offsets),
+    ) {
+        return one_way(an, ao, bv).max(one_way(bn, bo, av));
+    }
+    one_way(a.normals, a.offsets, b.vertices).max(one_way(b.normals, b.offsets, a.vertices))
+}
+
+/// Largest separation of `vertices` beyond the faces `(normals, offsets)`.
+#[inline(always)]
+fn one_way(normals: &[[f64; 2]], offsets: &[f64], vertices: &[[f64; 2]]) -> f64 {
+    let mut best = f64::NEG_INFINITY;
+    for (n, off) in normals.iter().zip(offsets) {
+        let mut min_b = f64::INFINITY;
+        for v in vertices {
+            min_b = min_b.min(n[0] * v[0] + n[1] * v[1]);
+        }
+        best = best.max(min_b - off);
+    }
+    best
+}
+
+/// Area centroid of a simple polygon with non-zero area.
+fn polygon_centroid(vertices: &[[f64; 2]]) -> [f64; 2] {
+    let n = vertices.len();
+    let (mut a2, mut cx, mut cy) = (0.0, 0.0, 0.0);
+    for i in 0..n {
+        let (p, q) = (vertices[i], vertices[(i + 1) % n]);
+        let cross = p[0] * q[1] - q[0] * p[1];
+        a2 += cross;
+        cx += (p[0] + q[0]) * cross;
+        cy += (p[1] + q[1]) * cross;
+    }
+    [cx / (3.0 * a2), cy / (3.0 * a2)]
 }
 
 /// Checks formats.md's footprint rule: at least 3 finite vertices, convex, counter-clockwise.
@@ -213,6 +430,59 @@ mod tests {
             })
             .collect();
         assert!(matches!(Footprint::new(&star), Err(FootprintError::NotConvex { .. })));
+    }
+
+    #[test]
+    fn sat_separation_is_exact_for_face_separation_and_signals_contact() {
+        let f = Footprint::new(&RECT).expect("valid");
+        let faces = |pose: Pose| {
+            let (mut v, mut n, mut o) = (Vec::new(), Vec::new(), Vec::new());
+            f.place_faces(&pose, &mut v, &mut n, &mut o);
+            (v, n, o)
+        };
+        let a = faces(Pose::new(0.0, 0.0, 0.0));
+        type Faces = (Vec<[f64; 2]>, Vec<[f64; 2]>, Vec<f64>);
+        fn view(x: &Faces) -> PlacedFaces<'_> {
+            PlacedFaces {
+                vertices: &x.0,
+                normals: &x.1,
+                offsets: &x.2,
+            }
+        }
+        for (pose, expect_contact) in [
+            (Pose::new(0.0, 1.0, 0.0), false),
+            (Pose::new(0.0, 0.5, 0.7), true),
+            (Pose::new(1.6, 0.9, 0.785), false),
+        ] {
+            let b = faces(pose);
+            let sep = sat_separation(&view(&a), &view(&b));
+            let dist = Footprint::distance(&f, &Placement::at(&Pose::new(0.0, 0.0, 0.0)), &f, &Placement::at(&pose));
+            assert_eq!(sep <= 0.0, expect_contact, "{pose:?}: sep {sep}");
+            assert!(sep <= dist + 1e-12, "{pose:?}: sep {sep} > dist {dist}");
+        }
+    }
+
+    #[test]
+    fn rectangle_disks_are_its_incircle_and_circumcircle() {
+        let f = Footprint::new(&RECT).expect("valid");
+        let c = f.centroid();
+        assert!((c[0] - 0.3).abs() < 1e-12 && c[1].abs() < 1e-12);
+        assert!((f.inner_radius() - 0.3).abs() < 1e-12);
+        assert!((f.outer_radius() - 0.5f64.hypot(0.3)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn hull_of_two_offset_rectangles_is_their_sweep() {
+        let f = Footprint::new(&RECT).expect("valid");
+        let mut points = f.world_vertices(&Pose::new(0.0, 0.0, 0.0));
+        points.extend(f.world_vertices(&Pose::new(1.0, 0.0, 0.0)));
+        let hull = convex_hull(&points);
+        assert_eq!(hull.len(), 4, "{hull:?}");
+        let w = WorldPolygon::hull(&points).expect("area");
+        assert_eq!(w.aabb(), [-0.2, -0.3, 1.8, 0.3]);
+        let far = WorldPolygon::hull(&f.world_vertices(&Pose::new(3.8, 0.0, 0.0))).expect("area");
+        assert!((w.distance(&far) - 1.8).abs() < 1e-12);
+        assert!((w.sat_separation(&far) - 1.8).abs() < 1e-12);
     }
 
     #[test]

@@ -78,6 +78,11 @@ impl Clothoid {
         self.k0 + self.sharpness * u
     }
 
+    /// Rate of change of curvature, 1/m^2.
+    pub fn sharpness(&self) -> f64 {
+        self.sharpness
+    }
+
     /// Length in metres.
     pub fn length(&self) -> f64 {
         self.length

@@ -352,6 +352,44 @@ impl Path {
         best
     }
 
+    /// Arc lengths of piece junctions strictly inside `(s0, s1)`.
+    pub fn junctions_between(&self, s0: f64, s1: f64) -> impl Iterator<Item = f64> + '_ {
+        self.pieces
+            .iter()
+            .skip(1)
+            .map(|(start, _)| *start)
+            .filter(move |s| *s > s0 && *s < s1)
+    }
+
+    /// An upper bound on `|d^2 p / ds^2|` over `[s0, s1]` for any body-frame point `p` within
+    /// `radius` of the reference point, away from piece junctions. A point's trajectory over a
+    /// junction-free stretch of length `h` then stays within `h^2/8` times this bound of its
+    /// chord. With heading `theta` and `p = c + R(theta) q`:
+    /// `p'' = c'' + theta'' R' q - theta'^2 R q`, where `|c''| = |kappa|` for tangent-following
+    /// pieces and 0 for pose polylines, and `theta'' = dkappa/ds`.
+    pub fn second_derivative_bound(&self, s0: f64, s1: f64, radius: f64) -> f64 {
+        let (s0, s1) = (s0.max(0.0), s1.min(self.length));
+        let mut best: f64 = 0.0;
+        for (start, piece) in &self.pieces {
+            let len = piece.length();
+            if start + len < s0 || *start > s1 {
+                continue;
+            }
+            let k = piece
+                .curvature((s0 - start).clamp(0.0, len))
+                .abs()
+                .max(piece.curvature((s1 - start).clamp(0.0, len)).abs());
+            let bound = match piece {
+                Piece::Line { .. } => 0.0,
+                Piece::Arc { .. } => k + k * k * radius,
+                Piece::Clothoid(c) => k + c.sharpness().abs() * radius + k * k * radius,
+                Piece::PoseLerp { .. } => k * k * radius,
+            };
+            best = best.max(bound);
+        }
+        best
+    }
+
     /// Junctions between pieces as `(s, curvature before, curvature after)`.
     pub fn junctions(&self) -> impl Iterator<Item = (f64, f64, f64)> + '_ {
         self.pieces.windows(2).map(|w| {

@@ -1,0 +1,13 @@
+//! The kinofleet planner: collision zones between robots driving fixed paths, the segments they
+//! cut the paths into, and double-integrator timing of those segments.
+//!
+//! Module map:
+//! - [`zones`]: conservative collision zones from sampled footprint checks.
+//! - [`segments`]: paths cut at zone ends, with each zone's segment range.
+//! - [`timing`]: traversal-time bounds, boundary-speed passes and profile synthesis.
+#![forbid(unsafe_code)]
+
+pub mod report;
+pub mod segments;
+pub mod timing;
+pub mod zones;

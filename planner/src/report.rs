@@ -1,0 +1,163 @@
+//! Human- and machine-readable reports of the planner's stages, shared by the command line and
+//! the tests that drive it.
+
+use crate::segments::Segmentation;
+use crate::zones::{Other, ZoneConfig, ZoneSet, compute_zones};
+use kinofleet_shared::{Fleet, ScenarioLoadError};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Why a `zones` report could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ZonesReportError {
+    /// The scenario could not be loaded.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioLoadError),
+    /// The sampling step is not a positive finite number.
+    #[error("--step must be a finite number > 0, got {0}")]
+    BadStep(f64),
+}
+
+/// The zones of a scenario with their segmentation.
+#[derive(Debug)]
+pub struct ZonesReport {
+    /// The scenario.
+    pub fleet: Fleet,
+    /// Its zones.
+    pub zones: ZoneSet,
+    /// Its segments.
+    pub segments: Segmentation,
+    /// The requested step.
+    pub step: f64,
+}
+
+/// Loads `scenario` and computes its zones at `step`.
+pub fn zones_report(scenario: &Path, step: f64) -> Result<ZonesReport, ZonesReportError> {
+    if !(step.is_finite() && step > 0.0) {
+        return Err(ZonesReportError::BadStep(step));
+    }
+    let fleet = Fleet::load(scenario)?;
+    let zones = compute_zones(&fleet, &ZoneConfig { step });
+    let segments = Segmentation::new(&fleet, &zones);
+    Ok(ZonesReport {
+        fleet,
+        zones,
+        segments,
+        step,
+    })
+}
+
+impl ZonesReport {
+    fn other_id(&self, other: Other) -> &str {
+        match other {
+            Other::Robot(j) => &self.fleet.robots[j].body.id,
+            Other::Obstacle(k) => &self.fleet.moving_obstacles[k].body.id,
+        }
+    }
+
+    /// Text report: per pair the zones, per robot the segment count, and the time taken.
+    pub fn to_text(&self) -> String {
+        let f = &self.fleet;
+        let mut out = String::new();
+        let _ = writeln!(
+            out,
+            "scenario {}: {} robots, {} moving obstacles, sampling step {:.3} m",
+            f.name,
+            f.robots.len(),
+            f.moving_obstacles.len(),
+            self.step
+        );
+        let mut last_pair = None;
+        for span in &self.segments.spans {
+            let z = &span.zone;
+            let pair = (z.robot, z.other);
+            if last_pair != Some(pair) {
+                let count = self
+                    .zones
+                    .zones
+                    .iter()
+                    .filter(|o| (o.robot, o.other) == pair)
+                    .count();
+                let _ = writeln!(
+                    out,
+                    "{} - {}: {} zone{}",
+                    f.robots[z.robot].body.id,
+                    self.other_id(z.other),
+                    count,
+                    if count == 1 { "" } else { "s" }
+                );
+                last_pair = Some(pair);
+            }
+            let _ = writeln!(
+                out,
+                "  [{:8.3}, {:8.3}] m x [{:8.3}, {:8.3}] m  segments {}..{}{}",
+                z.on_robot.start,
+                z.on_robot.end,
+                z.on_other.start,
+                z.on_other.end,
+                span.on_robot.first,
+                span.on_robot.last,
+                match span.order {
+                    crate::segments::ForcedOrder::Free => String::new(),
+                    order => format!("  ({order:?})"),
+                }
+            );
+        }
+        let _ = writeln!(out, "segments per robot:");
+        for (robot, segs) in f.robots.iter().zip(&self.segments.robots) {
+            let _ = writeln!(
+                out,
+                "  {:<12} {:4} segments over {:8.3} m",
+                robot.body.id,
+                segs.count(),
+                robot.body.path.length()
+            );
+        }
+        let _ = writeln!(
+            out,
+            "{} zones, {} segments, {} narrow-phase tests, {:.2} ms",
+            self.zones.zones.len(),
+            self.segments.segment_count(),
+            self.zones.narrow_tests,
+            self.zones.elapsed.as_secs_f64() * 1e3
+        );
+        out
+    }
+
+    /// JSON report with the same content.
+    pub fn to_json(&self) -> String {
+        let f = &self.fleet;
+        let zones: Vec<_> = self
+            .segments
+            .spans
+            .iter()
+            .map(|span| {
+                let z = &span.zone;
+                serde_json::json!({
+                    "robot": f.robots[z.robot].body.id,
+                    "other": self.other_id(z.other),
+                    "other_is_obstacle": matches!(z.other, Other::Obstacle(_)),
+                    "on_robot": [z.on_robot.start, z.on_robot.end],
+                    "on_other": [z.on_other.start, z.on_other.end],
+                    "robot_segments": [span.on_robot.first, span.on_robot.last],
+                    "order": format!("{:?}", span.order),
+                })
+            })
+            .collect();
+        let segments: serde_json::Map<_, _> = f
+            .robots
+            .iter()
+            .zip(&self.segments.robots)
+            .map(|(r, s)| (r.body.id.clone(), serde_json::json!(s.count())))
+            .collect();
+        serde_json::json!({
+            "scenario": f.name,
+            "step": self.step,
+            "zones": zones,
+            "segments": segments,
+            "narrow_tests": self.zones.narrow_tests,
+            "elapsed_ms": self.zones.elapsed.as_secs_f64() * 1e3,
+        })
+        .to_string()
+    }
+}

@@ -1,0 +1,224 @@
+//! Collision zones (method.md section 1): for every pair of robots, and every robot with every
+//! moving obstacle, the boxes in (s_i, s_j) that contain all colliding configurations.
+//!
+//! Pipeline: [`sampling`] places each body's inflated footprint at a uniform arc-length step;
+//! a two-level broad phase (whole-path boxes, then blocks of samples) prunes pairs; parry's
+//! convex distance decides the rest; [`regions`] groups colliding sample pairs into connected
+//! regions, each bounded into one [`Zone`].
+//!
+//! When to use: [`compute_zones`] on a validated [`Fleet`]; [`crate::segments`] then cuts paths
+//! at the zone ends.
+
+pub mod regions;
+pub mod sampling;
+
+use kinofleet_shared::Fleet;
+use regions::{Region, connected_regions};
+use kinofleet_shared::geometry::sat_separation;
+use sampling::{RangeMotion, SampledBody, aabbs_intersect};
+use std::time::{Duration, Instant};
+
+/// Default sampling step along each path, metres.
+pub const DEFAULT_STEP: f64 = 0.05;
+
+/// Settings of the zone computation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ZoneConfig {
+    /// Largest arc-length step between samples, metres.
+    pub step: f64,
+}
+
+impl Default for ZoneConfig {
+    fn default() -> Self {
+        ZoneConfig { step: DEFAULT_STEP }
+    }
+}
+
+/// The second party of a zone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Other {
+    /// Another robot, by index in [`Fleet::robots`] (always greater than the zone's robot).
+    Robot(usize),
+    /// A moving obstacle, by index in [`Fleet::moving_obstacles`].
+    Obstacle(usize),
+}
+
+/// A closed arc-length interval `[start, end]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Interval {
+    /// Start, m.
+    pub start: f64,
+    /// End, m.
+    pub end: f64,
+}
+
+impl Interval {
+    /// Whether `s` lies in the interval.
+    pub fn contains(&self, s: f64) -> bool {
+        self.start <= s && s <= self.end
+    }
+}
+
+/// A collision zone: while the robot is inside `on_robot`, the other may not be inside
+/// `on_other` (and the other way round).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Zone {
+    /// Robot index.
+    pub robot: usize,
+    /// The other robot or obstacle.
+    pub other: Other,
+    /// Interval on the robot's path.
+    pub on_robot: Interval,
+    /// Interval on the other's path.
+    pub on_other: Interval,
+}
+
+/// All zones of a fleet, with what it took to find them.
+#[derive(Debug, Clone)]
+pub struct ZoneSet {
+    /// Zones, ordered by robot, then other, then position.
+    pub zones: Vec<Zone>,
+    /// Sample step actually used per robot (each at most the configured step).
+    pub robot_steps: Vec<f64>,
+    /// Sample step actually used per moving obstacle.
+    pub obstacle_steps: Vec<f64>,
+    /// Separating-axis tests run (quadtree nodes and single cells).
+    pub narrow_tests: u64,
+    /// Wall time of the computation.
+    pub elapsed: Duration,
+}
+
+/// Computes every collision zone of `fleet`.
+pub fn compute_zones(fleet: &Fleet, config: &ZoneConfig) -> ZoneSet {
+    let started = Instant::now();
+    let robots: Vec<SampledBody> = fleet
+        .robots
+        .iter()
+        .map(|r| SampledBody::new(&r.body, config.step))
+        .collect();
+    let obstacles: Vec<SampledBody> = fleet
+        .moving_obstacles
+        .iter()
+        .map(|o| SampledBody::new(&o.body, config.step))
+        .collect();
+    let mut zones = Vec::new();
+    let mut narrow_tests = 0;
+    for (i, a) in robots.iter().enumerate() {
+        let others = robots
+            .iter()
+            .enumerate()
+            .skip(i + 1)
+            .map(|(j, b)| (Other::Robot(j), b))
+            .chain(obstacles.iter().enumerate().map(|(k, b)| (Other::Obstacle(k), b)));
+        for (other, b) in others {
+            let (regions, tests) = pair_regions(a, b);
+            narrow_tests += tests;
+            zones.extend(regions.into_iter().map(|r| {
+                let (sa, ea) = a.cell_span(r.a.0, r.a.1);
+                let (sb, eb) = b.cell_span(r.b.0, r.b.1);
+                Zone {
+                    robot: i,
+                    other,
+                    on_robot: Interval { start: sa, end: ea },
+                    on_other: Interval { start: sb, end: eb },
+                }
+            }));
+        }
+    }
+    ZoneSet {
+        zones,
+        robot_steps: robots.iter().map(|r| r.step).collect(),
+        obstacle_steps: obstacles.iter().map(|o| o.step).collect(),
+        narrow_tests,
+        elapsed: started.elapsed(),
+    }
+}
+
+/// What one configuration-space quadtree node test proved.
+enum NodeVerdict {
+    /// No cell of the rectangle collides.
+    Clear,
+    /// Every cell of the rectangle collides.
+    Contact,
+    /// Undecided: split (or, for a single cell, ask parry).
+    Unknown,
+}
+
+/// Tests the rectangle of samples `k0..=k1` of `a` against `l0..=l1` of `b`.
+///
+/// Cell test: `dist(H_k, H_l) <= sag_k + sag_l` (see [`sampling`]). Every hull point of the
+/// range lies within `cell_reach` of the centre footprint, so the rectangle is clear when the
+/// centre footprints are farther apart than both reaches plus the largest margins. Each sample
+/// footprint lies within its sagitta of its own hull, so the rectangle is in contact when the
+/// centre footprints penetrate by more than both sample reaches. Bounding circles and
+/// inscribed disks decide many nodes before the separating-axis test.
+fn node_verdict(a: &SampledBody<'_>, ra: &RangeMotion, b: &SampledBody<'_>, rb: &RangeMotion) -> NodeVerdict {
+    let (fa, fb) = (&a.body.footprint, &b.body.footprint);
+    let clear_margin = ra.cell_reach + rb.cell_reach + a.max_sag + b.max_sag;
+    let contact_margin = -(ra.sample_reach + rb.sample_reach);
+    let (ca, cb) = (a.centres[ra.centre], b.centres[rb.centre]);
+    let (dx, dy) = (ca[0] - cb[0], ca[1] - cb[1]);
+    let centre_distance = (dx * dx + dy * dy).sqrt();
+    if centre_distance - fa.outer_radius() - fb.outer_radius() > clear_margin {
+        return NodeVerdict::Clear;
+    }
+    if centre_distance - fa.inner_radius() - fb.inner_radius() <= contact_margin {
+        return NodeVerdict::Contact;
+    }
+    let sep = sat_separation(&a.faces(ra.centre), &b.faces(rb.centre));
+    if sep > clear_margin {
+        NodeVerdict::Clear
+    } else if sep <= contact_margin {
+        NodeVerdict::Contact
+    } else {
+        NodeVerdict::Unknown
+    }
+}
+
+/// Connected colliding regions of two sampled bodies, and the quadtree nodes it tested.
+///
+/// A quadtree over configuration space: a node is a rectangle of cells (a sample range on
+/// each body). [`node_verdict`] proves the whole rectangle clear or the whole rectangle in
+/// contact, or the node is split on both sides. An undecided single cell gets parry's exact
+/// distance. Every proof is exact, so the result equals testing every cell.
+pub fn pair_regions(a: &SampledBody<'_>, b: &SampledBody<'_>) -> (Vec<Region>, u64) {
+    if !aabbs_intersect(&a.aabb, &b.aabb) {
+        return (Vec::new(), 0);
+    }
+    let mut colliding = Vec::new();
+    let mut tests = 0;
+    let mut stack = vec![Region {
+        a: (0, a.len() - 1),
+        b: (0, b.len() - 1),
+    }];
+    while let Some(node) = stack.pop() {
+        let ((k0, k1), (l0, l1)) = (node.a, node.b);
+        tests += 1;
+        let (ra, rb) = (a.range_motion(k0, k1), b.range_motion(l0, l1));
+        match node_verdict(a, &ra, b, &rb) {
+            NodeVerdict::Clear => {}
+            NodeVerdict::Contact => colliding.push(node),
+            NodeVerdict::Unknown if k0 == k1 && l0 == l1 => {
+                if a.cells_may_collide(k0, b, l0) {
+                    colliding.push(node);
+                }
+            }
+            NodeVerdict::Unknown => {
+                let halves = |(first, last): (usize, usize)| {
+                    let mid = (first + last) / 2;
+                    if first == last {
+                        [Some((first, last)), None]
+                    } else {
+                        [Some((first, mid)), Some((mid + 1, last))]
+                    }
+                };
+                for ha in halves(node.a).into_iter().flatten() {
+                    for hb in halves(node.b).into_iter().flatten() {
+                        stack.push(Region { a: ha, b: hb });
+                    }
+                }
+            }
+        }
+    }
+    (connected_regions(colliding), tests)
+}

@@ -1,0 +1,264 @@
+//! Conservative sampling of a body along its path by swept hulls.
+//!
+//! Sample `k` sits at `s_k` and stands for the cell `[s_k - h/2, s_k + h/2]`. The cell's
+//! swept set is covered by `H_k ⊕ disk(sag_k)`: `H_k` is the convex hull of the footprint at
+//! the cell's ends and at any path junction inside it, and `sag_k = d^2/8 * max|p''|` bounds
+//! how far any footprint point's trajectory bows away from its chord over a junction-free
+//! stretch of length `d` ([`kinofleet_shared::path::Path::second_derivative_bound`]). On a
+//! straight line `sag_k = 0`: no lateral margin at all, so zones stay tight.
+//!
+//! Two cells may collide only if `dist(H_k, H_l) <= sag_k + sag_l`; cells failing that test
+//! cannot touch anywhere inside them.
+
+use kinofleet_shared::fleet::Body;
+use kinofleet_shared::geometry::{PlacedFaces, WorldPolygon};
+
+/// Axis-aligned box `[min_x, min_y, max_x, max_y]`.
+pub type Aabb = [f64; 4];
+
+/// Whether two boxes intersect (touching counts).
+#[inline]
+pub fn aabbs_intersect(a: &Aabb, b: &Aabb) -> bool {
+    a[0] <= b[2] && b[0] <= a[2] && a[1] <= b[3] && b[1] <= a[3]
+}
+
+fn union(a: &Aabb, b: &Aabb) -> Aabb {
+    [a[0].min(b[0]), a[1].min(b[1]), a[2].max(b[2]), a[3].max(b[3])]
+}
+
+/// A body sampled along its path at a uniform step.
+#[derive(Debug, Clone)]
+pub struct SampledBody<'a> {
+    /// The body.
+    pub body: &'a Body,
+    /// Uniform sample step `L / N`, at most the requested step.
+    pub step: f64,
+    /// Swept hull of each cell.
+    pub hulls: Vec<WorldPolygon>,
+    /// Sagitta margin of each cell's hull.
+    pub sag: Vec<f64>,
+    /// Box of each cell's hull plus its margin.
+    pub aabbs: Vec<Aabb>,
+    /// Box of the whole swept path.
+    pub aabb: Aabb,
+    /// Largest sagitta margin of any cell.
+    pub max_sag: f64,
+    /// World-frame footprint centroid at each sample.
+    pub centres: Vec<[f64; 2]>,
+    /// Vertices per footprint.
+    faces_per_sample: usize,
+    /// World-frame footprint vertices at each sample, `faces_per_sample` per sample.
+    vertices: Vec<[f64; 2]>,
+    /// World-frame face normals, `faces_per_sample` per sample.
+    normals: Vec<[f64; 2]>,
+    /// Face offsets, `faces_per_sample` per sample.
+    offsets: Vec<f64>,
+    /// Range-maximum table of each cell's speed factor `1 + kappa_max(cell) * radius`.
+    speed_factor: RangeMax,
+}
+
+/// See [`SampledBody::range_motion`].
+#[derive(Debug, Clone, Copy)]
+pub struct RangeMotion {
+    /// The centre sample.
+    pub centre: usize,
+    /// How far any point of any cell hull in the range can be from the centre footprint.
+    pub cell_reach: f64,
+    /// How far any footprint point at any sample in the range can be from where it is at the
+    /// centre sample.
+    pub sample_reach: f64,
+}
+
+impl<'a> SampledBody<'a> {
+    /// Samples `body` at a step of at most `max_step` metres.
+    pub fn new(body: &'a Body, max_step: f64) -> SampledBody<'a> {
+        let path = &body.path;
+        let length = path.length();
+        let n = ((length / max_step).ceil() as usize).max(1);
+        let step = length / n as f64;
+        let radius = body.footprint.radius();
+        let m = body.footprint.vertex_count();
+        let mut out = SampledBody {
+            body,
+            step,
+            hulls: Vec::with_capacity(n + 1),
+            sag: Vec::with_capacity(n + 1),
+            aabbs: Vec::with_capacity(n + 1),
+            aabb: [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+            max_sag: 0.0,
+            centres: Vec::with_capacity(n + 1),
+            faces_per_sample: m,
+            vertices: Vec::with_capacity(m * (n + 1)),
+            normals: Vec::with_capacity(m * (n + 1)),
+            offsets: Vec::with_capacity(m * (n + 1)),
+            speed_factor: RangeMax::new(Vec::new()),
+        };
+        let mut factors = Vec::with_capacity(n + 1);
+        let mut points = Vec::with_capacity(4 * m);
+        let mut stops = Vec::with_capacity(4);
+        for k in 0..=n {
+            let s = sample_s(k, n, length);
+            let pose = path.pose_at(s);
+            body.footprint
+                .place_faces(&pose, &mut out.vertices, &mut out.normals, &mut out.offsets);
+            out.centres.push(pose.transform_point(body.footprint.centroid()));
+            let (lo, hi) = ((s - 0.5 * step).max(0.0), (s + 0.5 * step).min(length));
+            factors.push(1.0 + path.max_abs_curvature(lo, hi) * radius);
+            stops.clear();
+            stops.push(lo);
+            stops.extend(path.junctions_between(lo, hi));
+            stops.push(hi);
+            points.clear();
+            let mut sag: f64 = 0.0;
+            for (i, &u) in stops.iter().enumerate() {
+                points.extend(body.footprint.world_vertices(&path.pose_at(u)));
+                if let Some(&next) = stops.get(i + 1) {
+                    let d = next - u;
+                    sag = sag.max(d * d / 8.0 * path.second_derivative_bound(u, next, radius));
+                }
+            }
+            let hull = WorldPolygon::hull(&points)
+                .unwrap_or_else(|| unreachable_hull(&body.footprint, &pose));
+            let b = hull.aabb();
+            let b = [b[0] - sag, b[1] - sag, b[2] + sag, b[3] + sag];
+            out.aabb = union(&out.aabb, &b);
+            out.aabbs.push(b);
+            out.hulls.push(hull);
+            out.sag.push(sag);
+            out.max_sag = out.max_sag.max(sag);
+        }
+        out.speed_factor = RangeMax::new(factors);
+        out
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.hulls.len()
+    }
+
+    /// Whether there are no samples (never true for a built path).
+    pub fn is_empty(&self) -> bool {
+        self.hulls.is_empty()
+    }
+
+    /// Arc length of sample `k`.
+    pub fn s(&self, k: usize) -> f64 {
+        sample_s(k, self.len() - 1, self.body.path.length())
+    }
+
+    /// The arc-length interval covered by the cells `first..=last`.
+    pub fn cell_span(&self, first: usize, last: usize) -> (f64, f64) {
+        let length = self.body.path.length();
+        (
+            (self.s(first) - 0.5 * self.step).max(0.0),
+            (self.s(last) + 0.5 * self.step).min(length),
+        )
+    }
+
+    /// Motion bounds of the samples `first..=last` relative to their centre sample. No
+    /// footprint point moves faster than the speed factor per metre of arc length.
+    pub fn range_motion(&self, first: usize, last: usize) -> RangeMotion {
+        let centre = (first + last) / 2;
+        let s = self.s(centre);
+        let factor = self.speed_factor.max(first, last);
+        let (lo, hi) = self.cell_span(first, last);
+        RangeMotion {
+            centre,
+            cell_reach: (s - lo).max(hi - s) * factor,
+            sample_reach: (s - self.s(first)).max(self.s(last) - s) * factor,
+        }
+    }
+
+    /// World-frame footprint faces at sample `k`.
+    pub fn faces(&self, k: usize) -> PlacedFaces<'_> {
+        let r = k * self.faces_per_sample..(k + 1) * self.faces_per_sample;
+        PlacedFaces {
+            vertices: &self.vertices[r.clone()],
+            normals: &self.normals[r.clone()],
+            offsets: &self.offsets[r],
+        }
+    }
+
+    /// Whether cell `k` of `self` and cell `l` of `other` may collide:
+    /// `dist(H_k, H_l) <= sag_k + sag_l`. The separating-axis value settles most pairs
+    /// exactly; parry's exact distance decides the rest.
+    #[inline]
+    pub fn cells_may_collide(&self, k: usize, other: &SampledBody<'_>, l: usize) -> bool {
+        if !aabbs_intersect(&self.aabbs[k], &other.aabbs[l]) {
+            return false;
+        }
+        let margin = self.sag[k] + other.sag[l];
+        let sep = self.hulls[k].sat_separation(&other.hulls[l]);
+        if sep <= 0.0 {
+            return true;
+        }
+        if sep > margin {
+            return false;
+        }
+        self.hulls[k].distance(&other.hulls[l]) <= margin
+    }
+}
+
+/// A footprint always has area, so its swept hull does too; kept total for the type system.
+fn unreachable_hull(
+    footprint: &kinofleet_shared::geometry::Footprint,
+    pose: &kinofleet_shared::path::Pose,
+) -> WorldPolygon {
+    WorldPolygon::hull(&footprint.world_vertices(pose)).unwrap_or_else(|| {
+        WorldPolygon::hull(&[[pose.x - 1e-6, pose.y - 1e-6], [pose.x + 1e-6, pose.y - 1e-6], [pose.x, pose.y + 1e-6]])
+            .unwrap_or_else(|| unreachable!("a non-degenerate triangle has a hull"))
+    })
+}
+
+/// A sparse table answering range-maximum queries in O(1).
+#[derive(Debug, Clone)]
+struct RangeMax {
+    levels: Vec<Vec<f64>>,
+}
+
+impl RangeMax {
+    fn new(values: Vec<f64>) -> RangeMax {
+        // levels[j][i] = max(values[i .. i + 2^j])
+        let mut levels = vec![values];
+        let mut width = 1;
+        while 2 * width <= levels[0].len() {
+            let prev = &levels[levels.len() - 1];
+            let next = (0..prev.len() - width)
+                .map(|i| prev[i].max(prev[i + width]))
+                .collect();
+            levels.push(next);
+            width *= 2;
+        }
+        RangeMax { levels }
+    }
+
+    /// Largest value in `first..=last`.
+    fn max(&self, first: usize, last: usize) -> f64 {
+        let len = last - first + 1;
+        let level = (usize::BITS - 1 - len.leading_zeros()) as usize;
+        let row = &self.levels[level];
+        row[first].max(row[last + 1 - (1 << level)])
+    }
+}
+
+/// Arc length of sample `k` of `n` steps over `length` (exact at both ends).
+fn sample_s(k: usize, n: usize, length: f64) -> f64 {
+    if k == n { length } else { length * k as f64 / n as f64 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::RangeMax;
+
+    #[test]
+    fn range_max_matches_a_scan() {
+        let values: Vec<f64> = (0..37).map(|i| ((i * 7919) % 31) as f64).collect();
+        let table = RangeMax::new(values.clone());
+        for first in 0..values.len() {
+            for last in first..values.len() {
+                let scan = values[first..=last].iter().copied().fold(f64::MIN, f64::max);
+                assert_eq!(table.max(first, last), scan, "{first}..={last}");
+            }
+        }
+    }
+}

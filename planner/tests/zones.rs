@@ -1,0 +1,221 @@
+//! Collision zones: exactness of the quadtree, conservativeness against an independent overlap
+//! test, and stability under a finer sampling step.
+
+mod common;
+
+use common::{Rng, all_scenarios, scenario};
+use kinofleet_planner::zones::regions::{Region, connected_regions};
+use kinofleet_planner::zones::sampling::SampledBody;
+use kinofleet_planner::zones::{Other, Zone, ZoneConfig, compute_zones, pair_regions};
+use kinofleet_shared::Fleet;
+use kinofleet_shared::fleet::Body;
+use kinofleet_shared::geometry::Footprint;
+
+fn other_body(fleet: &Fleet, other: Other) -> &Body {
+    match other {
+        Other::Robot(j) => &fleet.robots[j].body,
+        Other::Obstacle(k) => &fleet.moving_obstacles[k].body,
+    }
+}
+
+/// Brute force: the inflated test on every cell pair, grouped the same way.
+fn brute_force_regions(a: &SampledBody<'_>, b: &SampledBody<'_>) -> Vec<Region> {
+    let mut cells = Vec::new();
+    for k in 0..a.len() {
+        for l in 0..b.len() {
+            if a.cells_may_collide(k, b, l) {
+                cells.push(Region { a: (k, k), b: (l, l) });
+            }
+        }
+    }
+    connected_regions(cells)
+}
+
+#[test]
+fn quadtree_regions_equal_brute_force_on_every_cell() {
+    for name in ["cross5", "scc12", "poses4", "obstacles4"] {
+        let fleet = scenario(name);
+        let bodies: Vec<SampledBody> = fleet
+            .bodies()
+            .map(|(_, b)| SampledBody::new(b, 0.05))
+            .collect();
+        for i in 0..bodies.len().min(6) {
+            for j in i + 1..bodies.len() {
+                let (fast, _) = pair_regions(&bodies[i], &bodies[j]);
+                let slow = brute_force_regions(&bodies[i], &bodies[j]);
+                assert_eq!(fast, slow, "{name}: bodies {i} and {j}");
+            }
+        }
+    }
+}
+
+fn inside_some_zone(zones: &[&Zone], si: f64, sj: f64) -> bool {
+    zones
+        .iter()
+        .any(|z| z.on_robot.contains(si) && z.on_other.contains(sj))
+}
+
+/// Checks random real-valued configurations (far finer than the 5 cm sampling), biased
+/// towards the zone edges where a miss would show: any overlap must lie in a zone.
+#[test]
+fn configurations_outside_every_zone_never_overlap() {
+    let seed = 0x5eed_2026;
+    let mut rng = Rng(seed);
+    let mut near_edge_checks = 0;
+    for (name, fleet) in all_scenarios() {
+        let zones = compute_zones(&fleet, &ZoneConfig::default());
+        for (i, robot) in fleet.robots.iter().enumerate() {
+            let a = &robot.body;
+            let others = (i + 1..fleet.robots.len())
+                .map(Other::Robot)
+                .chain((0..fleet.moving_obstacles.len()).map(Other::Obstacle));
+            for other in others {
+                let b = other_body(&fleet, other);
+                let pair: Vec<&Zone> = zones
+                    .zones
+                    .iter()
+                    .filter(|z| z.robot == i && z.other == other)
+                    .collect();
+                let (la, lb) = (a.path.length(), b.path.length());
+                for n in 0..600 {
+                    let (si, sj) = match (n % 3, pair.get(n % pair.len().max(1))) {
+                        // just outside a zone edge on one side, anywhere across it on the other
+                        (0, Some(z)) => {
+                            near_edge_checks += 1;
+                            let off = rng.uniform(1e-6, 0.03);
+                            let sj = rng.uniform(z.on_other.start, z.on_other.end);
+                            let si = if rng.next_u64() % 2 == 0 { z.on_robot.start - off } else { z.on_robot.end + off };
+                            (si, sj)
+                        }
+                        (1, Some(z)) => {
+                            near_edge_checks += 1;
+                            let off = rng.uniform(1e-6, 0.03);
+                            let si = rng.uniform(z.on_robot.start, z.on_robot.end);
+                            let sj = if rng.next_u64() % 2 == 0 { z.on_other.start - off } else { z.on_other.end + off };
+                            (si, sj)
+                        }
+                        _ => (rng.uniform(0.0, la), rng.uniform(0.0, lb)),
+                    };
+                    let (si, sj) = (si.clamp(0.0, la), sj.clamp(0.0, lb));
+                    if inside_some_zone(&pair, si, sj) {
+                        continue;
+                    }
+                    assert!(
+                        !Footprint::overlaps(&a.footprint, &a.placement_at(si), &b.footprint, &b.placement_at(sj)),
+                        "{name}: {} at s = {si} and {} at s = {sj} overlap outside every zone (seed {seed:#x})",
+                        a.id,
+                        b.id
+                    );
+                }
+            }
+        }
+    }
+    assert!(near_edge_checks > 10_000, "too few edge checks: {near_edge_checks}");
+}
+
+/// Sweeps a dense 5 mm grid around every zone of two crossing scenarios.
+#[test]
+fn dense_grid_around_zones_finds_no_overlap_outside() {
+    for name in ["cross8", "scc12"] {
+        let fleet = scenario(name);
+        let zones = compute_zones(&fleet, &ZoneConfig::default());
+        for z in &zones.zones {
+            let a = &fleet.robots[z.robot].body;
+            let b = other_body(&fleet, z.other);
+            let pair: Vec<&Zone> = zones.zones.iter().filter(|o| o.robot == z.robot && o.other == z.other).collect();
+            let grid = |iv: &kinofleet_planner::zones::Interval, len: f64| {
+                let (lo, hi) = ((iv.start - 0.3).max(0.0), (iv.end + 0.3).min(len));
+                let n = ((hi - lo) / 0.005).ceil() as usize;
+                (0..=n).map(move |k| lo + (hi - lo) * k as f64 / n as f64)
+            };
+            for si in grid(&z.on_robot, a.path.length()) {
+                let pa = a.placement_at(si);
+                for sj in grid(&z.on_other, b.path.length()) {
+                    if !inside_some_zone(&pair, si, sj) {
+                        assert!(
+                            !Footprint::overlaps(&a.footprint, &pa, &b.footprint, &b.placement_at(sj)),
+                            "{name}: {} s = {si}, {} s = {sj}",
+                            a.id,
+                            b.id
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The same zones at steps h and h/2, every interval end moving by at most about one step, and
+/// converging: every end of the h/2 zones is about as close to the h/4 zones as the h ends are.
+#[test]
+fn zones_are_stable_under_a_halved_step() {
+    let mut moves: Vec<f64> = Vec::new();
+    for (name, fleet) in all_scenarios() {
+        let [coarse, fine, finest] = [0.05, 0.025, 0.0125].map(|step| compute_zones(&fleet, &ZoneConfig { step }));
+        assert_eq!(coarse.zones.len(), fine.zones.len(), "{name}: zone count changes with the step");
+        assert_eq!(fine.zones.len(), finest.zones.len(), "{name}: zone count changes with the step");
+        for ((c, f), g) in coarse.zones.iter().zip(&fine.zones).zip(&finest.zones) {
+            assert_eq!((c.robot, c.other), (f.robot, f.other), "{name}");
+            let step = coarse.robot_steps[c.robot];
+            let ends = |z: &Zone| [z.on_robot.start, z.on_robot.end, z.on_other.start, z.on_other.end];
+            for ((x, y), z) in ends(c).into_iter().zip(ends(f)).zip(ends(g)) {
+                moves.push((x - y).abs() / step);
+                assert!((x - y).abs() <= 1.1 * step, "{name}: zone end moves {x} -> {y}");
+                assert!(
+                    (y - z).abs() <= (x - z).abs() + 0.5 * step,
+                    "{name}: {} zone end does not converge: {x} -> {y} -> {z}",
+                    fleet.robots[c.robot].body.id
+                );
+            }
+        }
+    }
+    moves.sort_by(f64::total_cmp);
+    let pct = |p: f64| moves[((moves.len() - 1) as f64 * p) as usize];
+    println!(
+        "zone-end move under a halved step, in coarse steps: median {:.2}, p90 {:.2}, p99 {:.2}, max {:.2} ({} ends)",
+        pct(0.5), pct(0.9), pct(0.99), pct(1.0), moves.len()
+    );
+    assert!(pct(0.9) <= 1.0, "most zone ends must move by at most one step");
+}
+
+#[test]
+fn moving_obstacles_get_zones() {
+    let fleet = scenario("obstacles4");
+    assert!(!fleet.moving_obstacles.is_empty());
+    let zones = compute_zones(&fleet, &ZoneConfig::default());
+    assert!(zones.zones.iter().any(|z| matches!(z.other, Other::Obstacle(_))));
+}
+
+#[test]
+fn parallel_lanes_far_apart_have_no_zone_and_a_head_on_pair_has_one() {
+    let lane = |y: f64, theta: f64, x: f64, length: f64| {
+        serde_json::json!({
+            "id": format!("r{y}{x}"),
+            "footprint": [[-0.2, -0.3], [0.8, -0.3], [0.8, 0.3], [-0.2, 0.3]],
+            "limits": {"v_max": 1.0, "a_max": 0.5},
+            "path": {"start": [x, y, theta], "segments": [{"line": length}]}
+        })
+    };
+    let doc = |robots: Vec<serde_json::Value>| {
+        serde_json::json!({"format": "kinofleet-scenario/1", "name": "lanes", "robots": robots}).to_string()
+    };
+    let apart = Fleet::from_json(&doc(vec![lane(0.0, 0.0, 0.0, 10.0), lane(1.0, 0.0, 0.0, 10.0)])).expect("valid");
+    assert!(compute_zones(&apart, &ZoneConfig::default()).zones.is_empty());
+    // r0 drives x = 0..10, r1 drives x = 20..2 head-on through r0's goal.
+    let head_on = Fleet::from_json(&doc(vec![
+        lane(0.0, 0.0, 0.0, 10.0),
+        lane(0.0, std::f64::consts::PI, 20.0, 18.0),
+    ]))
+    .expect("valid");
+    let zones = compute_zones(&head_on, &ZoneConfig::default()).zones;
+    assert_eq!(zones.len(), 1, "{zones:?}");
+    let z = zones[0];
+    // r1 parks with its footprint over x = 1.2..2.2, so r0 (front at s + 0.8) can first touch
+    // it at s = 0.4; the inflated zone starts a little before that.
+    assert!(z.on_robot.start <= 0.4 && z.on_robot.start > 0.3, "{z:?}");
+    assert_eq!(z.on_robot.end, 10.0);
+    assert_eq!(z.on_other.end, 18.0);
+    // r1 can first touch r0 (parked at x = 10, front at 10.8) when its front (x = 20 - s - 0.8)
+    // reaches 10.8, that is s = 8.4; the zone must start at or before that.
+    assert!(z.on_other.start <= 8.4 && z.on_other.start > 8.0, "{z:?}");
+}
