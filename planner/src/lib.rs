@@ -9,5 +9,6 @@
 
 pub mod report;
 pub mod segments;
+pub mod synthetic;
 pub mod timing;
 pub mod zones;

@@ -90,13 +90,17 @@ impl ZonesReport {
             }
             let _ = writeln!(
                 out,
-                "  [{:8.3}, {:8.3}] m x [{:8.3}, {:8.3}] m  segments {}..{}{}",
+                "  [{:8.3}, {:8.3}] m x [{:8.3}, {:8.3}] m  segments {}..{} x {}{}",
                 z.on_robot.start,
                 z.on_robot.end,
                 z.on_other.start,
                 z.on_other.end,
                 span.on_robot.first,
                 span.on_robot.last,
+                span.on_other.map_or("(obstacle)".to_string(), |r| format!(
+                    "{}..{}",
+                    r.first, r.last
+                )),
                 match span.order {
                     crate::segments::ForcedOrder::Free => String::new(),
                     order => format!("  ({order:?})"),
@@ -140,6 +144,7 @@ impl ZonesReport {
                     "on_robot": [z.on_robot.start, z.on_robot.end],
                     "on_other": [z.on_other.start, z.on_other.end],
                     "robot_segments": [span.on_robot.first, span.on_robot.last],
+                    "other_segments": span.on_other.map(|r| [r.first, r.last]),
                     "order": format!("{:?}", span.order),
                 })
             })

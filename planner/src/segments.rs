@@ -179,11 +179,17 @@ mod tests {
         let segs = PathSegments::new(10.0, [2.0, 5.0, 2.0 + 1e-12, 7.5, -1.0, 12.0]);
         assert_eq!(segs.cuts(), &[0.0, 2.0, 5.0, 7.5, 10.0]);
         assert_eq!(
-            segs.range_of(&Interval { start: 2.0, end: 7.5 }),
+            segs.range_of(&Interval {
+                start: 2.0,
+                end: 7.5
+            }),
             SegmentRange { first: 1, last: 2 }
         );
         assert_eq!(
-            segs.range_of(&Interval { start: 0.0, end: 10.0 }),
+            segs.range_of(&Interval {
+                start: 0.0,
+                end: 10.0
+            }),
             SegmentRange { first: 0, last: 3 }
         );
     }
@@ -193,12 +199,27 @@ mod tests {
         let zone = |a: (f64, f64), b: (f64, f64)| Zone {
             robot: 0,
             other: Other::Robot(1),
-            on_robot: Interval { start: a.0, end: a.1 },
-            on_other: Interval { start: b.0, end: b.1 },
+            on_robot: Interval {
+                start: a.0,
+                end: a.1,
+            },
+            on_other: Interval {
+                start: b.0,
+                end: b.1,
+            },
         };
-        assert_eq!(forced_order(&zone((0.0, 1.0), (4.0, 5.0)), 10.0, 10.0), ForcedOrder::RobotFirst);
-        assert_eq!(forced_order(&zone((9.0, 10.0), (4.0, 5.0)), 10.0, 10.0), ForcedOrder::OtherFirst);
-        assert_eq!(forced_order(&zone((3.0, 4.0), (4.0, 5.0)), 10.0, 10.0), ForcedOrder::Free);
+        assert_eq!(
+            forced_order(&zone((0.0, 1.0), (4.0, 5.0)), 10.0, 10.0),
+            ForcedOrder::RobotFirst
+        );
+        assert_eq!(
+            forced_order(&zone((9.0, 10.0), (4.0, 5.0)), 10.0, 10.0),
+            ForcedOrder::OtherFirst
+        );
+        assert_eq!(
+            forced_order(&zone((3.0, 4.0), (4.0, 5.0)), 10.0, 10.0),
+            ForcedOrder::Free
+        );
         assert_eq!(
             forced_order(&zone((0.0, 1.0), (9.0, 10.0)), 10.0, 10.0),
             ForcedOrder::RobotFirst

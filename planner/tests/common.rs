@@ -16,7 +16,11 @@ pub fn all_scenarios() -> Vec<(String, Fleet)> {
         .filter_map(|e| {
             let path = e.expect("entry").path();
             (path.extension()? == "json").then(|| {
-                let name = path.file_stem().expect("stem").to_string_lossy().into_owned();
+                let name = path
+                    .file_stem()
+                    .expect("stem")
+                    .to_string_lossy()
+                    .into_owned();
                 let fleet = Fleet::load(&path).unwrap_or_else(|e| panic!("{e}"));
                 (name, fleet)
             })

@@ -24,7 +24,10 @@ fn brute_force_regions(a: &SampledBody<'_>, b: &SampledBody<'_>) -> Vec<Region> 
     for k in 0..a.len() {
         for l in 0..b.len() {
             if a.cells_may_collide(k, b, l) {
-                cells.push(Region { a: (k, k), b: (l, l) });
+                cells.push(Region {
+                    a: (k, k),
+                    b: (l, l),
+                });
             }
         }
     }
@@ -84,14 +87,22 @@ fn configurations_outside_every_zone_never_overlap() {
                             near_edge_checks += 1;
                             let off = rng.uniform(1e-6, 0.03);
                             let sj = rng.uniform(z.on_other.start, z.on_other.end);
-                            let si = if rng.next_u64() % 2 == 0 { z.on_robot.start - off } else { z.on_robot.end + off };
+                            let si = if rng.next_u64().is_multiple_of(2) {
+                                z.on_robot.start - off
+                            } else {
+                                z.on_robot.end + off
+                            };
                             (si, sj)
                         }
                         (1, Some(z)) => {
                             near_edge_checks += 1;
                             let off = rng.uniform(1e-6, 0.03);
                             let si = rng.uniform(z.on_robot.start, z.on_robot.end);
-                            let sj = if rng.next_u64() % 2 == 0 { z.on_other.start - off } else { z.on_other.end + off };
+                            let sj = if rng.next_u64().is_multiple_of(2) {
+                                z.on_other.start - off
+                            } else {
+                                z.on_other.end + off
+                            };
                             (si, sj)
                         }
                         _ => (rng.uniform(0.0, la), rng.uniform(0.0, lb)),
@@ -101,7 +112,12 @@ fn configurations_outside_every_zone_never_overlap() {
                         continue;
                     }
                     assert!(
-                        !Footprint::overlaps(&a.footprint, &a.placement_at(si), &b.footprint, &b.placement_at(sj)),
+                        !Footprint::overlaps(
+                            &a.footprint,
+                            &a.placement_at(si),
+                            &b.footprint,
+                            &b.placement_at(sj)
+                        ),
                         "{name}: {} at s = {si} and {} at s = {sj} overlap outside every zone (seed {seed:#x})",
                         a.id,
                         b.id
@@ -110,7 +126,10 @@ fn configurations_outside_every_zone_never_overlap() {
             }
         }
     }
-    assert!(near_edge_checks > 10_000, "too few edge checks: {near_edge_checks}");
+    assert!(
+        near_edge_checks > 10_000,
+        "too few edge checks: {near_edge_checks}"
+    );
 }
 
 /// Sweeps a dense 5 mm grid around every zone of two crossing scenarios.
@@ -122,7 +141,11 @@ fn dense_grid_around_zones_finds_no_overlap_outside() {
         for z in &zones.zones {
             let a = &fleet.robots[z.robot].body;
             let b = other_body(&fleet, z.other);
-            let pair: Vec<&Zone> = zones.zones.iter().filter(|o| o.robot == z.robot && o.other == z.other).collect();
+            let pair: Vec<&Zone> = zones
+                .zones
+                .iter()
+                .filter(|o| o.robot == z.robot && o.other == z.other)
+                .collect();
             let grid = |iv: &kinofleet_planner::zones::Interval, len: f64| {
                 let (lo, hi) = ((iv.start - 0.3).max(0.0), (iv.end + 0.3).min(len));
                 let n = ((hi - lo) / 0.005).ceil() as usize;
@@ -133,7 +156,12 @@ fn dense_grid_around_zones_finds_no_overlap_outside() {
                 for sj in grid(&z.on_other, b.path.length()) {
                     if !inside_some_zone(&pair, si, sj) {
                         assert!(
-                            !Footprint::overlaps(&a.footprint, &pa, &b.footprint, &b.placement_at(sj)),
+                            !Footprint::overlaps(
+                                &a.footprint,
+                                &pa,
+                                &b.footprint,
+                                &b.placement_at(sj)
+                            ),
                             "{name}: {} s = {si}, {} s = {sj}",
                             a.id,
                             b.id
@@ -151,16 +179,35 @@ fn dense_grid_around_zones_finds_no_overlap_outside() {
 fn zones_are_stable_under_a_halved_step() {
     let mut moves: Vec<f64> = Vec::new();
     for (name, fleet) in all_scenarios() {
-        let [coarse, fine, finest] = [0.05, 0.025, 0.0125].map(|step| compute_zones(&fleet, &ZoneConfig { step }));
-        assert_eq!(coarse.zones.len(), fine.zones.len(), "{name}: zone count changes with the step");
-        assert_eq!(fine.zones.len(), finest.zones.len(), "{name}: zone count changes with the step");
+        let [coarse, fine, finest] =
+            [0.05, 0.025, 0.0125].map(|step| compute_zones(&fleet, &ZoneConfig { step }));
+        assert_eq!(
+            coarse.zones.len(),
+            fine.zones.len(),
+            "{name}: zone count changes with the step"
+        );
+        assert_eq!(
+            fine.zones.len(),
+            finest.zones.len(),
+            "{name}: zone count changes with the step"
+        );
         for ((c, f), g) in coarse.zones.iter().zip(&fine.zones).zip(&finest.zones) {
             assert_eq!((c.robot, c.other), (f.robot, f.other), "{name}");
             let step = coarse.robot_steps[c.robot];
-            let ends = |z: &Zone| [z.on_robot.start, z.on_robot.end, z.on_other.start, z.on_other.end];
+            let ends = |z: &Zone| {
+                [
+                    z.on_robot.start,
+                    z.on_robot.end,
+                    z.on_other.start,
+                    z.on_other.end,
+                ]
+            };
             for ((x, y), z) in ends(c).into_iter().zip(ends(f)).zip(ends(g)) {
                 moves.push((x - y).abs() / step);
-                assert!((x - y).abs() <= 1.1 * step, "{name}: zone end moves {x} -> {y}");
+                assert!(
+                    (x - y).abs() <= 1.1 * step,
+                    "{name}: zone end moves {x} -> {y}"
+                );
                 assert!(
                     (y - z).abs() <= (x - z).abs() + 0.5 * step,
                     "{name}: {} zone end does not converge: {x} -> {y} -> {z}",
@@ -173,9 +220,16 @@ fn zones_are_stable_under_a_halved_step() {
     let pct = |p: f64| moves[((moves.len() - 1) as f64 * p) as usize];
     println!(
         "zone-end move under a halved step, in coarse steps: median {:.2}, p90 {:.2}, p99 {:.2}, max {:.2} ({} ends)",
-        pct(0.5), pct(0.9), pct(0.99), pct(1.0), moves.len()
+        pct(0.5),
+        pct(0.9),
+        pct(0.99),
+        pct(1.0),
+        moves.len()
     );
-    assert!(pct(0.9) <= 1.0, "most zone ends must move by at most one step");
+    assert!(
+        pct(0.9) <= 1.0,
+        "most zone ends must move by at most one step"
+    );
 }
 
 #[test]
@@ -183,7 +237,12 @@ fn moving_obstacles_get_zones() {
     let fleet = scenario("obstacles4");
     assert!(!fleet.moving_obstacles.is_empty());
     let zones = compute_zones(&fleet, &ZoneConfig::default());
-    assert!(zones.zones.iter().any(|z| matches!(z.other, Other::Obstacle(_))));
+    assert!(
+        zones
+            .zones
+            .iter()
+            .any(|z| matches!(z.other, Other::Obstacle(_)))
+    );
 }
 
 #[test]
@@ -197,10 +256,19 @@ fn parallel_lanes_far_apart_have_no_zone_and_a_head_on_pair_has_one() {
         })
     };
     let doc = |robots: Vec<serde_json::Value>| {
-        serde_json::json!({"format": "kinofleet-scenario/1", "name": "lanes", "robots": robots}).to_string()
+        serde_json::json!({"format": "kinofleet-scenario/1", "name": "lanes", "robots": robots})
+            .to_string()
     };
-    let apart = Fleet::from_json(&doc(vec![lane(0.0, 0.0, 0.0, 10.0), lane(1.0, 0.0, 0.0, 10.0)])).expect("valid");
-    assert!(compute_zones(&apart, &ZoneConfig::default()).zones.is_empty());
+    let apart = Fleet::from_json(&doc(vec![
+        lane(0.0, 0.0, 0.0, 10.0),
+        lane(1.0, 0.0, 0.0, 10.0),
+    ]))
+    .expect("valid");
+    assert!(
+        compute_zones(&apart, &ZoneConfig::default())
+            .zones
+            .is_empty()
+    );
     // r0 drives x = 0..10, r1 drives x = 20..2 head-on through r0's goal.
     let head_on = Fleet::from_json(&doc(vec![
         lane(0.0, 0.0, 0.0, 10.0),

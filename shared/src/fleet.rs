@@ -234,12 +234,15 @@ impl Fleet {
     /// Reads, parses and validates a scenario file.
     pub fn load(path: impl AsRef<std::path::Path>) -> Result<Fleet, ScenarioLoadError> {
         let name = path.as_ref().display().to_string();
-        let text = std::fs::read_to_string(path.as_ref()).map_err(|source| ScenarioLoadError::Io {
-            path: name.clone(),
-            source,
-        })?;
+        let text =
+            std::fs::read_to_string(path.as_ref()).map_err(|source| ScenarioLoadError::Io {
+                path: name.clone(),
+                source,
+            })?;
         Fleet::from_json(&text).map_err(|e| match e {
-            ScenarioLoadError::Parse { source, .. } => ScenarioLoadError::Parse { path: name, source },
+            ScenarioLoadError::Parse { source, .. } => {
+                ScenarioLoadError::Parse { path: name, source }
+            }
             ScenarioLoadError::Invalid { source, .. } => {
                 ScenarioLoadError::Invalid { path: name, source }
             }
@@ -249,10 +252,11 @@ impl Fleet {
 
     /// Parses and validates scenario JSON text.
     pub fn from_json(text: &str) -> Result<Fleet, ScenarioLoadError> {
-        let doc: ScenarioDoc = serde_json::from_str(text).map_err(|source| ScenarioLoadError::Parse {
-            path: "<input>".into(),
-            source,
-        })?;
+        let doc: ScenarioDoc =
+            serde_json::from_str(text).map_err(|source| ScenarioLoadError::Parse {
+                path: "<input>".into(),
+                source,
+            })?;
         Fleet::from_scenario(&doc).map_err(|source| ScenarioLoadError::Invalid {
             path: "<input>".into(),
             source,
@@ -275,10 +279,12 @@ impl Fleet {
             .iter()
             .enumerate()
             .map(|(index, v)| {
-                ObstaclePolygon::new(v).map_err(|error| ScenarioError::StaticObstacle { index, error })
+                ObstaclePolygon::new(v)
+                    .map_err(|error| ScenarioError::StaticObstacle { index, error })
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let body_err = |culprit: Culprit| move |error: BodyError| ScenarioError::Body { culprit, error };
+        let body_err =
+            |culprit: Culprit| move |error: BodyError| ScenarioError::Body { culprit, error };
         let mut robots = Vec::with_capacity(doc.robots.len());
         for spec in &doc.robots {
             let culprit = Culprit::Robot(spec.id.clone());
@@ -334,7 +340,8 @@ impl Fleet {
         let bodies: Vec<_> = self.bodies().collect();
         for (i, (ca, a)) in bodies.iter().enumerate() {
             for (cb, b) in &bodies[i + 1..] {
-                for (at_goal, sa, sb) in [(false, 0.0, 0.0), (true, a.path.length(), b.path.length())]
+                for (at_goal, sa, sb) in
+                    [(false, 0.0, 0.0), (true, a.path.length(), b.path.length())]
                 {
                     if Footprint::overlaps(
                         &a.footprint,
@@ -357,11 +364,11 @@ impl Fleet {
 }
 
 fn check_ids(doc: &ScenarioDoc) -> Result<(), ScenarioError> {
-    let ids = doc
-        .robots
-        .iter()
-        .map(|r| ("robots", &r.id))
-        .chain(doc.moving_obstacles.iter().map(|o| ("moving_obstacles", &o.id)));
+    let ids = doc.robots.iter().map(|r| ("robots", &r.id)).chain(
+        doc.moving_obstacles
+            .iter()
+            .map(|o| ("moving_obstacles", &o.id)),
+    );
     let mut seen = std::collections::HashSet::new();
     let mut counters = std::collections::HashMap::new();
     for (list, id) in ids {

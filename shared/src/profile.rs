@@ -93,7 +93,9 @@ pub enum ProfileError {
         a_max: f64,
     },
     /// The last phase is not the arrival `s = length, v = 0, a = 0`.
-    #[error("last phase must be the arrival s = {length}, v = 0, a = 0 (got s = {s}, v = {v}, a = {a})")]
+    #[error(
+        "last phase must be the arrival s = {length}, v = 0, a = 0 (got s = {s}, v = {v}, a = {a})"
+    )]
     NotArrived {
         /// Path length.
         length: f64,
@@ -250,14 +252,38 @@ mod tests {
 
     fn trapezoid() -> Vec<Phase> {
         vec![
-            Phase { t: 0.0, s: 0.0, v: 0.0, a: 0.5 },
-            Phase { t: 2.0, s: 1.0, v: 1.0, a: 0.0 },
-            Phase { t: 20.0, s: 19.0, v: 1.0, a: -0.5 },
-            Phase { t: 22.0, s: 20.0, v: 0.0, a: 0.0 },
+            Phase {
+                t: 0.0,
+                s: 0.0,
+                v: 0.0,
+                a: 0.5,
+            },
+            Phase {
+                t: 2.0,
+                s: 1.0,
+                v: 1.0,
+                a: 0.0,
+            },
+            Phase {
+                t: 20.0,
+                s: 19.0,
+                v: 1.0,
+                a: -0.5,
+            },
+            Phase {
+                t: 22.0,
+                s: 20.0,
+                v: 0.0,
+                a: 0.0,
+            },
         ]
     }
 
-    const LIMITS: Limits = Limits { v_max: 1.0, a_max: 0.5, d_max: 0.5 };
+    const LIMITS: Limits = Limits {
+        v_max: 1.0,
+        a_max: 0.5,
+        d_max: 0.5,
+    };
 
     #[test]
     fn formats_md_example_is_valid_and_evaluates() {
@@ -265,7 +291,14 @@ mod tests {
         assert_eq!(p.arrival_time(), 22.0);
         let m = p.state_at(1.0);
         assert!((m.s - 0.25).abs() < 1e-12 && (m.v - 0.5).abs() < 1e-12);
-        assert_eq!(p.state_at(100.0), MotionState { s: 20.0, v: 0.0, a: 0.0 });
+        assert_eq!(
+            p.state_at(100.0),
+            MotionState {
+                s: 20.0,
+                v: 0.0,
+                a: 0.0
+            }
+        );
     }
 
     #[test]
@@ -273,7 +306,17 @@ mod tests {
         let mut phases = trapezoid();
         phases[1].v = 0.9;
         let err = Profile::new(phases, 20.0, Some(&LIMITS)).expect_err("jump");
-        assert!(matches!(err, ProfileError::Discontinuous { phase: 1, field: "v", .. }), "{err}");
+        assert!(
+            matches!(
+                err,
+                ProfileError::Discontinuous {
+                    phase: 1,
+                    field: "v",
+                    ..
+                }
+            ),
+            "{err}"
+        );
     }
 
     #[test]
@@ -281,7 +324,10 @@ mod tests {
         let mut phases = trapezoid();
         phases[0].a = 0.6;
         let err = Profile::new(phases, 20.0, Some(&LIMITS)).expect_err("too hard");
-        assert!(matches!(err, ProfileError::AccelerationOutOfRange { phase: 0, .. }), "{err}");
+        assert!(
+            matches!(err, ProfileError::AccelerationOutOfRange { phase: 0, .. }),
+            "{err}"
+        );
     }
 
     #[test]

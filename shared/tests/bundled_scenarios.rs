@@ -15,10 +15,18 @@ fn every_bundled_scenario_validates() {
             let fleet = Fleet::load(&path).unwrap_or_else(|e| panic!("{e}"));
             assert!(!fleet.robots.is_empty());
             for r in &fleet.robots {
-                assert!(r.body.path.length() > 1.0, "{}: {}", path.display(), r.body.id);
+                assert!(
+                    r.body.path.length() > 1.0,
+                    "{}: {}",
+                    path.display(),
+                    r.body.id
+                );
             }
             count += 1;
         }
     }
-    assert!(count >= 11, "expected the 11 bundled scenarios, found {count}");
+    assert!(
+        count >= 11,
+        "expected the 11 bundled scenarios, found {count}"
+    );
 }

@@ -93,7 +93,9 @@ pub(crate) fn check_feasible(length: f64, v0: f64, v1: f64, l: &Limits) -> Resul
 /// Peak speed of accelerate-then-brake over `length` ignoring `v_max`.
 pub(crate) fn peak_speed(length: f64, v0: f64, v1: f64, l: &Limits) -> f64 {
     let (a, d) = (l.a_max, l.d_max);
-    ((2.0 * a * d * length + d * v0 * v0 + a * v1 * v1) / (a + d)).max(0.0).sqrt()
+    ((2.0 * a * d * length + d * v0 * v0 + a * v1 * v1) / (a + d))
+        .max(0.0)
+        .sqrt()
 }
 
 /// Squared trough speed of brake-then-accelerate over `length` (negative: can stop).
@@ -176,9 +178,21 @@ mod tests {
 
     #[test]
     fn unreachable_end_speed_is_reported() {
-        assert!(matches!(min_time(0.1, 0.0, 1.0, &L), Err(TimingError::CannotAccelerate { .. })));
-        assert!(matches!(max_time(0.1, 1.0, 0.0, &L), Err(TimingError::CannotBrake { .. })));
-        assert!(matches!(min_time(0.0, 0.0, 0.0, &L), Err(TimingError::NonPositiveLength { .. })));
-        assert!(matches!(min_time(1.0, 1.5, 0.0, &L), Err(TimingError::SpeedOutOfRange { .. })));
+        assert!(matches!(
+            min_time(0.1, 0.0, 1.0, &L),
+            Err(TimingError::CannotAccelerate { .. })
+        ));
+        assert!(matches!(
+            max_time(0.1, 1.0, 0.0, &L),
+            Err(TimingError::CannotBrake { .. })
+        ));
+        assert!(matches!(
+            min_time(0.0, 0.0, 0.0, &L),
+            Err(TimingError::NonPositiveLength { .. })
+        ));
+        assert!(matches!(
+            min_time(1.0, 1.5, 0.0, &L),
+            Err(TimingError::SpeedOutOfRange { .. })
+        ));
     }
 }

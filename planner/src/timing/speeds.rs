@@ -71,9 +71,30 @@ mod tests {
     #[test]
     fn ceiling_over_whole_path_equals_rest_to_rest_minimum_time() {
         for (length, l) in [
-            (20.0, Limits { v_max: 1.0, a_max: 0.5, d_max: 0.5 }),
-            (0.7, Limits { v_max: 1.0, a_max: 0.5, d_max: 0.5 }),
-            (13.0, Limits { v_max: 1.5, a_max: 0.5, d_max: 0.75 }),
+            (
+                20.0,
+                Limits {
+                    v_max: 1.0,
+                    a_max: 0.5,
+                    d_max: 0.5,
+                },
+            ),
+            (
+                0.7,
+                Limits {
+                    v_max: 1.0,
+                    a_max: 0.5,
+                    d_max: 0.5,
+                },
+            ),
+            (
+                13.0,
+                Limits {
+                    v_max: 1.5,
+                    a_max: 0.5,
+                    d_max: 0.75,
+                },
+            ),
         ] {
             let whole = ceiling_time(0.0, length, length, &l);
             let direct = min_time(length, 0.0, 0.0, &l).expect("feasible");
@@ -86,7 +107,11 @@ mod tests {
 
     #[test]
     fn boundary_speeds_respect_both_passes() {
-        let l = Limits { v_max: 1.0, a_max: 0.5, d_max: 0.25 };
+        let l = Limits {
+            v_max: 1.0,
+            a_max: 0.5,
+            d_max: 0.25,
+        };
         let v = max_boundary_speeds(&[0.0, 0.25, 5.0, 9.5, 10.0], &l);
         assert_eq!(v[0], 0.0);
         assert!((v[1] - 0.5).abs() < 1e-12); // sqrt(2 * 0.5 * 0.25)

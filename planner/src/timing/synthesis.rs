@@ -176,9 +176,17 @@ fn phases_from_steps(v0: f64, steps: &[(f64, f64)]) -> SegmentProfile {
         v = (v + a * dt).max(0.0);
     }
     if phases.is_empty() {
-        phases.push(Phase { t: 0.0, s: 0.0, v: v0, a: 0.0 });
+        phases.push(Phase {
+            t: 0.0,
+            s: 0.0,
+            v: v0,
+            a: 0.0,
+        });
     }
-    SegmentProfile { phases, duration: t }
+    SegmentProfile {
+        phases,
+        duration: t,
+    }
 }
 
 /// The ramp-cruise-ramp steps through cruise speed `vc`, or `None` if the ramps alone are
@@ -186,9 +194,17 @@ fn phases_from_steps(v0: f64, steps: &[(f64, f64)]) -> SegmentProfile {
 fn ramp_cruise_ramp(length: f64, v0: f64, v1: f64, vc: f64, l: &Limits) -> Option<[(f64, f64); 3]> {
     let ramp = |from: f64, to: f64| {
         if to >= from {
-            ((to - from) / l.a_max, l.a_max, (to * to - from * from) / (2.0 * l.a_max))
+            (
+                (to - from) / l.a_max,
+                l.a_max,
+                (to * to - from * from) / (2.0 * l.a_max),
+            )
         } else {
-            ((from - to) / l.d_max, -l.d_max, (from * from - to * to) / (2.0 * l.d_max))
+            (
+                (from - to) / l.d_max,
+                -l.d_max,
+                (from * from - to * to) / (2.0 * l.d_max),
+            )
         }
     };
     let (t1, a1, d1) = ramp(v0, vc);
@@ -220,13 +236,25 @@ fn cruise_speed_candidates(length: f64, v0: f64, v1: f64, duration: f64, l: &Lim
     for up_first in [true, false] {
         for down_second in [true, false] {
             // beta = +-1/limit: time of a ramp is beta * (vc - v), distance beta * (vc^2 - v^2)/2
-            let b1 = if up_first { 1.0 / l.a_max } else { -1.0 / l.d_max };
-            let b2 = if down_second { 1.0 / l.d_max } else { -1.0 / l.a_max };
+            let b1 = if up_first {
+                1.0 / l.a_max
+            } else {
+                -1.0 / l.d_max
+            };
+            let b2 = if down_second {
+                1.0 / l.d_max
+            } else {
+                -1.0 / l.a_max
+            };
             let qa = 0.5 * (b1 + b2);
             let qb = -(b1 * v0 + b2 * v1 + duration);
             let qc = length + 0.5 * (b1 * v0 * v0 + b2 * v1 * v1);
             let roots: Vec<f64> = if qa.abs() < 1e-15 {
-                if qb.abs() < 1e-300 { vec![] } else { vec![-qc / qb] }
+                if qb.abs() < 1e-300 {
+                    vec![]
+                } else {
+                    vec![-qc / qb]
+                }
             } else {
                 let disc = qb * qb - 4.0 * qa * qc;
                 if disc < -eps {
@@ -243,8 +271,16 @@ fn cruise_speed_candidates(length: f64, v0: f64, v1: f64, duration: f64, l: &Lim
             for vc in roots {
                 let consistent = vc > 0.0
                     && vc <= l.v_max + eps
-                    && (if up_first { vc >= v0 - eps } else { vc <= v0 + eps })
-                    && (if down_second { vc >= v1 - eps } else { vc <= v1 + eps });
+                    && (if up_first {
+                        vc >= v0 - eps
+                    } else {
+                        vc <= v0 + eps
+                    })
+                    && (if down_second {
+                        vc >= v1 - eps
+                    } else {
+                        vc <= v1 + eps
+                    });
                 if consistent {
                     out.push(vc.min(l.v_max));
                 }
@@ -268,7 +304,10 @@ pub fn synthesize(
     let t_max = max_time(length, v0, v1, l)?;
     let t_tol = TIMING_TOLERANCE * (1.0 + t_min);
     if !(duration >= t_min - t_tol) {
-        return Err(SynthesisError::TooShort { duration, min: t_min });
+        return Err(SynthesisError::TooShort {
+            duration,
+            min: t_min,
+        });
     }
     if let MaxTime::Finite(max) = t_max
         && duration > max + t_tol
@@ -280,7 +319,11 @@ pub fn synthesize(
         let profile = phases_from_steps(v0, steps);
         check_profile(&profile, length, v0, v1, l)?;
         if (profile.duration - duration).abs() > t_tol {
-            return Err(CheckError::BadTime { phase: profile.phases.len(), t: profile.duration, duration });
+            return Err(CheckError::BadTime {
+                phase: profile.phases.len(),
+                t: profile.duration,
+                duration,
+            });
         }
         Ok(profile)
     };
@@ -374,8 +417,14 @@ mod tests {
 
     #[test]
     fn duration_outside_bounds_is_refused() {
-        assert!(matches!(synthesize(20.0, 0.0, 0.0, 21.0, &L), Err(SynthesisError::TooShort { .. })));
+        assert!(matches!(
+            synthesize(20.0, 0.0, 0.0, 21.0, &L),
+            Err(SynthesisError::TooShort { .. })
+        ));
         // short fast segment: cannot stop, so it cannot dawdle
-        assert!(matches!(synthesize(0.2, 0.9, 0.8, 5.0, &L), Err(SynthesisError::TooLong { .. })));
+        assert!(matches!(
+            synthesize(0.2, 0.9, 0.8, 5.0, &L),
+            Err(SynthesisError::TooLong { .. })
+        ));
     }
 }

@@ -13,8 +13,8 @@ pub mod regions;
 pub mod sampling;
 
 use kinofleet_shared::Fleet;
-use regions::{Region, connected_regions};
 use kinofleet_shared::geometry::sat_separation;
+use regions::{Region, connected_regions};
 use sampling::{RangeMotion, SampledBody, aabbs_intersect};
 use std::time::{Duration, Instant};
 
@@ -109,7 +109,12 @@ pub fn compute_zones(fleet: &Fleet, config: &ZoneConfig) -> ZoneSet {
             .enumerate()
             .skip(i + 1)
             .map(|(j, b)| (Other::Robot(j), b))
-            .chain(obstacles.iter().enumerate().map(|(k, b)| (Other::Obstacle(k), b)));
+            .chain(
+                obstacles
+                    .iter()
+                    .enumerate()
+                    .map(|(k, b)| (Other::Obstacle(k), b)),
+            );
         for (other, b) in others {
             let (regions, tests) = pair_regions(a, b);
             narrow_tests += tests;
@@ -152,7 +157,12 @@ enum NodeVerdict {
 /// footprint lies within its sagitta of its own hull, so the rectangle is in contact when the
 /// centre footprints penetrate by more than both sample reaches. Bounding circles and
 /// inscribed disks decide many nodes before the separating-axis test.
-fn node_verdict(a: &SampledBody<'_>, ra: &RangeMotion, b: &SampledBody<'_>, rb: &RangeMotion) -> NodeVerdict {
+fn node_verdict(
+    a: &SampledBody<'_>,
+    ra: &RangeMotion,
+    b: &SampledBody<'_>,
+    rb: &RangeMotion,
+) -> NodeVerdict {
     let (fa, fb) = (&a.body.footprint, &b.body.footprint);
     let clear_margin = ra.cell_reach + rb.cell_reach + a.max_sag + b.max_sag;
     let contact_margin = -(ra.sample_reach + rb.sample_reach);

@@ -63,7 +63,12 @@ mod tests {
     use super::*;
 
     fn cells(list: &[(usize, usize)]) -> Vec<CellRect> {
-        list.iter().map(|&(k, l)| Region { a: (k, k), b: (l, l) }).collect()
+        list.iter()
+            .map(|&(k, l)| Region {
+                a: (k, k),
+                b: (l, l),
+            })
+            .collect()
     }
 
     #[test]
@@ -72,9 +77,18 @@ mod tests {
         assert_eq!(
             regions,
             vec![
-                Region { a: (0, 2), b: (0, 2) },
-                Region { a: (5, 5), b: (5, 6) },
-                Region { a: (9, 9), b: (0, 0) },
+                Region {
+                    a: (0, 2),
+                    b: (0, 2)
+                },
+                Region {
+                    a: (5, 5),
+                    b: (5, 6)
+                },
+                Region {
+                    a: (9, 9),
+                    b: (0, 0)
+                },
             ]
         );
     }
@@ -82,18 +96,36 @@ mod tests {
     #[test]
     fn anti_diagonal_neighbours_join() {
         let regions = connected_regions(cells(&[(0, 3), (1, 2), (2, 1)]));
-        assert_eq!(regions, vec![Region { a: (0, 2), b: (1, 3) }]);
+        assert_eq!(
+            regions,
+            vec![Region {
+                a: (0, 2),
+                b: (1, 3)
+            }]
+        );
     }
 
     #[test]
     fn a_long_rectangle_joins_cells_touching_its_far_end() {
         // The wide rectangle starts first; the cell touching its end must still join it.
-        let mut rects = vec![Region { a: (0, 20), b: (0, 0) }];
+        let mut rects = vec![Region {
+            a: (0, 20),
+            b: (0, 0),
+        }];
         rects.extend(cells(&[(21, 1), (5, 9)]));
         let regions = connected_regions(rects);
         assert_eq!(
             regions,
-            vec![Region { a: (0, 21), b: (0, 1) }, Region { a: (5, 5), b: (9, 9) }]
+            vec![
+                Region {
+                    a: (0, 21),
+                    b: (0, 1)
+                },
+                Region {
+                    a: (5, 5),
+                    b: (9, 9)
+                }
+            ]
         );
     }
 }

@@ -23,7 +23,12 @@ pub fn aabbs_intersect(a: &Aabb, b: &Aabb) -> bool {
 }
 
 fn union(a: &Aabb, b: &Aabb) -> Aabb {
-    [a[0].min(b[0]), a[1].min(b[1]), a[2].max(b[2]), a[3].max(b[3])]
+    [
+        a[0].min(b[0]),
+        a[1].min(b[1]),
+        a[2].max(b[2]),
+        a[3].max(b[3]),
+    ]
 }
 
 /// A body sampled along its path at a uniform step.
@@ -84,7 +89,12 @@ impl<'a> SampledBody<'a> {
             hulls: Vec::with_capacity(n + 1),
             sag: Vec::with_capacity(n + 1),
             aabbs: Vec::with_capacity(n + 1),
-            aabb: [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+            aabb: [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ],
             max_sag: 0.0,
             centres: Vec::with_capacity(n + 1),
             faces_per_sample: m,
@@ -99,9 +109,14 @@ impl<'a> SampledBody<'a> {
         for k in 0..=n {
             let s = sample_s(k, n, length);
             let pose = path.pose_at(s);
-            body.footprint
-                .place_faces(&pose, &mut out.vertices, &mut out.normals, &mut out.offsets);
-            out.centres.push(pose.transform_point(body.footprint.centroid()));
+            body.footprint.place_faces(
+                &pose,
+                &mut out.vertices,
+                &mut out.normals,
+                &mut out.offsets,
+            );
+            out.centres
+                .push(pose.transform_point(body.footprint.centroid()));
             let (lo, hi) = ((s - 0.5 * step).max(0.0), (s + 0.5 * step).min(length));
             factors.push(1.0 + path.max_abs_curvature(lo, hi) * radius);
             stops.clear();
@@ -205,8 +220,12 @@ fn unreachable_hull(
     pose: &kinofleet_shared::path::Pose,
 ) -> WorldPolygon {
     WorldPolygon::hull(&footprint.world_vertices(pose)).unwrap_or_else(|| {
-        WorldPolygon::hull(&[[pose.x - 1e-6, pose.y - 1e-6], [pose.x + 1e-6, pose.y - 1e-6], [pose.x, pose.y + 1e-6]])
-            .unwrap_or_else(|| unreachable!("a non-degenerate triangle has a hull"))
+        WorldPolygon::hull(&[
+            [pose.x - 1e-6, pose.y - 1e-6],
+            [pose.x + 1e-6, pose.y - 1e-6],
+            [pose.x, pose.y + 1e-6],
+        ])
+        .unwrap_or_else(|| unreachable!("a non-degenerate triangle has a hull"))
     })
 }
 
@@ -243,7 +262,11 @@ impl RangeMax {
 
 /// Arc length of sample `k` of `n` steps over `length` (exact at both ends).
 fn sample_s(k: usize, n: usize, length: f64) -> f64 {
-    if k == n { length } else { length * k as f64 / n as f64 }
+    if k == n {
+        length
+    } else {
+        length * k as f64 / n as f64
+    }
 }
 
 #[cfg(test)]
@@ -256,7 +279,10 @@ mod tests {
         let table = RangeMax::new(values.clone());
         for first in 0..values.len() {
             for last in first..values.len() {
-                let scan = values[first..=last].iter().copied().fold(f64::MIN, f64::max);
+                let scan = values[first..=last]
+                    .iter()
+                    .copied()
+                    .fold(f64::MIN, f64::max);
                 assert_eq!(table.max(first, last), scan, "{first}..={last}");
             }
         }

@@ -17,6 +17,10 @@ use parry2d_f64::shape::ConvexPolygon;
 
 /// Penetration depth (metres) below which two shapes count as touching, not overlapping.
 pub const OVERLAP_TOLERANCE: f64 = 1e-9;
+/// Most vertices a footprint or static obstacle may have (a limit of this implementation).
+pub const MAX_POLYGON_VERTICES: usize = 256;
+/// Largest supported footprint vertex coordinate, metres (body frame).
+pub const MAX_FOOTPRINT_EXTENT: f64 = 1e4;
 
 /// Why a footprint polygon is unusable. `vertex` indexes the footprint list.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -27,9 +31,23 @@ pub enum FootprintError {
         /// Count given.
         got: usize,
     },
+    /// More than [`MAX_POLYGON_VERTICES`] vertices.
+    #[error("footprint has {got} vertices; at most {MAX_POLYGON_VERTICES} are supported")]
+    TooManyVertices {
+        /// Count given.
+        got: usize,
+    },
     /// A coordinate is NaN or infinite.
     #[error("footprint[{vertex}] is not finite")]
     NonFinite {
+        /// Vertex index.
+        vertex: usize,
+    },
+    /// A coordinate beyond [`MAX_FOOTPRINT_EXTENT`].
+    #[error(
+        "footprint[{vertex}] is farther than {MAX_FOOTPRINT_EXTENT} m from the reference point"
+    )]
+    OutOfRange {
         /// Vertex index.
         vertex: usize,
     },
@@ -83,7 +101,8 @@ impl Footprint {
         check_convex_ccw(vertices)?;
         let points = vertices.iter().map(|v| Point::new(v[0], v[1])).collect();
         // Collinear vertices are allowed by formats.md; parry drops them.
-        let shape = ConvexPolygon::from_convex_polyline(points).ok_or(FootprintError::Degenerate)?;
+        let shape =
+            ConvexPolygon::from_convex_polyline(points).ok_or(FootprintError::Degenerate)?;
         let radius = vertices
             .iter()
             .map(|v| v[0].hypot(v[1]))
@@ -141,10 +160,20 @@ impl Footprint {
 
     /// World-frame axis-aligned bounding box `[min_x, min_y, max_x, max_y]` at `pose`.
     pub fn world_aabb(&self, pose: &Pose) -> [f64; 4] {
-        let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+        let mut b = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
         for v in &self.vertices {
             let w = pose.transform_point(*v);
-            b = [b[0].min(w[0]), b[1].min(w[1]), b[2].max(w[0]), b[3].max(w[1])];
+            b = [
+                b[0].min(w[0]),
+                b[1].min(w[1]),
+                b[2].max(w[0]),
+                b[3].max(w[1]),
+            ];
         }
         b
     }
@@ -195,13 +224,38 @@ impl Footprint {
     }
 
     /// Whether two placed footprints overlap with positive area (touching is not overlap).
+    ///
+    /// parry's boolean intersection test decides contact; the separating-axis value over both
+    /// polygons' face normals (exact in 2D) then tells positive-area overlap from touching.
+    /// parry 0.25's polygon `contact` query is not used: it reports zero depth for deep
+    /// overlaps (see the regression test below).
     pub fn overlaps(a: &Footprint, pa: &Placement, b: &Footprint, pb: &Placement) -> bool {
-        match query::contact(&pa.0, &a.shape, &pb.0, &b.shape, 0.0) {
-            Ok(Some(contact)) => contact.dist < -OVERLAP_TOLERANCE,
-            Ok(None) => false,
+        match query::intersection_test(&pa.0, &a.shape, &pb.0, &b.shape) {
+            Ok(false) => false,
+            Ok(true) => Footprint::separation(a, pa, b, pb) < -OVERLAP_TOLERANCE,
             // Unsupported cannot happen for convex polygons; fail safe.
             Err(_) => true,
         }
+    }
+
+    /// Separating-axis value of two placed footprints (see [`sat_separation`]), computed
+    /// without allocating.
+    pub fn separation(a: &Footprint, pa: &Placement, b: &Footprint, pb: &Placement) -> f64 {
+        fn one_way(a: &Footprint, pa: &Placement, b: &Footprint, pb: &Placement) -> f64 {
+            let mut best = f64::NEG_INFINITY;
+            for (v, n) in a.vertices.iter().zip(&a.normals) {
+                let origin = pa.0 * Point::new(v[0], v[1]);
+                let normal = pa.0.rotation * Vector::new(n[0], n[1]);
+                let min_b = b
+                    .vertices
+                    .iter()
+                    .map(|w| normal.dot(&((pb.0 * Point::new(w[0], w[1])) - origin)))
+                    .fold(f64::INFINITY, f64::min);
+                best = best.max(min_b);
+            }
+            best
+        }
+        one_way(a, pa, b, pb).max(one_way(b, pb, a, pa))
     }
 }
 
@@ -231,7 +285,12 @@ impl WorldPolygon {
 
     /// Axis-aligned bounding box `[min_x, min_y, max_x, max_y]`.
     pub fn aabb(&self) -> [f64; 4] {
-        let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+        let mut b = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
         for p in self.shape.points() {
             b = [b[0].min(p.x), b[1].min(p.y), b[2].max(p.x), b[3].max(p.y)];
         }
@@ -281,7 +340,9 @@ pub fn convex_hull(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
             Box::new(pts.iter().rev())
         };
         for &p in iter {
-            while hull.len() >= start + 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
+            {
                 hull.pop();
             }
             hull.push(p);
@@ -359,8 +420,20 @@ fn check_convex_ccw(vertices: &[[f64; 2]]) -> Result<(), FootprintError> {
     if n < 3 {
         return Err(FootprintError::TooFewVertices { got: n });
     }
-    if let Some(vertex) = vertices.iter().position(|v| !(v[0].is_finite() && v[1].is_finite())) {
+    if n > MAX_POLYGON_VERTICES {
+        return Err(FootprintError::TooManyVertices { got: n });
+    }
+    if let Some(vertex) = vertices
+        .iter()
+        .position(|v| !(v[0].is_finite() && v[1].is_finite()))
+    {
         return Err(FootprintError::NonFinite { vertex });
+    }
+    if let Some(vertex) = vertices
+        .iter()
+        .position(|v| v[0].abs() > MAX_FOOTPRINT_EXTENT || v[1].abs() > MAX_FOOTPRINT_EXTENT)
+    {
+        return Err(FootprintError::OutOfRange { vertex });
     }
     let edge = |i: usize| {
         let (a, b) = (vertices[i], vertices[(i + 1) % n]);
@@ -369,7 +442,9 @@ fn check_convex_ccw(vertices: &[[f64; 2]]) -> Result<(), FootprintError> {
     for i in 0..n {
         let e = edge(i);
         if e[0].hypot(e[1]) <= 1e-12 {
-            return Err(FootprintError::RepeatedVertex { vertex: (i + 1) % n });
+            return Err(FootprintError::RepeatedVertex {
+                vertex: (i + 1) % n,
+            });
         }
     }
     let area2: f64 = (0..n)
@@ -378,7 +453,10 @@ fn check_convex_ccw(vertices: &[[f64; 2]]) -> Result<(), FootprintError> {
             a[0] * b[1] - a[1] * b[0]
         })
         .sum();
-    let scale = vertices.iter().map(|v| v[0].abs().max(v[1].abs())).fold(1.0, f64::max);
+    let scale = vertices
+        .iter()
+        .map(|v| v[0].abs().max(v[1].abs()))
+        .fold(1.0, f64::max);
     if area2.abs() <= 1e-12 * scale * scale {
         return Err(FootprintError::Degenerate);
     }
@@ -421,7 +499,10 @@ mod tests {
     #[test]
     fn non_convex_and_self_winding_polygons_are_rejected() {
         let dart = [[0.0, 0.0], [2.0, 0.0], [1.0, 0.2], [1.0, 2.0]];
-        assert!(matches!(Footprint::new(&dart), Err(FootprintError::NotConvex { .. })));
+        assert!(matches!(
+            Footprint::new(&dart),
+            Err(FootprintError::NotConvex { .. })
+        ));
         // pentagram: every turn is left, but it winds twice
         let star: Vec<[f64; 2]> = (0..5)
             .map(|k| {
@@ -429,7 +510,10 @@ mod tests {
                 [a.cos(), a.sin()]
             })
             .collect();
-        assert!(matches!(Footprint::new(&star), Err(FootprintError::NotConvex { .. })));
+        assert!(matches!(
+            Footprint::new(&star),
+            Err(FootprintError::NotConvex { .. })
+        ));
     }
 
     #[test]
@@ -456,7 +540,12 @@ mod tests {
         ] {
             let b = faces(pose);
             let sep = sat_separation(&view(&a), &view(&b));
-            let dist = Footprint::distance(&f, &Placement::at(&Pose::new(0.0, 0.0, 0.0)), &f, &Placement::at(&pose));
+            let dist = Footprint::distance(
+                &f,
+                &Placement::at(&Pose::new(0.0, 0.0, 0.0)),
+                &f,
+                &Placement::at(&pose),
+            );
             assert_eq!(sep <= 0.0, expect_contact, "{pose:?}: sep {sep}");
             assert!(sep <= dist + 1e-12, "{pose:?}: sep {sep} > dist {dist}");
         }
@@ -483,6 +572,20 @@ mod tests {
         let far = WorldPolygon::hull(&f.world_vertices(&Pose::new(3.8, 0.0, 0.0))).expect("area");
         assert!((w.distance(&far) - 1.8).abs() < 1e-12);
         assert!((w.sat_separation(&far) - 1.8).abs() < 1e-12);
+    }
+
+    #[test]
+    fn deep_overlap_is_detected_although_parry_contact_reports_zero_depth() {
+        let f = Footprint::new(&RECT).expect("valid");
+        let a = Placement::at(&Pose::new(0.0, 0.0, 0.0));
+        for dx in [0.0, 0.1, 0.5, 0.95] {
+            let b = Placement::at(&Pose::new(dx, 0.0, 0.0));
+            assert!(Footprint::overlaps(&f, &a, &f, &b), "dx = {dx}");
+            let depth = (1.0f64 - dx).min(0.6);
+            assert!((Footprint::separation(&f, &a, &f, &b) + depth).abs() < 1e-12);
+        }
+        let end_to_end = Placement::at(&Pose::new(1.0, 0.0, 0.0));
+        assert!(!Footprint::overlaps(&f, &a, &f, &end_to_end));
     }
 
     #[test]

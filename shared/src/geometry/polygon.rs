@@ -1,7 +1,7 @@
 //! Static obstacle polygons: simple (possibly non-convex) polygons, triangulated by ear
 //! clipping so each piece is a convex shape parry can test.
 
-use super::{Footprint, Placement};
+use super::{Footprint, MAX_POLYGON_VERTICES, Placement};
 use parry2d_f64::math::Point;
 use parry2d_f64::query;
 use parry2d_f64::shape::ConvexPolygon;
@@ -15,8 +15,17 @@ pub enum ObstacleError {
         /// Count given.
         got: usize,
     },
-    /// A coordinate is NaN or infinite.
-    #[error("vertex {vertex} is not finite")]
+    /// More than [`MAX_POLYGON_VERTICES`] vertices.
+    #[error("has {got} vertices; at most {MAX_POLYGON_VERTICES} are supported")]
+    TooManyVertices {
+        /// Count given.
+        got: usize,
+    },
+    /// A coordinate is NaN, infinite or beyond the supported range.
+    #[error(
+        "vertex {vertex} is not a finite coordinate within {} m",
+        crate::path::MAX_COORDINATE
+    )]
     NonFinite {
         /// Vertex index.
         vertex: usize,
@@ -42,7 +51,15 @@ impl ObstaclePolygon {
                 got: vertices.len(),
             });
         }
-        if let Some(vertex) = vertices.iter().position(|v| !(v[0].is_finite() && v[1].is_finite())) {
+        if vertices.len() > MAX_POLYGON_VERTICES {
+            return Err(ObstacleError::TooManyVertices {
+                got: vertices.len(),
+            });
+        }
+        if let Some(vertex) = vertices.iter().position(|v| {
+            !(v[0].abs() <= crate::path::MAX_COORDINATE
+                && v[1].abs() <= crate::path::MAX_COORDINATE)
+        }) {
             return Err(ObstacleError::NonFinite { vertex });
         }
         let triangles = ear_clip(vertices)?
@@ -54,9 +71,19 @@ impl ObstaclePolygon {
                 .ok_or(ObstacleError::NotSimple)
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let mut aabb = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+        let mut aabb = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
         for v in vertices {
-            aabb = [aabb[0].min(v[0]), aabb[1].min(v[1]), aabb[2].max(v[0]), aabb[3].max(v[1])];
+            aabb = [
+                aabb[0].min(v[0]),
+                aabb[1].min(v[1]),
+                aabb[2].max(v[0]),
+                aabb[3].max(v[1]),
+            ];
         }
         Ok(ObstaclePolygon {
             vertices: vertices.to_vec(),
@@ -94,9 +121,41 @@ fn cross(o: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
 }
 
+/// Whether segments `p1 p2` and `q1 q2` share a point.
+fn segments_intersect(p1: [f64; 2], p2: [f64; 2], q1: [f64; 2], q2: [f64; 2]) -> bool {
+    let (d1, d2) = (cross(q1, q2, p1), cross(q1, q2, p2));
+    let (d3, d4) = (cross(p1, p2, q1), cross(p1, p2, q2));
+    if ((d1 > 0.0 && d2 < 0.0) || (d1 < 0.0 && d2 > 0.0))
+        && ((d3 > 0.0 && d4 < 0.0) || (d3 < 0.0 && d4 > 0.0))
+    {
+        return true;
+    }
+    let on = |a: [f64; 2], b: [f64; 2], p: [f64; 2], d: f64| {
+        d == 0.0
+            && p[0] >= a[0].min(b[0])
+            && p[0] <= a[0].max(b[0])
+            && p[1] >= a[1].min(b[1])
+            && p[1] <= a[1].max(b[1])
+    };
+    on(q1, q2, p1, d1) || on(q1, q2, p2, d2) || on(p1, p2, q1, d3) || on(p1, p2, q2, d4)
+}
+
 /// Ear-clipping triangulation of a simple polygon, counter-clockwise triangles.
 fn ear_clip(vertices: &[[f64; 2]]) -> Result<Vec<[[f64; 2]; 3]>, ObstacleError> {
     let n = vertices.len();
+    // Simple: no two non-adjacent edges meet.
+    for i in 0..n {
+        for j in i + 2..n {
+            if i == 0 && j == n - 1 {
+                continue;
+            }
+            let (p1, p2) = (vertices[i], vertices[(i + 1) % n]);
+            let (q1, q2) = (vertices[j], vertices[(j + 1) % n]);
+            if segments_intersect(p1, p2, q1, q2) {
+                return Err(ObstacleError::NotSimple);
+            }
+        }
+    }
     let area2: f64 = (0..n)
         .map(|i| cross([0.0, 0.0], vertices[i], vertices[(i + 1) % n]))
         .sum();
@@ -117,7 +176,9 @@ fn ear_clip(vertices: &[[f64; 2]]) -> Result<Vec<[[f64; 2]; 3]>, ObstacleError> 
                     p == a
                         || p == b
                         || p == c
-                        || !(cross(a, b, p) >= 0.0 && cross(b, c, p) >= 0.0 && cross(c, a, p) >= 0.0)
+                        || !(cross(a, b, p) >= 0.0
+                            && cross(b, c, p) >= 0.0
+                            && cross(c, a, p) >= 0.0)
                 })
         });
         let i = ear.ok_or(ObstacleError::NotSimple)?;
@@ -139,9 +200,17 @@ mod tests {
     #[test]
     fn non_convex_obstacle_touches_only_where_it_is() {
         // An L shape: the notch at (1.5, 1.5) is free.
-        let l = ObstaclePolygon::new(&[[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [1.0, 1.0], [1.0, 2.0], [0.0, 2.0]])
-            .expect("simple");
-        let dot = Footprint::new(&[[-0.1, -0.1], [0.1, -0.1], [0.1, 0.1], [-0.1, 0.1]]).expect("ok");
+        let l = ObstaclePolygon::new(&[
+            [0.0, 0.0],
+            [2.0, 0.0],
+            [2.0, 1.0],
+            [1.0, 1.0],
+            [1.0, 2.0],
+            [0.0, 2.0],
+        ])
+        .expect("simple");
+        let dot =
+            Footprint::new(&[[-0.1, -0.1], [0.1, -0.1], [0.1, 0.1], [-0.1, 0.1]]).expect("ok");
         assert!(!l.touches(&dot, &Placement::at(&Pose::new(1.5, 1.5, 0.0))));
         assert!(l.touches(&dot, &Placement::at(&Pose::new(0.5, 1.5, 0.0))));
         assert!(l.touches(&dot, &Placement::at(&Pose::new(1.5, 0.5, 0.0))));
@@ -150,6 +219,15 @@ mod tests {
     #[test]
     fn self_crossing_obstacle_is_rejected() {
         let bowtie = [[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]];
-        assert_eq!(ObstaclePolygon::new(&bowtie).err(), Some(ObstacleError::NotSimple));
+        assert_eq!(
+            ObstaclePolygon::new(&bowtie).err(),
+            Some(ObstacleError::NotSimple)
+        );
+        // unequal lobes: non-zero signed area, still not simple
+        let lopsided = [[0.0, 0.0], [3.0, 1.0], [3.0, 0.0], [0.0, 1.0]];
+        assert_eq!(
+            ObstaclePolygon::new(&lopsided).err(),
+            Some(ObstacleError::NotSimple)
+        );
     }
 }

@@ -11,6 +11,8 @@ use super::pose::Pose;
 const MAX_KNOT_TURN: f64 = 0.2;
 /// Largest arc length between two knots, metres.
 const MAX_KNOT_SPACING: f64 = 0.5;
+/// Most knots one clothoid may need (bounds memory for absurd inputs).
+pub const MAX_KNOTS: usize = 1_000_000;
 
 /// 10-point Gauss-Legendre nodes on [-1, 1] (positive half) and weights.
 const GL_NODES: [f64; 5] = [
@@ -40,15 +42,20 @@ pub struct Clothoid {
 }
 
 impl Clothoid {
-    /// A clothoid from `start`, curvature varying linearly from `k0` to `k1` over `length`.
-    pub fn new(start: Pose, k0: f64, k1: f64, length: f64) -> Self {
+    /// A clothoid from `start`, curvature varying linearly from `k0` to `k1` over `length`;
+    /// `None` if it would need more than [`MAX_KNOTS`] knots.
+    pub fn new(start: Pose, k0: f64, k1: f64, length: f64) -> Option<Self> {
         let kmax = k0.abs().max(k1.abs());
         let spacing = if kmax > 0.0 {
             (MAX_KNOT_TURN / kmax).min(MAX_KNOT_SPACING)
         } else {
             MAX_KNOT_SPACING
         };
-        let n = ((length / spacing).ceil() as usize).max(1);
+        let knots = (length / spacing).ceil();
+        if !(knots <= MAX_KNOTS as f64) || !((k1 - k0) / length).is_finite() {
+            return None;
+        }
+        let n = (knots as usize).max(1);
         let spacing = length / n as f64;
         let mut c = Clothoid {
             start,
@@ -65,7 +72,7 @@ impl Clothoid {
             pose = c.integrate(pose, u0, u0 + spacing);
             c.knots.push(pose);
         }
-        c
+        Some(c)
     }
 
     /// Heading at arc length `u` from the clothoid's start.
@@ -126,7 +133,8 @@ mod tests {
     #[test]
     fn standard_clothoid_matches_fresnel_integrals() {
         // theta(u) = pi/2 u^2 gives x(1) = C(1), y(1) = S(1).
-        let c = Clothoid::new(Pose::new(0.0, 0.0, 0.0), 0.0, std::f64::consts::PI, 1.0);
+        let c =
+            Clothoid::new(Pose::new(0.0, 0.0, 0.0), 0.0, std::f64::consts::PI, 1.0).expect("small");
         let p = c.pose(1.0);
         assert!((p.x - FRESNEL_C1).abs() < 1e-12, "x = {}", p.x);
         assert!((p.y - FRESNEL_S1).abs() < 1e-12, "y = {}", p.y);
@@ -135,7 +143,7 @@ mod tests {
     #[test]
     fn constant_curvature_clothoid_is_an_arc() {
         let start = Pose::new(1.0, -2.0, 0.3);
-        let c = Clothoid::new(start, 0.5, 0.5, 5.0);
+        let c = Clothoid::new(start, 0.5, 0.5, 5.0).expect("small");
         for i in 0..=50 {
             let u = i as f64 * 0.1;
             let a = start.advance_arc(0.5, u);
@@ -147,7 +155,7 @@ mod tests {
     #[test]
     fn long_tight_clothoid_agrees_with_fine_quadrature() {
         // Reference: 20000 midpoint steps of exact heading, error O(h^2) ~ 1e-10.
-        let c = Clothoid::new(Pose::new(0.0, 0.0, 0.0), -0.3, 2.5, 6.0);
+        let c = Clothoid::new(Pose::new(0.0, 0.0, 0.0), -0.3, 2.5, 6.0).expect("small");
         let n = 200_000;
         let h = 6.0 / n as f64;
         let (mut x, mut y) = (0.0, 0.0);
@@ -157,6 +165,9 @@ mod tests {
             y += h * th.sin();
         }
         let p = c.pose(6.0);
-        assert!((p.x - x).abs() < 1e-9 && (p.y - y).abs() < 1e-9, "{p:?} vs ({x}, {y})");
+        assert!(
+            (p.x - x).abs() < 1e-9 && (p.y - y).abs() < 1e-9,
+            "{p:?} vs ({x}, {y})"
+        );
     }
 }

@@ -4,7 +4,7 @@
 //! When to use: anything that needs "where is robot i at arc length s" (zone sampling, the
 //! schedule validator, the executor's setpoint poses) goes through [`Path::pose_at`].
 
-mod clothoid;
+pub mod clothoid;
 mod pose;
 mod waypoints;
 
@@ -15,6 +15,12 @@ use crate::document::{PathPrimitive, PathSpec};
 
 /// Two consecutive poses or waypoints closer than this (metres) coincide.
 pub const COINCIDENT_TOLERANCE: f64 = 1e-9;
+/// Longest supported path, metres (a limit of this implementation, not of formats.md).
+pub const MAX_PATH_LENGTH: f64 = 1e5;
+/// Largest supported world coordinate magnitude, metres.
+pub const MAX_COORDINATE: f64 = 1e6;
+/// Largest supported heading magnitude, radians.
+pub const MAX_HEADING: f64 = 1e3;
 
 /// Why a path description does not describe a usable path. Field names follow formats.md.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -44,6 +50,16 @@ pub enum PathError {
         /// Field path, for example `segments[2].arc.radius`.
         field: String,
     },
+    /// A coordinate or heading beyond the supported range.
+    #[error(
+        "path field `{field}` = {value} is out of the supported range (|x|, |y| <= {MAX_COORDINATE} m, |theta| <= {MAX_HEADING} rad)"
+    )]
+    OutOfRange {
+        /// Field path.
+        field: String,
+        /// The offending value.
+        value: f64,
+    },
     /// A number that must be positive is not.
     #[error("path field `{field}` must be > 0, got {value}")]
     NonPositive {
@@ -62,7 +78,7 @@ pub enum PathError {
         /// Count given.
         got: usize,
     },
-    /// A primitive of zero length.
+    /// A primitive of zero length (below 1 nm).
     #[error("path primitive segments[{index}] has zero length")]
     ZeroLength {
         /// Index into `segments`.
@@ -81,6 +97,22 @@ pub enum PathError {
     Reversal {
         /// Index of the corner waypoint.
         index: usize,
+    },
+    /// The path is longer than [`MAX_PATH_LENGTH`].
+    #[error("path is {length} m long; kinofleet supports paths up to {MAX_PATH_LENGTH} m")]
+    TooLong {
+        /// Its length.
+        length: f64,
+    },
+    /// A clothoid turns too often to evaluate (more than [`clothoid::MAX_KNOTS`] knots).
+    #[error(
+        "path primitive segments[{index}] is a clothoid too long and tight to evaluate (heading changes by more than {max_turn:.0} rad)"
+    )]
+    ClothoidTooComplex {
+        /// Index into `segments`.
+        index: usize,
+        /// Largest supported total heading change, radians.
+        max_turn: f64,
     },
     /// A rounded corner does not fit within its legs.
     #[error(
@@ -103,11 +135,23 @@ pub enum PathError {
 /// One piece of a path, in world coordinates.
 #[derive(Debug, Clone, PartialEq)]
 enum Piece {
-    Line { start: Pose, length: f64 },
-    Arc { start: Pose, kappa: f64, length: f64 },
+    Line {
+        start: Pose,
+        length: f64,
+    },
+    Arc {
+        start: Pose,
+        kappa: f64,
+        length: f64,
+    },
     Clothoid(Clothoid),
     /// Linear position interpolation with heading interpolated linearly (shorter turn).
-    PoseLerp { from: Pose, to: Pose, length: f64, dtheta: f64 },
+    PoseLerp {
+        from: Pose,
+        to: Pose,
+        length: f64,
+        dtheta: f64,
+    },
 }
 
 impl Piece {
@@ -184,7 +228,7 @@ impl Path {
                 field: "start",
                 kind: "segments",
             })?;
-            check_finite(&start, "start")?;
+            check_pose(&start, "start")?;
             return Path::from_primitives(Pose::new(start[0], start[1], start[2]), segments);
         }
         stray(spec.start.is_some(), "start", "poses/waypoints")?;
@@ -237,18 +281,29 @@ impl Path {
                 }
                 PathPrimitive::Clothoid { length, k0, k1 } => {
                     positive(length, || field("clothoid.length"))?;
+                    if length <= COINCIDENT_TOLERANCE {
+                        return Err(PathError::ZeroLength { index });
+                    }
                     finite(k0, || field("clothoid.k0"))?;
                     finite(k1, || field("clothoid.k1"))?;
-                    Piece::Clothoid(Clothoid::new(pose, k0, k1, length))
+                    Piece::Clothoid(Clothoid::new(pose, k0, k1, length).ok_or(
+                        PathError::ClothoidTooComplex {
+                            index,
+                            max_turn: clothoid::MAX_KNOTS as f64 * 0.2,
+                        },
+                    )?)
                 }
             };
             let length = piece.length();
-            if !(length > 0.0) || !length.is_finite() {
+            if !(length > COINCIDENT_TOLERANCE) || !length.is_finite() {
                 return Err(PathError::ZeroLength { index });
             }
             pose = piece.pose(length);
             pieces.push((s, piece));
             s += length;
+            if !(s <= MAX_PATH_LENGTH) {
+                return Err(PathError::TooLong { length: s });
+            }
         }
         Ok(Path { pieces, length: s })
     }
@@ -263,7 +318,7 @@ impl Path {
             });
         }
         for (i, p) in poses.iter().enumerate() {
-            check_finite(p, &format!("poses[{i}]"))?;
+            check_pose(p, &format!("poses[{i}]"))?;
         }
         let mut pieces = Vec::with_capacity(poses.len() - 1);
         let mut s = 0.0;
@@ -288,6 +343,9 @@ impl Path {
                 },
             ));
             s += length;
+            if !(s <= MAX_PATH_LENGTH) {
+                return Err(PathError::TooLong { length: s });
+            }
         }
         Ok(Path { pieces, length: s })
     }
@@ -447,6 +505,21 @@ fn check_finite(values: &[f64], field: &str) -> Result<(), PathError> {
             field: field.to_string(),
         })
     }
+}
+
+/// A point `[x, y]` or pose `[x, y, theta]` within the supported range.
+fn check_pose(values: &[f64], field: &str) -> Result<(), PathError> {
+    check_finite(values, field)?;
+    for (i, &v) in values.iter().enumerate() {
+        let limit = if i < 2 { MAX_COORDINATE } else { MAX_HEADING };
+        if v.abs() > limit {
+            return Err(PathError::OutOfRange {
+                field: field.to_string(),
+                value: v,
+            });
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

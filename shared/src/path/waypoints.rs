@@ -4,7 +4,7 @@
 //! both legs; with it, the symmetric simple continuous-curvature (SCC) turn: clothoid, arc,
 //! mirror clothoid. The result is a primitive list handed to [`Path::from_primitives`].
 
-use super::{COINCIDENT_TOLERANCE, Path, PathError, Pose, check_finite, positive, wrap_angle};
+use super::{COINCIDENT_TOLERANCE, Path, PathError, Pose, check_pose, positive, wrap_angle};
 use crate::document::PathPrimitive;
 use std::f64::consts::PI;
 
@@ -37,22 +37,35 @@ fn corner_turn(d: f64, kappa_max: f64, sigma_max: Option<f64>) -> Result<Turn, P
     };
     let sign = d.signum();
     let clothoid_length = k / sigma;
-    let mut primitives = vec![PathPrimitive::Clothoid {
-        length: clothoid_length,
-        k0: 0.0,
-        k1: sign * k,
-    }];
+    // A clothoid shorter than a nanometre (huge sigma_max) is a curvature step: leave it out.
+    let clothoids = clothoid_length > COINCIDENT_TOLERANCE;
+    let mut primitives = Vec::with_capacity(3);
+    if clothoids {
+        primitives.push(PathPrimitive::Clothoid {
+            length: clothoid_length,
+            k0: 0.0,
+            k1: sign * k,
+        });
+    }
     if arc_angle > COLLINEAR_TOLERANCE {
         primitives.push(PathPrimitive::Arc {
             radius: 1.0 / k,
             angle: sign * arc_angle,
         });
     }
-    primitives.push(PathPrimitive::Clothoid {
-        length: clothoid_length,
-        k0: sign * k,
-        k1: 0.0,
-    });
+    if clothoids {
+        primitives.push(PathPrimitive::Clothoid {
+            length: clothoid_length,
+            k0: sign * k,
+            k1: 0.0,
+        });
+    }
+    if primitives.is_empty() {
+        return Ok(Turn {
+            primitives,
+            tangent_length: 0.0,
+        });
+    }
     // The turn is symmetric about the corner's bisector: its tangent length is where the
     // outgoing tangent line meets the incoming one (the x axis of the turn's own frame).
     let local = Path::from_primitives(Pose::new(0.0, 0.0, 0.0), &primitives)?;
@@ -78,7 +91,7 @@ pub(super) fn build(
         });
     }
     for (i, p) in points.iter().enumerate() {
-        check_finite(p, &format!("waypoints[{i}]"))?;
+        check_pose(p, &format!("waypoints[{i}]"))?;
     }
     positive(kappa_max, || "kappa_max".to_string())?;
     if let Some(sigma) = sigma_max {
@@ -151,7 +164,10 @@ mod tests {
     fn arc_corner_ends_on_last_waypoint() {
         let path = build(&[[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]], 1.0, None).expect("fits");
         let end = end_of(&path);
-        assert!((end.x - 5.0).abs() < 1e-9 && (end.y - 5.0).abs() < 1e-9, "{end:?}");
+        assert!(
+            (end.x - 5.0).abs() < 1e-9 && (end.y - 5.0).abs() < 1e-9,
+            "{end:?}"
+        );
         // two legs of 4 m plus a quarter circle of radius 1
         assert!((path.length() - (8.0 + std::f64::consts::FRAC_PI_2)).abs() < 1e-9);
         assert_eq!(path.curvature_at(4.5), 1.0);
@@ -160,8 +176,8 @@ mod tests {
     #[test]
     fn scc_corner_is_curvature_continuous_and_ends_on_last_waypoint() {
         for (kappa, sigma) in [(0.8, 0.4), (0.8, 5.0), (2.0, 0.5)] {
-            let path = build(&[[0.0, 0.0], [8.0, 0.0], [3.0, 7.0]], kappa, Some(sigma))
-                .expect("fits");
+            let path =
+                build(&[[0.0, 0.0], [8.0, 0.0], [3.0, 7.0]], kappa, Some(sigma)).expect("fits");
             let end = end_of(&path);
             assert!(
                 (end.x - 3.0).abs() < 1e-9 && (end.y - 7.0).abs() < 1e-9,
@@ -192,7 +208,14 @@ mod tests {
         // radius 2, 90 degree corner needs 2 m on each leg; the first leg is 1 m.
         let err = build(&[[0.0, 0.0], [1.0, 0.0], [1.0, 5.0]], 0.5, None).expect_err("no fit");
         assert!(
-            matches!(err, PathError::CornerDoesNotFit { index: 1, leg_from: 0, .. }),
+            matches!(
+                err,
+                PathError::CornerDoesNotFit {
+                    index: 1,
+                    leg_from: 0,
+                    ..
+                }
+            ),
             "{err:?}"
         );
     }
