@@ -7,8 +7,12 @@
 //! - [`timing`]: traversal-time bounds, boundary-speed passes and profile synthesis.
 #![forbid(unsafe_code)]
 
+pub mod check;
+pub mod milp;
 pub mod report;
+pub mod schedule;
 pub mod segments;
+pub mod svg;
 pub mod synthetic;
 pub mod timing;
 pub mod zones;

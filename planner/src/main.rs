@@ -1,10 +1,17 @@
 //! `kinofleet-planner`: command-line front end of the planner.
 #![forbid(unsafe_code)]
 
-use clap::{Parser, Subcommand};
+use clap::{Parser, Subcommand, ValueEnum};
+use kinofleet_planner::check::{DEFAULT_TIME_STEP, check};
+use kinofleet_planner::milp::lp::Backend;
 use kinofleet_planner::report;
-use std::path::PathBuf;
+use kinofleet_planner::schedule::{BoundModel, OrderModel, PlanConfig, plan};
+use kinofleet_planner::zones::ZoneConfig;
+use kinofleet_shared::Fleet;
+use kinofleet_shared::document::ScheduleDoc;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
 /// kinofleet planner: coordinates robots on fixed paths.
 #[derive(Parser)]
@@ -12,6 +19,30 @@ use std::process::ExitCode;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ModelArg {
+    /// The setpoint MILP chooses the order (continuous velocity, the upper bound).
+    Setpoint,
+    /// The instantaneous MILP chooses the order; the setpoint model times it.
+    Instantaneous,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum BoundArg {
+    /// Single-robot speed ceiling (tighter).
+    Ceiling,
+    /// The paper's improved instantaneous model.
+    Improved,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum SolverArg {
+    /// Pure-Rust microlp (always built).
+    Microlp,
+    /// HiGHS (needs the `highs` cargo feature).
+    Highs,
 }
 
 #[derive(Subcommand)]
@@ -27,14 +58,60 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Plans a collision-free, continuous-velocity schedule that finishes the fleet early.
+    Plan {
+        /// Scenario file (formats.md).
+        scenario: PathBuf,
+        /// Where to write the schedule (formats.md); printed summary only if omitted.
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+        /// Model that chooses the crossing order.
+        #[arg(long, value_enum, default_value = "setpoint")]
+        model: ModelArg,
+        /// Model of the proven lower bound.
+        #[arg(long, value_enum, default_value = "ceiling")]
+        bound: BoundArg,
+        /// Time limit of each MILP, seconds; the best schedule found is kept when it expires.
+        #[arg(long, default_value_t = 30.0)]
+        time_limit: f64,
+        /// Relative MIP gap at which a MILP may stop.
+        #[arg(long, default_value_t = 0.0)]
+        mip_gap: f64,
+        /// MILP backend.
+        #[arg(long, value_enum, default_value = "microlp")]
+        solver: SolverArg,
+        /// Largest zone sampling step along each path, metres.
+        #[arg(long, default_value_t = kinofleet_planner::zones::DEFAULT_STEP)]
+        step: f64,
+        /// Also draw paths, zones, velocities and a coordination diagram to this SVG file.
+        #[arg(long)]
+        svg: Option<PathBuf>,
+    },
+    /// Validates a schedule against its scenario, independently of the planner's zones.
+    /// Exit status: 0 valid, 1 invalid, 2 unusable input.
+    Check {
+        /// Scenario file.
+        scenario: PathBuf,
+        /// Schedule file.
+        schedule: PathBuf,
+        /// Time step of the overlap sweep, seconds.
+        #[arg(long, default_value_t = DEFAULT_TIME_STEP)]
+        time_step: f64,
+    },
 }
 
 /// Exit code for input that cannot be used (missing file, invalid scenario, bad option).
 const EXIT_BAD_INPUT: u8 = 2;
+/// Exit code of `check` for an invalid schedule, and of `plan` for an infeasible scenario.
+const EXIT_INVALID: u8 = 1;
+
+fn bad_input(message: impl std::fmt::Display) -> ExitCode {
+    eprintln!("error: {message}");
+    ExitCode::from(EXIT_BAD_INPUT)
+}
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    match cli.command {
+    match Cli::parse().command {
         Command::Zones {
             scenario,
             step,
@@ -48,10 +125,173 @@ fn main() -> ExitCode {
                 }
                 ExitCode::SUCCESS
             }
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::from(EXIT_BAD_INPUT)
-            }
+            Err(e) => bad_input(e),
         },
+        Command::Plan {
+            scenario,
+            output,
+            model,
+            bound,
+            time_limit,
+            mip_gap,
+            solver,
+            step,
+            svg,
+        } => {
+            let backend = match solver {
+                SolverArg::Microlp => Backend::Microlp,
+                #[cfg(feature = "highs")]
+                SolverArg::Highs => Backend::Highs,
+                #[cfg(not(feature = "highs"))]
+                SolverArg::Highs => {
+                    return bad_input(
+                        "--solver highs needs a build with `--features highs` (see README)",
+                    );
+                }
+            };
+            if !(time_limit.is_finite() && time_limit > 0.0) {
+                return bad_input(format!(
+                    "--time-limit must be a finite number > 0, got {time_limit}"
+                ));
+            }
+            if !(mip_gap.is_finite() && mip_gap >= 0.0) {
+                return bad_input(format!(
+                    "--mip-gap must be a finite number >= 0, got {mip_gap}"
+                ));
+            }
+            if !(step.is_finite() && step > 0.0) {
+                return bad_input(format!("--step must be a finite number > 0, got {step}"));
+            }
+            let config = PlanConfig {
+                zones: ZoneConfig { step },
+                model: match model {
+                    ModelArg::Setpoint => OrderModel::Setpoint,
+                    ModelArg::Instantaneous => OrderModel::Instantaneous,
+                },
+                bound: match bound {
+                    BoundArg::Ceiling => BoundModel::Ceiling,
+                    BoundArg::Improved => BoundModel::Improved,
+                },
+                solver: kinofleet_planner::milp::lp::SolveSettings {
+                    backend,
+                    time_limit: Duration::from_secs_f64(time_limit),
+                    mip_gap,
+                },
+            };
+            run_plan(&scenario, output.as_deref(), svg.as_deref(), &config)
+        }
+        Command::Check {
+            scenario,
+            schedule,
+            time_step,
+        } => {
+            if !(time_step.is_finite() && time_step > 0.0) {
+                return bad_input(format!(
+                    "--time-step must be a finite number > 0, got {time_step}"
+                ));
+            }
+            let fleet = match Fleet::load(&scenario) {
+                Ok(f) => f,
+                Err(e) => return bad_input(e),
+            };
+            let doc = match read_schedule(&schedule) {
+                Ok(d) => d,
+                Err(e) => return bad_input(e),
+            };
+            let report = check(&fleet, &doc, time_step);
+            if report.is_valid() {
+                println!(
+                    "valid: {} robots, makespan {:.3} s, no overlap in {} samples every {} s up to t = {:.3} s",
+                    doc.robots.len(),
+                    doc.makespan,
+                    report.steps,
+                    time_step,
+                    report.until
+                );
+                ExitCode::SUCCESS
+            } else {
+                println!("invalid: {} violation(s)", report.violations.len());
+                for v in &report.violations {
+                    println!("  {v}");
+                }
+                ExitCode::from(EXIT_INVALID)
+            }
+        }
     }
+}
+
+fn read_schedule(path: &Path) -> Result<ScheduleDoc, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    serde_json::from_str(&text)
+        .map_err(|e| format!("{}: not a kinofleet schedule document: {e}", path.display()))
+}
+
+fn run_plan(
+    scenario: &Path,
+    output: Option<&Path>,
+    svg: Option<&Path>,
+    config: &PlanConfig,
+) -> ExitCode {
+    let fleet = match Fleet::load(scenario) {
+        Ok(f) => f,
+        Err(e) => return bad_input(e),
+    };
+    let spinner = indicatif::ProgressBar::hidden();
+    spinner.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {msg} {elapsed}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+    );
+    let result = std::thread::scope(|scope| {
+        let shown = spinner.clone();
+        // Show progress only when planning takes longer than a second.
+        let watcher = scope.spawn(move || {
+            std::thread::sleep(Duration::from_secs(1));
+            if !shown.is_finished() {
+                shown.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+                shown.enable_steady_tick(Duration::from_millis(120));
+            }
+        });
+        let label = spinner.clone();
+        let progress = move |stage: kinofleet_planner::schedule::Stage| {
+            label.set_message(format!("planning: {}", stage.label()))
+        };
+        let result = plan(&fleet, config, &progress);
+        spinner.finish_and_clear();
+        let _ = watcher.join();
+        result
+    });
+    let plan = match result {
+        Ok(p) => p,
+        Err(
+            e @ (kinofleet_planner::schedule::PlanError::Infeasible(_)
+            | kinofleet_planner::schedule::PlanError::NoScheduleFound(_)),
+        ) => {
+            eprintln!("error: {}: {e}", scenario.display());
+            return ExitCode::from(EXIT_INVALID);
+        }
+        Err(e) => {
+            eprintln!("error: {}: {e}", scenario.display());
+            return ExitCode::FAILURE;
+        }
+    };
+    print!("{}", kinofleet_planner::report::plan_summary(&fleet, &plan));
+    if let Some(path) = output {
+        let text = match serde_json::to_string_pretty(&plan.schedule) {
+            Ok(t) => t,
+            Err(e) => return bad_input(e),
+        };
+        if let Err(e) = std::fs::write(path, text + "\n") {
+            return bad_input(format!("cannot write {}: {e}", path.display()));
+        }
+        println!("schedule written to {}", path.display());
+    }
+    if let Some(path) = svg {
+        let picture = kinofleet_planner::svg::render(&fleet, &plan);
+        if let Err(e) = std::fs::write(path, picture) {
+            return bad_input(format!("cannot write {}: {e}", path.display()));
+        }
+        println!("picture written to {}", path.display());
+    }
+    ExitCode::SUCCESS
 }

@@ -166,3 +166,56 @@ impl ZonesReport {
         .to_string()
     }
 }
+
+/// The summary `plan` prints: robots, zones, makespan, lower bound, gap, stage times.
+pub fn plan_summary(fleet: &Fleet, plan: &crate::schedule::Plan) -> String {
+    let mut out = String::new();
+    let t = &plan.times;
+    let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+    let proven = match plan.order.status {
+        crate::milp::lp::SolveStatus::Optimal => "proven optimal".to_string(),
+        other => format!(
+            "NOT proven optimal ({}), best bound {:.3} s",
+            other.name(),
+            plan.order.best_bound.unwrap_or(f64::NAN)
+        ),
+    };
+    let _ = writeln!(
+        out,
+        "scenario {}: {} robots, {} moving obstacles, {} zones, {} segments, {} binaries",
+        fleet.name,
+        fleet.robots.len(),
+        fleet.moving_obstacles.len(),
+        plan.zones.zones.len(),
+        plan.segments.segment_count(),
+        plan.binaries
+    );
+    let _ = writeln!(
+        out,
+        "makespan     {:9.3} s   ({}; heuristic {:.3} s)",
+        plan.schedule.makespan, proven, plan.heuristic_makespan
+    );
+    let _ = writeln!(
+        out,
+        "lower bound  {:9.3} s   ({})",
+        plan.lower_bound,
+        plan.bound
+            .as_ref()
+            .map_or("single-robot bound only".to_string(), |b| b
+                .status
+                .name()
+                .to_string())
+    );
+    let _ = writeln!(out, "gap          {:9.2} %", 100.0 * plan.gap);
+    let _ = writeln!(
+        out,
+        "time         zones {:.1} ms, heuristic {:.1} ms, order MILP {:.1} ms, bound MILP {:.1} ms, profiles {:.1} ms, check {:.1} ms",
+        ms(t.zones),
+        ms(t.heuristic),
+        ms(t.order),
+        ms(t.bound),
+        ms(t.synthesis),
+        ms(t.check)
+    );
+    out
+}

@@ -236,6 +236,58 @@ impl Profile {
     }
 }
 
+impl Profile {
+    /// The first time the body reaches arc length `s` or beyond (0 if it starts there;
+    /// infinite if it never does). Arc length never decreases along a valid profile.
+    pub fn time_reaching(&self, s: f64) -> f64 {
+        if self.phases[0].s >= s {
+            return 0.0;
+        }
+        for (i, p) in self.phases.iter().enumerate() {
+            let Some(next) = self.phases.get(i + 1) else {
+                break;
+            };
+            if next.s >= s {
+                return p.t + time_to_cover(p, s - p.s, next.t - p.t);
+            }
+        }
+        f64::INFINITY
+    }
+
+    /// The first time the body is strictly beyond arc length `s` (infinite if it never is):
+    /// the end of its stay in any interval ending at `s`.
+    pub fn time_leaving(&self, s: f64) -> f64 {
+        for (i, p) in self.phases.iter().enumerate() {
+            let Some(next) = self.phases.get(i + 1) else {
+                break;
+            };
+            if next.s > s {
+                if p.s > s {
+                    return p.t;
+                }
+                return p.t + time_to_cover(p, s - p.s, next.t - p.t);
+            }
+        }
+        f64::INFINITY
+    }
+}
+
+/// Time for phase `p` to cover `ds >= 0` metres, within its duration `dt`.
+fn time_to_cover(p: &Phase, ds: f64, dt: f64) -> f64 {
+    if ds <= 0.0 {
+        return 0.0;
+    }
+    // s(tau) = v tau + a tau^2 / 2 = ds, smallest non-negative root
+    let tau = if p.a.abs() < 1e-12 {
+        if p.v > 0.0 { ds / p.v } else { dt }
+    } else {
+        let disc = (p.v * p.v + 2.0 * p.a * ds).max(0.0);
+        // stable form of (-v + sqrt(disc)) / a
+        2.0 * ds / (p.v + disc.sqrt())
+    };
+    tau.clamp(0.0, dt)
+}
+
 /// The state of phase `p` carried to time `t`.
 pub fn carry(p: &Phase, t: f64) -> MotionState {
     let dt = t - p.t;
@@ -299,6 +351,59 @@ mod tests {
                 a: 0.0
             }
         );
+    }
+
+    #[test]
+    fn reaching_and_leaving_times_invert_the_profile() {
+        let p = Profile::new(trapezoid(), 20.0, Some(&LIMITS)).expect("valid");
+        assert_eq!(p.time_reaching(0.0), 0.0);
+        assert!((p.time_reaching(0.25) - 1.0).abs() < 1e-12);
+        assert!((p.time_reaching(10.0) - 11.0).abs() < 1e-12);
+        assert!((p.time_leaving(10.0) - 11.0).abs() < 1e-12);
+        assert!((p.time_reaching(20.0) - 22.0).abs() < 1e-9);
+        assert_eq!(p.time_leaving(20.0), f64::INFINITY);
+        // a wait at s = 1 from t = 2 to t = 5
+        let waiting = vec![
+            Phase {
+                t: 0.0,
+                s: 0.0,
+                v: 0.0,
+                a: 0.5,
+            },
+            Phase {
+                t: 2.0,
+                s: 1.0,
+                v: 1.0,
+                a: -0.5,
+            },
+            Phase {
+                t: 4.0,
+                s: 2.0,
+                v: 0.0,
+                a: 0.0,
+            },
+            Phase {
+                t: 7.0,
+                s: 2.0,
+                v: 0.0,
+                a: 0.5,
+            },
+            Phase {
+                t: 9.0,
+                s: 3.0,
+                v: 1.0,
+                a: -0.5,
+            },
+            Phase {
+                t: 11.0,
+                s: 4.0,
+                v: 0.0,
+                a: 0.0,
+            },
+        ];
+        let w = Profile::new(waiting, 4.0, Some(&LIMITS)).expect("valid");
+        assert!((w.time_reaching(2.0) - 4.0).abs() < 1e-12);
+        assert!((w.time_leaving(2.0) - 7.0).abs() < 1e-12);
     }
 
     #[test]

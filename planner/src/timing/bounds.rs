@@ -124,7 +124,10 @@ pub fn max_time(length: f64, v0: f64, v1: f64, l: &Limits) -> Result<MaxTime, Ti
     check_feasible(length, v0, v1, l)?;
     let (v0, v1) = (v0.clamp(0.0, l.v_max), v1.clamp(0.0, l.v_max));
     let trough_sq = trough_speed_sq(length, v0, v1, l);
-    if trough_sq <= 0.0 {
+    // A trough of (nearly) zero speed means the robot can just come to rest: boundary speeds
+    // from the forward/backward passes sit exactly there, and rounding must not make their
+    // segment look impossible to wait in.
+    if trough_sq <= TIMING_TOLERANCE * (1.0 + l.v_max * l.v_max) {
         return Ok(MaxTime::Unbounded);
     }
     let trough = trough_sq.sqrt();
@@ -174,6 +177,15 @@ mod tests {
         let vt = ((v0 * v0 + v1 * v1 - 2.0 * a * s) / 2.0f64).sqrt();
         let expected = (v0 - vt) / a + (v1 - vt) / a;
         assert_eq!(max_time(s, v0, v1, &L), Ok(MaxTime::Finite(expected)));
+    }
+
+    #[test]
+    fn segment_ending_at_the_forward_pass_speed_can_hold_a_wait() {
+        // v1 = sqrt(2 a S) exactly: the robot can stop at the start and still make v1.
+        for s in [0.05, 0.3, 0.999, 1.7] {
+            let v1 = (2.0 * L.a_max * s).sqrt();
+            assert_eq!(max_time(s, 0.0, v1, &L), Ok(MaxTime::Unbounded), "S = {s}");
+        }
     }
 
     #[test]

@@ -1,0 +1,316 @@
+//! An independent validator of schedule documents (`kinofleet-planner check`).
+//!
+//! It shares no code with the zone, segment, timing or MILP modules: its job is to catch their
+//! bugs. It checks the document against formats.md (ids, lengths, phase rules, limits,
+//! continuity, arrival, makespan) and then samples time at a fixed step (1 ms by default),
+//! placing every robot and moving obstacle from its own phases and testing every pair of
+//! footprints for positive-area overlap with parry (broad phase by bounding boxes).
+//! Static obstacles are covered by scenario validation: paths are fixed, and every path is
+//! swept against every static obstacle exactly when the scenario loads.
+
+use kinofleet_shared::Fleet;
+use kinofleet_shared::document::{SCHEDULE_FORMAT, ScheduleDoc};
+use kinofleet_shared::geometry::{Footprint, Placement};
+use kinofleet_shared::profile::{Profile, ProfileError};
+use std::collections::HashMap;
+use std::fmt;
+
+/// Default time step of the overlap sweep, seconds.
+pub const DEFAULT_TIME_STEP: f64 = 1e-3;
+/// Tolerance on stated makespan and path lengths.
+const DOC_TOLERANCE: f64 = 1e-6;
+/// Most overlap episodes reported.
+const MAX_EPISODES: usize = 20;
+
+/// One way a schedule breaks formats.md.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Violation {
+    /// Wrong `format`.
+    Format(String),
+    /// The schedule names another scenario.
+    ScenarioName {
+        /// Name in the schedule.
+        schedule: String,
+        /// Name in the scenario.
+        scenario: String,
+    },
+    /// A scenario robot has no entry.
+    MissingRobot(String),
+    /// An entry names no scenario robot, or a robot twice.
+    UnknownOrDuplicateRobot(String),
+    /// `length` differs from the path's length.
+    Length {
+        /// Robot id.
+        id: String,
+        /// Path length.
+        expected: f64,
+        /// Stated length.
+        got: f64,
+    },
+    /// The phases break a rule (continuity, limits, arrival, ...).
+    Phases {
+        /// Robot id.
+        id: String,
+        /// The broken rule.
+        error: ProfileError,
+    },
+    /// `makespan` is not the largest arrival time.
+    Makespan {
+        /// Stated value.
+        stated: f64,
+        /// Largest arrival.
+        actual: f64,
+    },
+    /// `lower_bound` exceeds `makespan`.
+    LowerBound {
+        /// Stated bound.
+        lower_bound: f64,
+        /// Makespan.
+        makespan: f64,
+    },
+    /// Two footprints overlap with positive area.
+    Overlap {
+        /// First body.
+        a: String,
+        /// Second body.
+        b: String,
+        /// First sampled time of the overlap, s.
+        from: f64,
+        /// Last sampled time of the overlap, s.
+        until: f64,
+        /// Largest penetration depth seen, m.
+        depth: f64,
+        /// Arc lengths of both at the deepest sample.
+        at: (f64, f64),
+    },
+}
+
+impl fmt::Display for Violation {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Violation::Format(found) => {
+                write!(f, "`format` must be {SCHEDULE_FORMAT:?}, got {found:?}")
+            }
+            Violation::ScenarioName { schedule, scenario } => {
+                write!(f, "schedule is for scenario {schedule:?}, not {scenario:?}")
+            }
+            Violation::MissingRobot(id) => write!(f, "robot {id:?} has no entry in `robots`"),
+            Violation::UnknownOrDuplicateRobot(id) => {
+                write!(f, "`robots` entry {id:?} is unknown or repeated")
+            }
+            Violation::Length { id, expected, got } => {
+                write!(
+                    f,
+                    "robot {id:?}: `length` is {got} but its path is {expected} m long"
+                )
+            }
+            Violation::Phases { id, error } => write!(f, "robot {id:?}: {error}"),
+            Violation::Makespan { stated, actual } => {
+                write!(
+                    f,
+                    "`makespan` is {stated} but the last robot arrives at {actual}"
+                )
+            }
+            Violation::LowerBound {
+                lower_bound,
+                makespan,
+            } => {
+                write!(
+                    f,
+                    "`lower_bound` {lower_bound} exceeds `makespan` {makespan}"
+                )
+            }
+            Violation::Overlap {
+                a,
+                b,
+                from,
+                until,
+                depth,
+                at,
+            } => write!(
+                f,
+                "{a} and {b} overlap from t = {from:.3} s to t = {until:.3} s, up to {depth:.4} m deep (at s = {:.3} m and s = {:.3} m)",
+                at.0, at.1
+            ),
+        }
+    }
+}
+
+/// What `check` found.
+#[derive(Debug, Clone)]
+pub struct CheckReport {
+    /// Every violation found (overlaps: at most [`MAX_EPISODES`] episodes).
+    pub violations: Vec<Violation>,
+    /// Time steps sampled.
+    pub steps: usize,
+    /// End of the sampled interval, s.
+    pub until: f64,
+}
+
+impl CheckReport {
+    /// Whether the schedule is valid.
+    pub fn is_valid(&self) -> bool {
+        self.violations.is_empty()
+    }
+}
+
+struct Mover<'a> {
+    name: String,
+    is_robot: bool,
+    footprint: &'a Footprint,
+    path: &'a kinofleet_shared::path::Path,
+    profile: Profile,
+}
+
+/// Checks `doc` against `fleet`, sampling overlaps every `time_step` seconds.
+pub fn check(fleet: &Fleet, doc: &ScheduleDoc, time_step: f64) -> CheckReport {
+    let mut violations = Vec::new();
+    if doc.format != SCHEDULE_FORMAT {
+        violations.push(Violation::Format(doc.format.clone()));
+    }
+    if doc.scenario != fleet.name {
+        violations.push(Violation::ScenarioName {
+            schedule: doc.scenario.clone(),
+            scenario: fleet.name.clone(),
+        });
+    }
+    let mut entries: HashMap<&str, &kinofleet_shared::document::RobotScheduleDoc> = HashMap::new();
+    for entry in &doc.robots {
+        let known = fleet.robots.iter().any(|r| r.body.id == entry.id);
+        if !known || entries.insert(entry.id.as_str(), entry).is_some() {
+            violations.push(Violation::UnknownOrDuplicateRobot(entry.id.clone()));
+        }
+    }
+    let mut movers = Vec::new();
+    let mut latest_arrival: f64 = 0.0;
+    let mut all_profiles_valid = true;
+    for robot in &fleet.robots {
+        let id = &robot.body.id;
+        let Some(entry) = entries.get(id.as_str()) else {
+            violations.push(Violation::MissingRobot(id.clone()));
+            all_profiles_valid = false;
+            continue;
+        };
+        let length = robot.body.path.length();
+        if (entry.length - length).abs() > DOC_TOLERANCE * (1.0 + length) {
+            violations.push(Violation::Length {
+                id: id.clone(),
+                expected: length,
+                got: entry.length,
+            });
+        }
+        match Profile::new(entry.phases.clone(), length, Some(&robot.dynamics.limits)) {
+            Ok(profile) => {
+                latest_arrival = latest_arrival.max(profile.arrival_time());
+                movers.push(Mover {
+                    name: format!("robot {id:?}"),
+                    is_robot: true,
+                    footprint: &robot.body.footprint,
+                    path: &robot.body.path,
+                    profile,
+                });
+            }
+            Err(error) => {
+                all_profiles_valid = false;
+                violations.push(Violation::Phases {
+                    id: id.clone(),
+                    error,
+                });
+            }
+        }
+    }
+    if all_profiles_valid
+        && (doc.makespan - latest_arrival).abs() > DOC_TOLERANCE * (1.0 + latest_arrival)
+    {
+        violations.push(Violation::Makespan {
+            stated: doc.makespan,
+            actual: latest_arrival,
+        });
+    }
+    if let Some(lb) = doc.lower_bound
+        && lb > doc.makespan + DOC_TOLERANCE
+    {
+        violations.push(Violation::LowerBound {
+            lower_bound: lb,
+            makespan: doc.makespan,
+        });
+    }
+    for o in &fleet.moving_obstacles {
+        movers.push(Mover {
+            name: format!("moving obstacle {:?}", o.body.id),
+            is_robot: false,
+            footprint: &o.body.footprint,
+            path: &o.body.path,
+            profile: o.profile.clone(),
+        });
+    }
+    let until = movers
+        .iter()
+        .map(|m| m.profile.arrival_time())
+        .fold(0.0, f64::max);
+    let steps = (until / time_step).ceil() as usize + 1;
+    let mut open: HashMap<(usize, usize), Violation> = HashMap::new();
+    let mut episodes = Vec::new();
+    let mut placed: Vec<(Placement, [f64; 4], f64)> = Vec::with_capacity(movers.len());
+    for step in 0..steps {
+        let t = (step as f64 * time_step).min(until);
+        placed.clear();
+        for m in &movers {
+            let s = m.profile.state_at(t).s;
+            let pose = m.path.pose_at(s);
+            placed.push((Placement::at(&pose), m.footprint.world_aabb(&pose), s));
+        }
+        for i in 0..movers.len() {
+            for j in i + 1..movers.len() {
+                // Obstacles' fixed motions are the scenario's business, not the schedule's.
+                if !movers[i].is_robot && !movers[j].is_robot {
+                    continue;
+                }
+                let (pa, ba, sa) = &placed[i];
+                let (pb, bb, sb) = &placed[j];
+                let boxes_meet = ba[0] < bb[2] && bb[0] < ba[2] && ba[1] < bb[3] && bb[1] < ba[3];
+                let overlapping = boxes_meet
+                    && Footprint::overlaps(movers[i].footprint, pa, movers[j].footprint, pb);
+                if overlapping {
+                    let depth =
+                        -Footprint::separation(movers[i].footprint, pa, movers[j].footprint, pb);
+                    let entry = open.entry((i, j)).or_insert_with(|| Violation::Overlap {
+                        a: movers[i].name.clone(),
+                        b: movers[j].name.clone(),
+                        from: t,
+                        until: t,
+                        depth,
+                        at: (*sa, *sb),
+                    });
+                    if let Violation::Overlap {
+                        until,
+                        depth: d,
+                        at,
+                        ..
+                    } = entry
+                    {
+                        *until = t;
+                        if depth > *d {
+                            *d = depth;
+                            *at = (*sa, *sb);
+                        }
+                    }
+                } else if let Some(done) = open.remove(&(i, j)) {
+                    episodes.push(done);
+                }
+            }
+        }
+    }
+    episodes.extend(open.into_values());
+    episodes.sort_by(|x, y| match (x, y) {
+        (Violation::Overlap { from: a, .. }, Violation::Overlap { from: b, .. }) => a.total_cmp(b),
+        _ => std::cmp::Ordering::Equal,
+    });
+    episodes.truncate(MAX_EPISODES);
+    violations.extend(episodes);
+    CheckReport {
+        violations,
+        steps,
+        until,
+    }
+}

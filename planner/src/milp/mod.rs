@@ -1,0 +1,667 @@
+//! The coordination MILPs of method.md section 3: one time variable per segment boundary, one
+//! binary per collision zone, minimise the makespan.
+//!
+//! - [`CoordinationProblem::new`] builds the problem for a [`TimingModel`] from the zones and
+//!   segments: per-segment traversal-time windows, robot-robot zones as disjunctions, and zones
+//!   with moving obstacles as disjunctions against the obstacle's fixed occupancy window.
+//! - [`heuristic`] finds a feasible schedule fast (robots released one by one in a priority
+//!   order); its makespan is the horizon from which every big-M is derived, and it is the MIP
+//!   start.
+//! - [`CoordinationProblem::solve`] runs the MILP; [`CoordinationProblem::compact`] re-times a
+//!   fixed crossing order so every robot moves as early as it can within a makespan.
+//! - [`lp`] is the solver-neutral program and its good_lp backends.
+
+pub mod heuristic;
+pub mod lp;
+
+use crate::segments::{ForcedOrder, SegmentRange, Segmentation};
+use crate::timing::{
+    Limits, MaxTime, ceiling_time, max_boundary_speeds, min_time, traversal_times,
+};
+use crate::zones::Other;
+use kinofleet_shared::Fleet;
+use lp::{Program, ProgramSolution, SolveError, SolveSettings, SolveStatus, Var};
+use std::time::Duration;
+
+/// Traversal-time model of the segments.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TimingModel {
+    /// Boundary speeds fixed at their largest feasible values; bounds from the double
+    /// integrator. Its optimum is realisable with continuous velocity (the upper bound).
+    Setpoint,
+    /// Infinite acceleration: `S / v_max`, no upper limit.
+    Instantaneous,
+    /// The paper's improved instantaneous model: `S / v_max` plus `v_max / 2a` on the first and
+    /// `v_max / 2d` on the last segment. On a first or last segment shorter than the
+    /// acceleration distance the added term would overstate the true minimum, so there it is
+    /// capped at the exact rest-to-rest (or rest-to-cruise) time; the bound stays valid.
+    Improved,
+    /// The single-robot speed ceiling `min(v_max, sqrt(2 a s), sqrt(2 d (L - s)))` integrated
+    /// over each segment: a valid lower bound at least as tight as [`TimingModel::Improved`].
+    Ceiling,
+}
+
+impl TimingModel {
+    /// Name as shown to users.
+    pub fn name(self) -> &'static str {
+        match self {
+            TimingModel::Setpoint => "setpoint",
+            TimingModel::Instantaneous => "instantaneous",
+            TimingModel::Improved => "improved",
+            TimingModel::Ceiling => "ceiling",
+        }
+    }
+}
+
+/// Traversal-time window of one segment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SegmentWindow {
+    /// Shortest traversal time, s.
+    pub min: f64,
+    /// Longest traversal time, s (`None`: unbounded, the robot can wait inside).
+    pub max: Option<f64>,
+}
+
+/// One robot's segment windows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotTiming {
+    /// Per segment, its window.
+    pub segments: Vec<SegmentWindow>,
+}
+
+impl RobotTiming {
+    /// Shortest time from departure to boundary `k`.
+    pub fn head(&self, k: usize) -> f64 {
+        self.segments[..k].iter().map(|w| w.min).sum()
+    }
+
+    /// Shortest time from boundary `k` to arrival.
+    pub fn tail(&self, k: usize) -> f64 {
+        self.segments[k..].iter().map(|w| w.min).sum()
+    }
+
+    /// Number of boundaries (segments + 1).
+    pub fn boundaries(&self) -> usize {
+        self.segments.len() + 1
+    }
+}
+
+/// A zone between robots `a` and `b` (a < b).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairZone {
+    /// Index in the zone set.
+    pub zone: usize,
+    /// First robot.
+    pub a: usize,
+    /// Its segments inside the zone.
+    pub on_a: SegmentRange,
+    /// Second robot.
+    pub b: usize,
+    /// Its segments inside the zone.
+    pub on_b: SegmentRange,
+    /// Start/goal rule.
+    pub order: ForcedOrder,
+}
+
+/// A zone between a robot and a moving obstacle, whose occupancy window is fixed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObstacleZone {
+    /// Index in the zone set.
+    pub zone: usize,
+    /// The robot.
+    pub robot: usize,
+    /// The obstacle (index in the fleet's moving obstacles).
+    pub obstacle: usize,
+    /// Robot segments inside the zone.
+    pub on_robot: SegmentRange,
+    /// When the obstacle enters its interval of the zone, s (0 if it starts inside).
+    pub enters: f64,
+    /// When it leaves it, s (infinite if it ends inside).
+    pub leaves: f64,
+    /// Start/goal rule (the obstacle counts as the zone's other party).
+    pub order: ForcedOrder,
+}
+
+/// Who passes a zone first, for every zone.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Order {
+    /// Per pair zone: whether robot `a` leaves before `b` enters.
+    pub a_first: Vec<bool>,
+    /// Per obstacle zone: whether the robot leaves before the obstacle enters.
+    pub robot_first: Vec<bool>,
+}
+
+/// Boundary times of every robot, with the crossing order they realise.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Assignment {
+    /// `times[i][k]`: when robot `i` reaches boundary `k` (0 = departure, last = arrival).
+    pub times: Vec<Vec<f64>>,
+    /// Crossing order.
+    pub order: Order,
+}
+
+impl Assignment {
+    /// Largest arrival time.
+    pub fn makespan(&self) -> f64 {
+        self.times
+            .iter()
+            .map(|t| t[t.len() - 1])
+            .fold(0.0, f64::max)
+    }
+}
+
+/// Why a coordination problem cannot be built or has no solution.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ProblemError {
+    /// A zone holds one robot's start and the other's start (or both goals, or one's start and
+    /// its own goal): the start/goal rules contradict each other.
+    #[error("robots {a:?} and {b:?} cannot pass each other: a collision zone holds {reason}")]
+    Contradictory {
+        /// First body.
+        a: String,
+        /// Second body.
+        b: String,
+        /// Which rest poses the zone holds.
+        reason: &'static str,
+    },
+    /// The start/goal rules order robots in a cycle.
+    #[error("the start/goal rules order robots in a cycle: {}", cycle.join(" -> "))]
+    OrderCycle {
+        /// Robot ids along the cycle.
+        cycle: Vec<String>,
+    },
+}
+
+/// A coordination problem: segment windows, zones, and (for the setpoint model) the boundary
+/// speeds the profiles must meet.
+#[derive(Debug, Clone)]
+pub struct CoordinationProblem {
+    /// The timing model.
+    pub model: TimingModel,
+    /// Per robot, its segment windows.
+    pub robots: Vec<RobotTiming>,
+    /// Per robot, its boundary speeds (setpoint model only).
+    pub speeds: Option<Vec<Vec<f64>>>,
+    /// Robot-robot zones.
+    pub pairs: Vec<PairZone>,
+    /// Robot-obstacle zones.
+    pub obstacles: Vec<ObstacleZone>,
+}
+
+/// Segment time of the paper's improved model, kept valid on short first/last segments.
+fn improved_time(length: f64, first: bool, last: bool, l: &Limits) -> f64 {
+    let v = l.v_max;
+    let paper = length / v
+        + if first { v / (2.0 * l.a_max) } else { 0.0 }
+        + if last { v / (2.0 * l.d_max) } else { 0.0 };
+    let need = if first { v * v / (2.0 * l.a_max) } else { 0.0 }
+        + if last { v * v / (2.0 * l.d_max) } else { 0.0 };
+    if length >= need {
+        return paper;
+    }
+    // Shorter than the ramps: the exact fastest motion with the same end conditions (ends at
+    // rest where the segment is first/last, otherwise free up to v_max) is a lower bound.
+    let v0 = 0.0;
+    let v1_free = if last {
+        0.0
+    } else {
+        (2.0 * l.a_max * length).sqrt().min(v)
+    };
+    match (first, last) {
+        (true, true) => min_time(length, 0.0, 0.0, l).unwrap_or(paper),
+        (true, false) => min_time(length, v0, v1_free, l).unwrap_or(paper),
+        (false, true) => {
+            min_time(length, (2.0 * l.d_max * length).sqrt().min(v), 0.0, l).unwrap_or(paper)
+        }
+        (false, false) => paper,
+    }
+}
+
+/// How the problem's objective is set.
+#[derive(Debug, Clone, Copy)]
+enum Objective {
+    /// Minimise the makespan.
+    Makespan,
+    /// Minimise the sum of all boundary times with the makespan capped.
+    EarliestWithin(f64),
+}
+
+/// Where the program's variables are.
+struct Layout {
+    times: Vec<Vec<Var>>,
+    makespan: Var,
+    pair_binaries: Vec<Option<Var>>,
+    obstacle_binaries: Vec<Option<Var>>,
+}
+
+/// The result of a coordination solve.
+#[derive(Debug, Clone)]
+pub struct CoordinationSolution {
+    /// The schedule's boundary times and order.
+    pub assignment: Assignment,
+    /// Its makespan.
+    pub makespan: f64,
+    /// How the solve ended.
+    pub status: SolveStatus,
+    /// Best proven lower bound on this model's optimum.
+    pub best_bound: Option<f64>,
+    /// Wall time.
+    pub elapsed: Duration,
+    /// Binary variables of the program.
+    pub binaries: usize,
+}
+
+impl CoordinationProblem {
+    /// Builds the problem of `model` for a fleet's zones and segments.
+    pub fn new(
+        fleet: &Fleet,
+        segments: &Segmentation,
+        model: TimingModel,
+    ) -> Result<CoordinationProblem, ProblemError> {
+        let mut speeds = Vec::new();
+        let robots = fleet
+            .robots
+            .iter()
+            .zip(&segments.robots)
+            .map(|(robot, segs)| {
+                let l = &robot.dynamics.limits;
+                let cuts = segs.cuts();
+                let length = robot.body.path.length();
+                let n = segs.count();
+                let v = max_boundary_speeds(cuts, l);
+                let windows = (0..n)
+                    .map(|k| {
+                        let len = segs.length(k);
+                        match model {
+                            TimingModel::Setpoint => {
+                                // The passes make every segment feasible; fall back to the
+                                // instantaneous window only if rounding says otherwise.
+                                traversal_times(len, v[k], v[k + 1], l).map_or(
+                                    SegmentWindow {
+                                        min: len / l.v_max,
+                                        max: None,
+                                    },
+                                    |t| SegmentWindow {
+                                        min: t.min,
+                                        max: match t.max {
+                                            MaxTime::Finite(m) => Some(m),
+                                            MaxTime::Unbounded => None,
+                                        },
+                                    },
+                                )
+                            }
+                            TimingModel::Instantaneous => SegmentWindow {
+                                min: len / l.v_max,
+                                max: None,
+                            },
+                            TimingModel::Improved => SegmentWindow {
+                                min: improved_time(len, k == 0, k + 1 == n, l),
+                                max: None,
+                            },
+                            TimingModel::Ceiling => SegmentWindow {
+                                min: ceiling_time(cuts[k], cuts[k + 1], length, l),
+                                max: None,
+                            },
+                        }
+                    })
+                    .collect();
+                speeds.push(v);
+                RobotTiming { segments: windows }
+            })
+            .collect();
+        let id = |i: usize| fleet.robots[i].body.id.clone();
+        let mut pairs = Vec::new();
+        let mut obstacles = Vec::new();
+        for (zone, span) in segments.spans.iter().enumerate() {
+            let z = &span.zone;
+            if span.order == ForcedOrder::Contradictory {
+                let other = match z.other {
+                    Other::Robot(j) => id(j),
+                    Other::Obstacle(k) => fleet.moving_obstacles[k].body.id.clone(),
+                };
+                return Err(ProblemError::Contradictory {
+                    a: id(z.robot),
+                    b: other,
+                    reason: "rest poses of both (a start or goal each) that each force the other to wait",
+                });
+            }
+            match (z.other, span.on_other) {
+                (Other::Robot(b), Some(on_b)) => pairs.push(PairZone {
+                    zone,
+                    a: z.robot,
+                    on_a: span.on_robot,
+                    b,
+                    on_b,
+                    order: span.order,
+                }),
+                (Other::Obstacle(k), _) => {
+                    let profile = &fleet.moving_obstacles[k].profile;
+                    let length = fleet.moving_obstacles[k].body.path.length();
+                    let enters = if z.on_other.start <= 0.0 {
+                        0.0
+                    } else {
+                        profile.time_reaching(z.on_other.start)
+                    };
+                    let leaves = if z.on_other.end >= length {
+                        f64::INFINITY
+                    } else {
+                        profile.time_leaving(z.on_other.end)
+                    };
+                    obstacles.push(ObstacleZone {
+                        zone,
+                        robot: z.robot,
+                        obstacle: k,
+                        on_robot: span.on_robot,
+                        enters,
+                        leaves,
+                        order: span.order,
+                    });
+                }
+                (Other::Robot(_), None) => unreachable!("robot zones always have segment ranges"),
+            }
+        }
+        let problem = CoordinationProblem {
+            model,
+            robots,
+            speeds: (model == TimingModel::Setpoint).then_some(speeds),
+            pairs,
+            obstacles,
+        };
+        if let Some(cycle) = problem.forced_cycle() {
+            return Err(ProblemError::OrderCycle {
+                cycle: cycle.into_iter().map(id).collect(),
+            });
+        }
+        Ok(problem)
+    }
+
+    /// Forced precedences between robots: `(before, after)`.
+    pub fn forced_precedences(&self) -> Vec<(usize, usize)> {
+        self.pairs
+            .iter()
+            .filter_map(|p| match p.order {
+                ForcedOrder::RobotFirst => Some((p.a, p.b)),
+                ForcedOrder::OtherFirst => Some((p.b, p.a)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// A cycle of forced precedences, if any (robot indices, first repeated at the end).
+    fn forced_cycle(&self) -> Option<Vec<usize>> {
+        let n = self.robots.len();
+        let mut next = vec![Vec::new(); n];
+        for (u, v) in self.forced_precedences() {
+            next[u].push(v);
+        }
+        // iterative DFS with colours: 0 new, 1 on stack, 2 done
+        let mut colour = vec![0u8; n];
+        let mut parent = vec![usize::MAX; n];
+        for root in 0..n {
+            if colour[root] != 0 {
+                continue;
+            }
+            let mut stack = vec![(root, 0usize)];
+            colour[root] = 1;
+            while let Some((u, i)) = stack.pop() {
+                if i < next[u].len() {
+                    stack.push((u, i + 1));
+                    let v = next[u][i];
+                    if colour[v] == 1 {
+                        let mut cycle = vec![v];
+                        let mut w = u;
+                        while w != v {
+                            cycle.push(w);
+                            w = parent[w];
+                        }
+                        cycle.push(v);
+                        cycle.reverse();
+                        return Some(cycle);
+                    }
+                    if colour[v] == 0 {
+                        colour[v] = 1;
+                        parent[v] = u;
+                        stack.push((v, 0));
+                    }
+                } else {
+                    colour[u] = 2;
+                }
+            }
+        }
+        None
+    }
+
+    /// Number of zones that need a binary (not fixed by a start/goal rule).
+    pub fn free_zone_count(&self) -> usize {
+        self.pairs
+            .iter()
+            .filter(|p| p.order == ForcedOrder::Free)
+            .count()
+            + self
+                .obstacles
+                .iter()
+                .filter(|o| o.order == ForcedOrder::Free && o.enters > 0.0 && o.leaves.is_finite())
+                .count()
+    }
+
+    /// The program: boundary times, makespan, one binary per free zone (none when `order` is
+    /// given), every big-M derived from `horizon` (the makespan of a feasible schedule).
+    fn program(
+        &self,
+        horizon: f64,
+        order: Option<&Order>,
+        objective: Objective,
+    ) -> (Program, Layout) {
+        let mut p = Program::default();
+        let cap = match objective {
+            Objective::Makespan => horizon,
+            Objective::EarliestWithin(c) => c,
+        };
+        let times: Vec<Vec<Var>> = self
+            .robots
+            .iter()
+            .map(|r| {
+                (0..r.boundaries())
+                    .map(|k| {
+                        if k == 0 {
+                            p.continuous(0.0, 0.0)
+                        } else {
+                            p.continuous(0.0, cap)
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let makespan = p.continuous(0.0, cap);
+        for (r, t) in self.robots.iter().zip(&times) {
+            for (k, w) in r.segments.iter().enumerate() {
+                p.at_least(&[(t[k + 1], 1.0), (t[k], -1.0)], w.min);
+                if let Some(max) = w.max {
+                    p.at_most(&[(t[k + 1], 1.0), (t[k], -1.0)], max);
+                }
+            }
+            p.at_least(&[(makespan, 1.0), (t[t.len() - 1], -1.0)], 0.0);
+        }
+        // A little slack on every big-M keeps rounding in the horizon from cutting off the
+        // heuristic schedule itself.
+        let slack = 1e-6 * (1.0 + horizon);
+        let mut pair_binaries = Vec::with_capacity(self.pairs.len());
+        for (z, pz) in self.pairs.iter().enumerate() {
+            let (ta, tb) = (&times[pz.a], &times[pz.b]);
+            let (ra, rb) = (&self.robots[pz.a], &self.robots[pz.b]);
+            let (a_in, a_out) = (ta[pz.on_a.first], ta[pz.on_a.last + 1]);
+            let (b_in, b_out) = (tb[pz.on_b.first], tb[pz.on_b.last + 1]);
+            // a first: b_in >= a_out - M1 (1 - d);  b first: a_in >= b_out - M2 d
+            let m1 =
+                (horizon - ra.tail(pz.on_a.last + 1) - rb.head(pz.on_b.first)).max(0.0) + slack;
+            let m2 =
+                (horizon - rb.tail(pz.on_b.last + 1) - ra.head(pz.on_a.first)).max(0.0) + slack;
+            let fixed = match (pz.order, order) {
+                (ForcedOrder::RobotFirst, _) => Some(true),
+                (ForcedOrder::OtherFirst, _) => Some(false),
+                (_, Some(o)) => Some(o.a_first[z]),
+                _ => None,
+            };
+            match fixed {
+                Some(true) => p.at_least(&[(b_in, 1.0), (a_out, -1.0)], 0.0),
+                Some(false) => p.at_least(&[(a_in, 1.0), (b_out, -1.0)], 0.0),
+                None => {
+                    let d = p.binary();
+                    p.at_least(&[(b_in, 1.0), (a_out, -1.0), (d, -m1)], -m1);
+                    p.at_least(&[(a_in, 1.0), (b_out, -1.0), (d, m2)], 0.0);
+                    pair_binaries.push(Some(d));
+                    continue;
+                }
+            }
+            pair_binaries.push(None);
+        }
+        let mut obstacle_binaries = Vec::with_capacity(self.obstacles.len());
+        for (z, oz) in self.obstacles.iter().enumerate() {
+            let t = &times[oz.robot];
+            let r = &self.robots[oz.robot];
+            let (r_in, r_out) = (t[oz.on_robot.first], t[oz.on_robot.last + 1]);
+            let robot_first_forced = oz.order == ForcedOrder::RobotFirst || oz.leaves.is_infinite();
+            let obstacle_first_forced = oz.order == ForcedOrder::OtherFirst || oz.enters <= 0.0;
+            let fixed = match (robot_first_forced, obstacle_first_forced, order) {
+                (true, _, _) => Some(true),
+                (_, true, _) => Some(false),
+                (_, _, Some(o)) => Some(o.robot_first[z]),
+                _ => None,
+            };
+            // robot first: r_out <= enters;  obstacle first: r_in >= leaves
+            match fixed {
+                Some(true) => p.at_most(&[(r_out, 1.0)], oz.enters),
+                Some(false) => p.at_least(&[(r_in, 1.0)], oz.leaves.min(f64::MAX)),
+                None => {
+                    let d = p.binary();
+                    let m1 = (horizon - r.tail(oz.on_robot.last + 1) - oz.enters).max(0.0) + slack;
+                    let m2 = (oz.leaves - r.head(oz.on_robot.first)).max(0.0) + slack;
+                    p.at_most(&[(r_out, 1.0), (d, m1)], oz.enters + m1);
+                    p.at_least(&[(r_in, 1.0), (d, m2)], oz.leaves);
+                    obstacle_binaries.push(Some(d));
+                    continue;
+                }
+            }
+            obstacle_binaries.push(None);
+        }
+        match objective {
+            Objective::Makespan => p.minimise(vec![(makespan, 1.0)]),
+            Objective::EarliestWithin(_) => {
+                p.minimise(times.iter().flatten().map(|v| (*v, 1.0)).collect())
+            }
+        }
+        (
+            p,
+            Layout {
+                times,
+                makespan,
+                pair_binaries,
+                obstacle_binaries,
+            },
+        )
+    }
+
+    /// The program's values of an assignment (a MIP start).
+    fn start_values(&self, layout: &Layout, program: &Program, a: &Assignment) -> Vec<f64> {
+        let mut values = vec![0.0; program.var_count()];
+        for (vars, times) in layout.times.iter().zip(&a.times) {
+            for (v, t) in vars.iter().zip(times) {
+                values[v.0] = *t;
+            }
+        }
+        values[layout.makespan.0] = a.makespan();
+        for (b, first) in layout.pair_binaries.iter().zip(&a.order.a_first) {
+            if let Some(v) = b {
+                values[v.0] = f64::from(u8::from(*first));
+            }
+        }
+        for (b, first) in layout.obstacle_binaries.iter().zip(&a.order.robot_first) {
+            if let Some(v) = b {
+                values[v.0] = f64::from(u8::from(*first));
+            }
+        }
+        values
+    }
+
+    fn read(&self, layout: &Layout, solution: &ProgramSolution) -> Assignment {
+        let v = &solution.values;
+        let times: Vec<Vec<f64>> = layout
+            .times
+            .iter()
+            .map(|ts| ts.iter().map(|t| v[t.0]).collect())
+            .collect();
+        let a_first = self
+            .pairs
+            .iter()
+            .zip(&layout.pair_binaries)
+            .map(|(pz, b)| match b {
+                Some(var) => v[var.0] > 0.5,
+                None => times[pz.a][pz.on_a.last + 1] <= times[pz.b][pz.on_b.first] + 1e-6,
+            })
+            .collect();
+        let robot_first = self
+            .obstacles
+            .iter()
+            .zip(&layout.obstacle_binaries)
+            .map(|(oz, b)| match b {
+                Some(var) => v[var.0] > 0.5,
+                None => times[oz.robot][oz.on_robot.last + 1] <= oz.enters + 1e-6,
+            })
+            .collect();
+        Assignment {
+            times,
+            order: Order {
+                a_first,
+                robot_first,
+            },
+        }
+    }
+
+    /// Solves the makespan MILP. `horizon` must be the makespan of a feasible schedule (for
+    /// example `start`'s); every big-M is derived from it.
+    pub fn solve(
+        &self,
+        horizon: f64,
+        start: Option<&Assignment>,
+        settings: &SolveSettings,
+    ) -> Result<CoordinationSolution, SolveError> {
+        let (program, layout) = self.program(horizon, None, Objective::Makespan);
+        let start_values = start.map(|a| self.start_values(&layout, &program, a));
+        let start_values = start_values.filter(|s| program.violation(s) < 1e-6);
+        let solution = lp::solve(&program, start_values.as_deref(), settings)?;
+        let assignment = self.read(&layout, &solution);
+        Ok(CoordinationSolution {
+            makespan: solution.values[layout.makespan.0],
+            assignment,
+            status: solution.status,
+            best_bound: solution.best_bound,
+            elapsed: solution.elapsed,
+            binaries: program.binary_count(),
+        })
+    }
+
+    /// Re-times a fixed crossing order so every boundary is reached as early as possible with
+    /// the makespan at most `cap` (a linear program).
+    pub fn compact(
+        &self,
+        order: &Order,
+        cap: f64,
+        settings: &SolveSettings,
+    ) -> Result<Assignment, SolveError> {
+        let (program, layout) = self.program(
+            cap,
+            Some(order),
+            Objective::EarliestWithin(cap * (1.0 + 1e-9) + 1e-9),
+        );
+        let solution = lp::solve(&program, None, settings)?;
+        Ok(self.read(&layout, &solution))
+    }
+
+    /// Largest violation of this problem's constraints by `assignment` (0 when feasible).
+    pub fn violation(&self, assignment: &Assignment) -> f64 {
+        let horizon = assignment.makespan();
+        let (program, layout) =
+            self.program(horizon + 1.0, Some(&assignment.order), Objective::Makespan);
+        program.violation(&self.start_values(&layout, &program, assignment))
+    }
+}

@@ -1,0 +1,467 @@
+//! Planning a fleet end to end (`kinofleet-planner plan`): zones, segments, a heuristic
+//! schedule, the setpoint MILP (the continuous-velocity upper bound), the lower-bound MILP, and
+//! the synthesis of every robot's bang-off-bang profile. The schedule is checked by the
+//! independent validator before it is returned: one that fails its own check is a bug and is
+//! reported as such, never output.
+
+use crate::check::{self, DEFAULT_TIME_STEP};
+use crate::milp::heuristic::greedy_schedule;
+use crate::milp::lp::{Backend, SolveError, SolveSettings, SolveStatus};
+use crate::milp::{
+    Assignment, CoordinationProblem, CoordinationSolution, ProblemError, TimingModel,
+};
+use crate::segments::Segmentation;
+use crate::timing::{SynthesisError, synthesize};
+use crate::zones::{ZoneConfig, ZoneSet, compute_zones};
+use kinofleet_shared::Fleet;
+use kinofleet_shared::document::{Phase, RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
+use kinofleet_shared::profile::{Profile, ProfileError};
+use std::time::{Duration, Instant};
+
+/// Which model chooses the crossing order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum OrderModel {
+    /// The setpoint MILP (method.md's upper-bound model).
+    #[default]
+    Setpoint,
+    /// The instantaneous MILP (infinite acceleration) picks the order; the setpoint model then
+    /// times it (a linear program), so the profiles still have continuous velocity.
+    Instantaneous,
+}
+
+/// Which model gives the lower bound.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BoundModel {
+    /// Segment times from the single-robot speed ceiling (tighter; default).
+    #[default]
+    Ceiling,
+    /// The paper's improved instantaneous model.
+    Improved,
+}
+
+/// Settings of a planning run.
+#[derive(Debug, Clone)]
+pub struct PlanConfig {
+    /// Zone sampling.
+    pub zones: ZoneConfig,
+    /// Order model.
+    pub model: OrderModel,
+    /// Lower-bound model.
+    pub bound: BoundModel,
+    /// MILP settings (each MILP gets the full time limit).
+    pub solver: SolveSettings,
+}
+
+impl Default for PlanConfig {
+    fn default() -> Self {
+        PlanConfig {
+            zones: ZoneConfig::default(),
+            model: OrderModel::default(),
+            bound: BoundModel::default(),
+            solver: SolveSettings {
+                backend: Backend::default(),
+                time_limit: Duration::from_secs(30),
+                mip_gap: 0.0,
+            },
+        }
+    }
+}
+
+/// A stage of planning, reported to a progress callback.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Computing collision zones.
+    Zones,
+    /// Finding a heuristic schedule.
+    Heuristic,
+    /// Solving the order MILP.
+    OrderMilp,
+    /// Solving the lower-bound MILP.
+    BoundMilp,
+    /// Synthesising and checking profiles.
+    Profiles,
+}
+
+impl Stage {
+    /// Label for progress output.
+    pub fn label(self) -> &'static str {
+        match self {
+            Stage::Zones => "collision zones",
+            Stage::Heuristic => "heuristic schedule",
+            Stage::OrderMilp => "order MILP",
+            Stage::BoundMilp => "lower-bound MILP",
+            Stage::Profiles => "profiles and check",
+        }
+    }
+}
+
+/// Why planning failed.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    /// The scenario admits no schedule under the zone model (contradictory start/goal rules).
+    #[error("infeasible scenario: {0}")]
+    Infeasible(#[from] ProblemError),
+    /// No schedule avoids the moving obstacles.
+    #[error(
+        "infeasible scenario: no schedule keeps every robot clear of the moving obstacles ({0})"
+    )]
+    NoScheduleFound(SolveError),
+    /// The order MILP failed.
+    #[error("the {model} MILP failed: {error}")]
+    Solver {
+        /// The model.
+        model: &'static str,
+        /// The failure.
+        error: SolveError,
+    },
+    /// Profile synthesis failed (a bug: please report).
+    #[error(
+        "internal error: profile synthesis failed for robot {robot:?}, segment {segment}: {error}"
+    )]
+    Synthesis {
+        /// Robot id.
+        robot: String,
+        /// Segment index.
+        segment: usize,
+        /// The failure.
+        error: SynthesisError,
+    },
+    /// A synthesised profile broke formats.md (a bug: please report).
+    #[error("internal error: robot {robot:?}'s synthesised profile is invalid: {error}")]
+    Profile {
+        /// Robot id.
+        robot: String,
+        /// The broken rule.
+        error: ProfileError,
+    },
+    /// The schedule failed the independent check (a bug: please report).
+    #[error("internal error: the planned schedule fails its own check: {0}")]
+    FailedOwnCheck(String),
+}
+
+/// Wall time of each stage.
+#[derive(Debug, Clone, Default)]
+pub struct StageTimes {
+    /// Zones and segments.
+    pub zones: Duration,
+    /// Heuristic.
+    pub heuristic: Duration,
+    /// Order MILP (and compaction).
+    pub order: Duration,
+    /// Lower-bound MILP.
+    pub bound: Duration,
+    /// Synthesis.
+    pub synthesis: Duration,
+    /// Independent check.
+    pub check: Duration,
+}
+
+/// A planned fleet.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// The schedule document (formats.md).
+    pub schedule: ScheduleDoc,
+    /// The zones it was planned on.
+    pub zones: ZoneSet,
+    /// The segments.
+    pub segments: Segmentation,
+    /// Makespan of the heuristic schedule (the MILP horizon), s.
+    pub heuristic_makespan: f64,
+    /// The order MILP's result.
+    pub order: CoordinationSolution,
+    /// The lower-bound MILP's result, if it ran to a solution.
+    pub bound: Option<CoordinationSolution>,
+    /// The proven lower bound, s.
+    pub lower_bound: f64,
+    /// Relative gap `(makespan - lower_bound) / makespan`.
+    pub gap: f64,
+    /// Stage times.
+    pub times: StageTimes,
+    /// Binaries of the order MILP.
+    pub binaries: usize,
+}
+
+/// Plans `fleet`. `progress` is told when each stage starts.
+pub fn plan(
+    fleet: &Fleet,
+    config: &PlanConfig,
+    progress: &(dyn Fn(Stage) + Sync),
+) -> Result<Plan, PlanError> {
+    let mut times = StageTimes::default();
+    progress(Stage::Zones);
+    let started = Instant::now();
+    let zones = compute_zones(fleet, &config.zones);
+    let segments = Segmentation::new(fleet, &zones);
+    times.zones = started.elapsed();
+
+    progress(Stage::Heuristic);
+    let started = Instant::now();
+    let setpoint = CoordinationProblem::new(fleet, &segments, TimingModel::Setpoint)?;
+    let heuristic = greedy_schedule(&setpoint);
+    times.heuristic = started.elapsed();
+    // Without a heuristic schedule (moving obstacles can defeat it) the horizon is a generous
+    // guess: every robot one after another, after the last obstacle has passed.
+    let horizon = heuristic.as_ref().map_or_else(
+        || {
+            let solo: f64 = setpoint.robots.iter().map(|r| r.tail(0)).sum();
+            let obstacles = setpoint
+                .obstacles
+                .iter()
+                .map(|o| {
+                    if o.leaves.is_finite() {
+                        o.leaves
+                    } else {
+                        o.enters
+                    }
+                })
+                .fold(0.0, f64::max);
+            solo + obstacles + 1.0
+        },
+        Assignment::makespan,
+    );
+
+    progress(Stage::OrderMilp);
+    let started = Instant::now();
+    let order = solve_order(
+        fleet,
+        &segments,
+        &setpoint,
+        horizon,
+        heuristic.as_ref(),
+        config,
+    )?;
+    let compacted = setpoint
+        .compact(&order.assignment.order, order.makespan, &config.solver)
+        .unwrap_or_else(|_| order.assignment.clone());
+    times.order = started.elapsed();
+
+    progress(Stage::BoundMilp);
+    let started = Instant::now();
+    let bound_model = match config.bound {
+        BoundModel::Ceiling => TimingModel::Ceiling,
+        BoundModel::Improved => TimingModel::Improved,
+    };
+    let bound_problem = CoordinationProblem::new(fleet, &segments, bound_model)?;
+    let upper = compacted.makespan();
+    let bound = bound_problem
+        .solve(upper, Some(&compacted), &config.solver)
+        .ok();
+    // Each robot alone is a valid bound too; the MILP's proven bound can only improve on it.
+    let solo_bound = bound_problem
+        .robots
+        .iter()
+        .map(|r| r.tail(0))
+        .fold(0.0, f64::max);
+    let milp_bound = bound.as_ref().and_then(|b| b.best_bound).unwrap_or(0.0);
+    times.bound = started.elapsed();
+
+    progress(Stage::Profiles);
+    let started = Instant::now();
+    let robots = synthesize_all(fleet, &setpoint, &segments, &compacted)?;
+    times.synthesis = started.elapsed();
+    let makespan = robots
+        .iter()
+        .map(|r| r.phases.last().map_or(0.0, |p| p.t))
+        .fold(0.0, f64::max);
+    let lower_bound = milp_bound.max(solo_bound).min(makespan);
+    let gap = if makespan > 0.0 {
+        (makespan - lower_bound) / makespan
+    } else {
+        0.0
+    };
+    let mut schedule = ScheduleDoc {
+        format: SCHEDULE_FORMAT.to_string(),
+        scenario: fleet.name.clone(),
+        model: match config.model {
+            OrderModel::Setpoint => "setpoint".to_string(),
+            OrderModel::Instantaneous => "setpoint (instantaneous order)".to_string(),
+        },
+        makespan,
+        lower_bound: Some(lower_bound),
+        robots,
+        stats: None,
+    };
+    let started = Instant::now();
+    let report = check::check(fleet, &schedule, DEFAULT_TIME_STEP);
+    times.check = started.elapsed();
+    if !report.is_valid() {
+        let first: Vec<String> = report
+            .violations
+            .iter()
+            .take(3)
+            .map(ToString::to_string)
+            .collect();
+        return Err(PlanError::FailedOwnCheck(first.join("; ")));
+    }
+    let binaries = order.binaries;
+    let mut plan = Plan {
+        schedule: schedule.clone(),
+        zones,
+        segments,
+        heuristic_makespan: horizon,
+        order,
+        bound,
+        lower_bound,
+        gap,
+        times,
+        binaries,
+    };
+    schedule.stats = Some(stats_json(&plan, config));
+    plan.schedule = schedule;
+    Ok(plan)
+}
+
+/// Solves the order MILP of `config.model`; for the instantaneous model its order is then timed
+/// with the setpoint windows.
+fn solve_order(
+    fleet: &Fleet,
+    segments: &Segmentation,
+    setpoint: &CoordinationProblem,
+    horizon: f64,
+    heuristic: Option<&Assignment>,
+    config: &PlanConfig,
+) -> Result<CoordinationSolution, PlanError> {
+    let setpoint_milp = || {
+        setpoint
+            .solve(horizon, heuristic, &config.solver)
+            .map_err(|error| match (error, heuristic) {
+                (SolveError::Infeasible, None) => {
+                    PlanError::NoScheduleFound(SolveError::Infeasible)
+                }
+                (error, _) => PlanError::Solver {
+                    model: "setpoint",
+                    error,
+                },
+            })
+    };
+    match config.model {
+        OrderModel::Setpoint => setpoint_milp(),
+        OrderModel::Instantaneous => {
+            let instantaneous =
+                CoordinationProblem::new(fleet, segments, TimingModel::Instantaneous)?;
+            let chosen = instantaneous
+                .solve(horizon, heuristic, &config.solver)
+                .map_err(|error| PlanError::Solver {
+                    model: "instantaneous",
+                    error,
+                })?;
+            // Time that order with the setpoint windows: minimise the makespan with the order
+            // fixed. If the setpoint windows cannot realise it, fall back to the setpoint MILP.
+            match setpoint.compact(&chosen.assignment.order, horizon, &config.solver) {
+                Ok(timed) => {
+                    let makespan = timed.makespan();
+                    let tightened = setpoint
+                        .compact(&timed.order, makespan, &config.solver)
+                        .unwrap_or(timed);
+                    Ok(CoordinationSolution {
+                        makespan: tightened.makespan(),
+                        assignment: tightened,
+                        ..chosen
+                    })
+                }
+                Err(_) => setpoint_milp(),
+            }
+        }
+    }
+}
+
+/// Builds every robot's phases from the boundary times, segment by segment.
+fn synthesize_all(
+    fleet: &Fleet,
+    setpoint: &CoordinationProblem,
+    segments: &Segmentation,
+    a: &Assignment,
+) -> Result<Vec<RobotScheduleDoc>, PlanError> {
+    let speeds = setpoint
+        .speeds
+        .as_ref()
+        .expect("the setpoint problem carries boundary speeds");
+    fleet
+        .robots
+        .iter()
+        .enumerate()
+        .map(|(i, robot)| {
+            let l = &robot.dynamics.limits;
+            let cuts = segments.robots[i].cuts();
+            let windows = &setpoint.robots[i].segments;
+            let mut phases: Vec<Phase> = Vec::new();
+            let mut t = 0.0;
+            for (k, w) in windows.iter().enumerate() {
+                // Solver tolerances: keep each duration inside its window.
+                let raw = a.times[i][k + 1] - a.times[i][k];
+                let duration = raw.max(w.min).min(w.max.unwrap_or(f64::INFINITY));
+                let profile = synthesize(
+                    cuts[k + 1] - cuts[k],
+                    speeds[i][k],
+                    speeds[i][k + 1],
+                    duration,
+                    l,
+                )
+                .map_err(|error| PlanError::Synthesis {
+                    robot: robot.body.id.clone(),
+                    segment: k,
+                    error,
+                })?;
+                for p in profile.phases {
+                    let phase = Phase {
+                        t: t + p.t,
+                        s: cuts[k] + p.s,
+                        v: p.v,
+                        a: p.a,
+                    };
+                    // Merge with the previous phase when the acceleration does not change.
+                    if phases.last().is_some_and(|last| last.a == phase.a) {
+                        continue;
+                    }
+                    phases.push(phase);
+                }
+                t += profile.duration;
+            }
+            let length = robot.body.path.length();
+            phases.push(Phase {
+                t,
+                s: length,
+                v: 0.0,
+                a: 0.0,
+            });
+            let phases = Profile::new(phases, length, Some(l))
+                .map_err(|error| PlanError::Profile {
+                    robot: robot.body.id.clone(),
+                    error,
+                })?
+                .phases()
+                .to_vec();
+            Ok(RobotScheduleDoc {
+                id: robot.body.id.clone(),
+                length,
+                phases,
+            })
+        })
+        .collect()
+}
+
+fn stats_json(plan: &Plan, config: &PlanConfig) -> serde_json::Value {
+    let secs = |d: Duration| d.as_secs_f64();
+    let status = |s: SolveStatus| s.name();
+    serde_json::json!({
+        "zones": plan.zones.zones.len(),
+        "segments": plan.segments.segment_count(),
+        "binaries": plan.binaries,
+        "backend": config.solver.backend.name(),
+        "order_model": match config.model { OrderModel::Setpoint => "setpoint", OrderModel::Instantaneous => "instantaneous" },
+        "bound_model": match config.bound { BoundModel::Ceiling => "ceiling", BoundModel::Improved => "improved" },
+        "order_status": status(plan.order.status),
+        "bound_status": plan.bound.as_ref().map(|b| status(b.status)),
+        "proven_optimal": plan.order.status == SolveStatus::Optimal,
+        "heuristic_makespan": plan.heuristic_makespan,
+        "gap": plan.gap,
+        "time_s": {
+            "zones": secs(plan.times.zones),
+            "heuristic": secs(plan.times.heuristic),
+            "order_milp": secs(plan.times.order),
+            "bound_milp": secs(plan.times.bound),
+            "synthesis": secs(plan.times.synthesis),
+            "check": secs(plan.times.check),
+        },
+    })
+}
