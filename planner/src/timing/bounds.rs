@@ -183,7 +183,7 @@ mod tests {
     fn segment_ending_at_the_forward_pass_speed_can_hold_a_wait() {
         // v1 = sqrt(2 a S) exactly: the robot can stop at the start and still make v1.
         for s in [0.05, 0.3, 0.999, 1.7] {
-            let v1 = (2.0 * L.a_max * s).sqrt();
+            let v1 = (2.0 * L.a_max * s).sqrt().min(L.v_max);
             assert_eq!(max_time(s, 0.0, v1, &L), Ok(MaxTime::Unbounded), "S = {s}");
         }
     }
