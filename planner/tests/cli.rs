@@ -1,0 +1,127 @@
+//! The command line as a user runs it: files written, exit codes, messages.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn planner(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_kinofleet-planner"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn scenario(name: &str) -> String {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join(format!("../tests/scenarios/{name}.json"))
+        .display()
+        .to_string()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("kinofleet-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir.join(name)
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+#[test]
+fn plan_writes_a_schedule_and_picture_that_check_accepts() {
+    let schedule = scratch("radial8.schedule.json");
+    let svg = scratch("radial8.svg");
+    let out = planner(&[
+        "plan",
+        &scenario("radial8"),
+        "-o",
+        schedule.to_str().expect("utf8"),
+        "--svg",
+        svg.to_str().expect("utf8"),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    for part in [
+        "8 robots",
+        "makespan",
+        "lower bound",
+        "gap",
+        "proven optimal",
+    ] {
+        assert!(stdout.contains(part), "summary lacks {part:?}:\n{stdout}");
+    }
+    let picture = std::fs::read_to_string(&svg).expect("svg written");
+    assert!(
+        picture.starts_with("<svg")
+            && picture.contains("coordination diagram")
+            && picture.trim_end().ends_with("</svg>")
+    );
+    let ok = planner(&[
+        "check",
+        &scenario("radial8"),
+        schedule.to_str().expect("utf8"),
+    ]);
+    assert_eq!(ok.status.code(), Some(0), "{}", text(&ok.stdout));
+    assert!(text(&ok.stdout).starts_with("valid"));
+
+    // the same schedule against another scenario is invalid: exit 1 with reasons
+    let wrong = planner(&[
+        "check",
+        &scenario("radial12"),
+        schedule.to_str().expect("utf8"),
+    ]);
+    assert_eq!(wrong.status.code(), Some(1));
+    assert!(text(&wrong.stdout).contains("invalid"));
+}
+
+#[test]
+fn check_reports_unusable_input_with_exit_2() {
+    let missing = planner(&["check", &scenario("cross5"), "/nonexistent/schedule.json"]);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(text(&missing.stderr).contains("cannot read /nonexistent/schedule.json"));
+    let garbage = scratch("garbage.json");
+    std::fs::write(&garbage, "{\"format\": 3}").expect("write");
+    let bad = planner(&[
+        "check",
+        &scenario("cross5"),
+        garbage.to_str().expect("utf8"),
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(text(&bad.stderr).contains("not a kinofleet schedule document"));
+}
+
+#[test]
+fn bad_scenarios_exit_2_naming_the_culprit() {
+    let doc = scratch("bad.json");
+    let mut value: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(scenario("cross5")).expect("read"))
+            .expect("json");
+    value["robots"][2]["limits"]["a_max"] = serde_json::json!(-1.0);
+    std::fs::write(&doc, value.to_string()).expect("write");
+    for command in ["zones", "plan"] {
+        let out = planner(&[command, doc.to_str().expect("utf8")]);
+        assert_eq!(out.status.code(), Some(2), "{command}");
+        let err = text(&out.stderr);
+        assert!(
+            err.contains("robot \"r02\"") && err.contains("limits.a_max"),
+            "{command}: {err}"
+        );
+    }
+    let bad_option = planner(&["plan", &scenario("cross5"), "--time-limit", "0"]);
+    assert_eq!(bad_option.status.code(), Some(2));
+    assert!(text(&bad_option.stderr).contains("--time-limit"));
+}
+
+#[test]
+fn zones_prints_pairs_and_segments() {
+    let out = planner(&["zones", &scenario("obstacles4"), "--json"]);
+    assert!(out.status.success());
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json report");
+    let zones = report["zones"].as_array().expect("zones");
+    assert!(
+        zones
+            .iter()
+            .any(|z| z["other_is_obstacle"] == serde_json::json!(true))
+    );
+    assert_eq!(report["segments"].as_object().expect("segments").len(), 4);
+}

@@ -1,0 +1,504 @@
+//! Planning end to end: every bundled scenario plans and passes the independent check, hand-made
+//! cases reach their known optima, corrupted or shifted schedules are caught, and infeasible
+//! scenarios are reported naming the robots.
+
+mod common;
+
+use common::{all_scenarios, scenario};
+use kinofleet_planner::check::{DEFAULT_TIME_STEP, Violation, check};
+use kinofleet_planner::milp::ProblemError;
+use kinofleet_planner::milp::lp::SolveStatus;
+use kinofleet_planner::schedule::{BoundModel, OrderModel, Plan, PlanConfig, PlanError, plan};
+use kinofleet_planner::zones::Other;
+use kinofleet_shared::Fleet;
+use kinofleet_shared::document::{Phase, ScheduleDoc};
+use serde_json::json;
+use std::time::Duration;
+
+fn config() -> PlanConfig {
+    let mut c = PlanConfig::default();
+    // hub12 does not prove optimality quickly; the tests only need a valid schedule from it.
+    c.solver.time_limit = Duration::from_secs(5);
+    c
+}
+
+fn plan_ok(fleet: &Fleet, config: &PlanConfig) -> Plan {
+    plan(fleet, config, &|_| {}).unwrap_or_else(|e| panic!("{}: {e}", fleet.name))
+}
+
+#[test]
+fn every_bundled_scenario_plans_and_passes_check() {
+    for (name, fleet) in all_scenarios() {
+        let p = plan_ok(&fleet, &config());
+        let doc = &p.schedule;
+        // round trip through JSON, as another program would read it
+        let text = serde_json::to_string(doc).expect("serialises");
+        let back: ScheduleDoc = serde_json::from_str(&text).expect("parses");
+        let report = check(&fleet, &back, DEFAULT_TIME_STEP);
+        assert!(report.is_valid(), "{name}: {:?}", report.violations);
+        let lb = back.lower_bound.expect("lower bound present");
+        assert!(
+            lb <= back.makespan + 1e-9,
+            "{name}: lower bound {lb} above makespan {}",
+            back.makespan
+        );
+        assert!(lb > 0.0, "{name}");
+        assert_eq!(back.robots.len(), fleet.robots.len());
+        assert_eq!(back.model, "setpoint");
+        let stats = back.stats.as_ref().expect("stats");
+        assert_eq!(stats["zones"], json!(p.zones.zones.len()), "{name}");
+        // makespan is at least every robot's own fastest time along its path
+        for (r, entry) in fleet.robots.iter().zip(&back.robots) {
+            let l = r.dynamics.limits;
+            let solo = kinofleet_planner::timing::min_time(r.body.path.length(), 0.0, 0.0, &l)
+                .expect("feasible");
+            let arrival = entry.phases.last().expect("phases").t;
+            assert!(
+                arrival >= solo - 1e-6,
+                "{name}: {} arrives before its solo optimum",
+                r.body.id
+            );
+        }
+    }
+}
+
+/// A copy of `doc` with robot `id` held at its start for `delay` seconds.
+fn delayed(doc: &ScheduleDoc, id: &str, delay: f64) -> ScheduleDoc {
+    let mut out = doc.clone();
+    let entry = out.robots.iter_mut().find(|r| r.id == id).expect("robot");
+    let mut phases = vec![Phase {
+        t: 0.0,
+        s: 0.0,
+        v: 0.0,
+        a: 0.0,
+    }];
+    phases.extend(entry.phases.iter().map(|p| Phase {
+        t: p.t + delay,
+        ..*p
+    }));
+    entry.phases = phases;
+    out.makespan = out
+        .robots
+        .iter()
+        .map(|r| r.phases.last().map_or(0.0, |p| p.t))
+        .fold(0.0, f64::max);
+    out
+}
+
+#[test]
+fn delayed_robot_is_caught_colliding_in_radial_scenarios() {
+    for name in ["radial8", "radial12"] {
+        let fleet = scenario(name);
+        let p = plan_ok(&fleet, &config());
+        let mut caught = 0;
+        for robot in &fleet.robots {
+            let id = &robot.body.id;
+            let mut any = false;
+            for delay in [0.5, 1.0, 2.0, 3.0, 4.0, 6.0] {
+                let report = check(&fleet, &delayed(&p.schedule, id, delay), DEFAULT_TIME_STEP);
+                for v in &report.violations {
+                    match v {
+                        Violation::Overlap { a, b, .. } => {
+                            let me = format!("robot {id:?}");
+                            assert!(a == &me || b == &me, "{name}: untouched robots blamed: {v}");
+                            any = true;
+                        }
+                        other => panic!("{name}: a pure delay only breaks collisions, got {other}"),
+                    }
+                }
+            }
+            caught += usize::from(any);
+        }
+        // In a bottleneck every robot crosses others' paths closely; holding any of them back
+        // by a few seconds must put it into someone's way.
+        assert_eq!(
+            caught,
+            fleet.robots.len(),
+            "{name}: only {caught} delayed robots were caught"
+        );
+    }
+}
+
+#[test]
+fn corrupted_schedules_are_rejected_naming_the_fault() {
+    let fleet = scenario("cross5");
+    let p = plan_ok(&fleet, &config());
+    let good = p.schedule.clone();
+    assert!(check(&fleet, &good, DEFAULT_TIME_STEP).is_valid());
+    type Edit = fn(&mut ScheduleDoc);
+    let cases: Vec<(&str, Edit)> = vec![
+        ("format", |d| d.format = "kinofleet-schedule/9".into()),
+        ("scenario name", |d| d.scenario = "other".into()),
+        ("missing robot", |d| {
+            d.robots.pop();
+        }),
+        ("duplicate robot", |d| {
+            let copy = d.robots[0].clone();
+            d.robots.push(copy);
+        }),
+        ("length", |d| d.robots[1].length += 0.5),
+        ("velocity jump", |d| d.robots[0].phases[1].v += 0.1),
+        ("position jump", |d| d.robots[0].phases[1].s += 0.1),
+        ("acceleration limit", |d| {
+            d.robots[2].phases[0].a *= 1.5;
+        }),
+        ("no arrival", |d| {
+            d.robots[3].phases.pop();
+        }),
+        ("makespan", |d| d.makespan += 1.0),
+        ("lower bound", |d| d.lower_bound = Some(d.makespan + 1.0)),
+    ];
+    for (what, edit) in cases {
+        let mut bad = good.clone();
+        edit(&mut bad);
+        let report = check(&fleet, &bad, DEFAULT_TIME_STEP);
+        assert!(!report.is_valid(), "{what}: corrupted schedule accepted");
+    }
+    // All robots released at once at full speed: they must collide somewhere in cross5.
+    let mut rushed = good.clone();
+    for (entry, robot) in rushed.robots.iter_mut().zip(&fleet.robots) {
+        let l = robot.dynamics.limits;
+        let length = entry.length;
+        let t_acc = l.v_max / l.a_max;
+        let cruise = (length - l.v_max * t_acc) / l.v_max;
+        entry.phases = vec![
+            Phase {
+                t: 0.0,
+                s: 0.0,
+                v: 0.0,
+                a: l.a_max,
+            },
+            Phase {
+                t: t_acc,
+                s: 0.5 * l.v_max * t_acc,
+                v: l.v_max,
+                a: 0.0,
+            },
+            Phase {
+                t: t_acc + cruise,
+                s: length - 0.5 * l.v_max * t_acc,
+                v: l.v_max,
+                a: -l.d_max,
+            },
+            Phase {
+                t: 2.0 * t_acc + cruise,
+                s: length,
+                v: 0.0,
+                a: 0.0,
+            },
+        ];
+    }
+    rushed.makespan = rushed
+        .robots
+        .iter()
+        .map(|r| r.phases[3].t)
+        .fold(0.0, f64::max);
+    let report = check(&fleet, &rushed, DEFAULT_TIME_STEP);
+    assert!(
+        report
+            .violations
+            .iter()
+            .any(|v| matches!(v, Violation::Overlap { .. })),
+        "{:?}",
+        report.violations
+    );
+}
+
+// ---- hand-made cases with known optima -------------------------------------------------
+
+fn robot(id: &str, start: [f64; 3], length: f64) -> serde_json::Value {
+    json!({
+        "id": id,
+        "footprint": [[-0.2, -0.3], [0.8, -0.3], [0.8, 0.3], [-0.2, 0.3]],
+        "limits": {"v_max": 1.0, "a_max": 0.5},
+        "path": {"start": start, "segments": [{"line": length}]}
+    })
+}
+
+fn fleet_of(robots: Vec<serde_json::Value>, obstacles: Vec<serde_json::Value>) -> Fleet {
+    let doc = json!({"format": "kinofleet-scenario/1", "name": "handmade", "robots": robots, "moving_obstacles": obstacles});
+    Fleet::from_json(&doc.to_string()).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// With v_max = 1, a = d = 0.5 on a path of `length >= 2`: when a robot driving flat out
+/// from rest to rest reaches arc length `s`.
+fn reach_time(s: f64, length: f64) -> f64 {
+    if s <= 1.0 {
+        (4.0 * s).sqrt()
+    } else if s <= length - 1.0 {
+        s + 1.0
+    } else {
+        // braking over the last metre: s = (L - 1) + tau - tau^2 / 4
+        length + 2.0 - 2.0 * (1.0 - (s - (length - 1.0))).sqrt()
+    }
+}
+
+/// Time from arc length `s` at speed `u` (accelerating to 1 if below) to rest at `length`.
+fn rest_time(s: f64, u: f64, length: f64) -> f64 {
+    let ramp_up = (1.0 - u) / 0.5;
+    let ramp_dist = (1.0 - u * u) / (2.0 * 0.5);
+    ramp_up + (length - s - ramp_dist - 1.0) + 2.0
+}
+
+fn only_zone(p: &Plan) -> kinofleet_planner::zones::Zone {
+    assert_eq!(p.zones.zones.len(), 1, "{:?}", p.zones.zones);
+    p.zones.zones[0]
+}
+
+#[test]
+fn right_angle_crossing_reaches_its_known_optimum() {
+    let fleet = fleet_of(
+        vec![
+            robot("east", [-10.0, 0.0, 0.0], 20.0),
+            robot("north", [0.0, -10.0, std::f64::consts::FRAC_PI_2], 20.0),
+        ],
+        vec![],
+    );
+    let p = plan_ok(&fleet, &config());
+    let z = only_zone(&p);
+    // One robot drives flat out; the other waits at its start just long enough to reach the
+    // zone as the first leaves it, still at full speed.
+    let first_east = reach_time(z.on_robot.end, 20.0) + rest_time(z.on_other.start, 1.0, 20.0);
+    let first_north = reach_time(z.on_other.end, 20.0) + rest_time(z.on_robot.start, 1.0, 20.0);
+    let expected = first_east.min(first_north);
+    assert!(
+        (p.schedule.makespan - expected).abs() < 1e-6,
+        "makespan {} expected {expected}",
+        p.schedule.makespan
+    );
+    assert_eq!(p.order.status, SolveStatus::Optimal);
+    assert!(
+        (p.lower_bound - expected).abs() < 1e-6,
+        "bound {} expected {expected}",
+        p.lower_bound
+    );
+    assert!(check(&fleet, &p.schedule, DEFAULT_TIME_STEP).is_valid());
+}
+
+#[test]
+fn follower_on_the_same_line_waits_for_the_leader_to_clear_the_zone() {
+    // leader drives x = 0..10, follower x = -2..8 behind it: one zone, holding the leader's
+    // start (leader first) and the follower's goal (follower last).
+    let fleet = fleet_of(
+        vec![
+            robot("leader", [0.0, 0.0, 0.0], 10.0),
+            robot("follower", [-2.0, 0.0, 0.0], 10.0),
+        ],
+        vec![],
+    );
+    let p = plan_ok(&fleet, &config());
+    let z = only_zone(&p);
+    assert_eq!(z.on_robot.start, 0.0);
+    assert_eq!(z.on_other.end, 10.0);
+    // The follower may approach up to the zone, reaching it at its full boundary speed
+    // sqrt(2 a s) (< 1 there) exactly when the leader leaves.
+    let a1 = z.on_other.start;
+    assert!(a1 < 1.0, "zone starts at {a1}");
+    let expected = reach_time(z.on_robot.end, 10.0) + rest_time(a1, (2.0 * 0.5 * a1).sqrt(), 10.0);
+    assert!(
+        (p.schedule.makespan - expected).abs() < 1e-6,
+        "makespan {} expected {expected}",
+        p.schedule.makespan
+    );
+    assert!(check(&fleet, &p.schedule, DEFAULT_TIME_STEP).is_valid());
+}
+
+#[test]
+fn moving_obstacle_forces_a_wait() {
+    let obstacle = json!({
+        "id": "cart",
+        "footprint": [[-0.2, -0.3], [0.8, -0.3], [0.8, 0.3], [-0.2, 0.3]],
+        "path": {"start": [0.0, -10.0, std::f64::consts::FRAC_PI_2], "segments": [{"line": 20.0}]},
+        "profile": [
+            {"t": 0.0, "s": 0.0, "v": 0.0, "a": 0.5},
+            {"t": 2.0, "s": 1.0, "v": 1.0, "a": 0.0},
+            {"t": 20.0, "s": 19.0, "v": 1.0, "a": -0.5},
+            {"t": 22.0, "s": 20.0, "v": 0.0, "a": 0.0}
+        ]
+    });
+    let fleet = fleet_of(vec![robot("east", [-10.0, 0.0, 0.0], 20.0)], vec![obstacle]);
+    let p = plan_ok(&fleet, &config());
+    let z = only_zone(&p);
+    assert!(matches!(z.other, Other::Obstacle(0)));
+    // The robot cannot clear the crossing before the cart arrives, so it reaches the zone at
+    // full speed the moment the cart has left it.
+    let cart_leaves = reach_time(z.on_other.end, 20.0);
+    let expected = cart_leaves + rest_time(z.on_robot.start, 1.0, 20.0);
+    assert!(expected > 22.0 + 1.0, "the case must force a real wait");
+    assert!(
+        (p.schedule.makespan - expected).abs() < 1e-6,
+        "makespan {} expected {expected}",
+        p.schedule.makespan
+    );
+    let report = check(&fleet, &p.schedule, DEFAULT_TIME_STEP);
+    assert!(report.is_valid(), "{:?}", report.violations);
+    // Without the wait the robot hits the cart.
+    let mut rushed = p.schedule.clone();
+    rushed.robots[0].phases = vec![
+        Phase {
+            t: 0.0,
+            s: 0.0,
+            v: 0.0,
+            a: 0.5,
+        },
+        Phase {
+            t: 2.0,
+            s: 1.0,
+            v: 1.0,
+            a: 0.0,
+        },
+        Phase {
+            t: 20.0,
+            s: 19.0,
+            v: 1.0,
+            a: -0.5,
+        },
+        Phase {
+            t: 22.0,
+            s: 20.0,
+            v: 0.0,
+            a: 0.0,
+        },
+    ];
+    rushed.makespan = 22.0;
+    assert!(
+        check(&fleet, &rushed, DEFAULT_TIME_STEP)
+            .violations
+            .iter()
+            .any(|v| matches!(v, Violation::Overlap { .. }))
+    );
+}
+
+#[test]
+fn robot_starting_inside_another_path_goes_first() {
+    // "blocker" starts with its nose in east's lane; east starts close enough that it would
+    // reach the blocker before the blocker has moved out of the way.
+    let fleet = fleet_of(
+        vec![
+            robot("east", [-1.5, 0.0, 0.0], 20.0),
+            robot("blocker", [0.0, -0.9, std::f64::consts::FRAC_PI_2], 10.0),
+        ],
+        vec![],
+    );
+    let p = plan_ok(&fleet, &config());
+    let z = only_zone(&p);
+    assert_eq!(z.on_other.start, 0.0, "blocker's start lies in the zone");
+    assert!(
+        p.order.assignment.order.a_first.iter().all(|first| !first),
+        "the blocker must pass first"
+    );
+    // east reaches the zone at its largest boundary speed when the blocker has left it
+    let blocker_leaves = reach_time(z.on_other.end, 10.0);
+    let a0 = z.on_robot.start;
+    let u = (2.0 * 0.5 * a0).sqrt().min(1.0);
+    let expected = blocker_leaves + rest_time(a0, u, 20.0);
+    assert!(expected > 22.0, "the case must delay east");
+    assert!(
+        (p.schedule.makespan - expected).abs() < 1e-6,
+        "makespan {} expected {expected}",
+        p.schedule.makespan
+    );
+    assert!(check(&fleet, &p.schedule, DEFAULT_TIME_STEP).is_valid());
+}
+
+#[test]
+fn two_robots_starting_in_each_others_way_are_infeasible_naming_both() {
+    // Each starts with its nose in the other's lane right at the other's start.
+    let fleet = fleet_of(
+        vec![
+            robot("west", [1.2, 0.0, std::f64::consts::PI], 6.0),
+            robot("east", [-1.2, 0.6, 0.0], 6.0),
+        ],
+        vec![],
+    );
+    match plan(&fleet, &config(), &|_| {}) {
+        Err(PlanError::Infeasible(ProblemError::Contradictory { a, b, .. })) => {
+            assert_eq!((a.as_str(), b.as_str()), ("west", "east"));
+        }
+        Err(PlanError::Infeasible(ProblemError::OrderCycle { cycle })) => {
+            assert!(
+                cycle.contains(&"west".to_string()) && cycle.contains(&"east".to_string()),
+                "{cycle:?}"
+            );
+        }
+        other => panic!(
+            "expected an infeasible scenario, got {:?}",
+            other.map(|p| p.schedule.makespan)
+        ),
+    }
+}
+
+#[test]
+fn instantaneous_order_and_improved_bound_are_valid_alternatives() {
+    for name in ["cross8", "radial8", "scc12"] {
+        let fleet = scenario(name);
+        let reference = plan_ok(&fleet, &config());
+        let mut c = config();
+        c.model = OrderModel::Instantaneous;
+        c.bound = BoundModel::Improved;
+        let alt = plan_ok(&fleet, &c);
+        assert!(
+            check(&fleet, &alt.schedule, DEFAULT_TIME_STEP).is_valid(),
+            "{name}"
+        );
+        // the setpoint MILP is optimal among setpoint-timed schedules
+        assert!(
+            alt.schedule.makespan >= reference.schedule.makespan - 1e-6,
+            "{name}"
+        );
+        // both bounds are valid; the ceiling bound is at least as tight
+        assert!(
+            alt.lower_bound <= reference.schedule.makespan + 1e-6,
+            "{name}"
+        );
+        if reference
+            .bound
+            .as_ref()
+            .is_some_and(|b| b.status == SolveStatus::Optimal)
+            && alt
+                .bound
+                .as_ref()
+                .is_some_and(|b| b.status == SolveStatus::Optimal)
+        {
+            assert!(
+                alt.lower_bound <= reference.lower_bound + 1e-6,
+                "{name}: improved {} > ceiling {}",
+                alt.lower_bound,
+                reference.lower_bound
+            );
+        }
+    }
+}
+
+#[cfg(feature = "highs")]
+#[test]
+fn microlp_and_highs_agree_on_the_optimum() {
+    use kinofleet_planner::milp::lp::Backend;
+    for name in [
+        "cross5",
+        "cross8",
+        "cross10",
+        "cross12",
+        "radial8",
+        "radial12",
+        "scc12",
+        "waypoints6",
+        "poses4",
+        "obstacles4",
+    ] {
+        let fleet = scenario(name);
+        let micro = plan_ok(&fleet, &config());
+        let mut c = config();
+        c.solver.backend = Backend::Highs;
+        let highs = plan_ok(&fleet, &c);
+        if micro.order.status == SolveStatus::Optimal && highs.order.status == SolveStatus::Optimal
+        {
+            assert!(
+                (micro.order.makespan - highs.order.makespan).abs() < 1e-4,
+                "{name}: {} vs {}",
+                micro.order.makespan,
+                highs.order.makespan
+            );
+        }
+    }
+}
