@@ -502,3 +502,45 @@ fn microlp_and_highs_agree_on_the_optimum() {
         }
     }
 }
+
+/// The clique cuts must never cut off a feasible schedule: schedules from many random release
+/// orders (all feasible by construction) satisfy every constraint of the cut-augmented program,
+/// for every timing model.
+#[test]
+fn core_clique_cuts_never_cut_off_a_feasible_schedule() {
+    use kinofleet_planner::milp::heuristic::release_in_order;
+    use kinofleet_planner::milp::{CoordinationProblem, TimingModel};
+    use kinofleet_planner::segments::Segmentation;
+    use kinofleet_planner::zones::{ZoneConfig, compute_zones};
+    let mut rng = common::Rng(0xc11c);
+    let mut checked = 0;
+    for (name, fleet) in all_scenarios() {
+        let zones = compute_zones(&fleet, &ZoneConfig::default());
+        let segments = Segmentation::new(&fleet, &zones);
+        for model in [TimingModel::Setpoint, TimingModel::Ceiling, TimingModel::Improved] {
+            let problem = CoordinationProblem::new(&fleet, &segments, model).expect("feasible scenario");
+            if problem.cliques.is_empty() {
+                continue;
+            }
+            let precedences = problem.forced_precedences();
+            for _ in 0..40 {
+                let mut order: Vec<usize> = (0..fleet.robots.len()).collect();
+                for i in (1..order.len()).rev() {
+                    order.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
+                }
+                let mut position = vec![0; order.len()];
+                for (p, &r) in order.iter().enumerate() {
+                    position[r] = p;
+                }
+                if !precedences.iter().all(|&(u, v)| position[u] < position[v]) {
+                    continue;
+                }
+                let Some(schedule) = release_in_order(&problem, &order) else { continue };
+                let violation = problem.violation(&schedule);
+                assert!(violation < 1e-6, "{name} ({}): a feasible schedule violates the program by {violation}", model.name());
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 200, "only {checked} schedules checked");
+}

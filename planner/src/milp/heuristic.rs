@@ -62,7 +62,8 @@ fn times_for(problem: &CoordinationProblem, i: usize, tau: f64) -> Vec<f64> {
 }
 
 /// Schedules robots in `priority` order; `None` if some robot finds no admissible delay.
-fn release_in_order(problem: &CoordinationProblem, priority: &[usize]) -> Option<Assignment> {
+/// `priority` must list every robot once and respect the forced precedences.
+pub fn release_in_order(problem: &CoordinationProblem, priority: &[usize]) -> Option<Assignment> {
     let n = problem.robots.len();
     let mut times: Vec<Option<Vec<f64>>> = vec![None; n];
     for &j in priority {
@@ -193,10 +194,59 @@ pub fn greedy_schedule(problem: &CoordinationProblem) -> Option<Assignment> {
     for _ in 0..5 {
         keys.push(random_keys());
     }
-    keys.iter()
+    let best = keys
+        .iter()
         .filter_map(|k| topological(n, &precedences, &|i| k[i]))
-        .filter_map(|order| release_in_order(problem, &order))
-        .min_by(|a, b| a.makespan().total_cmp(&b.makespan()))
+        .filter_map(|order| release_in_order(problem, &order).map(|a| (order, a)))
+        .min_by(|a, b| a.1.makespan().total_cmp(&b.1.makespan()))?;
+    Some(improve_by_insertion(problem, &precedences, best))
+}
+
+/// Whether `order` lists every forced `(before, after)` pair in that order.
+fn respects(order: &[usize], precedences: &[(usize, usize)]) -> bool {
+    let mut position = vec![0; order.len()];
+    for (p, &r) in order.iter().enumerate() {
+        position[r] = p;
+    }
+    precedences.iter().all(|&(u, v)| position[u] < position[v])
+}
+
+/// Local search: move one robot to another place in the release order while that shortens
+/// the makespan (first improvement, a bounded number of evaluations).
+fn improve_by_insertion(problem: &CoordinationProblem, precedences: &[(usize, usize)], (mut order, mut best): (Vec<usize>, Assignment)) -> Assignment {
+    const MAX_EVALUATIONS: usize = 4000;
+    let n = order.len();
+    let mut evaluations = 0;
+    let mut improved = true;
+    while improved && evaluations < MAX_EVALUATIONS {
+        improved = false;
+        'search: for from in 0..n {
+            for to in 0..n {
+                if from == to {
+                    continue;
+                }
+                let mut candidate = order.clone();
+                let robot = candidate.remove(from);
+                candidate.insert(to, robot);
+                if !respects(&candidate, precedences) {
+                    continue;
+                }
+                evaluations += 1;
+                if let Some(a) = release_in_order(problem, &candidate)
+                    && a.makespan() < best.makespan() - 1e-9
+                {
+                    order = candidate;
+                    best = a;
+                    improved = true;
+                    break 'search;
+                }
+                if evaluations >= MAX_EVALUATIONS {
+                    break 'search;
+                }
+            }
+        }
+    }
+    best
 }
 
 #[cfg(test)]

@@ -172,6 +172,18 @@ pub enum ProblemError {
     },
 }
 
+/// Robots whose pairwise zones all contain one core interval on each robot. Their core
+/// passages exclude each other in time, like jobs on one machine: if `i` leaves the zone with
+/// `j` before `j` enters it, `i` has left its core before `j` reaches its core. This gives
+/// valid cuts the big-M relaxation lacks (see [`CoordinationProblem::solve`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CoreClique {
+    /// Members: robot and the segments of its core.
+    pub members: Vec<(usize, SegmentRange)>,
+    /// For members `x < y` (positions in `members`): the pair zone whose box holds both cores.
+    pub zone_of: Vec<Vec<Option<usize>>>,
+}
+
 /// A coordination problem: segment windows, zones, and (for the setpoint model) the boundary
 /// speeds the profiles must meet.
 #[derive(Debug, Clone)]
@@ -186,6 +198,8 @@ pub struct CoordinationProblem {
     pub pairs: Vec<PairZone>,
     /// Robot-obstacle zones.
     pub obstacles: Vec<ObstacleZone>,
+    /// Core cliques found among the pair zones (at least three robots each).
+    pub cliques: Vec<CoreClique>,
 }
 
 /// Segment time of the paper's improved model, kept valid on short first/last segments.
@@ -364,6 +378,7 @@ impl CoordinationProblem {
             model,
             robots,
             speeds: (model == TimingModel::Setpoint).then_some(speeds),
+            cliques: find_core_cliques(&pairs, fleet.robots.len()),
             pairs,
             obstacles,
         };
@@ -373,6 +388,25 @@ impl CoordinationProblem {
             });
         }
         Ok(problem)
+    }
+
+    /// Whether robot `j` passes zone `z` (a pair zone holding `i` and `j`) after `i`, as
+    /// `constant + coefficient * d` in the zone's binary `d` (`None` when the order is fixed).
+    fn after(&self, z: usize, i: usize, binary: Option<Var>, order: Option<&Order>) -> (f64, f64, Option<Var>) {
+        let pz = &self.pairs[z];
+        let a_first = match (pz.order, order) {
+            (ForcedOrder::RobotFirst, _) => Some(true),
+            (ForcedOrder::OtherFirst, _) => Some(false),
+            (_, Some(o)) => Some(o.a_first[z]),
+            _ => None,
+        };
+        let i_is_a = pz.a == i;
+        match (a_first, binary) {
+            (Some(first), _) => (f64::from(u8::from(first == i_is_a)), 0.0, None),
+            (None, Some(d)) if i_is_a => (0.0, 1.0, Some(d)),
+            (None, Some(d)) => (1.0, -1.0, Some(d)),
+            (None, None) => unreachable!("a free zone always has a binary"),
+        }
     }
 
     /// Forced precedences between robots: `(before, after)`.
@@ -515,6 +549,7 @@ impl CoordinationProblem {
             }
             pair_binaries.push(None);
         }
+        self.add_clique_cuts(&mut p, &times, makespan, &pair_binaries, order);
         let mut obstacle_binaries = Vec::with_capacity(self.obstacles.len());
         for (z, oz) in self.obstacles.iter().enumerate() {
             let t = &times[oz.robot];
@@ -559,6 +594,47 @@ impl CoordinationProblem {
                 obstacle_binaries,
             },
         )
+    }
+
+    /// Machine cuts of every core clique.
+    ///
+    /// For the whole clique: the makespan is at least the earliest core entry + all core times
+    /// + the shortest time from a core exit to an arrival. For each member `i`: every member
+    /// passing after `i` passes its core after `i` has left its own, one at a time, so the
+    /// makespan is at least `i`'s core entry + `i`'s core time + the core times of those after
+    /// it + the shortest core-exit-to-arrival time. (Transitivity cuts on the order binaries
+    /// are valid too but were measured to slow microlp down on hub12, so they are not added.)
+    fn add_clique_cuts(&self, p: &mut Program, times: &[Vec<Var>], makespan: Var, binaries: &[Option<Var>], order: Option<&Order>) {
+        for clique in &self.cliques {
+            let core_time = |(r, range): (usize, SegmentRange)| -> f64 {
+                self.robots[r].segments[range.first..=range.last].iter().map(|w| w.min).sum()
+            };
+            let tail_min = clique
+                .members
+                .iter()
+                .map(|&(r, range)| self.robots[r].tail(range.last + 1))
+                .fold(f64::INFINITY, f64::min);
+            let zone = |x: usize, y: usize| if x < y { clique.zone_of[x][y] } else { clique.zone_of[y][x] };
+            // One machine: nobody reaches its core before the earliest release, all cores are
+            // passed one at a time, and the last one still has to reach its goal.
+            let release_min = clique.members.iter().map(|&(r, range)| self.robots[r].head(range.first)).fold(f64::INFINITY, f64::min);
+            let total: f64 = clique.members.iter().map(|&m| core_time(m)).sum();
+            p.at_least(&[(makespan, 1.0)], release_min + total + tail_min);
+            for (x, &(i, range)) in clique.members.iter().enumerate() {
+                let mut terms = vec![(makespan, 1.0), (times[i][range.first], -1.0)];
+                let mut rhs = core_time((i, range)) + tail_min;
+                for (y, &(j, range_j)) in clique.members.iter().enumerate() {
+                    let Some(z) = zone(x, y).filter(|_| x != y) else { continue };
+                    let (constant, coefficient, var) = self.after(z, i, binaries[z], order);
+                    let pj = core_time((j, range_j));
+                    rhs += constant * pj;
+                    if let Some(d) = var {
+                        terms.push((d, -coefficient * pj));
+                    }
+                }
+                p.at_least(&terms, rhs);
+            }
+        }
     }
 
     /// The program's values of an assignment (a MIP start).
@@ -664,4 +740,88 @@ impl CoordinationProblem {
             self.program(horizon + 1.0, Some(&assignment.order), Objective::Makespan);
         program.violation(&self.start_values(&layout, &program, assignment))
     }
+}
+
+/// Greedy detection of core cliques: from every pair zone, add robots while every new pair has
+/// a zone whose intervals overlap the current cores (which then shrink to the overlap).
+/// Cliques of at least three robots are kept, each robot set once.
+fn find_core_cliques(pairs: &[PairZone], robots: usize) -> Vec<CoreClique> {
+    let intersect = |x: SegmentRange, y: SegmentRange| {
+        let first = x.first.max(y.first);
+        let last = x.last.min(y.last);
+        (first <= last).then_some(SegmentRange { first, last })
+    };
+    // zones of each robot pair: (zone index, range on the lower robot, range on the higher)
+    let mut by_pair: std::collections::HashMap<(usize, usize), Vec<(usize, SegmentRange, SegmentRange)>> = Default::default();
+    for (z, pz) in pairs.iter().enumerate() {
+        by_pair.entry((pz.a, pz.b)).or_default().push((z, pz.on_a, pz.on_b));
+    }
+    let mut seen = std::collections::HashSet::new();
+    let mut cliques = Vec::new();
+    for seed in pairs {
+        let mut members = vec![(seed.a, seed.on_a), (seed.b, seed.on_b)];
+        for k in 0..robots {
+            if members.iter().any(|(r, _)| *r == k) {
+                continue;
+            }
+            // every member must share a zone with k overlapping both current cores
+            let mut shrunk = members.clone();
+            let mut core_k: Option<SegmentRange> = None;
+            let mut ok = true;
+            for (r, core_r) in shrunk.iter_mut() {
+                let key = ((*r).min(k), (*r).max(k));
+                let found = by_pair.get(&key).and_then(|zs| {
+                    zs.iter().find_map(|&(_, lo, hi)| {
+                        let (on_r, on_k) = if *r < k { (lo, hi) } else { (hi, lo) };
+                        let new_r = intersect(*core_r, on_r)?;
+                        let new_k = match core_k {
+                            Some(c) => intersect(c, on_k)?,
+                            None => on_k,
+                        };
+                        Some((new_r, new_k))
+                    })
+                });
+                match found {
+                    Some((new_r, new_k)) => {
+                        *core_r = new_r;
+                        core_k = Some(new_k);
+                    }
+                    None => {
+                        ok = false;
+                        break;
+                    }
+                }
+            }
+            if let (true, Some(c)) = (ok, core_k) {
+                shrunk.push((k, c));
+                members = shrunk;
+            }
+        }
+        if members.len() < 3 {
+            continue;
+        }
+        members.sort_by_key(|(r, _)| *r);
+        let key: Vec<usize> = members.iter().map(|(r, _)| *r).collect();
+        if !seen.insert(key) {
+            continue;
+        }
+        // the zone of each member pair whose box holds both (final) cores
+        let n = members.len();
+        let mut zone_of = vec![vec![None; n]; n];
+        let mut complete = true;
+        for x in 0..n {
+            for y in x + 1..n {
+                let ((rx, cx), (ry, cy)) = (members[x], members[y]);
+                let holds = |outer: SegmentRange, inner: SegmentRange| outer.first <= inner.first && inner.last <= outer.last;
+                zone_of[x][y] = by_pair
+                    .get(&(rx, ry))
+                    .and_then(|zs| zs.iter().find(|&&(_, on_x, on_y)| holds(on_x, cx) && holds(on_y, cy)).map(|&(z, _, _)| z));
+                complete &= zone_of[x][y].is_some();
+            }
+        }
+        if complete {
+            cliques.push(CoreClique { members, zone_of });
+        }
+    }
+    cliques
 }
