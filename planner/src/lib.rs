@@ -5,8 +5,13 @@
 //! - [`zones`]: conservative collision zones from sampled footprint checks.
 //! - [`segments`]: paths cut at zone ends, with each zone's segment range.
 //! - [`timing`]: traversal-time bounds, boundary-speed passes and profile synthesis.
+//! - [`milp`]: the coordination MILPs, heuristic schedule and solver backends.
+//! - [`schedule`]: planning end to end into a schedule document.
+//! - [`check`]: the independent schedule validator.
+//! - [`svg`], [`report`], [`bench`], [`synthetic`]: pictures, reports, benchmarks, test fleets.
 #![forbid(unsafe_code)]
 
+pub mod bench;
 pub mod check;
 pub mod milp;
 pub mod report;

@@ -87,6 +87,21 @@ enum Command {
         #[arg(long)]
         svg: Option<PathBuf>,
     },
+    /// Plans scenarios repeatedly and prints a table of stage times, bounds and gaps.
+    Bench {
+        /// Scenario files.
+        #[arg(required = true)]
+        scenarios: Vec<PathBuf>,
+        /// Runs per scenario (median and max are reported).
+        #[arg(long, default_value_t = 5)]
+        repeat: usize,
+        /// Time limit of each MILP, seconds.
+        #[arg(long, default_value_t = 30.0)]
+        time_limit: f64,
+        /// MILP backend.
+        #[arg(long, value_enum, default_value = "microlp")]
+        solver: SolverArg,
+    },
     /// Validates a schedule against its scenario, independently of the planner's zones.
     /// Exit status: 0 valid, 1 invalid, 2 unusable input.
     Check {
@@ -127,6 +142,32 @@ fn main() -> ExitCode {
             }
             Err(e) => bad_input(e),
         },
+        Command::Bench {
+            scenarios,
+            repeat,
+            time_limit,
+            solver,
+        } => {
+            let backend = match backend(solver) {
+                Ok(b) => b,
+                Err(e) => return bad_input(e),
+            };
+            if !(time_limit.is_finite() && time_limit > 0.0) {
+                return bad_input(format!(
+                    "--time-limit must be a finite number > 0, got {time_limit}"
+                ));
+            }
+            let mut config = PlanConfig::default();
+            config.solver.backend = backend;
+            config.solver.time_limit = Duration::from_secs_f64(time_limit);
+            match kinofleet_planner::bench::run(&scenarios, repeat, &config) {
+                Ok(table) => {
+                    print!("{table}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => bad_input(e),
+            }
+        }
         Command::Plan {
             scenario,
             output,
@@ -138,16 +179,9 @@ fn main() -> ExitCode {
             step,
             svg,
         } => {
-            let backend = match solver {
-                SolverArg::Microlp => Backend::Microlp,
-                #[cfg(feature = "highs")]
-                SolverArg::Highs => Backend::Highs,
-                #[cfg(not(feature = "highs"))]
-                SolverArg::Highs => {
-                    return bad_input(
-                        "--solver highs needs a build with `--features highs` (see README)",
-                    );
-                }
+            let backend = match backend(solver) {
+                Ok(b) => b,
+                Err(e) => return bad_input(e),
             };
             if !(time_limit.is_finite() && time_limit > 0.0) {
                 return bad_input(format!(
@@ -216,6 +250,18 @@ fn main() -> ExitCode {
                 }
                 ExitCode::from(EXIT_INVALID)
             }
+        }
+    }
+}
+
+fn backend(solver: SolverArg) -> Result<Backend, &'static str> {
+    match solver {
+        SolverArg::Microlp => Ok(Backend::Microlp),
+        #[cfg(feature = "highs")]
+        SolverArg::Highs => Ok(Backend::Highs),
+        #[cfg(not(feature = "highs"))]
+        SolverArg::Highs => {
+            Err("--solver highs needs a build with `--features highs` (see README)")
         }
     }
 }

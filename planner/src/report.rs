@@ -175,9 +175,11 @@ pub fn plan_summary(fleet: &Fleet, plan: &crate::schedule::Plan) -> String {
     let proven = match plan.order.status {
         crate::milp::lp::SolveStatus::Optimal => "proven optimal".to_string(),
         other => format!(
-            "NOT proven optimal ({}), best bound {:.3} s",
+            "NOT proven optimal ({}), best bound {}",
             other.name(),
-            plan.order.best_bound.unwrap_or(f64::NAN)
+            plan.order
+                .best_bound
+                .map_or("unknown".to_string(), |b| format!("{b:.3} s"))
         ),
     };
     let _ = writeln!(
@@ -199,12 +201,10 @@ pub fn plan_summary(fleet: &Fleet, plan: &crate::schedule::Plan) -> String {
         out,
         "lower bound  {:9.3} s   ({})",
         plan.lower_bound,
-        plan.bound
-            .as_ref()
-            .map_or("single-robot bound only".to_string(), |b| b
-                .status
-                .name()
-                .to_string())
+        match &plan.bound {
+            Some(b) if b.best_bound.is_some() => format!("lower-bound MILP: {}", b.status.name()),
+            _ => "structural: slowest robot alone, shared-core machine bounds".to_string(),
+        }
     );
     let _ = writeln!(out, "gap          {:9.2} %", 100.0 * plan.gap);
     let _ = writeln!(

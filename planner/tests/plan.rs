@@ -517,8 +517,13 @@ fn core_clique_cuts_never_cut_off_a_feasible_schedule() {
     for (name, fleet) in all_scenarios() {
         let zones = compute_zones(&fleet, &ZoneConfig::default());
         let segments = Segmentation::new(&fleet, &zones);
-        for model in [TimingModel::Setpoint, TimingModel::Ceiling, TimingModel::Improved] {
-            let problem = CoordinationProblem::new(&fleet, &segments, model).expect("feasible scenario");
+        for model in [
+            TimingModel::Setpoint,
+            TimingModel::Ceiling,
+            TimingModel::Improved,
+        ] {
+            let problem =
+                CoordinationProblem::new(&fleet, &segments, model).expect("feasible scenario");
             if problem.cliques.is_empty() {
                 continue;
             }
@@ -535,9 +540,15 @@ fn core_clique_cuts_never_cut_off_a_feasible_schedule() {
                 if !precedences.iter().all(|&(u, v)| position[u] < position[v]) {
                     continue;
                 }
-                let Some(schedule) = release_in_order(&problem, &order) else { continue };
+                let Some(schedule) = release_in_order(&problem, &order) else {
+                    continue;
+                };
                 let violation = problem.violation(&schedule);
-                assert!(violation < 1e-6, "{name} ({}): a feasible schedule violates the program by {violation}", model.name());
+                assert!(
+                    violation < 1e-6,
+                    "{name} ({}): a feasible schedule violates the program by {violation}",
+                    model.name()
+                );
                 checked += 1;
             }
         }

@@ -213,7 +213,11 @@ fn respects(order: &[usize], precedences: &[(usize, usize)]) -> bool {
 
 /// Local search: move one robot to another place in the release order while that shortens
 /// the makespan (first improvement, a bounded number of evaluations).
-fn improve_by_insertion(problem: &CoordinationProblem, precedences: &[(usize, usize)], (mut order, mut best): (Vec<usize>, Assignment)) -> Assignment {
+fn improve_by_insertion(
+    problem: &CoordinationProblem,
+    precedences: &[(usize, usize)],
+    (mut order, mut best): (Vec<usize>, Assignment),
+) -> Assignment {
     const MAX_EVALUATIONS: usize = 4000;
     let n = order.len();
     let mut evaluations = 0;

@@ -392,7 +392,13 @@ impl CoordinationProblem {
 
     /// Whether robot `j` passes zone `z` (a pair zone holding `i` and `j`) after `i`, as
     /// `constant + coefficient * d` in the zone's binary `d` (`None` when the order is fixed).
-    fn after(&self, z: usize, i: usize, binary: Option<Var>, order: Option<&Order>) -> (f64, f64, Option<Var>) {
+    fn after(
+        &self,
+        z: usize,
+        i: usize,
+        binary: Option<Var>,
+        order: Option<&Order>,
+    ) -> (f64, f64, Option<Var>) {
         let pz = &self.pairs[z];
         let a_first = match (pz.order, order) {
             (ForcedOrder::RobotFirst, _) => Some(true),
@@ -463,6 +469,44 @@ impl CoordinationProblem {
             }
         }
         None
+    }
+
+    /// A lower bound on this model's optimum that needs no solve: the slowest robot alone, and
+    /// the one-machine bound of every core clique.
+    pub fn structural_bound(&self) -> f64 {
+        let solo = self.robots.iter().map(|r| r.tail(0)).fold(0.0, f64::max);
+        self.cliques
+            .iter()
+            .map(|c| self.machine_bound(c))
+            .fold(solo, f64::max)
+    }
+
+    /// Earliest core entry + all core times + shortest core-exit-to-arrival time of a clique.
+    fn machine_bound(&self, clique: &CoreClique) -> f64 {
+        let release = clique
+            .members
+            .iter()
+            .map(|&(r, range)| self.robots[r].head(range.first))
+            .fold(f64::INFINITY, f64::min);
+        let tail = clique
+            .members
+            .iter()
+            .map(|&(r, range)| self.robots[r].tail(range.last + 1))
+            .fold(f64::INFINITY, f64::min);
+        let total: f64 = clique
+            .members
+            .iter()
+            .map(|&(r, range)| self.core_time(r, range))
+            .sum();
+        release + total + tail
+    }
+
+    /// Shortest time robot `r` needs for the segments of `range`.
+    fn core_time(&self, r: usize, range: SegmentRange) -> f64 {
+        self.robots[r].segments[range.first..=range.last]
+            .iter()
+            .map(|w| w.min)
+            .sum()
     }
 
     /// Number of zones that need a binary (not fixed by a start/goal rule).
@@ -604,27 +648,38 @@ impl CoordinationProblem {
     /// makespan is at least `i`'s core entry + `i`'s core time + the core times of those after
     /// it + the shortest core-exit-to-arrival time. (Transitivity cuts on the order binaries
     /// are valid too but were measured to slow microlp down on hub12, so they are not added.)
-    fn add_clique_cuts(&self, p: &mut Program, times: &[Vec<Var>], makespan: Var, binaries: &[Option<Var>], order: Option<&Order>) {
+    fn add_clique_cuts(
+        &self,
+        p: &mut Program,
+        times: &[Vec<Var>],
+        makespan: Var,
+        binaries: &[Option<Var>],
+        order: Option<&Order>,
+    ) {
         for clique in &self.cliques {
-            let core_time = |(r, range): (usize, SegmentRange)| -> f64 {
-                self.robots[r].segments[range.first..=range.last].iter().map(|w| w.min).sum()
-            };
+            let core_time = |(r, range): (usize, SegmentRange)| self.core_time(r, range);
             let tail_min = clique
                 .members
                 .iter()
                 .map(|&(r, range)| self.robots[r].tail(range.last + 1))
                 .fold(f64::INFINITY, f64::min);
-            let zone = |x: usize, y: usize| if x < y { clique.zone_of[x][y] } else { clique.zone_of[y][x] };
+            let zone = |x: usize, y: usize| {
+                if x < y {
+                    clique.zone_of[x][y]
+                } else {
+                    clique.zone_of[y][x]
+                }
+            };
             // One machine: nobody reaches its core before the earliest release, all cores are
             // passed one at a time, and the last one still has to reach its goal.
-            let release_min = clique.members.iter().map(|&(r, range)| self.robots[r].head(range.first)).fold(f64::INFINITY, f64::min);
-            let total: f64 = clique.members.iter().map(|&m| core_time(m)).sum();
-            p.at_least(&[(makespan, 1.0)], release_min + total + tail_min);
+            p.at_least(&[(makespan, 1.0)], self.machine_bound(clique));
             for (x, &(i, range)) in clique.members.iter().enumerate() {
                 let mut terms = vec![(makespan, 1.0), (times[i][range.first], -1.0)];
                 let mut rhs = core_time((i, range)) + tail_min;
                 for (y, &(j, range_j)) in clique.members.iter().enumerate() {
-                    let Some(z) = zone(x, y).filter(|_| x != y) else { continue };
+                    let Some(z) = zone(x, y).filter(|_| x != y) else {
+                        continue;
+                    };
                     let (constant, coefficient, var) = self.after(z, i, binaries[z], order);
                     let pj = core_time((j, range_j));
                     rhs += constant * pj;
@@ -752,9 +807,15 @@ fn find_core_cliques(pairs: &[PairZone], robots: usize) -> Vec<CoreClique> {
         (first <= last).then_some(SegmentRange { first, last })
     };
     // zones of each robot pair: (zone index, range on the lower robot, range on the higher)
-    let mut by_pair: std::collections::HashMap<(usize, usize), Vec<(usize, SegmentRange, SegmentRange)>> = Default::default();
+    let mut by_pair: std::collections::HashMap<
+        (usize, usize),
+        Vec<(usize, SegmentRange, SegmentRange)>,
+    > = Default::default();
     for (z, pz) in pairs.iter().enumerate() {
-        by_pair.entry((pz.a, pz.b)).or_default().push((z, pz.on_a, pz.on_b));
+        by_pair
+            .entry((pz.a, pz.b))
+            .or_default()
+            .push((z, pz.on_a, pz.on_b));
     }
     let mut seen = std::collections::HashSet::new();
     let mut cliques = Vec::new();
@@ -812,10 +873,14 @@ fn find_core_cliques(pairs: &[PairZone], robots: usize) -> Vec<CoreClique> {
         for x in 0..n {
             for y in x + 1..n {
                 let ((rx, cx), (ry, cy)) = (members[x], members[y]);
-                let holds = |outer: SegmentRange, inner: SegmentRange| outer.first <= inner.first && inner.last <= outer.last;
-                zone_of[x][y] = by_pair
-                    .get(&(rx, ry))
-                    .and_then(|zs| zs.iter().find(|&&(_, on_x, on_y)| holds(on_x, cx) && holds(on_y, cy)).map(|&(z, _, _)| z));
+                let holds = |outer: SegmentRange, inner: SegmentRange| {
+                    outer.first <= inner.first && inner.last <= outer.last
+                };
+                zone_of[x][y] = by_pair.get(&(rx, ry)).and_then(|zs| {
+                    zs.iter()
+                        .find(|&&(_, on_x, on_y)| holds(on_x, cx) && holds(on_y, cy))
+                        .map(|&(z, _, _)| z)
+                });
                 complete &= zone_of[x][y].is_some();
             }
         }

@@ -246,12 +246,9 @@ pub fn plan(
     let bound = bound_problem
         .solve(upper, Some(&compacted), &config.solver)
         .ok();
-    // Each robot alone is a valid bound too; the MILP's proven bound can only improve on it.
-    let solo_bound = bound_problem
-        .robots
-        .iter()
-        .map(|r| r.tail(0))
-        .fold(0.0, f64::max);
+    // Each robot alone and each shared-core clique give bounds without a solve; the MILP's
+    // proven bound can only improve on them.
+    let solo_bound = bound_problem.structural_bound();
     let milp_bound = bound.as_ref().and_then(|b| b.best_bound).unwrap_or(0.0);
     times.bound = started.elapsed();
 
