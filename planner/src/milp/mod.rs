@@ -642,12 +642,13 @@ impl CoordinationProblem {
 
     /// Machine cuts of every core clique.
     ///
-    /// For the whole clique: the makespan is at least the earliest core entry + all core times
-    /// + the shortest time from a core exit to an arrival. For each member `i`: every member
-    /// passing after `i` passes its core after `i` has left its own, one at a time, so the
-    /// makespan is at least `i`'s core entry + `i`'s core time + the core times of those after
-    /// it + the shortest core-exit-to-arrival time. (Transitivity cuts on the order binaries
-    /// are valid too but were measured to slow microlp down on hub12, so they are not added.)
+    /// For the whole clique, the makespan is at least the sum of the earliest core entry, all
+    /// core times and the shortest time from a core exit to an arrival. For each member `i`,
+    /// every member passing after `i` passes its core after `i` has left its own, one at a
+    /// time, so the makespan is at least the sum of `i`'s core entry, `i`'s core time, the core
+    /// times of those after it and the shortest core-exit-to-arrival time. Transitivity cuts on
+    /// the order binaries are valid too but were measured to slow microlp down on hub12, so they
+    /// are not added.
     fn add_clique_cuts(
         &self,
         p: &mut Program,
