@@ -21,6 +21,7 @@ use crate::timing::{
 use crate::zones::Other;
 use kinofleet_shared::Fleet;
 use lp::{Program, ProgramSolution, SolveError, SolveSettings, SolveStatus, Var};
+use std::collections::HashMap;
 use std::time::Duration;
 
 /// Traversal-time model of the segments.
@@ -798,6 +799,9 @@ impl CoordinationProblem {
     }
 }
 
+/// A pair zone as (zone index, range on the lower robot, range on the higher robot).
+type PairZoneRanges = (usize, SegmentRange, SegmentRange);
+
 /// Greedy detection of core cliques: from every pair zone, add robots while every new pair has
 /// a zone whose intervals overlap the current cores (which then shrink to the overlap).
 /// Cliques of at least three robots are kept, each robot set once.
@@ -808,10 +812,7 @@ fn find_core_cliques(pairs: &[PairZone], robots: usize) -> Vec<CoreClique> {
         (first <= last).then_some(SegmentRange { first, last })
     };
     // zones of each robot pair: (zone index, range on the lower robot, range on the higher)
-    let mut by_pair: std::collections::HashMap<
-        (usize, usize),
-        Vec<(usize, SegmentRange, SegmentRange)>,
-    > = Default::default();
+    let mut by_pair: HashMap<(usize, usize), Vec<PairZoneRanges>> = HashMap::new();
     for (z, pz) in pairs.iter().enumerate() {
         by_pair
             .entry((pz.a, pz.b))
