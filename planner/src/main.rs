@@ -52,7 +52,7 @@ enum Command {
         /// Scenario file (formats.md).
         scenario: PathBuf,
         /// Largest sampling step along each path, metres.
-        #[arg(long, default_value_t = kinofleet_planner::zones::DEFAULT_STEP)]
+        #[arg(long, default_value_t = kinofleet_planner::zones::DEFAULT_STEP, value_parser = positive)]
         step: f64,
         /// Print JSON instead of text.
         #[arg(long)]
@@ -72,16 +72,16 @@ enum Command {
         #[arg(long, value_enum, default_value = "ceiling")]
         bound: BoundArg,
         /// Time limit of each MILP, seconds; the best schedule found is kept when it expires.
-        #[arg(long, default_value_t = 30.0)]
+        #[arg(long, default_value_t = 30.0, value_parser = positive)]
         time_limit: f64,
         /// Relative MIP gap at which a MILP may stop.
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, value_parser = non_negative)]
         mip_gap: f64,
         /// MILP backend.
         #[arg(long, value_enum, default_value = "microlp")]
         solver: SolverArg,
         /// Largest zone sampling step along each path, metres.
-        #[arg(long, default_value_t = kinofleet_planner::zones::DEFAULT_STEP)]
+        #[arg(long, default_value_t = kinofleet_planner::zones::DEFAULT_STEP, value_parser = positive)]
         step: f64,
         /// Also draw paths, zones, velocities and a coordination diagram to this SVG file.
         #[arg(long)]
@@ -96,7 +96,7 @@ enum Command {
         #[arg(long, default_value_t = 5)]
         repeat: usize,
         /// Time limit of each MILP, seconds.
-        #[arg(long, default_value_t = 30.0)]
+        #[arg(long, default_value_t = 30.0, value_parser = positive)]
         time_limit: f64,
         /// MILP backend.
         #[arg(long, value_enum, default_value = "microlp")]
@@ -110,9 +110,25 @@ enum Command {
         /// Schedule file.
         schedule: PathBuf,
         /// Time step of the overlap sweep, seconds.
-        #[arg(long, default_value_t = DEFAULT_TIME_STEP)]
+        #[arg(long, default_value_t = DEFAULT_TIME_STEP, value_parser = positive)]
         time_step: f64,
     },
+}
+
+/// A finite number > 0 (for steps and time limits).
+fn positive(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("must be a finite number > 0, got {text:?}")),
+    }
+}
+
+/// A finite number >= 0 (for the MIP gap).
+fn non_negative(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("must be a finite number >= 0, got {text:?}")),
+    }
 }
 
 /// Exit code for input that cannot be used (missing file, invalid scenario, bad option).
@@ -152,11 +168,6 @@ fn main() -> ExitCode {
                 Ok(b) => b,
                 Err(e) => return bad_input(e),
             };
-            if !(time_limit.is_finite() && time_limit > 0.0) {
-                return bad_input(format!(
-                    "--time-limit must be a finite number > 0, got {time_limit}"
-                ));
-            }
             let mut config = PlanConfig::default();
             config.solver.backend = backend;
             config.solver.time_limit = Duration::from_secs_f64(time_limit);
@@ -183,19 +194,6 @@ fn main() -> ExitCode {
                 Ok(b) => b,
                 Err(e) => return bad_input(e),
             };
-            if !(time_limit.is_finite() && time_limit > 0.0) {
-                return bad_input(format!(
-                    "--time-limit must be a finite number > 0, got {time_limit}"
-                ));
-            }
-            if !(mip_gap.is_finite() && mip_gap >= 0.0) {
-                return bad_input(format!(
-                    "--mip-gap must be a finite number >= 0, got {mip_gap}"
-                ));
-            }
-            if !(step.is_finite() && step > 0.0) {
-                return bad_input(format!("--step must be a finite number > 0, got {step}"));
-            }
             let config = PlanConfig {
                 zones: ZoneConfig { step },
                 model: match model {
@@ -219,11 +217,6 @@ fn main() -> ExitCode {
             schedule,
             time_step,
         } => {
-            if !(time_step.is_finite() && time_step > 0.0) {
-                return bad_input(format!(
-                    "--time-step must be a finite number > 0, got {time_step}"
-                ));
-            }
             let fleet = match Fleet::load(&scenario) {
                 Ok(f) => f,
                 Err(e) => return bad_input(e),

@@ -157,36 +157,7 @@ fn corrupted_schedules_are_rejected_naming_the_fault() {
     // All robots released at once at full speed: they must collide somewhere in cross5.
     let mut rushed = good.clone();
     for (entry, robot) in rushed.robots.iter_mut().zip(&fleet.robots) {
-        let l = robot.dynamics.limits;
-        let length = entry.length;
-        let t_acc = l.v_max / l.a_max;
-        let cruise = (length - l.v_max * t_acc) / l.v_max;
-        entry.phases = vec![
-            Phase {
-                t: 0.0,
-                s: 0.0,
-                v: 0.0,
-                a: l.a_max,
-            },
-            Phase {
-                t: t_acc,
-                s: 0.5 * l.v_max * t_acc,
-                v: l.v_max,
-                a: 0.0,
-            },
-            Phase {
-                t: t_acc + cruise,
-                s: length - 0.5 * l.v_max * t_acc,
-                v: l.v_max,
-                a: -l.d_max,
-            },
-            Phase {
-                t: 2.0 * t_acc + cruise,
-                s: length,
-                v: 0.0,
-                a: 0.0,
-            },
-        ];
+        entry.phases = flat_out(entry.length, &robot.dynamics.limits);
     }
     rushed.makespan = rushed
         .robots
@@ -202,6 +173,39 @@ fn corrupted_schedules_are_rejected_naming_the_fault() {
         "{:?}",
         report.violations
     );
+}
+
+/// Rest to rest at full speed (the path must be long enough to reach `v_max`).
+fn flat_out(length: f64, l: &kinofleet_shared::dynamics::Limits) -> Vec<Phase> {
+    let (t_up, t_down) = (l.v_max / l.a_max, l.v_max / l.d_max);
+    let (up, down) = (0.5 * l.v_max * t_up, 0.5 * l.v_max * t_down);
+    let cruise = (length - up - down) / l.v_max;
+    vec![
+        Phase {
+            t: 0.0,
+            s: 0.0,
+            v: 0.0,
+            a: l.a_max,
+        },
+        Phase {
+            t: t_up,
+            s: up,
+            v: l.v_max,
+            a: 0.0,
+        },
+        Phase {
+            t: t_up + cruise,
+            s: length - down,
+            v: l.v_max,
+            a: -l.d_max,
+        },
+        Phase {
+            t: t_up + cruise + t_down,
+            s: length,
+            v: 0.0,
+            a: 0.0,
+        },
+    ]
 }
 
 // ---- hand-made cases with known optima -------------------------------------------------
@@ -334,32 +338,7 @@ fn moving_obstacle_forces_a_wait() {
     assert!(report.is_valid(), "{:?}", report.violations);
     // Without the wait the robot hits the cart.
     let mut rushed = p.schedule.clone();
-    rushed.robots[0].phases = vec![
-        Phase {
-            t: 0.0,
-            s: 0.0,
-            v: 0.0,
-            a: 0.5,
-        },
-        Phase {
-            t: 2.0,
-            s: 1.0,
-            v: 1.0,
-            a: 0.0,
-        },
-        Phase {
-            t: 20.0,
-            s: 19.0,
-            v: 1.0,
-            a: -0.5,
-        },
-        Phase {
-            t: 22.0,
-            s: 20.0,
-            v: 0.0,
-            a: 0.0,
-        },
-    ];
+    rushed.robots[0].phases = flat_out(20.0, &fleet.robots[0].dynamics.limits);
     rushed.makespan = 22.0;
     assert!(
         check(&fleet, &rushed, DEFAULT_TIME_STEP)

@@ -276,6 +276,35 @@ fn status_of(s: SolutionStatus) -> SolveStatus {
     }
 }
 
+/// Applies the time limit, MIP gap and starting point, adds the constraints and solves.
+fn configure_and_solve<M>(
+    model: M,
+    vars: &[Variable],
+    start: Option<&[f64]>,
+    constraints: Vec<good_lp::Constraint>,
+    settings: &SolveSettings,
+) -> Result<(Vec<f64>, SolveStatus, M::Solution), SolveError>
+where
+    M: SolverModel<Error = good_lp::ResolutionError>
+        + WithTimeLimit
+        + WithMipGap
+        + WithInitialSolution,
+{
+    let mut model = model
+        .with_time_limit(settings.time_limit.as_secs_f64())
+        .with_mip_gap(settings.mip_gap as f32)
+        .map_err(|e| SolveError::Solver(e.to_string()))?;
+    if let Some(s) = start {
+        model = model.with_initial_solution(vars.iter().zip(s).map(|(v, x)| (*v, *x)));
+    }
+    for c in constraints {
+        model.add_constraint(c);
+    }
+    let solution = model.solve().map_err(resolution_error)?;
+    let values = vars.iter().map(|v| solution.value(*v)).collect();
+    Ok((values, status_of(solution.status()), solution))
+}
+
 /// Solves `program`, optionally from a feasible starting point.
 pub fn solve(
     program: &Program,
@@ -284,48 +313,18 @@ pub fn solve(
 ) -> Result<ProgramSolution, SolveError> {
     let started = Instant::now();
     let (pv, vars, objective, constraints) = to_good_lp(program, start);
-    let seconds = settings.time_limit.as_secs_f64();
-    let gap = settings.mip_gap as f32;
     let (values, status, best_bound) = match settings.backend {
         Backend::Microlp => {
-            let mut model = pv
-                .minimise(objective)
-                .using(good_lp::microlp)
-                .with_time_limit(seconds);
-            model = model
-                .with_mip_gap(gap)
-                .map_err(|e| SolveError::Solver(e.to_string()))?;
-            if let Some(s) = start {
-                model = model.with_initial_solution(vars.iter().zip(s).map(|(v, x)| (*v, *x)));
-            }
-            for c in constraints {
-                model.add_constraint(c);
-            }
-            let solution = model.solve().map_err(resolution_error)?;
-            let values: Vec<f64> = vars.iter().map(|v| solution.value(*v)).collect();
-            let status = status_of(solution.status());
-            let bound = solution.into_inner().stats().best_bound;
-            (values, status, bound)
+            let model = pv.minimise(objective).using(good_lp::microlp);
+            let (values, status, solution) =
+                configure_and_solve(model, &vars, start, constraints, settings)?;
+            (values, status, solution.into_inner().stats().best_bound)
         }
         #[cfg(feature = "highs")]
         Backend::Highs => {
-            let mut model = pv
-                .minimise(objective)
-                .using(good_lp::highs)
-                .with_time_limit(seconds);
-            model = model
-                .with_mip_gap(gap)
-                .map_err(|e| SolveError::Solver(e.to_string()))?;
-            model = model.set_threads(1);
-            if let Some(s) = start {
-                model = model.with_initial_solution(vars.iter().zip(s).map(|(v, x)| (*v, *x)));
-            }
-            for c in constraints {
-                model.add_constraint(c);
-            }
-            let solution = model.solve().map_err(resolution_error)?;
-            let values: Vec<f64> = vars.iter().map(|v| solution.value(*v)).collect();
-            let status = status_of(solution.status());
+            let model = pv.minimise(objective).using(good_lp::highs).set_threads(1);
+            let (values, status, _) =
+                configure_and_solve(model, &vars, start, constraints, settings)?;
             // good_lp does not expose HiGHS's dual bound; an optimal solve proves its own value.
             let bound = (status == SolveStatus::Optimal).then(|| program.objective_value(&values));
             (values, status, bound)
