@@ -8,12 +8,16 @@
 //! - [`geometry`]: footprints, obstacles and overlap queries (the only parry2d user).
 //! - [`dynamics`]: constant double-integrator limits and the car-model reduction.
 //! - [`profile`]: validated phase lists and their evaluation.
-#![forbid(unsafe_code)]
+//! - [`ipc`]: the iceoryx2 message types shared by planner, executor and robot endpoints.
+// Unsafe code is denied everywhere but `ipc::zeroed`, the one place that initialises
+// shared-memory messages in place.
+#![deny(unsafe_code)]
 
 pub mod document;
 pub mod dynamics;
 pub mod fleet;
 pub mod geometry;
+pub mod ipc;
 pub mod path;
 pub mod profile;
 

@@ -132,6 +132,48 @@ pub enum PathError {
     },
 }
 
+/// One piece of a path in world coordinates, as plain numbers: what a message carries so the
+/// receiver can rebuild the exact path ([`Path::to_pieces`], [`Path::from_pieces`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PieceSpec {
+    /// Straight line.
+    Line {
+        /// Pose at the piece's start.
+        start: Pose,
+        /// Length, m.
+        length: f64,
+    },
+    /// Circular arc of signed curvature `kappa`.
+    Arc {
+        /// Pose at the piece's start.
+        start: Pose,
+        /// Signed curvature, 1/m.
+        kappa: f64,
+        /// Length, m.
+        length: f64,
+    },
+    /// Clothoid, curvature linear from `k0` to `k1`.
+    Clothoid {
+        /// Pose at the piece's start.
+        start: Pose,
+        /// Start curvature, 1/m.
+        k0: f64,
+        /// End curvature, 1/m.
+        k1: f64,
+        /// Length, m.
+        length: f64,
+    },
+    /// Pose polyline piece: position linear, heading turning by `dtheta`.
+    PoseLerp {
+        /// Pose at the piece's start.
+        from: Pose,
+        /// Pose at its end (heading as given; `dtheta` is the turn taken).
+        to: Pose,
+        /// Heading change along the piece (the shorter turn), rad.
+        dtheta: f64,
+    },
+}
+
 /// One piece of a path, in world coordinates.
 #[derive(Debug, Clone, PartialEq)]
 enum Piece {
@@ -350,6 +392,118 @@ impl Path {
         Ok(Path { pieces, length: s })
     }
 
+    /// The pieces as plain numbers.
+    pub fn to_pieces(&self) -> Vec<PieceSpec> {
+        self.pieces
+            .iter()
+            .map(|(_, piece)| match piece {
+                Piece::Line { start, length } => PieceSpec::Line {
+                    start: *start,
+                    length: *length,
+                },
+                Piece::Arc {
+                    start,
+                    kappa,
+                    length,
+                } => PieceSpec::Arc {
+                    start: *start,
+                    kappa: *kappa,
+                    length: *length,
+                },
+                Piece::Clothoid(c) => PieceSpec::Clothoid {
+                    start: c.pose(0.0),
+                    k0: c.curvature(0.0),
+                    k1: c.curvature(c.length()),
+                    length: c.length(),
+                },
+                Piece::PoseLerp {
+                    from, to, dtheta, ..
+                } => PieceSpec::PoseLerp {
+                    from: *from,
+                    to: *to,
+                    dtheta: *dtheta,
+                },
+            })
+            .collect()
+    }
+
+    /// Rebuilds a path from its pieces (for example received in a message). Each piece keeps
+    /// its own start pose, so a rebuilt path evaluates exactly like the original.
+    pub fn from_pieces(specs: &[PieceSpec]) -> Result<Path, PathError> {
+        if specs.is_empty() {
+            return Err(PathError::TooFew {
+                field: "pieces",
+                min: 1,
+                got: 0,
+            });
+        }
+        let mut pieces = Vec::with_capacity(specs.len());
+        let mut s = 0.0;
+        for (index, spec) in specs.iter().enumerate() {
+            let field = |name: &str| format!("pieces[{index}].{name}");
+            let piece = match *spec {
+                PieceSpec::Line { start, length } => {
+                    check_pose(&[start.x, start.y, start.theta], &field("start"))?;
+                    positive(length, || field("length"))?;
+                    Piece::Line { start, length }
+                }
+                PieceSpec::Arc {
+                    start,
+                    kappa,
+                    length,
+                } => {
+                    check_pose(&[start.x, start.y, start.theta], &field("start"))?;
+                    positive(length, || field("length"))?;
+                    finite(kappa, || field("kappa"))?;
+                    Piece::Arc {
+                        start,
+                        kappa,
+                        length,
+                    }
+                }
+                PieceSpec::Clothoid {
+                    start,
+                    k0,
+                    k1,
+                    length,
+                } => {
+                    check_pose(&[start.x, start.y, start.theta], &field("start"))?;
+                    positive(length, || field("length"))?;
+                    finite(k0, || field("k0"))?;
+                    finite(k1, || field("k1"))?;
+                    Piece::Clothoid(Clothoid::new(start, k0, k1, length).ok_or(
+                        PathError::ClothoidTooComplex {
+                            index,
+                            max_turn: clothoid::MAX_KNOTS as f64 * 0.2,
+                        },
+                    )?)
+                }
+                PieceSpec::PoseLerp { from, to, dtheta } => {
+                    check_pose(&[from.x, from.y, from.theta], &field("from"))?;
+                    check_pose(&[to.x, to.y, to.theta], &field("to"))?;
+                    finite(dtheta, || field("dtheta"))?;
+                    let length = from.distance_to(&to);
+                    if length <= COINCIDENT_TOLERANCE {
+                        return Err(PathError::ZeroLength { index });
+                    }
+                    Piece::PoseLerp {
+                        from,
+                        to,
+                        length,
+                        dtheta,
+                    }
+                }
+            };
+            let length = piece.length();
+            pieces.push((s, piece));
+            s += length;
+            if !(s <= MAX_PATH_LENGTH) {
+                return Err(PathError::TooLong { length: s });
+            }
+        }
+        Ok(Path { pieces, length: s })
+    }
+
     /// Total arc length in metres.
     pub fn length(&self) -> f64 {
         self.length
@@ -548,6 +702,47 @@ mod tests {
         assert_eq!(path.curvature_at(2.5), 1.0);
         assert_eq!(path.max_abs_curvature(0.0, 1.0), 0.0);
         assert_eq!(path.max_abs_curvature(1.0, 2.1), 1.0);
+    }
+
+    #[test]
+    fn paths_rebuilt_from_their_pieces_evaluate_identically() {
+        let built = [
+            Path::from_primitives(
+                Pose::new(1.0, 2.0, 0.3),
+                &[
+                    PathPrimitive::Line(2.0),
+                    PathPrimitive::Clothoid {
+                        length: 1.5,
+                        k0: 0.0,
+                        k1: 0.8,
+                    },
+                    PathPrimitive::Arc {
+                        radius: 1.25,
+                        angle: 0.7,
+                    },
+                    PathPrimitive::Clothoid {
+                        length: 1.5,
+                        k0: 0.8,
+                        k1: 0.0,
+                    },
+                ],
+            )
+            .expect("valid"),
+            Path::from_poses(&[[0.0, 0.0, 0.0], [1.0, 0.5, 0.4], [2.0, 0.0, -2.9]]).expect("valid"),
+        ];
+        for path in built {
+            let rebuilt = Path::from_pieces(&path.to_pieces()).expect("round trip");
+            assert_eq!(rebuilt.length(), path.length());
+            for k in 0..=200 {
+                let s = path.length() * k as f64 / 200.0;
+                let (a, b) = (path.pose_at(s), rebuilt.pose_at(s));
+                assert!(
+                    a.distance_to(&b) < 1e-12 && (a.theta - b.theta).abs() < 1e-12,
+                    "s = {s}"
+                );
+                assert_eq!(path.curvature_at(s), rebuilt.curvature_at(s));
+            }
+        }
     }
 
     #[test]

@@ -1,0 +1,156 @@
+//! Message layouts. All `#[repr(C)]`, fixed capacity, zero-initialisable.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Version carried in every message header; bump with any layout change (and the type names).
+pub const MESSAGE_VERSION: u32 = 1;
+/// Most robots in one schedule.
+pub const MAX_ROBOTS: usize = 64;
+/// Most phases per robot.
+pub const MAX_PHASES: usize = 256;
+/// Most path pieces per robot.
+pub const MAX_PIECES: usize = 96;
+
+/// One phase of piecewise-constant acceleration (formats.md).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct PhaseMsg {
+    /// Start time, s (schedule time).
+    pub t: f64,
+    /// Arc length at `t`, m.
+    pub s: f64,
+    /// Speed at `t`, m/s.
+    pub v: f64,
+    /// Acceleration during the phase, m/s^2.
+    pub a: f64,
+}
+
+/// Kind codes of [`PieceMsg::kind`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum PieceKind {
+    /// Straight line: start pose, length.
+    Line = 1,
+    /// Arc: start pose, length, curvature `k0`.
+    Arc = 2,
+    /// Clothoid: start pose, length, curvatures `k0` to `k1`.
+    Clothoid = 3,
+    /// Pose polyline piece: start pose, end pose, heading change `dtheta`.
+    PoseLerp = 4,
+}
+
+/// One path piece with its own start pose, so evaluation needs no other piece.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct PieceMsg {
+    /// A [`PieceKind`] code (0 is invalid).
+    pub kind: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Start pose `[x, y, theta]`.
+    pub start: [f64; 3],
+    /// Length, m (lines, arcs, clothoids).
+    pub length: f64,
+    /// Curvature (arcs) or start curvature (clothoids), 1/m.
+    pub k0: f64,
+    /// End curvature (clothoids), 1/m.
+    pub k1: f64,
+    /// End pose `[x, y, theta]` (pose pieces).
+    pub end: [f64; 3],
+    /// Heading change (pose pieces), rad.
+    pub dtheta: f64,
+}
+
+/// One robot's part of a schedule.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct RobotPlanMsg {
+    /// Id bytes (UTF-8), `id_len` used.
+    pub id: [u8; 32],
+    /// Used bytes of `id`.
+    pub id_len: u32,
+    /// Used entries of `phases`.
+    pub phase_count: u32,
+    /// Used entries of `pieces`.
+    pub piece_count: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Path length, m.
+    pub length: f64,
+    /// Limits `[v_max, a_max, d_max]` the phases respect.
+    pub limits: [f64; 3],
+    /// The motion.
+    pub phases: [PhaseMsg; MAX_PHASES],
+    /// The path.
+    pub pieces: [PieceMsg; MAX_PIECES],
+}
+
+/// A schedule for the whole fleet, starting at `start_ns` on the shared monotonic clock.
+#[derive(Debug, ZeroCopySend)]
+#[type_name("kinofleet::ScheduleV1")]
+#[repr(C)]
+pub struct ScheduleMsg {
+    /// [`MESSAGE_VERSION`].
+    pub version: u32,
+    /// Used entries of `robots`.
+    pub robot_count: u32,
+    /// Unique id of this schedule (increasing per planner).
+    pub schedule_id: u64,
+    /// CLOCK_MONOTONIC time (ns) at which schedule time 0 is.
+    pub start_ns: u64,
+    /// CLOCK_MONOTONIC time (ns) from which this schedule replaces the running one (0: from
+    /// `start_ns`). Replanning sends a schedule that takes over at a stated tick.
+    pub switch_ns: u64,
+    /// Largest arrival time, s.
+    pub makespan: f64,
+    /// The robots.
+    pub robots: [RobotPlanMsg; MAX_ROBOTS],
+}
+
+/// The setpoint of one robot at one executor tick.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("kinofleet::SetpointV1")]
+#[repr(C)]
+pub struct SetpointMsg {
+    /// [`MESSAGE_VERSION`].
+    pub version: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Schedule the setpoint comes from.
+    pub schedule_id: u64,
+    /// Tick counter of the executor.
+    pub tick: u64,
+    /// CLOCK_MONOTONIC time (ns) the setpoint is for.
+    pub stamp_ns: u64,
+    /// Schedule time, s.
+    pub t: f64,
+    /// Arc length, m.
+    pub s: f64,
+    /// Speed, m/s.
+    pub v: f64,
+    /// Acceleration, m/s^2.
+    pub a: f64,
+    /// Pose `[x, y, heading]`.
+    pub pose: [f64; 3],
+    /// Path curvature at `s`, 1/m (a differential drive takes `omega = v * kappa`).
+    pub curvature: f64,
+}
+
+/// The state a robot endpoint reports.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("kinofleet::StateV1")]
+#[repr(C)]
+pub struct StateMsg {
+    /// [`MESSAGE_VERSION`].
+    pub version: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// CLOCK_MONOTONIC time (ns) of the measurement.
+    pub stamp_ns: u64,
+    /// Arc length, m.
+    pub s: f64,
+    /// Speed, m/s.
+    pub v: f64,
+    /// Pose `[x, y, heading]`.
+    pub pose: [f64; 3],
+}

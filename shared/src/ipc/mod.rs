@@ -1,0 +1,83 @@
+//! The iceoryx2 messages between the planner, the executor and each robot's endpoint.
+//!
+//! Every message is `#[repr(C)]`, [`ZeroCopySend`](iceoryx2::prelude::ZeroCopySend) and has a
+//! versioned `type_name`, so processes built from different versions refuse to connect instead
+//! of misreading each other. Capacities are fixed (arrays plus a count):
+//!
+//! | limit | value |
+//! |---|---|
+//! | robots per schedule | [`MAX_ROBOTS`] |
+//! | phases per robot | [`MAX_PHASES`] |
+//! | path pieces per robot | [`MAX_PIECES`] |
+//! | id bytes | [`MAX_ID_BYTES`](crate::fleet::MAX_ID_BYTES) |
+//!
+//! Layout of [`ScheduleMsg`] (about 1 MB, so it is filled in place in shared memory with
+//! [`zeroed::publish_in_place`]): a header (version, counts, schedule id, start time on the
+//! shared monotonic clock, switch time) and one [`RobotPlanMsg`] per robot holding its id,
+//! limits, phases and exact path pieces. Receivers validate everything with
+//! [`decode_schedule`] before use; a malformed message is rejected, never executed.
+//!
+//! Services are named under one prefix ([`ServiceNames`]) so that several fleets (or tests) can
+//! run side by side on one machine.
+
+mod messages;
+mod schedule_codec;
+pub mod zeroed;
+
+pub use messages::{
+    MAX_PHASES, MAX_PIECES, MAX_ROBOTS, MESSAGE_VERSION, PhaseMsg, PieceKind, PieceMsg,
+    RobotPlanMsg, ScheduleMsg, SetpointMsg, StateMsg,
+};
+pub use schedule_codec::{
+    DecodeError, DecodedRobot, DecodedSchedule, EncodeError, RobotDecodeError, decode_schedule,
+    encode_schedule,
+};
+
+/// Service names of one fleet, all under `kinofleet/<prefix>/`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceNames {
+    prefix: String,
+}
+
+/// Why a service prefix is unusable.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("service prefix {0:?} must be 1 to 64 characters of A-Z, a-z, 0-9, '-' or '_'")]
+pub struct PrefixError(pub String);
+
+impl ServiceNames {
+    /// Names under `prefix`.
+    pub fn new(prefix: &str) -> Result<ServiceNames, PrefixError> {
+        let ok = !prefix.is_empty()
+            && prefix.len() <= 64
+            && prefix
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+        if ok {
+            Ok(ServiceNames {
+                prefix: prefix.to_string(),
+            })
+        } else {
+            Err(PrefixError(prefix.to_string()))
+        }
+    }
+
+    /// The schedule service (planner publishes, executor subscribes).
+    pub fn schedule(&self) -> String {
+        format!("kinofleet/{}/schedule", self.prefix)
+    }
+
+    /// One robot's setpoints (executor publishes, the robot's endpoint subscribes).
+    pub fn setpoints(&self, robot: &str) -> String {
+        format!("kinofleet/{}/robot/{robot}/setpoint", self.prefix)
+    }
+
+    /// One robot's state (the endpoint publishes).
+    pub fn state(&self, robot: &str) -> String {
+        format!("kinofleet/{}/robot/{robot}/state", self.prefix)
+    }
+
+    /// The executor's status.
+    pub fn status(&self) -> String {
+        format!("kinofleet/{}/executor/status", self.prefix)
+    }
+}
