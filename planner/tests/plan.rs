@@ -12,6 +12,7 @@ use kinofleet_planner::schedule::{BoundModel, OrderModel, Plan, PlanConfig, Plan
 use kinofleet_planner::zones::Other;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::{Phase, ScheduleDoc};
+use kinofleet_shared::profile::Profile;
 use serde_json::json;
 use std::time::Duration;
 
@@ -157,12 +158,14 @@ fn corrupted_schedules_are_rejected_naming_the_fault() {
     // All robots released at once at full speed: they must collide somewhere in cross5.
     let mut rushed = good.clone();
     for (entry, robot) in rushed.robots.iter_mut().zip(&fleet.robots) {
-        entry.phases = flat_out(entry.length, &robot.dynamics.limits);
+        entry.phases = Profile::fastest_alone(entry.length, &robot.dynamics.limits)
+            .phases()
+            .to_vec();
     }
     rushed.makespan = rushed
         .robots
         .iter()
-        .map(|r| r.phases[3].t)
+        .map(|r| r.phases[r.phases.len() - 1].t)
         .fold(0.0, f64::max);
     let report = check(&fleet, &rushed, DEFAULT_TIME_STEP);
     assert!(
@@ -173,39 +176,6 @@ fn corrupted_schedules_are_rejected_naming_the_fault() {
         "{:?}",
         report.violations
     );
-}
-
-/// Rest to rest at full speed (the path must be long enough to reach `v_max`).
-fn flat_out(length: f64, l: &kinofleet_shared::dynamics::Limits) -> Vec<Phase> {
-    let (t_up, t_down) = (l.v_max / l.a_max, l.v_max / l.d_max);
-    let (up, down) = (0.5 * l.v_max * t_up, 0.5 * l.v_max * t_down);
-    let cruise = (length - up - down) / l.v_max;
-    vec![
-        Phase {
-            t: 0.0,
-            s: 0.0,
-            v: 0.0,
-            a: l.a_max,
-        },
-        Phase {
-            t: t_up,
-            s: up,
-            v: l.v_max,
-            a: 0.0,
-        },
-        Phase {
-            t: t_up + cruise,
-            s: length - down,
-            v: l.v_max,
-            a: -l.d_max,
-        },
-        Phase {
-            t: t_up + cruise + t_down,
-            s: length,
-            v: 0.0,
-            a: 0.0,
-        },
-    ]
 }
 
 // ---- hand-made cases with known optima -------------------------------------------------
@@ -338,7 +308,9 @@ fn moving_obstacle_forces_a_wait() {
     assert!(report.is_valid(), "{:?}", report.violations);
     // Without the wait the robot hits the cart.
     let mut rushed = p.schedule.clone();
-    rushed.robots[0].phases = flat_out(20.0, &fleet.robots[0].dynamics.limits);
+    rushed.robots[0].phases = Profile::fastest_alone(20.0, &fleet.robots[0].dynamics.limits)
+        .phases()
+        .to_vec();
     rushed.makespan = 22.0;
     assert!(
         check(&fleet, &rushed, DEFAULT_TIME_STEP)

@@ -206,6 +206,43 @@ impl Profile {
         Ok(Profile { phases })
     }
 
+    /// The fastest motion of a robot alone on a path of `length`: full acceleration, cruise at
+    /// `v_max` if there is room, full braking (a triangle on short paths).
+    pub fn fastest_alone(length: f64, l: &Limits) -> Profile {
+        let (a, d) = (l.a_max, l.d_max);
+        let peak = (2.0 * a * d * length / (a + d)).sqrt().min(l.v_max);
+        let (t_up, t_down) = (peak / a, peak / d);
+        let (up, down) = (0.5 * peak * t_up, 0.5 * peak * t_down);
+        let cruise = ((length - up - down) / peak).max(0.0);
+        let mut phases = vec![Phase {
+            t: 0.0,
+            s: 0.0,
+            v: 0.0,
+            a,
+        }];
+        if cruise > 0.0 {
+            phases.push(Phase {
+                t: t_up,
+                s: up,
+                v: peak,
+                a: 0.0,
+            });
+        }
+        phases.push(Phase {
+            t: t_up + cruise,
+            s: length - down,
+            v: peak,
+            a: -d,
+        });
+        phases.push(Phase {
+            t: t_up + cruise + t_down,
+            s: length,
+            v: 0.0,
+            a: 0.0,
+        });
+        Profile { phases }
+    }
+
     /// The phases.
     pub fn phases(&self) -> &[Phase] {
         &self.phases
@@ -404,6 +441,24 @@ mod tests {
         let w = Profile::new(waiting, 4.0, Some(&LIMITS)).expect("valid");
         assert!((w.time_reaching(2.0) - 4.0).abs() < 1e-12);
         assert!((w.time_leaving(2.0) - 7.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn fastest_alone_is_valid_for_long_and_short_paths() {
+        let l = Limits {
+            v_max: 1.0,
+            a_max: 0.5,
+            d_max: 0.25,
+        };
+        for length in [20.0, 3.0, 0.4] {
+            let p = Profile::fastest_alone(length, &l);
+            let checked = Profile::new(p.phases().to_vec(), length, Some(&l)).expect("valid");
+            assert_eq!(checked, p);
+        }
+        assert_eq!(
+            Profile::fastest_alone(20.0, &l).arrival_time(),
+            20.0 + 1.0 + 2.0
+        );
     }
 
     #[test]

@@ -3,12 +3,12 @@
 
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::{Phase, RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
-use kinofleet_shared::dynamics::Limits;
 use kinofleet_shared::ipc::zeroed::{publish_in_place, zeroed_in_place};
 use kinofleet_shared::ipc::{
     DecodeError, EncodeError, MAX_PHASES, MAX_ROBOTS, RobotDecodeError, ScheduleMsg, ServiceNames,
     decode_schedule, encode_schedule,
 };
+use kinofleet_shared::profile::Profile;
 
 fn scenario(name: &str) -> Fleet {
     Fleet::load(
@@ -18,39 +18,6 @@ fn scenario(name: &str) -> Fleet {
     .expect("bundled scenario")
 }
 
-/// Rest to rest at full speed (paths long enough to reach v_max).
-fn flat_out(length: f64, l: &Limits) -> Vec<Phase> {
-    let (t_up, t_down) = (l.v_max / l.a_max, l.v_max / l.d_max);
-    let (up, down) = (0.5 * l.v_max * t_up, 0.5 * l.v_max * t_down);
-    let cruise = (length - up - down) / l.v_max;
-    vec![
-        Phase {
-            t: 0.0,
-            s: 0.0,
-            v: 0.0,
-            a: l.a_max,
-        },
-        Phase {
-            t: t_up,
-            s: up,
-            v: l.v_max,
-            a: 0.0,
-        },
-        Phase {
-            t: t_up + cruise,
-            s: length - down,
-            v: l.v_max,
-            a: -l.d_max,
-        },
-        Phase {
-            t: t_up + cruise + t_down,
-            s: length,
-            v: 0.0,
-            a: 0.0,
-        },
-    ]
-}
-
 fn schedule_for(fleet: &Fleet) -> ScheduleDoc {
     let robots: Vec<RobotScheduleDoc> = fleet
         .robots
@@ -58,10 +25,15 @@ fn schedule_for(fleet: &Fleet) -> ScheduleDoc {
         .map(|r| RobotScheduleDoc {
             id: r.body.id.clone(),
             length: r.body.path.length(),
-            phases: flat_out(r.body.path.length(), &r.dynamics.limits),
+            phases: Profile::fastest_alone(r.body.path.length(), &r.dynamics.limits)
+                .phases()
+                .to_vec(),
         })
         .collect();
-    let makespan = robots.iter().map(|r| r.phases[3].t).fold(0.0, f64::max);
+    let makespan = robots
+        .iter()
+        .map(|r| r.phases[r.phases.len() - 1].t)
+        .fold(0.0, f64::max);
     ScheduleDoc {
         format: SCHEDULE_FORMAT.into(),
         scenario: fleet.name.clone(),

@@ -1,0 +1,20 @@
+//! The kinofleet executor: at a fixed rate, computes every robot's setpoint (s, v, a, pose,
+//! curvature) from the running schedule and hands it to the robots' endpoints.
+//!
+//! Real-time structure:
+//! - [`clock`]: time is injected through [`clock::Clock`], so tests run in simulated time;
+//!   the production clock is CLOCK_MONOTONIC with absolute-deadline sleeps (no drift).
+//! - [`plan`]: schedules are validated and turned into [`plan::ActivePlan`]s off the loop
+//!   path, and cross to the loop through lock-free fixed-capacity queues; retired plans go back
+//!   the same way, so the loop never allocates or frees.
+//! - [`tick`]: one tick: take over a pending plan at exactly its switch time, compute every
+//!   setpoint into a fixed buffer.
+//! - [`stats`]: loop jitter and compute time in pre-allocated histograms.
+//! - [`run`]: the loop itself, generic over clock and setpoint sink.
+#![forbid(unsafe_code)]
+
+pub mod clock;
+pub mod plan;
+pub mod run;
+pub mod stats;
+pub mod tick;

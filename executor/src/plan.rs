@@ -1,0 +1,70 @@
+//! Plans the loop executes, prepared off the loop path.
+
+use kinofleet_shared::ipc::{DecodeError, DecodedSchedule, ScheduleMsg, decode_schedule};
+use kinofleet_shared::path::Path;
+use kinofleet_shared::profile::Profile;
+use std::sync::Arc;
+
+/// One robot's motion and path, ready for allocation-free evaluation.
+#[derive(Debug, Clone)]
+pub struct RobotTrack {
+    /// Robot id.
+    pub id: String,
+    /// Its validated motion.
+    pub profile: Profile,
+    /// Its path.
+    pub path: Path,
+}
+
+/// A validated schedule the loop can run.
+#[derive(Debug, Clone)]
+pub struct ActivePlan {
+    /// Schedule id.
+    pub schedule_id: u64,
+    /// Monotonic time (ns) of schedule time 0.
+    pub start_ns: u64,
+    /// Monotonic time (ns) from which it replaces the running plan.
+    pub takes_over_ns: u64,
+    /// The robots.
+    pub robots: Vec<RobotTrack>,
+}
+
+impl ActivePlan {
+    /// From a decoded schedule. A switch time of 0 means "from the start".
+    pub fn new(schedule: DecodedSchedule) -> ActivePlan {
+        ActivePlan {
+            schedule_id: schedule.schedule_id,
+            start_ns: schedule.start_ns,
+            takes_over_ns: if schedule.switch_ns == 0 {
+                schedule.start_ns
+            } else {
+                schedule.switch_ns
+            },
+            robots: schedule
+                .robots
+                .into_iter()
+                .map(|r| RobotTrack {
+                    id: r.id,
+                    profile: r.profile,
+                    path: r.path,
+                })
+                .collect(),
+        }
+    }
+
+    /// Validates a received message into a shareable plan (allocates: call off the loop).
+    pub fn from_message(msg: &ScheduleMsg) -> Result<Arc<ActivePlan>, DecodeError> {
+        decode_schedule(msg).map(|d| Arc::new(ActivePlan::new(d)))
+    }
+
+    /// Schedule time (s) at monotonic time `now_ns` (negative before the start).
+    pub fn schedule_time(&self, now_ns: u64) -> f64 {
+        (now_ns as f64 - self.start_ns as f64) * 1e-9
+    }
+
+    /// Whether every robot has arrived at `now_ns`.
+    pub fn finished(&self, now_ns: u64) -> bool {
+        let t = self.schedule_time(now_ns);
+        self.robots.iter().all(|r| t >= r.profile.arrival_time())
+    }
+}

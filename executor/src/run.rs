@@ -1,0 +1,88 @@
+//! The fixed-rate loop: absolute deadlines, plan hand-over through lock-free queues, setpoints
+//! to a sink, statistics. Generic over the clock and the sink so tests run it in simulated time.
+
+use crate::clock::Clock;
+use crate::plan::ActivePlan;
+use crate::stats::LoopStats;
+use crate::tick::Executor;
+use heapless::spsc::{Consumer, Producer};
+use kinofleet_shared::ipc::SetpointMsg;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Capacity of the plan hand-over queues (a power of two; one slot stays free).
+pub const HANDOVER_SLOTS: usize = 8;
+
+/// Where setpoints go each tick (iceoryx2 publishers in production, a buffer in tests).
+pub trait SetpointSink {
+    /// Delivers one tick's setpoints, in plan robot order. Must not block.
+    fn deliver(&mut self, setpoints: &[SetpointMsg]);
+}
+
+/// The loop's ends of the two plan queues.
+pub struct Handover<'q> {
+    /// Validated plans from the receiver.
+    pub incoming: Consumer<'q, Arc<ActivePlan>>,
+    /// Displaced plans back to the receiver, to be dropped off the loop.
+    pub retired: Producer<'q, Arc<ActivePlan>>,
+}
+
+/// Loop settings.
+#[derive(Debug, Clone, Copy)]
+pub struct LoopConfig {
+    /// Tick period, ns.
+    pub period_ns: u64,
+    /// Stop after this many ticks (`None`: until `stop` is set).
+    pub max_ticks: Option<u64>,
+}
+
+/// Runs the loop from the clock's next period boundary until `stop` is set (or `max_ticks`).
+///
+/// Deadlines are absolute: tick `k` is due at `first + k * period`, so wake-up latency never
+/// accumulates. After an overrun the missed deadlines are skipped, not bunched. Plans arrive
+/// on `handover.incoming`; displaced plans leave on `handover.retired` (when that queue is full they are kept
+/// until the next tick, never dropped on the loop).
+pub fn run<C: Clock, S: SetpointSink>(
+    clock: &C,
+    config: LoopConfig,
+    executor: &mut Executor,
+    handover: &mut Handover<'_>,
+    sink: &mut S,
+    stats: &mut LoopStats,
+    stop: &AtomicBool,
+) {
+    let period = config.period_ns.max(1);
+    let mut deadline = clock.now_ns() / period * period + period;
+    let mut ticks = 0u64;
+    let mut keep: heapless::Vec<Arc<ActivePlan>, HANDOVER_SLOTS> = heapless::Vec::new();
+    while !stop.load(Ordering::Relaxed) && config.max_ticks.is_none_or(|m| ticks < m) {
+        clock.sleep_until(deadline);
+        let woke = clock.now_ns();
+        while let Some(plan) = handover.incoming.dequeue() {
+            if let Some(old) = executor.offer(plan) {
+                let _ = keep.push(old);
+            }
+        }
+        let (setpoints, displaced) = executor.tick(woke);
+        sink.deliver(setpoints);
+        if let Some(old) = displaced {
+            let _ = keep.push(old);
+        }
+        while let Some(old) = keep.pop() {
+            if let Err(old) = handover.retired.enqueue(old) {
+                let _ = keep.push(old);
+                break;
+            }
+        }
+        let done = clock.now_ns();
+        stats.record(woke.saturating_sub(deadline), done.saturating_sub(woke));
+        ticks += 1;
+        deadline += period;
+        if done > deadline {
+            stats.overruns += 1;
+            let missed = (done - deadline) / period + 1;
+            stats.skipped += missed;
+            deadline += missed * period;
+        }
+    }
+}

@@ -1,0 +1,74 @@
+//! One executor tick: plan take-over at exactly its stated time, and every robot's setpoint.
+
+use crate::plan::ActivePlan;
+use kinofleet_shared::ipc::{MAX_ROBOTS, MESSAGE_VERSION, SetpointMsg};
+use std::sync::Arc;
+
+/// The executor's state between ticks. Holds at most a running and a pending plan.
+#[derive(Debug, Default)]
+pub struct Executor {
+    current: Option<Arc<ActivePlan>>,
+    pending: Option<Arc<ActivePlan>>,
+    setpoints: heapless::Vec<SetpointMsg, MAX_ROBOTS>,
+    tick: u64,
+}
+
+impl Executor {
+    /// An executor with no plan.
+    pub fn new() -> Executor {
+        Executor::default()
+    }
+
+    /// Accepts a new plan. It becomes current at the first tick at or after its take-over
+    /// time (at once when nothing runs yet). Returns the plan it displaces from the pending
+    /// slot, for the caller to retire off the loop.
+    pub fn offer(&mut self, plan: Arc<ActivePlan>) -> Option<Arc<ActivePlan>> {
+        if self.current.is_none() {
+            return self.current.replace(plan);
+        }
+        self.pending.replace(plan)
+    }
+
+    /// The running plan.
+    pub fn current(&self) -> Option<&Arc<ActivePlan>> {
+        self.current.as_ref()
+    }
+
+    /// Computes the setpoints for `now_ns`, first swapping in a pending plan whose take-over
+    /// time has come. Returns the setpoints and the plan retired by the swap (to be dropped off
+    /// the loop). Allocation-free.
+    pub fn tick(&mut self, now_ns: u64) -> (&[SetpointMsg], Option<Arc<ActivePlan>>) {
+        let mut retired = None;
+        if self
+            .pending
+            .as_ref()
+            .is_some_and(|p| now_ns >= p.takes_over_ns)
+        {
+            retired = std::mem::replace(&mut self.current, self.pending.take());
+        }
+        self.tick += 1;
+        self.setpoints.clear();
+        if let Some(plan) = &self.current {
+            let t = plan.schedule_time(now_ns);
+            for robot in plan.robots.iter().take(MAX_ROBOTS) {
+                let state = robot.profile.state_at(t);
+                let pose = robot.path.pose_at(state.s);
+                // Capacity equals MAX_ROBOTS, the most robots a plan can hold.
+                let _ = self.setpoints.push(SetpointMsg {
+                    version: MESSAGE_VERSION,
+                    reserved: 0,
+                    schedule_id: plan.schedule_id,
+                    tick: self.tick,
+                    stamp_ns: now_ns,
+                    t,
+                    s: state.s,
+                    v: state.v,
+                    a: state.a,
+                    pose: [pose.x, pose.y, pose.theta],
+                    curvature: robot.path.curvature_at(state.s),
+                });
+            }
+        }
+        (&self.setpoints, retired)
+    }
+}

@@ -1,0 +1,212 @@
+//! The executor's tick and loop, in simulated time.
+
+mod support;
+
+use kinofleet_executor::clock::{Clock, SimClock};
+use kinofleet_executor::plan::ActivePlan;
+use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, SetpointSink, run};
+use kinofleet_executor::stats::LoopStats;
+use kinofleet_executor::tick::Executor;
+use kinofleet_shared::ipc::{ScheduleMsg, SetpointMsg};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use support::{fastest_schedule, plan, scenario};
+
+const START: u64 = 1_000_000_000_000;
+
+#[test]
+fn setpoints_follow_each_robots_profile_and_path() {
+    let fleet = scenario("scc12");
+    let doc = fastest_schedule(&fleet);
+    let mut ex = Executor::new();
+    ex.offer(plan(&fleet, &doc, 1, START, 0));
+    for k in 0..300u64 {
+        let now = START + k * 100_000_000; // every 0.1 s
+        let (setpoints, retired) = ex.tick(now);
+        assert!(retired.is_none());
+        assert_eq!(setpoints.len(), 12);
+        let t = k as f64 * 0.1;
+        for (sp, (robot, entry)) in setpoints.iter().zip(fleet.robots.iter().zip(&doc.robots)) {
+            // independent evaluation from the document's phases
+            let i = entry.phases.partition_point(|p| p.t <= t) - 1;
+            let p = entry.phases[i];
+            let dt = t - p.t;
+            let (s, v) = if i + 1 == entry.phases.len() {
+                (p.s, 0.0)
+            } else {
+                (p.s + p.v * dt + 0.5 * p.a * dt * dt, p.v + p.a * dt)
+            };
+            assert!(
+                (sp.s - s).abs() < 1e-9 && (sp.v - v).abs() < 1e-9,
+                "{} at t = {t}",
+                robot.body.id
+            );
+            let pose = robot.body.path.pose_at(sp.s);
+            assert!(
+                (sp.pose[0] - pose.x).abs() < 1e-12
+                    && (sp.pose[1] - pose.y).abs() < 1e-12
+                    && (sp.pose[2] - pose.theta).abs() < 1e-12
+            );
+            assert_eq!(sp.curvature, robot.body.path.curvature_at(sp.s));
+            assert_eq!(sp.schedule_id, 1);
+        }
+    }
+}
+
+#[test]
+fn robots_rest_at_their_start_before_the_schedule_begins() {
+    let fleet = scenario("cross5");
+    let mut ex = Executor::new();
+    ex.offer(plan(&fleet, &fastest_schedule(&fleet), 1, START, 0));
+    let (setpoints, _) = ex.tick(START - 3_000_000_000);
+    for (sp, robot) in setpoints.iter().zip(&fleet.robots) {
+        assert_eq!((sp.s, sp.v, sp.a), (0.0, 0.0, 0.0));
+        let start = robot.body.path.pose_at(0.0);
+        assert_eq!(sp.pose, [start.x, start.y, start.theta]);
+        assert!(sp.t < 0.0);
+    }
+}
+
+#[test]
+fn a_new_plan_takes_over_at_exactly_its_switch_tick() {
+    let fleet = scenario("cross5");
+    let doc = fastest_schedule(&fleet);
+    let switch = START + 5_000_000_000;
+    let mut ex = Executor::new();
+    ex.offer(plan(&fleet, &doc, 1, START, 0));
+    assert!(
+        ex.offer(plan(&fleet, &doc, 2, START + 1_000_000_000, switch))
+            .is_none()
+    );
+    let (before, retired) = ex.tick(switch - 1);
+    assert!(before.iter().all(|sp| sp.schedule_id == 1) && retired.is_none());
+    let (at, retired) = ex.tick(switch);
+    assert!(at.iter().all(|sp| sp.schedule_id == 2));
+    assert_eq!(
+        retired.map(|p| p.schedule_id),
+        Some(1),
+        "the old plan is handed back, not dropped"
+    );
+    // the new plan's time base: schedule time at the switch is 4 s
+    assert!((at[0].t - 4.0).abs() < 1e-9);
+}
+
+#[test]
+fn malformed_schedules_are_rejected_before_they_reach_the_loop() {
+    let fleet = scenario("cross5");
+    let doc = fastest_schedule(&fleet);
+    let mut slot = Box::<ScheduleMsg>::new_uninit();
+    let msg = kinofleet_shared::ipc::zeroed::zeroed_in_place(&mut slot);
+    kinofleet_shared::ipc::encode_schedule(msg, &fleet, &doc, 1, START, 0).expect("fits");
+    msg.robots[2].phases[1].v = f64::NAN;
+    assert!(ActivePlan::from_message(msg).is_err());
+}
+
+/// Keeps every setpoint's schedule id and tick in preallocated storage.
+struct Recorder {
+    seen: Vec<(u64, u64)>,
+}
+
+impl SetpointSink for Recorder {
+    fn deliver(&mut self, setpoints: &[SetpointMsg]) {
+        if let Some(sp) = setpoints.first()
+            && self.seen.len() < self.seen.capacity()
+        {
+            self.seen.push((sp.schedule_id, sp.stamp_ns));
+        }
+    }
+}
+
+#[test]
+fn loop_keeps_absolute_deadlines_under_wake_up_latency() {
+    let fleet = scenario("cross5");
+    let clock = SimClock::new(START);
+    clock.set_wake_delay(37_000); // 37 us late on every wake-up
+    let mut queue_in = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
+    let mut queue_out = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
+    let (mut tx, rx) = queue_in.split();
+    let (retired, _) = queue_out.split();
+    let mut handover = Handover {
+        incoming: rx,
+        retired,
+    };
+    assert!(
+        tx.enqueue(plan(&fleet, &fastest_schedule(&fleet), 3, START, 0))
+            .is_ok()
+    );
+    let mut sink = Recorder {
+        seen: Vec::with_capacity(5_000),
+    };
+    let mut stats = LoopStats::new();
+    let period = 1_000_000; // 1 kHz
+    let config = LoopConfig {
+        period_ns: period,
+        max_ticks: Some(5_000),
+    };
+    run(
+        &clock,
+        config,
+        &mut Executor::new(),
+        &mut handover,
+        &mut sink,
+        &mut stats,
+        &AtomicBool::new(false),
+    );
+    assert_eq!(sink.seen.len(), 5_000);
+    // tick k wakes at first + k * period + 37 us: the latency never accumulates
+    let first = sink.seen[0].1;
+    for (k, (id, stamp)) in sink.seen.iter().enumerate() {
+        assert_eq!(*id, 3);
+        assert_eq!(*stamp, first + k as u64 * period, "tick {k} drifted");
+    }
+    let jitter = stats.jitter();
+    assert_eq!(jitter.count, 5_000);
+    assert!(
+        jitter.p50.abs_diff(37_000) <= 37 && jitter.max.abs_diff(37_000) <= 37,
+        "{jitter:?}"
+    );
+    assert_eq!(stats.overruns, 0);
+}
+
+#[test]
+fn overruns_skip_missed_deadlines_instead_of_bunching_ticks() {
+    let fleet = scenario("cross5");
+    let clock = SimClock::new(START);
+    clock.set_wake_delay(2_500_000); // every wake-up 2.5 periods late
+    let mut queue_in = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
+    let mut queue_out = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
+    let (mut tx, rx) = queue_in.split();
+    let (retired, _) = queue_out.split();
+    let mut handover = Handover {
+        incoming: rx,
+        retired,
+    };
+    assert!(
+        tx.enqueue(plan(&fleet, &fastest_schedule(&fleet), 1, START, 0))
+            .is_ok()
+    );
+    let mut sink = Recorder {
+        seen: Vec::with_capacity(100),
+    };
+    let mut stats = LoopStats::new();
+    let config = LoopConfig {
+        period_ns: 1_000_000,
+        max_ticks: Some(100),
+    };
+    run(
+        &clock,
+        config,
+        &mut Executor::new(),
+        &mut handover,
+        &mut sink,
+        &mut stats,
+        &AtomicBool::new(false),
+    );
+    assert_eq!(stats.overruns, 100);
+    assert!(stats.skipped >= 200, "{}", stats.skipped);
+    // ticks stay at least a period apart
+    for w in sink.seen.windows(2) {
+        assert!(w[1].1 - w[0].1 >= 1_000_000);
+    }
+    assert!(clock.now_ns() > START);
+}
