@@ -1,0 +1,84 @@
+//! Executor compute per tick (criterion, release): every robot's setpoint for one instant, for
+//! 12, 64 (the message capacity) robots on SCC paths (clothoids are the costly pieces).
+//!
+//! Run: `cargo bench -p kinofleet-executor --bench tick`.
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use kinofleet_executor::plan::ActivePlan;
+use kinofleet_executor::tick::Executor;
+use kinofleet_shared::Fleet;
+use kinofleet_shared::document::{RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
+use kinofleet_shared::ipc::zeroed::zeroed_in_place;
+use kinofleet_shared::ipc::{ScheduleMsg, encode_schedule};
+use kinofleet_shared::profile::Profile;
+use std::hint::black_box;
+
+/// scc12's robots, copied onto a grid of floors 60 m apart until there are `n`.
+fn fleet_of(n: usize) -> Fleet {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenarios/scc12.json");
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).expect("scc12")).expect("json");
+    let base = doc["robots"].as_array().expect("robots").clone();
+    let robots: Vec<serde_json::Value> = (0..n)
+        .map(|i| {
+            let mut r = base[i % base.len()].clone();
+            let copy = (i / base.len()) as f64;
+            r["id"] = serde_json::json!(format!("c{i:02}"));
+            let start = r["path"]["start"].as_array_mut().expect("start");
+            start[0] = serde_json::json!(start[0].as_f64().expect("x") + 60.0 * copy);
+            r
+        })
+        .collect();
+    doc["robots"] = serde_json::Value::Array(robots);
+    Fleet::from_json(&doc.to_string()).expect("valid fleet")
+}
+
+fn plan_for(fleet: &Fleet) -> std::sync::Arc<ActivePlan> {
+    let robots: Vec<RobotScheduleDoc> = fleet
+        .robots
+        .iter()
+        .map(|r| RobotScheduleDoc {
+            id: r.body.id.clone(),
+            length: r.body.path.length(),
+            phases: Profile::fastest_alone(r.body.path.length(), &r.dynamics.limits)
+                .phases()
+                .to_vec(),
+        })
+        .collect();
+    let doc = ScheduleDoc {
+        format: SCHEDULE_FORMAT.into(),
+        scenario: fleet.name.clone(),
+        model: "bench".into(),
+        makespan: 60.0,
+        lower_bound: None,
+        robots,
+        stats: None,
+    };
+    let mut slot = Box::<ScheduleMsg>::new_uninit();
+    let msg = zeroed_in_place(&mut slot);
+    encode_schedule(msg, fleet, &doc, 1, 0, 0).expect("fits");
+    ActivePlan::from_message(msg).expect("valid")
+}
+
+fn tick(c: &mut Criterion) {
+    let mut group = c.benchmark_group("executor_tick");
+    for n in [12, 64] {
+        let fleet = fleet_of(n);
+        let mut executor = Executor::new();
+        executor.offer(plan_for(&fleet));
+        // Sweep through the whole motion so every piece kind (lines, clothoids, arcs) is hit.
+        let mut now = 0u64;
+        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| {
+                now = (now + 7_919_000) % 30_000_000_000;
+                let (setpoints, _) = executor.tick(black_box(now));
+                black_box(setpoints.len())
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, tick);
+criterion_main!(benches);
