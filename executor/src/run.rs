@@ -17,6 +17,10 @@ pub const HANDOVER_SLOTS: usize = 8;
 pub trait SetpointSink {
     /// Delivers one tick's setpoints, in plan robot order. Must not block.
     fn deliver(&mut self, setpoints: &[SetpointMsg]);
+
+    /// Called when a new plan has become current, before its first setpoints: the place to
+    /// prepare per-robot outputs (may allocate; happens only at take-over, not every tick).
+    fn plan_changed(&mut self, _plan: &ActivePlan) {}
 }
 
 /// The loop's ends of the two plan queues.
@@ -34,6 +38,8 @@ pub struct LoopConfig {
     pub period_ns: u64,
     /// Stop after this many ticks (`None`: until `stop` is set).
     pub max_ticks: Option<u64>,
+    /// Stop once the running plan has finished and nothing is pending.
+    pub stop_when_finished: bool,
 }
 
 /// Runs the loop from the clock's next period boundary until `stop` is set (or `max_ticks`).
@@ -63,6 +69,13 @@ pub fn run<C: Clock, S: SetpointSink>(
                 let _ = keep.push(old);
             }
         }
+        let before = executor.current().map(|p| p.schedule_id);
+        executor.promote(woke);
+        if let Some(plan) = executor.current()
+            && before != Some(plan.schedule_id)
+        {
+            sink.plan_changed(plan);
+        }
         let (setpoints, displaced) = executor.tick(woke);
         sink.deliver(setpoints);
         if let Some(old) = displaced {
@@ -76,6 +89,9 @@ pub fn run<C: Clock, S: SetpointSink>(
         }
         let done = clock.now_ns();
         stats.record(woke.saturating_sub(deadline), done.saturating_sub(woke));
+        if config.stop_when_finished && executor.idle_after(woke) {
+            break;
+        }
         ticks += 1;
         deadline += period;
         if done > deadline {

@@ -9,6 +9,8 @@ use std::sync::Arc;
 pub struct Executor {
     current: Option<Arc<ActivePlan>>,
     pending: Option<Arc<ActivePlan>>,
+    /// A plan displaced by a take-over, until the next tick hands it out.
+    displaced: Option<Arc<ActivePlan>>,
     setpoints: heapless::Vec<SetpointMsg, MAX_ROBOTS>,
     tick: u64,
 }
@@ -29,6 +31,23 @@ impl Executor {
         self.pending.replace(plan)
     }
 
+    /// Makes a pending plan current if its take-over time has come. The displaced plan is
+    /// handed out by the next [`Executor::tick`].
+    pub fn promote(&mut self, now_ns: u64) {
+        if self
+            .pending
+            .as_ref()
+            .is_some_and(|p| now_ns >= p.takes_over_ns)
+        {
+            self.displaced = std::mem::replace(&mut self.current, self.pending.take());
+        }
+    }
+
+    /// Whether the running plan has finished at `now_ns` and nothing is pending.
+    pub fn idle_after(&self, now_ns: u64) -> bool {
+        self.pending.is_none() && self.current.as_ref().is_some_and(|p| p.finished(now_ns))
+    }
+
     /// The running plan.
     pub fn current(&self) -> Option<&Arc<ActivePlan>> {
         self.current.as_ref()
@@ -38,14 +57,8 @@ impl Executor {
     /// time has come. Returns the setpoints and the plan retired by the swap (to be dropped off
     /// the loop). Allocation-free.
     pub fn tick(&mut self, now_ns: u64) -> (&[SetpointMsg], Option<Arc<ActivePlan>>) {
-        let mut retired = None;
-        if self
-            .pending
-            .as_ref()
-            .is_some_and(|p| now_ns >= p.takes_over_ns)
-        {
-            retired = std::mem::replace(&mut self.current, self.pending.take());
-        }
+        self.promote(now_ns);
+        let retired = self.displaced.take();
         self.tick += 1;
         self.setpoints.clear();
         if let Some(plan) = &self.current {

@@ -142,6 +142,7 @@ fn loop_keeps_absolute_deadlines_under_wake_up_latency() {
     let config = LoopConfig {
         period_ns: period,
         max_ticks: Some(5_000),
+        stop_when_finished: false,
     };
     run(
         &clock,
@@ -192,6 +193,7 @@ fn overruns_skip_missed_deadlines_instead_of_bunching_ticks() {
     let config = LoopConfig {
         period_ns: 1_000_000,
         max_ticks: Some(100),
+        stop_when_finished: false,
     };
     run(
         &clock,

@@ -78,6 +78,7 @@ fn ticks_neither_allocate_nor_free() {
         LoopConfig {
             period_ns: 1_000_000,
             max_ticks: Some(10_000),
+            stop_when_finished: false,
         },
         &mut executor,
         &mut handover,
