@@ -58,7 +58,7 @@ fn plan_for(fleet: &Fleet) -> std::sync::Arc<ActivePlan> {
     let mut slot = Box::<ScheduleMsg>::new_uninit();
     let msg = zeroed_in_place(&mut slot);
     encode_schedule(msg, fleet, &doc, 1, 0, 0).expect("fits");
-    ActivePlan::from_message(msg).expect("valid")
+    ActivePlan::from_message(msg, 1.0).expect("valid")
 }
 
 fn tick(c: &mut Criterion) {

@@ -16,5 +16,6 @@
 pub mod clock;
 pub mod plan;
 pub mod run;
+pub mod sink;
 pub mod stats;
 pub mod tick;

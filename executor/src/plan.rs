@@ -27,11 +27,14 @@ pub struct ActivePlan {
     pub takes_over_ns: u64,
     /// The robots.
     pub robots: Vec<RobotTrack>,
+    /// Schedule seconds per real second (1 in production; larger to run tests faster).
+    pub time_scale: f64,
 }
 
 impl ActivePlan {
-    /// From a decoded schedule. A switch time of 0 means "from the start".
-    pub fn new(schedule: DecodedSchedule) -> ActivePlan {
+    /// From a decoded schedule, run `time_scale` times faster than real time. A switch time
+    /// of 0 means "from the start".
+    pub fn new(schedule: DecodedSchedule, time_scale: f64) -> ActivePlan {
         ActivePlan {
             schedule_id: schedule.schedule_id,
             start_ns: schedule.start_ns,
@@ -49,17 +52,21 @@ impl ActivePlan {
                     path: r.path,
                 })
                 .collect(),
+            time_scale,
         }
     }
 
     /// Validates a received message into a shareable plan (allocates: call off the loop).
-    pub fn from_message(msg: &ScheduleMsg) -> Result<Arc<ActivePlan>, DecodeError> {
-        decode_schedule(msg).map(|d| Arc::new(ActivePlan::new(d)))
+    pub fn from_message(
+        msg: &ScheduleMsg,
+        time_scale: f64,
+    ) -> Result<Arc<ActivePlan>, DecodeError> {
+        decode_schedule(msg).map(|d| Arc::new(ActivePlan::new(d, time_scale)))
     }
 
     /// Schedule time (s) at monotonic time `now_ns` (negative before the start).
     pub fn schedule_time(&self, now_ns: u64) -> f64 {
-        (now_ns as f64 - self.start_ns as f64) * 1e-9
+        (now_ns as f64 - self.start_ns as f64) * 1e-9 * self.time_scale
     }
 
     /// Whether every robot has arrived at `now_ns`.

@@ -64,12 +64,12 @@ pub fn run<C: Clock, S: SetpointSink>(
     while !stop.load(Ordering::Relaxed) && config.max_ticks.is_none_or(|m| ticks < m) {
         clock.sleep_until(deadline);
         let woke = clock.now_ns();
+        let before = executor.current().map(|p| p.schedule_id);
         while let Some(plan) = handover.incoming.dequeue() {
             if let Some(old) = executor.offer(plan) {
                 let _ = keep.push(old);
             }
         }
-        let before = executor.current().map(|p| p.schedule_id);
         executor.promote(woke);
         if let Some(plan) = executor.current()
             && before != Some(plan.schedule_id)

@@ -99,7 +99,7 @@ fn malformed_schedules_are_rejected_before_they_reach_the_loop() {
     let msg = kinofleet_shared::ipc::zeroed::zeroed_in_place(&mut slot);
     kinofleet_shared::ipc::encode_schedule(msg, &fleet, &doc, 1, START, 0).expect("fits");
     msg.robots[2].phases[1].v = f64::NAN;
-    assert!(ActivePlan::from_message(msg).is_err());
+    assert!(ActivePlan::from_message(msg, 1.0).is_err());
 }
 
 /// Keeps every setpoint's schedule id and tick in preallocated storage.
@@ -211,4 +211,64 @@ fn overruns_skip_missed_deadlines_instead_of_bunching_ticks() {
         assert!(w[1].1 - w[0].1 >= 1_000_000);
     }
     assert!(clock.now_ns() > START);
+}
+
+/// Counts plan changes and setpoint deliveries.
+struct ChangeCounter {
+    changes: Vec<u64>,
+    delivered_before_first_change: usize,
+}
+
+impl SetpointSink for ChangeCounter {
+    fn deliver(&mut self, setpoints: &[SetpointMsg]) {
+        if self.changes.is_empty() && !setpoints.is_empty() {
+            self.delivered_before_first_change += 1;
+        }
+    }
+
+    fn plan_changed(&mut self, plan: &ActivePlan) {
+        self.changes.push(plan.schedule_id);
+    }
+}
+
+/// Regression: the first plan became current inside `offer`, so the loop never saw it change
+/// and no per-robot outputs were prepared.
+#[test]
+fn plan_changed_fires_for_the_very_first_plan_and_each_take_over() {
+    let fleet = scenario("cross5");
+    let doc = fastest_schedule(&fleet);
+    let clock = SimClock::new(START);
+    let mut queue_in = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
+    let mut queue_out = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
+    let (mut tx, rx) = queue_in.split();
+    let (retired, _) = queue_out.split();
+    let mut handover = Handover {
+        incoming: rx,
+        retired,
+    };
+    assert!(tx.enqueue(plan(&fleet, &doc, 1, START, 0)).is_ok());
+    assert!(
+        tx.enqueue(plan(&fleet, &doc, 2, START, START + 50_000_000))
+            .is_ok()
+    );
+    let mut sink = ChangeCounter {
+        changes: Vec::new(),
+        delivered_before_first_change: 0,
+    };
+    let config = LoopConfig {
+        period_ns: 1_000_000,
+        max_ticks: Some(100),
+        stop_when_finished: false,
+    };
+    run(
+        &clock,
+        config,
+        &mut Executor::new(),
+        &mut handover,
+        &mut sink,
+        &mut LoopStats::new(),
+        &AtomicBool::new(false),
+    );
+    assert_eq!(sink.changes, vec![1, 2]);
+    assert_eq!(sink.delivered_before_first_change, 0);
 }

@@ -57,5 +57,5 @@ pub fn plan(
     let mut slot = Box::<ScheduleMsg>::new_uninit();
     let msg = zeroed_in_place(&mut slot);
     encode_schedule(msg, fleet, doc, id, start_ns, switch_ns).expect("fits");
-    ActivePlan::from_message(msg).expect("valid")
+    ActivePlan::from_message(msg, 1.0).expect("valid")
 }

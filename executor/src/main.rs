@@ -1,0 +1,219 @@
+//! `kinofleet-executor run`: receives schedules over iceoryx2 and publishes every robot's
+//! setpoint at a fixed rate.
+#![forbid(unsafe_code)]
+
+use clap::{Parser, Subcommand};
+use iceoryx2::prelude::*;
+use kinofleet_executor::clock::MonotonicClock;
+use kinofleet_executor::plan::ActivePlan;
+use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, run};
+use kinofleet_executor::sink::IceoryxSink;
+use kinofleet_executor::stats::{LoopStats, Percentiles};
+use kinofleet_executor::tick::Executor;
+use kinofleet_shared::ipc::{ScheduleMsg, ServiceNames};
+use std::io::Write as _;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+/// kinofleet executor: drives the fleet through its schedule in real time.
+#[derive(Parser)]
+#[command(name = "kinofleet-executor", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+fn positive(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("must be a finite number > 0, got {text:?}")),
+    }
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Waits for schedules and publishes setpoints until interrupted (or done).
+    Run {
+        /// Loop rate, Hz.
+        #[arg(long, default_value_t = 100.0, value_parser = positive)]
+        rate: f64,
+        /// Service prefix (fleets and tests side by side use different prefixes).
+        #[arg(long, default_value = "default")]
+        prefix: String,
+        /// Schedule seconds per real second (tests run faster than real time).
+        #[arg(long, default_value_t = 1.0, value_parser = positive)]
+        time_scale: f64,
+        /// Exit once the running schedule has finished and none is pending.
+        #[arg(long)]
+        exit_when_done: bool,
+        /// Exit after this many ticks.
+        #[arg(long)]
+        ticks: Option<u64>,
+    },
+}
+
+fn line(name: &str, p: Percentiles) -> String {
+    let us = |ns: u64| ns as f64 / 1e3;
+    format!(
+        "{name} p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us ({} ticks)",
+        us(p.p50),
+        us(p.p99),
+        us(p.p999),
+        us(p.max),
+        p.count
+    )
+}
+
+/// Locks memory so page faults do not stall the loop; logs and continues when not permitted.
+fn lock_memory() {
+    use nix::sys::mman::{MlockAllFlags, mlockall};
+    match mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE) {
+        Ok(()) => eprintln!("kinofleet-executor: memory locked (mlockall)"),
+        Err(e) => eprintln!(
+            "kinofleet-executor: mlockall not permitted ({e}); running without locked memory"
+        ),
+    }
+}
+
+/// Receives schedules, validates them into plans for the loop, and drops retired plans.
+fn receive(
+    names: &ServiceNames,
+    time_scale: f64,
+    mut handover_in: heapless::spsc::Producer<'_, Arc<ActivePlan>>,
+    mut retired: heapless::spsc::Consumer<'_, Arc<ActivePlan>>,
+    ready: &AtomicBool,
+    stop: &AtomicBool,
+    rejected: &AtomicU64,
+) -> Result<(), String> {
+    let node = NodeBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| format!("cannot create the receiver node: {e}"))?;
+    let name: ServiceName = names
+        .schedule()
+        .as_str()
+        .try_into()
+        .map_err(|e| format!("bad service name: {e:?}"))?;
+    let service = node
+        .service_builder(&name)
+        .publish_subscribe::<ScheduleMsg>()
+        .open_or_create()
+        .map_err(|e| format!("cannot open the schedule service: {e}"))?;
+    let subscriber = service
+        .subscriber_builder()
+        .create()
+        .map_err(|e| format!("cannot subscribe to schedules: {e}"))?;
+    ready.store(true, Ordering::Release);
+    while !stop.load(Ordering::Acquire) {
+        while let Ok(Some(sample)) = subscriber.receive() {
+            match ActivePlan::from_message(&sample, time_scale) {
+                Ok(plan) => {
+                    eprintln!(
+                        "kinofleet-executor: schedule {} accepted ({} robots)",
+                        plan.schedule_id,
+                        plan.robots.len()
+                    );
+                    if handover_in.enqueue(plan).is_err() {
+                        eprintln!("kinofleet-executor: hand-over queue full, schedule dropped");
+                    }
+                }
+                Err(e) => {
+                    rejected.fetch_add(1, Ordering::Relaxed);
+                    eprintln!("kinofleet-executor: rejected a schedule: {e}");
+                }
+            }
+        }
+        while let Some(old) = retired.dequeue() {
+            drop(old);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let Command::Run {
+        rate,
+        prefix,
+        time_scale,
+        exit_when_done,
+        ticks,
+    } = Cli::parse().command;
+    let names = match ServiceNames::new(&prefix) {
+        Ok(n) => n,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    lock_memory();
+    let mut incoming = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
+    let mut outgoing = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
+    let (tx, rx) = incoming.split();
+    let (retired_tx, retired_rx) = outgoing.split();
+    let (ready, stop, rejected) = (
+        AtomicBool::new(false),
+        AtomicBool::new(false),
+        AtomicU64::new(0),
+    );
+    let outcome = std::thread::scope(|scope| {
+        let receiver =
+            scope.spawn(|| receive(&names, time_scale, tx, retired_rx, &ready, &stop, &rejected));
+        while !ready.load(Ordering::Acquire) && !receiver.is_finished() {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let node = match NodeBuilder::new().create::<ipc::Service>() {
+            Ok(n) => n,
+            Err(e) => {
+                stop.store(true, Ordering::Release);
+                return Err(format!("cannot create the executor node: {e}"));
+            }
+        };
+        println!("ready: prefix {prefix}, {rate} Hz");
+        let _ = std::io::stdout().flush();
+        let mut sink = IceoryxSink::new(&node, names.clone());
+        let mut stats = LoopStats::new();
+        let mut executor = Executor::new();
+        let mut handover = Handover {
+            incoming: rx,
+            retired: retired_tx,
+        };
+        let config = LoopConfig {
+            period_ns: (1e9 / rate).round() as u64,
+            max_ticks: ticks,
+            stop_when_finished: exit_when_done,
+        };
+        run(
+            &MonotonicClock,
+            config,
+            &mut executor,
+            &mut handover,
+            &mut sink,
+            &mut stats,
+            &AtomicBool::new(false),
+        );
+        stop.store(true, Ordering::Release);
+        let received = receiver
+            .join()
+            .map_err(|_| "the receiver thread panicked".to_string())?;
+        received?;
+        println!("{}", line("loop jitter", stats.jitter()));
+        println!("{}", line("compute per tick", stats.compute()));
+        println!(
+            "overruns {}, skipped deadlines {}, rejected schedules {}, unsent setpoints {}",
+            stats.overruns,
+            stats.skipped,
+            rejected.load(Ordering::Relaxed),
+            sink.send_failures
+        );
+        Ok(())
+    });
+    match outcome {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,187 @@
+//! The executor as a process: a schedule published over iceoryx2 comes back as setpoints that
+//! follow every robot's profile and path, continuous in velocity, until every robot arrives;
+//! then the process exits and leaves nothing behind. A watchdog bounds the test; nothing here
+//! asserts a duration.
+
+mod support;
+
+use iceoryx2::prelude::*;
+use kinofleet_shared::ipc::zeroed::publish_in_place;
+use kinofleet_shared::ipc::{ScheduleMsg, ServiceNames, SetpointMsg, encode_schedule};
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const WATCHDOG: Duration = Duration::from_secs(60);
+
+fn shm_files() -> std::collections::BTreeSet<std::path::PathBuf> {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| d.flatten().map(|e| e.path()).collect())
+        .unwrap_or_default()
+}
+
+fn now_ns() -> u64 {
+    let t = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("monotonic clock");
+    t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
+}
+
+#[test]
+fn executor_process_drives_a_schedule_to_arrival() {
+    let before = shm_files();
+    let prefix = format!("exec-test-{}", std::process::id());
+    let names = ServiceNames::new(&prefix).expect("prefix");
+    let fleet = support::scenario("poses4");
+    let doc = support::fastest_schedule(&fleet);
+    let scale = 4.0;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_kinofleet-executor"))
+        .args([
+            "run",
+            "--prefix",
+            &prefix,
+            "--rate",
+            "500",
+            "--time-scale",
+            "4",
+            "--exit-when-done",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("executor starts");
+    let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
+    let mut first = String::new();
+    stdout.read_line(&mut first).expect("ready line");
+    assert!(first.starts_with("ready"), "{first}");
+    {
+        let node = NodeBuilder::new().create::<ipc::Service>().expect("node");
+        let subscribers: Vec<_> = fleet
+            .robots
+            .iter()
+            .map(|r| {
+                let name: ServiceName = names
+                    .setpoints(&r.body.id)
+                    .as_str()
+                    .try_into()
+                    .expect("name");
+                let service = node
+                    .service_builder(&name)
+                    .publish_subscribe::<SetpointMsg>()
+                    .open_or_create()
+                    .expect("service");
+                service.subscriber_builder().create().expect("subscriber")
+            })
+            .collect();
+        let schedule_name: ServiceName = names.schedule().as_str().try_into().expect("name");
+        let schedule_service = node
+            .service_builder(&schedule_name)
+            .publish_subscribe::<ScheduleMsg>()
+            .open_or_create()
+            .expect("service");
+        let publisher = schedule_service
+            .publisher_builder()
+            .create()
+            .expect("publisher");
+        let start = now_ns() + 300_000_000;
+        publish_in_place(&publisher, |msg| {
+            encode_schedule(msg, &fleet, &doc, 77, start, 0)
+        })
+        .expect("published");
+        let mut received: Vec<Vec<SetpointMsg>> = vec![Vec::new(); fleet.robots.len()];
+        let began = Instant::now();
+        let status = loop {
+            for (sub, got) in subscribers.iter().zip(received.iter_mut()) {
+                loop {
+                    match sub.receive() {
+                        Ok(Some(sample)) => got.push(*sample),
+                        Ok(None) => break,
+                        Err(e) => {
+                            eprintln!("receive error: {e:?}");
+                            break;
+                        }
+                    }
+                }
+            }
+            if let Some(status) = child.try_wait().expect("wait") {
+                break status;
+            }
+            if began.elapsed() > WATCHDOG {
+                let _ = child.kill();
+                panic!("watchdog: the executor did not finish");
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        };
+        for (sub, got) in subscribers.iter().zip(received.iter_mut()) {
+            while let Ok(Some(sample)) = sub.receive() {
+                got.push(*sample);
+            }
+        }
+        let mut rest = String::new();
+        for line in stdout.lines() {
+            rest.push_str(&line.expect("utf8"));
+            rest.push('\n');
+        }
+        assert!(status.success(), "executor failed: {rest}");
+        eprintln!("executor said: {rest}");
+        assert!(
+            rest.contains("loop jitter p50") && rest.contains("rejected schedules 0"),
+            "{rest}"
+        );
+        for ((robot, entry), got) in fleet.robots.iter().zip(&doc.robots).zip(&received) {
+            assert!(
+                got.len() > 50,
+                "{}: only {} setpoints",
+                robot.body.id,
+                got.len()
+            );
+            let profile = kinofleet_shared::profile::Profile::new(
+                entry.phases.clone(),
+                entry.length,
+                Some(&robot.dynamics.limits),
+            )
+            .expect("valid");
+            for w in got.windows(2) {
+                assert!(
+                    w[1].tick > w[0].tick && w[1].stamp_ns > w[0].stamp_ns,
+                    "{}: setpoints out of order",
+                    robot.body.id
+                );
+                // velocity continuous: no jump beyond what the limits allow in the elapsed time
+                let dt = (w[1].stamp_ns - w[0].stamp_ns) as f64 * 1e-9 * scale;
+                let dv = (w[1].v - w[0].v).abs();
+                assert!(
+                    dv <= robot.dynamics.limits.a_max.max(robot.dynamics.limits.d_max) * dt + 1e-9,
+                    "{}: speed jumps by {dv}",
+                    robot.body.id
+                );
+            }
+            for sp in got {
+                assert_eq!(sp.schedule_id, 77);
+                let state = profile.state_at(sp.t);
+                assert!(
+                    (sp.s - state.s).abs() < 1e-9 && (sp.v - state.v).abs() < 1e-9,
+                    "{} at t = {}",
+                    robot.body.id,
+                    sp.t
+                );
+                let pose = robot.body.path.pose_at(sp.s);
+                assert!((sp.pose[0] - pose.x).abs() < 1e-9 && (sp.pose[1] - pose.y).abs() < 1e-9);
+                assert!((sp.t - (sp.stamp_ns as f64 - start as f64) * 1e-9 * scale).abs() < 1e-6);
+            }
+            let last = got.last().expect("setpoints");
+            assert!(
+                (last.s - entry.length).abs() < 1e-9 && last.v == 0.0,
+                "{} did not arrive: {last:?}",
+                robot.body.id
+            );
+        }
+    }
+    let leftovers: Vec<_> = shm_files()
+        .difference(&before)
+        .filter(|p| !p.to_string_lossy().ends_with(".global_mgmt"))
+        .cloned()
+        .collect();
+    assert!(
+        leftovers.is_empty(),
+        "left behind in /dev/shm: {leftovers:?}"
+    );
+}
