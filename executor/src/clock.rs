@@ -17,11 +17,7 @@ pub struct MonotonicClock;
 
 impl Clock for MonotonicClock {
     fn now_ns(&self) -> u64 {
-        use nix::time::{ClockId, clock_gettime};
-        // CLOCK_MONOTONIC cannot fail on Linux; 0 would only make the first tick late.
-        clock_gettime(ClockId::CLOCK_MONOTONIC).map_or(0, |t| {
-            t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
-        })
+        kinofleet_shared::ipc::monotonic_now_ns()
     }
 
     fn sleep_until(&self, deadline_ns: u64) {

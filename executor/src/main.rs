@@ -10,7 +10,8 @@ use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, run};
 use kinofleet_executor::sink::IceoryxSink;
 use kinofleet_executor::stats::{LoopStats, Percentiles};
 use kinofleet_executor::tick::Executor;
-use kinofleet_shared::ipc::{ScheduleMsg, ServiceNames};
+use kinofleet_shared::ipc::ServiceNames;
+use kinofleet_shared::ipc::services::schedule_service;
 use std::io::Write as _;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -90,16 +91,7 @@ fn receive(
     let node = NodeBuilder::new()
         .create::<ipc::Service>()
         .map_err(|e| format!("cannot create the receiver node: {e}"))?;
-    let name: ServiceName = names
-        .schedule()
-        .as_str()
-        .try_into()
-        .map_err(|e| format!("bad service name: {e:?}"))?;
-    let service = node
-        .service_builder(&name)
-        .publish_subscribe::<ScheduleMsg>()
-        .open_or_create()
-        .map_err(|e| format!("cannot open the schedule service: {e}"))?;
+    let service = schedule_service(&node, names).map_err(|e| e.to_string())?;
     let subscriber = service
         .subscriber_builder()
         .create()

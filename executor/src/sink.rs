@@ -5,6 +5,7 @@ use crate::run::SetpointSink;
 use iceoryx2::node::Node;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
+use kinofleet_shared::ipc::services::setpoint_service;
 use kinofleet_shared::ipc::{ServiceNames, SetpointMsg};
 
 type SetpointPublisher = Publisher<ipc::Service, SetpointMsg, ()>;
@@ -31,14 +32,11 @@ impl<'n> IceoryxSink<'n> {
     }
 
     fn publisher(&self, robot: &str) -> Option<SetpointPublisher> {
-        let name: ServiceName = self.names.setpoints(robot).as_str().try_into().ok()?;
-        let service = self
-            .node
-            .service_builder(&name)
-            .publish_subscribe::<SetpointMsg>()
-            .open_or_create()
-            .ok()?;
-        service.publisher_builder().create().ok()
+        setpoint_service(self.node, &self.names, robot)
+            .ok()?
+            .publisher_builder()
+            .create()
+            .ok()
     }
 }
 

@@ -6,8 +6,9 @@
 mod support;
 
 use iceoryx2::prelude::*;
+use kinofleet_shared::ipc::services::{schedule_service, setpoint_service};
 use kinofleet_shared::ipc::zeroed::publish_in_place;
-use kinofleet_shared::ipc::{ScheduleMsg, ServiceNames, SetpointMsg, encode_schedule};
+use kinofleet_shared::ipc::{ServiceNames, SetpointMsg, encode_schedule};
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -58,26 +59,15 @@ fn executor_process_drives_a_schedule_to_arrival() {
             .robots
             .iter()
             .map(|r| {
-                let name: ServiceName = names
-                    .setpoints(&r.body.id)
-                    .as_str()
-                    .try_into()
-                    .expect("name");
-                let service = node
-                    .service_builder(&name)
-                    .publish_subscribe::<SetpointMsg>()
-                    .open_or_create()
-                    .expect("service");
-                service.subscriber_builder().create().expect("subscriber")
+                setpoint_service(&node, &names, &r.body.id)
+                    .expect("service")
+                    .subscriber_builder()
+                    .create()
+                    .expect("subscriber")
             })
             .collect();
-        let schedule_name: ServiceName = names.schedule().as_str().try_into().expect("name");
-        let schedule_service = node
-            .service_builder(&schedule_name)
-            .publish_subscribe::<ScheduleMsg>()
-            .open_or_create()
-            .expect("service");
-        let publisher = schedule_service
+        let publisher = schedule_service(&node, &names)
+            .expect("service")
             .publisher_builder()
             .create()
             .expect("publisher");

@@ -17,6 +17,7 @@ pub mod milp;
 pub mod report;
 pub mod schedule;
 pub mod segments;
+pub mod serve;
 pub mod svg;
 pub mod synthetic;
 pub mod timing;

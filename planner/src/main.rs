@@ -87,6 +87,24 @@ enum Command {
         #[arg(long)]
         svg: Option<PathBuf>,
     },
+    /// Plans a scenario, publishes the schedule over iceoryx2 and answers status requests
+    /// until interrupted.
+    Serve {
+        /// Scenario file (formats.md).
+        scenario: PathBuf,
+        /// Service prefix (must match the executor's).
+        #[arg(long, default_value = "default")]
+        prefix: String,
+        /// Seconds from publication to the schedule's start.
+        #[arg(long, default_value_t = 1.0, value_parser = positive)]
+        start_delay: f64,
+        /// Exit after this many seconds (default: run until interrupted).
+        #[arg(long, value_parser = positive)]
+        exit_after: Option<f64>,
+        /// Time limit of each MILP, seconds.
+        #[arg(long, default_value_t = 30.0, value_parser = positive)]
+        time_limit: f64,
+    },
     /// Plans scenarios repeatedly and prints a table of stage times, bounds and gaps.
     Bench {
         /// Scenario files.
@@ -158,6 +176,54 @@ fn main() -> ExitCode {
             }
             Err(e) => bad_input(e),
         },
+        Command::Serve {
+            scenario,
+            prefix,
+            start_delay,
+            exit_after,
+            time_limit,
+        } => {
+            let names = match kinofleet_shared::ipc::ServiceNames::new(&prefix) {
+                Ok(n) => n,
+                Err(e) => return bad_input(e),
+            };
+            let fleet = match Fleet::load(&scenario) {
+                Ok(f) => f,
+                Err(e) => return bad_input(e),
+            };
+            let mut config = PlanConfig::default();
+            config.solver.time_limit = Duration::from_secs_f64(time_limit);
+            let plan = match plan(&fleet, &config, &|_| {}) {
+                Ok(p) => p,
+                Err(e) => {
+                    eprintln!("error: {}: {e}", scenario.display());
+                    return ExitCode::from(EXIT_INVALID);
+                }
+            };
+            print!("{}", kinofleet_planner::report::plan_summary(&fleet, &plan));
+            let served = kinofleet_planner::serve::serve(
+                &fleet,
+                &plan,
+                &names,
+                Duration::from_secs_f64(start_delay),
+                exit_after.map(Duration::from_secs_f64),
+                |s| {
+                    println!(
+                        "serving schedule {} under prefix {prefix}: starts at monotonic {} ns",
+                        s.schedule_id, s.start_ns
+                    );
+                    use std::io::Write as _;
+                    let _ = std::io::stdout().flush();
+                },
+            );
+            match served {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
         Command::Bench {
             scenarios,
             repeat,

@@ -22,6 +22,7 @@
 
 mod messages;
 mod schedule_codec;
+pub mod services;
 pub mod zeroed;
 
 pub use messages::{
@@ -32,6 +33,15 @@ pub use schedule_codec::{
     DecodeError, DecodedRobot, DecodedSchedule, EncodeError, RobotDecodeError, decode_schedule,
     encode_schedule,
 };
+
+/// CLOCK_MONOTONIC now, in ns: the clock every kinofleet process states times on.
+pub fn monotonic_now_ns() -> u64 {
+    use nix::time::{ClockId, clock_gettime};
+    // CLOCK_MONOTONIC cannot fail on Linux; 0 would only make a schedule start late.
+    clock_gettime(ClockId::CLOCK_MONOTONIC).map_or(0, |t| {
+        t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
+    })
+}
 
 /// Service names of one fleet, all under `kinofleet/<prefix>/`.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -74,6 +84,11 @@ impl ServiceNames {
     /// One robot's state (the endpoint publishes).
     pub fn state(&self, robot: &str) -> String {
         format!("kinofleet/{}/robot/{robot}/state", self.prefix)
+    }
+
+    /// The planner's status query.
+    pub fn planner_status(&self) -> String {
+        format!("kinofleet/{}/planner/status", self.prefix)
     }
 
     /// The executor's status.
