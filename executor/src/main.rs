@@ -125,6 +125,9 @@ fn receive(
 }
 
 fn main() -> ExitCode {
+    // iceoryx2 warns that it runs with its default configuration; keep that out of the
+    // operator's log unless asked for (IOX2_LOG_LEVEL=Warn).
+    set_log_level_from_env_or(LogLevel::Error);
     let Command::Run {
         rate,
         prefix,

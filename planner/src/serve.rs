@@ -40,6 +40,9 @@ pub fn serve(
     exit_after: Option<Duration>,
     on_published: impl FnOnce(Served),
 ) -> Result<(), ServeError> {
+    // iceoryx2 warns that it runs with its default configuration; keep that out of the
+    // operator's log unless asked for (IOX2_LOG_LEVEL=Warn).
+    set_log_level_from_env_or(LogLevel::Error);
     let ipc = |e: &dyn std::fmt::Display| ServeError::Ipc(e.to_string());
     let node = NodeBuilder::new()
         .create::<ipc::Service>()
