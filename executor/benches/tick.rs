@@ -7,10 +7,9 @@ use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use kinofleet_executor::plan::ActivePlan;
 use kinofleet_executor::tick::Executor;
 use kinofleet_shared::Fleet;
-use kinofleet_shared::document::{RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
+use kinofleet_shared::document::ScheduleDoc;
 use kinofleet_shared::ipc::zeroed::zeroed_in_place;
 use kinofleet_shared::ipc::{ScheduleMsg, encode_schedule};
-use kinofleet_shared::profile::Profile;
 use std::hint::black_box;
 
 /// scc12's robots, copied onto a grid of floors 60 m apart until there are `n`.
@@ -35,26 +34,7 @@ fn fleet_of(n: usize) -> Fleet {
 }
 
 fn plan_for(fleet: &Fleet) -> std::sync::Arc<ActivePlan> {
-    let robots: Vec<RobotScheduleDoc> = fleet
-        .robots
-        .iter()
-        .map(|r| RobotScheduleDoc {
-            id: r.body.id.clone(),
-            length: r.body.path.length(),
-            phases: Profile::fastest_alone(r.body.path.length(), &r.dynamics.limits)
-                .phases()
-                .to_vec(),
-        })
-        .collect();
-    let doc = ScheduleDoc {
-        format: SCHEDULE_FORMAT.into(),
-        scenario: fleet.name.clone(),
-        model: "bench".into(),
-        makespan: 60.0,
-        lower_bound: None,
-        robots,
-        stats: None,
-    };
+    let doc = ScheduleDoc::uncoordinated(fleet);
     let mut slot = Box::<ScheduleMsg>::new_uninit();
     let msg = zeroed_in_place(&mut slot);
     encode_schedule(msg, fleet, &doc, 1, 0, 0).expect("fits");

@@ -4,13 +4,10 @@ mod support;
 
 use kinofleet_executor::clock::{Clock, SimClock};
 use kinofleet_executor::plan::ActivePlan;
-use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, SetpointSink, run};
-use kinofleet_executor::stats::LoopStats;
+use kinofleet_executor::run::SetpointSink;
 use kinofleet_executor::tick::Executor;
 use kinofleet_shared::ipc::{ScheduleMsg, SetpointMsg};
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
-use support::{fastest_schedule, plan, scenario};
+use support::{fastest_schedule, plan, run_simulated, scenario};
 
 const START: u64 = 1_000_000_000_000;
 
@@ -122,36 +119,16 @@ fn loop_keeps_absolute_deadlines_under_wake_up_latency() {
     let fleet = scenario("cross5");
     let clock = SimClock::new(START);
     clock.set_wake_delay(37_000); // 37 us late on every wake-up
-    let mut queue_in = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
-    let mut queue_out = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
-    let (mut tx, rx) = queue_in.split();
-    let (retired, _) = queue_out.split();
-    let mut handover = Handover {
-        incoming: rx,
-        retired,
-    };
-    assert!(
-        tx.enqueue(plan(&fleet, &fastest_schedule(&fleet), 3, START, 0))
-            .is_ok()
-    );
     let mut sink = Recorder {
         seen: Vec::with_capacity(5_000),
     };
-    let mut stats = LoopStats::new();
     let period = 1_000_000; // 1 kHz
-    let config = LoopConfig {
-        period_ns: period,
-        max_ticks: Some(5_000),
-        stop_when_finished: false,
-    };
-    run(
+    let stats = run_simulated(
         &clock,
-        config,
-        &mut Executor::new(),
-        &mut handover,
+        period,
+        5_000,
+        vec![plan(&fleet, &fastest_schedule(&fleet), 3, START, 0)],
         &mut sink,
-        &mut stats,
-        &AtomicBool::new(false),
     );
     assert_eq!(sink.seen.len(), 5_000);
     // tick k wakes at first + k * period + 37 us: the latency never accumulates
@@ -174,35 +151,15 @@ fn overruns_skip_missed_deadlines_instead_of_bunching_ticks() {
     let fleet = scenario("cross5");
     let clock = SimClock::new(START);
     clock.set_wake_delay(2_500_000); // every wake-up 2.5 periods late
-    let mut queue_in = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
-    let mut queue_out = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
-    let (mut tx, rx) = queue_in.split();
-    let (retired, _) = queue_out.split();
-    let mut handover = Handover {
-        incoming: rx,
-        retired,
-    };
-    assert!(
-        tx.enqueue(plan(&fleet, &fastest_schedule(&fleet), 1, START, 0))
-            .is_ok()
-    );
     let mut sink = Recorder {
         seen: Vec::with_capacity(100),
     };
-    let mut stats = LoopStats::new();
-    let config = LoopConfig {
-        period_ns: 1_000_000,
-        max_ticks: Some(100),
-        stop_when_finished: false,
-    };
-    run(
+    let stats = run_simulated(
         &clock,
-        config,
-        &mut Executor::new(),
-        &mut handover,
+        1_000_000,
+        100,
+        vec![plan(&fleet, &fastest_schedule(&fleet), 1, START, 0)],
         &mut sink,
-        &mut stats,
-        &AtomicBool::new(false),
     );
     assert_eq!(stats.overruns, 100);
     assert!(stats.skipped >= 200, "{}", stats.skipped);
@@ -238,37 +195,15 @@ fn plan_changed_fires_for_the_very_first_plan_and_each_take_over() {
     let fleet = scenario("cross5");
     let doc = fastest_schedule(&fleet);
     let clock = SimClock::new(START);
-    let mut queue_in = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
-    let mut queue_out = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
-    let (mut tx, rx) = queue_in.split();
-    let (retired, _) = queue_out.split();
-    let mut handover = Handover {
-        incoming: rx,
-        retired,
-    };
-    assert!(tx.enqueue(plan(&fleet, &doc, 1, START, 0)).is_ok());
-    assert!(
-        tx.enqueue(plan(&fleet, &doc, 2, START, START + 50_000_000))
-            .is_ok()
-    );
     let mut sink = ChangeCounter {
         changes: Vec::new(),
         delivered_before_first_change: 0,
     };
-    let config = LoopConfig {
-        period_ns: 1_000_000,
-        max_ticks: Some(100),
-        stop_when_finished: false,
-    };
-    run(
-        &clock,
-        config,
-        &mut Executor::new(),
-        &mut handover,
-        &mut sink,
-        &mut LoopStats::new(),
-        &AtomicBool::new(false),
-    );
+    let plans = vec![
+        plan(&fleet, &doc, 1, START, 0),
+        plan(&fleet, &doc, 2, START, START + 50_000_000),
+    ];
+    run_simulated(&clock, 1_000_000, 100, plans, &mut sink);
     assert_eq!(sink.changes, vec![1, 2]);
     assert_eq!(sink.delivered_before_first_change, 0);
 }

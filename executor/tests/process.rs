@@ -8,18 +8,12 @@ mod support;
 use iceoryx2::prelude::*;
 use kinofleet_shared::ipc::services::{schedule_service, setpoint_service};
 use kinofleet_shared::ipc::zeroed::publish_in_place;
-use kinofleet_shared::ipc::{ServiceNames, SetpointMsg, encode_schedule};
+use kinofleet_shared::ipc::{ServiceNames, SetpointMsg, encode_schedule, iceoryx_resources};
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const WATCHDOG: Duration = Duration::from_secs(60);
-
-fn shm_files() -> std::collections::BTreeSet<std::path::PathBuf> {
-    std::fs::read_dir("/dev/shm")
-        .map(|d| d.flatten().map(|e| e.path()).collect())
-        .unwrap_or_default()
-}
 
 fn now_ns() -> u64 {
     let t = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("monotonic clock");
@@ -28,7 +22,7 @@ fn now_ns() -> u64 {
 
 #[test]
 fn executor_process_drives_a_schedule_to_arrival() {
-    let before = shm_files();
+    let before = iceoryx_resources();
     let prefix = format!("exec-test-{}", std::process::id());
     let names = ServiceNames::new(&prefix).expect("prefix");
     let fleet = support::scenario("poses4");
@@ -165,11 +159,7 @@ fn executor_process_drives_a_schedule_to_arrival() {
             );
         }
     }
-    let leftovers: Vec<_> = shm_files()
-        .difference(&before)
-        .filter(|p| !p.to_string_lossy().ends_with(".global_mgmt"))
-        .cloned()
-        .collect();
+    let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();
     assert!(
         leftovers.is_empty(),
         "left behind in /dev/shm: {leftovers:?}"

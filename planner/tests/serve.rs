@@ -4,22 +4,16 @@
 
 use iceoryx2::prelude::*;
 use kinofleet_shared::ipc::services::{planner_status_service, schedule_service};
-use kinofleet_shared::ipc::{ServiceNames, decode_schedule, monotonic_now_ns};
+use kinofleet_shared::ipc::{ServiceNames, decode_schedule, iceoryx_resources, monotonic_now_ns};
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const WATCHDOG: Duration = Duration::from_secs(60);
 
-fn shm_files() -> std::collections::BTreeSet<std::path::PathBuf> {
-    std::fs::read_dir("/dev/shm")
-        .map(|d| d.flatten().map(|e| e.path()).collect())
-        .unwrap_or_default()
-}
-
 #[test]
 fn serve_publishes_answers_status_and_exits_cleanly_on_sigterm() {
-    let before = shm_files();
+    let before = iceoryx_resources();
     let prefix = format!("serve-test-{}", std::process::id());
     let scenario =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenarios/cross5.json");
@@ -106,11 +100,7 @@ fn serve_publishes_answers_status_and_exits_cleanly_on_sigterm() {
         std::thread::sleep(Duration::from_millis(10));
     };
     assert!(status.success(), "{status:?}");
-    let leftovers: Vec<_> = shm_files()
-        .difference(&before)
-        .filter(|p| !p.to_string_lossy().ends_with(".global_mgmt"))
-        .cloned()
-        .collect();
+    let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();
     assert!(
         leftovers.is_empty(),
         "left behind in /dev/shm: {leftovers:?}"

@@ -176,6 +176,42 @@ pub enum ScenarioLoadError {
     },
 }
 
+impl crate::document::ScheduleDoc {
+    /// Every robot driving its path as fast as it can, ignoring the others: a baseline and a
+    /// test input for the executor and the message codec. Not collision-free in general.
+    pub fn uncoordinated(fleet: &Fleet) -> crate::document::ScheduleDoc {
+        let robots: Vec<crate::document::RobotScheduleDoc> = fleet
+            .robots
+            .iter()
+            .map(|r| {
+                let length = r.body.path.length();
+                let phases = Profile::fastest_alone(length, &r.dynamics.limits)
+                    .phases()
+                    .to_vec();
+                crate::document::RobotScheduleDoc {
+                    id: r.body.id.clone(),
+                    length,
+                    phases,
+                }
+            })
+            .collect();
+        let makespan = robots
+            .iter()
+            .filter_map(|r| r.phases.last())
+            .map(|p| p.t)
+            .fold(0.0, f64::max);
+        crate::document::ScheduleDoc {
+            format: crate::document::SCHEDULE_FORMAT.to_string(),
+            scenario: fleet.name.clone(),
+            model: "uncoordinated".to_string(),
+            makespan,
+            lower_bound: None,
+            robots,
+            stats: None,
+        }
+    }
+}
+
 /// A body following a fixed path: a robot or a moving obstacle.
 #[derive(Debug, Clone)]
 pub struct Body {

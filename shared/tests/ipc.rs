@@ -2,13 +2,12 @@
 //! a real iceoryx2 publish/receive in one process that leaves nothing behind.
 
 use kinofleet_shared::Fleet;
-use kinofleet_shared::document::{Phase, RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
+use kinofleet_shared::document::{Phase, ScheduleDoc};
 use kinofleet_shared::ipc::zeroed::{publish_in_place, zeroed_in_place};
 use kinofleet_shared::ipc::{
     DecodeError, EncodeError, MAX_PHASES, MAX_ROBOTS, RobotDecodeError, ScheduleMsg, ServiceNames,
-    decode_schedule, encode_schedule,
+    decode_schedule, encode_schedule, iceoryx_resources,
 };
-use kinofleet_shared::profile::Profile;
 
 fn scenario(name: &str) -> Fleet {
     Fleet::load(
@@ -19,30 +18,7 @@ fn scenario(name: &str) -> Fleet {
 }
 
 fn schedule_for(fleet: &Fleet) -> ScheduleDoc {
-    let robots: Vec<RobotScheduleDoc> = fleet
-        .robots
-        .iter()
-        .map(|r| RobotScheduleDoc {
-            id: r.body.id.clone(),
-            length: r.body.path.length(),
-            phases: Profile::fastest_alone(r.body.path.length(), &r.dynamics.limits)
-                .phases()
-                .to_vec(),
-        })
-        .collect();
-    let makespan = robots
-        .iter()
-        .map(|r| r.phases[r.phases.len() - 1].t)
-        .fold(0.0, f64::max);
-    ScheduleDoc {
-        format: SCHEDULE_FORMAT.into(),
-        scenario: fleet.name.clone(),
-        model: "test".into(),
-        makespan,
-        lower_bound: None,
-        robots,
-        stats: None,
-    }
+    ScheduleDoc::uncoordinated(fleet)
 }
 
 #[test]
@@ -294,30 +270,10 @@ fn oversized_schedule_is_refused_naming_the_robot() {
     );
 }
 
-fn iceoryx_files() -> std::collections::BTreeSet<std::path::PathBuf> {
-    ["/dev/shm", "/tmp/iceoryx2"]
-        .iter()
-        .flat_map(|dir| walk(std::path::Path::new(dir)))
-        .collect()
-}
-
-fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return Vec::new();
-    };
-    entries
-        .flatten()
-        .flat_map(|e| {
-            let p = e.path();
-            if p.is_dir() { walk(&p) } else { vec![p] }
-        })
-        .collect()
-}
-
 #[test]
 fn schedule_crosses_shared_memory_and_leaves_nothing_behind() {
     use iceoryx2::prelude::*;
-    let before = iceoryx_files();
+    let before = iceoryx_resources();
     {
         let names = ServiceNames::new(&format!("test-{}", std::process::id())).expect("prefix");
         let fleet = scenario("scc12");
@@ -343,14 +299,7 @@ fn schedule_crosses_shared_memory_and_leaves_nothing_behind() {
             doc.robots[5].phases.as_slice()
         );
     }
-    // iceoryx2 keeps one persistent, machine-wide node counter (`*.global_mgmt`, created with
-    // `has_ownership(false)` on purpose, unsafe to remove while any process uses the domain).
-    // Every resource of our services and node must be gone.
-    let leftovers: Vec<_> = iceoryx_files()
-        .difference(&before)
-        .filter(|p| !p.to_string_lossy().ends_with(".global_mgmt"))
-        .cloned()
-        .collect();
+    let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();
     assert!(leftovers.is_empty(), "left behind: {leftovers:?}");
 }
 

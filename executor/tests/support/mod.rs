@@ -1,13 +1,17 @@
 //! Building plans from bundled scenarios for the executor's tests.
 #![allow(dead_code)]
 
+use kinofleet_executor::clock::SimClock;
 use kinofleet_executor::plan::ActivePlan;
+use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, SetpointSink, run};
+use kinofleet_executor::stats::LoopStats;
+use kinofleet_executor::tick::Executor;
 use kinofleet_shared::Fleet;
-use kinofleet_shared::document::{RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
+use kinofleet_shared::document::ScheduleDoc;
 use kinofleet_shared::ipc::zeroed::zeroed_in_place;
 use kinofleet_shared::ipc::{ScheduleMsg, encode_schedule};
-use kinofleet_shared::profile::Profile;
 use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 
 /// A bundled scenario.
 pub fn scenario(name: &str) -> Fleet {
@@ -20,30 +24,7 @@ pub fn scenario(name: &str) -> Fleet {
 
 /// Every robot driving alone at full speed (not collision-free: the executor does not care).
 pub fn fastest_schedule(fleet: &Fleet) -> ScheduleDoc {
-    let robots: Vec<RobotScheduleDoc> = fleet
-        .robots
-        .iter()
-        .map(|r| RobotScheduleDoc {
-            id: r.body.id.clone(),
-            length: r.body.path.length(),
-            phases: Profile::fastest_alone(r.body.path.length(), &r.dynamics.limits)
-                .phases()
-                .to_vec(),
-        })
-        .collect();
-    let makespan = robots
-        .iter()
-        .map(|r| r.phases[r.phases.len() - 1].t)
-        .fold(0.0, f64::max);
-    ScheduleDoc {
-        format: SCHEDULE_FORMAT.into(),
-        scenario: fleet.name.clone(),
-        model: "test".into(),
-        makespan,
-        lower_bound: None,
-        robots,
-        stats: None,
-    }
+    ScheduleDoc::uncoordinated(fleet)
 }
 
 /// The plan an executor would build from the message for `doc`.
@@ -58,4 +39,38 @@ pub fn plan(
     let msg = zeroed_in_place(&mut slot);
     encode_schedule(msg, fleet, doc, id, start_ns, switch_ns).expect("fits");
     ActivePlan::from_message(msg, 1.0).expect("valid")
+}
+
+/// Runs `ticks` ticks of `period_ns` in simulated time with `plans` queued up front.
+pub fn run_simulated(
+    clock: &SimClock,
+    period_ns: u64,
+    ticks: u64,
+    plans: Vec<Arc<ActivePlan>>,
+    sink: &mut impl SetpointSink,
+) -> LoopStats {
+    let mut queue_in = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
+    let mut queue_out = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
+    let (mut tx, incoming) = queue_in.split();
+    let (retired, _) = queue_out.split();
+    for plan in plans {
+        assert!(tx.enqueue(plan).is_ok(), "hand-over queue full");
+    }
+    let mut handover = Handover { incoming, retired };
+    let mut stats = LoopStats::new();
+    let config = LoopConfig {
+        period_ns,
+        max_ticks: Some(ticks),
+        stop_when_finished: false,
+    };
+    run(
+        clock,
+        config,
+        &mut Executor::new(),
+        &mut handover,
+        sink,
+        &mut stats,
+        &AtomicBool::new(false),
+    );
+    stats
 }

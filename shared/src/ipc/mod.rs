@@ -43,6 +43,30 @@ pub fn monotonic_now_ns() -> u64 {
     })
 }
 
+/// The iceoryx2 files this machine holds right now (in `/dev/shm` and `/tmp/iceoryx2`),
+/// except iceoryx2's one persistent, machine-wide node counter (`*.global_mgmt`), which it
+/// keeps on purpose. Compare two snapshots to see what a run left behind.
+pub fn iceoryx_resources() -> std::collections::BTreeSet<std::path::PathBuf> {
+    fn walk(dir: &std::path::Path, out: &mut std::collections::BTreeSet<std::path::PathBuf>) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for entry in entries.flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                walk(&path, out);
+            } else if !path.to_string_lossy().ends_with(".global_mgmt") {
+                out.insert(path);
+            }
+        }
+    }
+    let mut out = std::collections::BTreeSet::new();
+    for dir in ["/dev/shm", "/tmp/iceoryx2"] {
+        walk(std::path::Path::new(dir), &mut out);
+    }
+    out
+}
+
 /// Service names of one fleet, all under `kinofleet/<prefix>/`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServiceNames {
