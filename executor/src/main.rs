@@ -78,14 +78,23 @@ fn lock_memory() {
     }
 }
 
+/// Flags between the receiver thread and the loop.
+struct Flags {
+    /// The receiver is subscribed.
+    ready: AtomicBool,
+    /// The loop has ended: the receiver may stop.
+    stop: AtomicBool,
+    /// A termination signal arrived: the loop stops.
+    terminate: AtomicBool,
+}
+
 /// Receives schedules, validates them into plans for the loop, and drops retired plans.
 fn receive(
     names: &ServiceNames,
     time_scale: f64,
     mut handover_in: heapless::spsc::Producer<'_, Arc<ActivePlan>>,
     mut retired: heapless::spsc::Consumer<'_, Arc<ActivePlan>>,
-    ready: &AtomicBool,
-    stop: &AtomicBool,
+    flags: &Flags,
     rejected: &AtomicU64,
 ) -> Result<(), String> {
     let node = NodeBuilder::new()
@@ -96,8 +105,8 @@ fn receive(
         .subscriber_builder()
         .create()
         .map_err(|e| format!("cannot subscribe to schedules: {e}"))?;
-    ready.store(true, Ordering::Release);
-    while !stop.load(Ordering::Acquire) {
+    flags.ready.store(true, Ordering::Release);
+    while !flags.stop.load(Ordering::Acquire) {
         while let Ok(Some(sample)) = subscriber.receive() {
             match ActivePlan::from_message(&sample, time_scale) {
                 Ok(plan) => {
@@ -119,7 +128,11 @@ fn receive(
         while let Some(old) = retired.dequeue() {
             drop(old);
         }
-        std::thread::sleep(Duration::from_millis(1));
+        // iceoryx2 catches SIGINT/SIGTERM; its wait reports them, and the loop then stops.
+        if node.wait(Duration::from_millis(1)).is_err() {
+            flags.terminate.store(true, Ordering::Release);
+            break;
+        }
     }
     Ok(())
 }
@@ -147,21 +160,22 @@ fn main() -> ExitCode {
     let mut outgoing = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
     let (tx, rx) = incoming.split();
     let (retired_tx, retired_rx) = outgoing.split();
-    let (ready, stop, rejected) = (
-        AtomicBool::new(false),
-        AtomicBool::new(false),
-        AtomicU64::new(0),
-    );
+    let flags = Flags {
+        ready: AtomicBool::new(false),
+        stop: AtomicBool::new(false),
+        terminate: AtomicBool::new(false),
+    };
+    let rejected = AtomicU64::new(0);
     let outcome = std::thread::scope(|scope| {
         let receiver =
-            scope.spawn(|| receive(&names, time_scale, tx, retired_rx, &ready, &stop, &rejected));
-        while !ready.load(Ordering::Acquire) && !receiver.is_finished() {
+            scope.spawn(|| receive(&names, time_scale, tx, retired_rx, &flags, &rejected));
+        while !flags.ready.load(Ordering::Acquire) && !receiver.is_finished() {
             std::thread::sleep(Duration::from_millis(1));
         }
         let node = match NodeBuilder::new().create::<ipc::Service>() {
             Ok(n) => n,
             Err(e) => {
-                stop.store(true, Ordering::Release);
+                flags.stop.store(true, Ordering::Release);
                 return Err(format!("cannot create the executor node: {e}"));
             }
         };
@@ -186,9 +200,9 @@ fn main() -> ExitCode {
             &mut handover,
             &mut sink,
             &mut stats,
-            &AtomicBool::new(false),
+            &flags.terminate,
         );
-        stop.store(true, Ordering::Release);
+        flags.stop.store(true, Ordering::Release);
         let received = receiver
             .join()
             .map_err(|_| "the receiver thread panicked".to_string())?;

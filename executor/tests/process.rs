@@ -15,6 +15,10 @@ use std::time::{Duration, Instant};
 
 const WATCHDOG: Duration = Duration::from_secs(60);
 
+/// The leftover checks compare snapshots of /dev/shm, so the tests of this binary that start
+/// iceoryx2 processes run one at a time.
+static SHARED_MEMORY: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn now_ns() -> u64 {
     let t = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("monotonic clock");
     t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
@@ -22,6 +26,7 @@ fn now_ns() -> u64 {
 
 #[test]
 fn executor_process_drives_a_schedule_to_arrival() {
+    let _serial = SHARED_MEMORY.lock().unwrap_or_else(|e| e.into_inner());
     let before = iceoryx_resources();
     let prefix = format!("exec-test-{}", std::process::id());
     let names = ServiceNames::new(&prefix).expect("prefix");
@@ -164,4 +169,42 @@ fn executor_process_drives_a_schedule_to_arrival() {
         leftovers.is_empty(),
         "left behind in /dev/shm: {leftovers:?}"
     );
+}
+
+#[test]
+fn sigint_stops_the_executor_cleanly_with_its_statistics() {
+    let _serial = SHARED_MEMORY.lock().unwrap_or_else(|e| e.into_inner());
+    let before = iceoryx_resources();
+    let prefix = format!("exec-sigint-{}", std::process::id());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_kinofleet-executor"))
+        .args(["run", "--prefix", &prefix, "--rate", "200"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("executor starts");
+    let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
+    let mut first = String::new();
+    stdout.read_line(&mut first).expect("ready line");
+    assert!(first.starts_with("ready"), "{first}");
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGINT,
+    )
+    .expect("signal");
+    let began = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().expect("wait") {
+            break s;
+        }
+        if began.elapsed() > WATCHDOG {
+            let _ = child.kill();
+            panic!("watchdog: the executor ignored SIGINT");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let rest: String = stdout.lines().map(|l| l.expect("utf8") + "\n").collect();
+    assert!(status.success(), "{status:?}: {rest}");
+    assert!(rest.contains("loop jitter p50"), "{rest}");
+    let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();
+    assert!(leftovers.is_empty(), "left behind: {leftovers:?}");
 }
