@@ -192,6 +192,7 @@ fn main() -> ExitCode {
             period_ns: (1e9 / rate).round() as u64,
             max_ticks: ticks,
             stop_when_finished: exit_when_done,
+            status_every: ((rate / 10.0).round() as u64).max(1),
         };
         run(
             &MonotonicClock,

@@ -6,7 +6,7 @@ use crate::plan::ActivePlan;
 use crate::stats::LoopStats;
 use crate::tick::Executor;
 use heapless::spsc::{Consumer, Producer};
-use kinofleet_shared::ipc::SetpointMsg;
+use kinofleet_shared::ipc::{ExecutorStatusMsg, SetpointMsg};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -21,6 +21,9 @@ pub trait SetpointSink {
     /// Called when a new plan has become current, before its first setpoints: the place to
     /// prepare per-robot outputs (may allocate; happens only at take-over, not every tick).
     fn plan_changed(&mut self, _plan: &ActivePlan) {}
+
+    /// Delivers a status (every [`LoopConfig::status_every`] ticks). Must not block.
+    fn status(&mut self, _status: &ExecutorStatusMsg) {}
 }
 
 /// The loop's ends of the two plan queues.
@@ -40,6 +43,8 @@ pub struct LoopConfig {
     pub max_ticks: Option<u64>,
     /// Stop once the running plan has finished and nothing is pending.
     pub stop_when_finished: bool,
+    /// Publish a status every this many ticks (0: never).
+    pub status_every: u64,
 }
 
 /// Runs the loop from the clock's next period boundary until `stop` is set (or `max_ticks`).
@@ -93,6 +98,9 @@ pub fn run<C: Clock, S: SetpointSink>(
             break;
         }
         ticks += 1;
+        if config.status_every > 0 && ticks.is_multiple_of(config.status_every) {
+            sink.status(&executor.status(done, stats));
+        }
         deadline += period;
         if done > deadline {
             stats.overruns += 1;

@@ -5,10 +5,11 @@ use crate::run::SetpointSink;
 use iceoryx2::node::Node;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
-use kinofleet_shared::ipc::services::setpoint_service;
-use kinofleet_shared::ipc::{ServiceNames, SetpointMsg};
+use kinofleet_shared::ipc::services::{executor_status_service, setpoint_service};
+use kinofleet_shared::ipc::{ExecutorStatusMsg, ServiceNames, SetpointMsg};
 
 type SetpointPublisher = Publisher<ipc::Service, SetpointMsg, ()>;
+type StatusPublisher = Publisher<ipc::Service, ExecutorStatusMsg, ()>;
 
 /// Publishes each robot's setpoints on `kinofleet/<prefix>/robot/<id>/setpoint`.
 pub struct IceoryxSink<'n> {
@@ -16,6 +17,8 @@ pub struct IceoryxSink<'n> {
     names: ServiceNames,
     /// Publishers in the running plan's robot order.
     publishers: Vec<(String, Option<SetpointPublisher>)>,
+    /// The status publisher (`None` if it could not be created).
+    status: Option<StatusPublisher>,
     /// Setpoints that could not be sent (counted, never blocking).
     pub send_failures: u64,
 }
@@ -23,10 +26,19 @@ pub struct IceoryxSink<'n> {
 impl<'n> IceoryxSink<'n> {
     /// A sink publishing through `node`.
     pub fn new(node: &'n Node<ipc::Service>, names: ServiceNames) -> IceoryxSink<'n> {
+        let status = executor_status_service(node, &names)
+            .ok()
+            .and_then(|s| s.publisher_builder().create().ok());
+        if status.is_none() {
+            eprintln!(
+                "kinofleet-executor: cannot create the status publisher; running without status"
+            );
+        }
         IceoryxSink {
             node,
             names,
             publishers: Vec::new(),
+            status,
             send_failures: 0,
         }
     }
@@ -49,6 +61,12 @@ impl SetpointSink for IceoryxSink<'_> {
                 Some(p) if p.send_copy(*sp).is_ok() => {}
                 _ => self.send_failures += 1,
             }
+        }
+    }
+
+    fn status(&mut self, status: &ExecutorStatusMsg) {
+        if let Some(p) = &self.status {
+            let _ = p.send_copy(*status);
         }
     }
 

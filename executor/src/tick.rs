@@ -1,7 +1,8 @@
 //! One executor tick: plan take-over at exactly its stated time, and every robot's setpoint.
 
 use crate::plan::ActivePlan;
-use kinofleet_shared::ipc::{MAX_ROBOTS, MESSAGE_VERSION, SetpointMsg};
+use crate::stats::{LoopStats, Percentiles};
+use kinofleet_shared::ipc::{ExecutorStatusMsg, MAX_ROBOTS, MESSAGE_VERSION, SetpointMsg};
 use std::sync::Arc;
 
 /// The executor's state between ticks. Holds at most a running and a pending plan.
@@ -46,6 +47,32 @@ impl Executor {
     /// Whether the running plan has finished at `now_ns` and nothing is pending.
     pub fn idle_after(&self, now_ns: u64) -> bool {
         self.pending.is_none() && self.current.as_ref().is_some_and(|p| p.finished(now_ns))
+    }
+
+    /// A status: running schedule, each robot's progress along its path at `now_ns`, loop
+    /// statistics. Allocation-free.
+    pub fn status(&self, now_ns: u64, stats: &LoopStats) -> ExecutorStatusMsg {
+        let four = |p: Percentiles| [p.p50, p.p99, p.p999, p.max];
+        let mut status = ExecutorStatusMsg {
+            version: MESSAGE_VERSION,
+            robot_count: 0,
+            schedule_id: 0,
+            ticks: self.tick,
+            stamp_ns: now_ns,
+            progress: [0.0; MAX_ROBOTS],
+            jitter_ns: four(stats.jitter()),
+            compute_ns: four(stats.compute()),
+            overruns: stats.overruns,
+        };
+        if let Some(plan) = &self.current {
+            let t = plan.schedule_time(now_ns);
+            status.schedule_id = plan.schedule_id;
+            status.robot_count = plan.robots.len().min(MAX_ROBOTS) as u32;
+            for (slot, robot) in status.progress.iter_mut().zip(&plan.robots) {
+                *slot = (robot.profile.state_at(t).s / robot.path.length()) as f32;
+            }
+        }
+        status
     }
 
     /// The running plan.

@@ -40,11 +40,17 @@ static GLOBAL: Counting = Counting;
 
 struct Sink {
     checksum: f64,
+    statuses: u64,
 }
 
 impl SetpointSink for Sink {
     fn deliver(&mut self, setpoints: &[SetpointMsg]) {
         self.checksum += setpoints.iter().map(|s| s.s + s.pose[0]).sum::<f64>();
+    }
+
+    fn status(&mut self, status: &kinofleet_shared::ipc::ExecutorStatusMsg) {
+        self.statuses += 1;
+        self.checksum += f64::from(status.progress[0]);
     }
 }
 
@@ -67,7 +73,10 @@ fn ticks_neither_allocate_nor_free() {
     assert!(tx.enqueue(first).is_ok() && tx.enqueue(second).is_ok());
     let mut stats = LoopStats::new();
     let mut executor = Executor::new();
-    let mut sink = Sink { checksum: 0.0 };
+    let mut sink = Sink {
+        checksum: 0.0,
+        statuses: 0,
+    };
     let stop = AtomicBool::new(false);
     let (a0, f0) = (
         ALLOCATIONS.load(Ordering::SeqCst),
@@ -79,6 +88,7 @@ fn ticks_neither_allocate_nor_free() {
             period_ns: 1_000_000,
             max_ticks: Some(10_000),
             stop_when_finished: false,
+            status_every: 100,
         },
         &mut executor,
         &mut handover,
@@ -92,6 +102,7 @@ fn ticks_neither_allocate_nor_free() {
     );
     assert_eq!((a1 - a0, f1 - f0), (0, 0), "the loop allocated or freed");
     assert!(sink.checksum > 0.0);
+    assert_eq!(sink.statuses, 100, "a status every 100 of the 10,000 ticks");
     assert_eq!(
         executor.current().map(|p| p.schedule_id),
         Some(2),

@@ -6,7 +6,9 @@
 mod support;
 
 use iceoryx2::prelude::*;
-use kinofleet_shared::ipc::services::{schedule_service, setpoint_service};
+use kinofleet_shared::ipc::services::{
+    executor_status_service, schedule_service, setpoint_service,
+};
 use kinofleet_shared::ipc::zeroed::publish_in_place;
 use kinofleet_shared::ipc::{ServiceNames, SetpointMsg, encode_schedule, iceoryx_resources};
 use std::io::{BufRead, BufReader};
@@ -65,6 +67,11 @@ fn executor_process_drives_a_schedule_to_arrival() {
                     .expect("subscriber")
             })
             .collect();
+        let status_subscriber = executor_status_service(&node, &names)
+            .expect("service")
+            .subscriber_builder()
+            .create()
+            .expect("subscriber");
         let publisher = schedule_service(&node, &names)
             .expect("service")
             .publisher_builder()
@@ -104,6 +111,23 @@ fn executor_process_drives_a_schedule_to_arrival() {
                 got.push(*sample);
             }
         }
+        let mut last_status = None;
+        while let Ok(Some(sample)) = status_subscriber.receive() {
+            last_status = Some(*sample);
+        }
+        let reported = last_status.expect("the executor published its status");
+        assert_eq!(
+            (reported.schedule_id, reported.robot_count as usize),
+            (77, fleet.robots.len())
+        );
+        assert!(
+            reported.progress[..fleet.robots.len()]
+                .iter()
+                .all(|p| *p > 0.9),
+            "{:?}",
+            &reported.progress[..fleet.robots.len()]
+        );
+        assert!(reported.ticks > 0 && reported.jitter_ns[3] >= reported.jitter_ns[0]);
         let mut rest = String::new();
         for line in stdout.lines() {
             rest.push_str(&line.expect("utf8"));

@@ -62,6 +62,7 @@ pub fn run_simulated(
         period_ns,
         max_ticks: Some(ticks),
         stop_when_finished: false,
+        status_every: 0,
     };
     run(
         clock,

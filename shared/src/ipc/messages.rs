@@ -136,6 +136,31 @@ pub struct SetpointMsg {
     pub curvature: f64,
 }
 
+/// The executor's status, published a few times per second.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("kinofleet::ExecutorStatusV1")]
+#[repr(C)]
+pub struct ExecutorStatusMsg {
+    /// [`MESSAGE_VERSION`].
+    pub version: u32,
+    /// Used entries of `progress`.
+    pub robot_count: u32,
+    /// Running schedule (0: none).
+    pub schedule_id: u64,
+    /// Ticks so far.
+    pub ticks: u64,
+    /// CLOCK_MONOTONIC time of this status, ns.
+    pub stamp_ns: u64,
+    /// Per robot of the running plan: arc length reached over path length, 0 to 1.
+    pub progress: [f32; MAX_ROBOTS],
+    /// Loop jitter `[p50, p99, p99.9, max]`, ns.
+    pub jitter_ns: [u64; 4],
+    /// Compute time per tick `[p50, p99, p99.9, max]`, ns.
+    pub compute_ns: [u64; 4],
+    /// Ticks that overran their period.
+    pub overruns: u64,
+}
+
 /// The state a robot endpoint reports.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("kinofleet::StateV1")]

@@ -26,8 +26,8 @@ pub mod services;
 pub mod zeroed;
 
 pub use messages::{
-    MAX_PHASES, MAX_PIECES, MAX_ROBOTS, MESSAGE_VERSION, PhaseMsg, PieceKind, PieceMsg,
-    RobotPlanMsg, ScheduleMsg, SetpointMsg, StateMsg,
+    ExecutorStatusMsg, MAX_PHASES, MAX_PIECES, MAX_ROBOTS, MESSAGE_VERSION, PhaseMsg, PieceKind,
+    PieceMsg, RobotPlanMsg, ScheduleMsg, SetpointMsg, StateMsg,
 };
 pub use schedule_codec::{
     DecodeError, DecodedRobot, DecodedSchedule, EncodeError, RobotDecodeError, decode_schedule,

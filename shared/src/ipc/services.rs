@@ -2,7 +2,7 @@
 //! process creates a service first, the others open it compatibly.
 
 use super::ServiceNames;
-use super::messages::{MESSAGE_VERSION, ScheduleMsg, SetpointMsg};
+use super::messages::{ExecutorStatusMsg, MESSAGE_VERSION, ScheduleMsg, SetpointMsg};
 use iceoryx2::node::Node;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{publish_subscribe, request_response};
@@ -107,6 +107,23 @@ pub fn planner_status_service(
     let service = names.planner_status();
     node.service_builder(&name(&service)?)
         .request_response::<u64, PlannerStatusMsg>()
+        .open_or_create()
+        .map_err(|e| ServiceError {
+            service,
+            reason: e.to_string(),
+        })
+}
+
+/// The executor's status service (the latest status is kept for late subscribers).
+pub fn executor_status_service(
+    node: &Node<ipc::Service>,
+    names: &ServiceNames,
+) -> Result<publish_subscribe::PortFactory<ipc::Service, ExecutorStatusMsg, ()>, ServiceError> {
+    let service = names.status();
+    node.service_builder(&name(&service)?)
+        .publish_subscribe::<ExecutorStatusMsg>()
+        .history_size(1)
+        .subscriber_max_buffer_size(4)
         .open_or_create()
         .map_err(|e| ServiceError {
             service,

@@ -3,7 +3,9 @@
 
 #![allow(unsafe_code)]
 
-use super::messages::{PhaseMsg, PieceMsg, RobotPlanMsg, ScheduleMsg, SetpointMsg, StateMsg};
+use super::messages::{
+    ExecutorStatusMsg, PhaseMsg, PieceMsg, RobotPlanMsg, ScheduleMsg, SetpointMsg, StateMsg,
+};
 use core::mem::MaybeUninit;
 
 /// Types whose all-zero bit pattern is a valid value.
@@ -73,3 +75,5 @@ unsafe impl Zeroable for ScheduleMsg {}
 unsafe impl Zeroable for SetpointMsg {}
 // SAFETY: as above.
 unsafe impl Zeroable for StateMsg {}
+// SAFETY: as above.
+unsafe impl Zeroable for ExecutorStatusMsg {}
