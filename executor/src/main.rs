@@ -52,6 +52,9 @@ enum Command {
         /// Exit after this many ticks.
         #[arg(long)]
         ticks: Option<u64>,
+        /// SCHED_FIFO priority of the loop thread, 1 to 99 (0: keep the normal scheduler).
+        #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u8).range(0..=99))]
+        realtime_priority: u8,
     },
 }
 
@@ -65,6 +68,39 @@ fn line(name: &str, p: Percentiles) -> String {
         us(p.max),
         p.count
     )
+}
+
+/// Puts the calling (loop) thread under SCHED_FIFO; logs and continues when not permitted.
+fn go_realtime(priority: u8) {
+    use thread_priority::{
+        RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
+        set_thread_priority_and_policy, thread_native_id,
+    };
+    if priority == 0 {
+        eprintln!(
+            "kinofleet-executor: SCHED_FIFO not requested; the loop runs under the normal scheduler"
+        );
+        return;
+    }
+    let Ok(value) = ThreadPriorityValue::try_from(priority) else {
+        eprintln!(
+            "kinofleet-executor: priority {priority} is out of range; the loop runs under the normal scheduler"
+        );
+        return;
+    };
+    let policy = ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo);
+    match set_thread_priority_and_policy(
+        thread_native_id(),
+        ThreadPriority::Crossplatform(value),
+        policy,
+    ) {
+        Ok(()) => {
+            eprintln!("kinofleet-executor: loop thread runs SCHED_FIFO at priority {priority}")
+        }
+        Err(e) => eprintln!(
+            "kinofleet-executor: SCHED_FIFO not permitted ({e:?}); the loop runs under the normal scheduler"
+        ),
+    }
 }
 
 /// Locks memory so page faults do not stall the loop; logs and continues when not permitted.
@@ -147,6 +183,7 @@ fn main() -> ExitCode {
         time_scale,
         exit_when_done,
         ticks,
+        realtime_priority,
     } = Cli::parse().command;
     let names = match ServiceNames::new(&prefix) {
         Ok(n) => n,
@@ -179,6 +216,7 @@ fn main() -> ExitCode {
                 return Err(format!("cannot create the executor node: {e}"));
             }
         };
+        go_realtime(realtime_priority);
         println!("ready: prefix {prefix}, {rate} Hz");
         let _ = std::io::stdout().flush();
         let mut sink = IceoryxSink::new(&node, names.clone());
