@@ -21,6 +21,24 @@ const WATCHDOG: Duration = Duration::from_secs(60);
 /// iceoryx2 processes run one at a time.
 static SHARED_MEMORY: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// Starts the executor with `args` and waits for its ready line.
+fn start_executor(
+    args: &[&str],
+    stderr: Stdio,
+) -> (std::process::Child, BufReader<std::process::ChildStdout>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_kinofleet-executor"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(stderr)
+        .spawn()
+        .expect("executor starts");
+    let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
+    let mut first = String::new();
+    stdout.read_line(&mut first).expect("ready line");
+    assert!(first.starts_with("ready"), "{first}");
+    (child, stdout)
+}
+
 fn now_ns() -> u64 {
     let t = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("monotonic clock");
     t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
@@ -35,8 +53,8 @@ fn executor_process_drives_a_schedule_to_arrival() {
     let fleet = support::scenario("poses4");
     let doc = support::fastest_schedule(&fleet);
     let scale = 4.0;
-    let mut child = Command::new(env!("CARGO_BIN_EXE_kinofleet-executor"))
-        .args([
+    let (mut child, stdout) = start_executor(
+        &[
             "run",
             "--prefix",
             &prefix,
@@ -45,15 +63,9 @@ fn executor_process_drives_a_schedule_to_arrival() {
             "--time-scale",
             "4",
             "--exit-when-done",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("executor starts");
-    let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
-    let mut first = String::new();
-    stdout.read_line(&mut first).expect("ready line");
-    assert!(first.starts_with("ready"), "{first}");
+        ],
+        Stdio::piped(),
+    );
     {
         let node = NodeBuilder::new().create::<ipc::Service>().expect("node");
         let subscribers: Vec<_> = fleet
@@ -200,16 +212,10 @@ fn sigint_stops_the_executor_cleanly_with_its_statistics() {
     let _serial = SHARED_MEMORY.lock().unwrap_or_else(|e| e.into_inner());
     let before = iceoryx_resources();
     let prefix = format!("exec-sigint-{}", std::process::id());
-    let mut child = Command::new(env!("CARGO_BIN_EXE_kinofleet-executor"))
-        .args(["run", "--prefix", &prefix, "--rate", "200"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("executor starts");
-    let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
-    let mut first = String::new();
-    stdout.read_line(&mut first).expect("ready line");
-    assert!(first.starts_with("ready"), "{first}");
+    let (mut child, stdout) = start_executor(
+        &["run", "--prefix", &prefix, "--rate", "200"],
+        Stdio::null(),
+    );
     nix::sys::signal::kill(
         nix::unistd::Pid::from_raw(child.id() as i32),
         nix::sys::signal::Signal::SIGINT,
