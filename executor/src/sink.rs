@@ -6,7 +6,7 @@ use iceoryx2::node::Node;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 use kinofleet_shared::ipc::services::{executor_status_service, setpoint_service};
-use kinofleet_shared::ipc::{ExecutorStatusMsg, ServiceNames, SetpointMsg};
+use kinofleet_shared::ipc::{ExecutorStatusMsg, ServiceNames, SetpointMsg, monotonic_now_ns};
 
 type SetpointPublisher = Publisher<ipc::Service, SetpointMsg, ()>;
 type StatusPublisher = Publisher<ipc::Service, ExecutorStatusMsg, ()>;
@@ -57,8 +57,12 @@ impl SetpointSink for IceoryxSink<'_> {
         // Robots without a publisher (none prepared, or creation failed) count as unsent.
         self.send_failures += setpoints.len().saturating_sub(self.publishers.len()) as u64;
         for (sp, (_, publisher)) in setpoints.iter().zip(&self.publishers) {
+            let stamped = SetpointMsg {
+                sent_ns: monotonic_now_ns(),
+                ..*sp
+            };
             match publisher {
-                Some(p) if p.send_copy(*sp).is_ok() => {}
+                Some(p) if p.send_copy(stamped).is_ok() => {}
                 _ => self.send_failures += 1,
             }
         }

@@ -100,6 +100,7 @@ impl Executor {
                     schedule_id: plan.schedule_id,
                     tick: self.tick,
                     stamp_ns: now_ns,
+                    sent_ns: 0,
                     t,
                     s: state.s,
                     v: state.v,

@@ -83,6 +83,9 @@ enum Command {
         /// Largest zone sampling step along each path, metres.
         #[arg(long, default_value_t = kinofleet_planner::zones::DEFAULT_STEP, value_parser = positive)]
         step: f64,
+        /// Tracking-error budget, metres: footprints are grown by this much for planning.
+        #[arg(long, default_value_t = 0.0, value_parser = non_negative)]
+        tracking_margin: f64,
         /// Also draw paths, zones, velocities and a coordination diagram to this SVG file.
         #[arg(long)]
         svg: Option<PathBuf>,
@@ -104,6 +107,10 @@ enum Command {
         /// Time limit of each MILP, seconds.
         #[arg(long, default_value_t = 30.0, value_parser = positive)]
         time_limit: f64,
+        /// Tracking-error budget, metres: footprints are grown by this much for planning, so
+        /// endpoints that track their setpoints within it never touch.
+        #[arg(long, default_value_t = DEFAULT_SERVE_MARGIN, value_parser = non_negative)]
+        tracking_margin: f64,
     },
     /// Plans scenarios repeatedly and prints a table of stage times, bounds and gaps.
     Bench {
@@ -120,6 +127,21 @@ enum Command {
         #[arg(long, value_enum, default_value = "microlp")]
         solver: SolverArg,
     },
+    /// Verifies a recorded trace (kinofleet-sim --trace) against its scenario: real
+    /// footprints never overlap, every robot arrives, setpoint speeds are continuous.
+    /// Exit status: 0 valid, 1 invalid, 2 unusable input.
+    CheckTrace {
+        /// Scenario file.
+        scenario: PathBuf,
+        /// Trace file (kinofleet-trace/1).
+        trace: PathBuf,
+        /// Time step of the overlap sweep, seconds.
+        #[arg(long, default_value_t = DEFAULT_TIME_STEP, value_parser = positive)]
+        time_step: f64,
+        /// Distance from the goal within which a robot counts as arrived, metres.
+        #[arg(long, default_value_t = kinofleet_planner::check::trace::DEFAULT_ARRIVAL_TOLERANCE, value_parser = positive)]
+        arrival_tolerance: f64,
+    },
     /// Validates a schedule against its scenario, independently of the planner's zones.
     /// Exit status: 0 valid, 1 invalid, 2 unusable input.
     Check {
@@ -134,6 +156,9 @@ enum Command {
 }
 
 /// A finite number > 0 (for steps and time limits).
+/// Default tracking-error budget of `serve`, metres: a live fleet never tracks exactly.
+const DEFAULT_SERVE_MARGIN: f64 = 0.05;
+
 fn positive(text: &str) -> Result<f64, String> {
     match text.parse::<f64>() {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
@@ -182,6 +207,7 @@ fn main() -> ExitCode {
             start_delay,
             exit_after,
             time_limit,
+            tracking_margin,
         } => {
             let names = match kinofleet_shared::ipc::ServiceNames::new(&prefix) {
                 Ok(n) => n,
@@ -193,6 +219,7 @@ fn main() -> ExitCode {
             };
             let mut config = PlanConfig::default();
             config.solver.time_limit = Duration::from_secs_f64(time_limit);
+            config.tracking_margin = tracking_margin;
             let plan = match plan(&fleet, &config, &|_| {}) {
                 Ok(p) => p,
                 Err(e) => {
@@ -254,6 +281,7 @@ fn main() -> ExitCode {
             mip_gap,
             solver,
             step,
+            tracking_margin,
             svg,
         } => {
             let backend = match backend(solver) {
@@ -275,9 +303,16 @@ fn main() -> ExitCode {
                     time_limit: Duration::from_secs_f64(time_limit),
                     mip_gap,
                 },
+                tracking_margin,
             };
             run_plan(&scenario, output.as_deref(), svg.as_deref(), &config)
         }
+        Command::CheckTrace {
+            scenario,
+            trace,
+            time_step,
+            arrival_tolerance,
+        } => run_check_trace(&scenario, &trace, time_step, arrival_tolerance),
         Command::Check {
             scenario,
             schedule,
@@ -399,4 +434,43 @@ fn run_plan(
         println!("picture written to {}", path.display());
     }
     ExitCode::SUCCESS
+}
+
+fn run_check_trace(
+    scenario: &Path,
+    trace: &Path,
+    time_step: f64,
+    arrival_tolerance: f64,
+) -> ExitCode {
+    use kinofleet_planner::check::trace::check_trace;
+    let fleet = match Fleet::load(scenario) {
+        Ok(f) => f,
+        Err(e) => return bad_input(e),
+    };
+    let doc: kinofleet_shared::document::TraceDoc = match std::fs::read_to_string(trace)
+        .map_err(|e| e.to_string())
+        .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
+    {
+        Ok(d) => d,
+        Err(e) => return bad_input(format!("{}: {e}", trace.display())),
+    };
+    let report = check_trace(&fleet, &doc, time_step, arrival_tolerance);
+    if report.is_valid() {
+        println!(
+            "valid: {} robots arrived by t = {:.3} s, no overlap in {} samples every {} s, worst tracking error {:.4} m (robot {:?})",
+            report.arrivals.len(),
+            report.makespan().unwrap_or(f64::NAN),
+            report.steps,
+            time_step,
+            report.worst_error.1,
+            report.worst_error.0
+        );
+        ExitCode::SUCCESS
+    } else {
+        println!("invalid: {} violation(s)", report.violations.len());
+        for v in &report.violations {
+            println!("  {v}");
+        }
+        ExitCode::from(EXIT_INVALID)
+    }
 }

@@ -267,6 +267,20 @@ pub struct Fleet {
 }
 
 impl Fleet {
+    /// This fleet with every robot's footprint grown by `margin` metres
+    /// ([`Footprint::grown`]); obstacles keep theirs. Planning on it gives schedules that stay
+    /// collision-free while every robot tracks its setpoints within `margin`.
+    pub fn with_tracking_margin(
+        &self,
+        margin: f64,
+    ) -> Result<Fleet, crate::geometry::FootprintError> {
+        let mut padded = self.clone();
+        for robot in &mut padded.robots {
+            robot.body.footprint = robot.body.footprint.grown(margin)?;
+        }
+        Ok(padded)
+    }
+
     /// Reads, parses and validates a scenario file.
     pub fn load(path: impl AsRef<std::path::Path>) -> Result<Fleet, ScenarioLoadError> {
         let name = path.as_ref().display().to_string();

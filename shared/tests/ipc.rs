@@ -5,8 +5,8 @@ use kinofleet_shared::Fleet;
 use kinofleet_shared::document::{Phase, ScheduleDoc};
 use kinofleet_shared::ipc::zeroed::{publish_in_place, zeroed_in_place};
 use kinofleet_shared::ipc::{
-    DecodeError, EncodeError, MAX_PHASES, MAX_ROBOTS, RobotDecodeError, ScheduleMsg, ServiceNames,
-    decode_schedule, encode_schedule, iceoryx_resources,
+    DecodeError, EncodeError, MAX_PHASES, MAX_ROBOTS, MESSAGE_VERSION, RobotDecodeError,
+    ScheduleMsg, ServiceNames, decode_schedule, encode_schedule, iceoryx_resources,
 };
 
 fn scenario(name: &str) -> Fleet {
@@ -68,8 +68,8 @@ fn malformed_messages_are_rejected_naming_the_entry() {
     let cases: Vec<(&str, Edit, Expect)> = vec![
         (
             "version",
-            |m| m.version = 2,
-            |e| matches!(e, DecodeError::Version { found: 2 }),
+            |m| m.version = MESSAGE_VERSION + 1,
+            |e| matches!(e, DecodeError::Version { found } if *found == MESSAGE_VERSION + 1),
         ),
         (
             "robot count",

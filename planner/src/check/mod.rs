@@ -15,6 +15,8 @@ use kinofleet_shared::profile::{Profile, ProfileError};
 use std::collections::HashMap;
 use std::fmt;
 
+pub mod trace;
+
 /// Default time step of the overlap sweep, seconds.
 pub const DEFAULT_TIME_STEP: f64 = 1e-3;
 /// Tolerance on stated makespan and path lengths.
@@ -158,8 +160,36 @@ struct Mover<'a> {
     name: String,
     is_robot: bool,
     footprint: &'a Footprint,
-    path: &'a kinofleet_shared::path::Path,
-    profile: Profile,
+    motion: Motion<'a>,
+}
+
+/// How a mover moves: by planned phases along its path, or as recorded by its endpoint.
+enum Motion<'a> {
+    Planned {
+        path: &'a kinofleet_shared::path::Path,
+        profile: Profile,
+    },
+    Recorded(&'a [kinofleet_shared::document::TraceSample]),
+}
+
+impl Motion<'_> {
+    /// Pose at time `t` and a label for reports (arc length, or recorded speed).
+    fn place(&self, t: f64) -> (kinofleet_shared::path::Pose, f64) {
+        match self {
+            Motion::Planned { path, profile } => {
+                let s = profile.state_at(t).s;
+                (path.pose_at(s), s)
+            }
+            Motion::Recorded(samples) => trace::interpolate(samples, t),
+        }
+    }
+
+    fn ends(&self) -> f64 {
+        match self {
+            Motion::Planned { profile, .. } => profile.arrival_time(),
+            Motion::Recorded(samples) => samples.last().map_or(0.0, |s| s.t),
+        }
+    }
 }
 
 /// Checks `doc` against `fleet`, sampling overlaps every `time_step` seconds.
@@ -206,8 +236,10 @@ pub fn check(fleet: &Fleet, doc: &ScheduleDoc, time_step: f64) -> CheckReport {
                     name: format!("robot {id:?}"),
                     is_robot: true,
                     footprint: &robot.body.footprint,
-                    path: &robot.body.path,
-                    profile,
+                    motion: Motion::Planned {
+                        path: &robot.body.path,
+                        profile,
+                    },
                 });
             }
             Err(error) => {
@@ -235,19 +267,34 @@ pub fn check(fleet: &Fleet, doc: &ScheduleDoc, time_step: f64) -> CheckReport {
             makespan: doc.makespan,
         });
     }
+    push_moving_obstacles(fleet, &mut movers);
+    let (overlaps, steps, until) = sweep(&movers, time_step);
+    violations.extend(overlaps);
+    CheckReport {
+        violations,
+        steps,
+        until,
+    }
+}
+
+fn push_moving_obstacles<'a>(fleet: &'a Fleet, movers: &mut Vec<Mover<'a>>) {
     for o in &fleet.moving_obstacles {
         movers.push(Mover {
             name: format!("moving obstacle {:?}", o.body.id),
             is_robot: false,
             footprint: &o.body.footprint,
-            path: &o.body.path,
-            profile: o.profile.clone(),
+            motion: Motion::Planned {
+                path: &o.body.path,
+                profile: o.profile.clone(),
+            },
         });
     }
-    let until = movers
-        .iter()
-        .map(|m| m.profile.arrival_time())
-        .fold(0.0, f64::max);
+}
+
+/// Samples every `time_step` until the last mover stops and returns the overlap episodes
+/// (at most [`MAX_EPISODES`]), the number of steps and the end of the sampled interval.
+fn sweep(movers: &[Mover<'_>], time_step: f64) -> (Vec<Violation>, usize, f64) {
+    let until = movers.iter().map(|m| m.motion.ends()).fold(0.0, f64::max);
     let steps = (until / time_step).ceil() as usize + 1;
     let mut open: HashMap<(usize, usize), Violation> = HashMap::new();
     let mut episodes = Vec::new();
@@ -255,9 +302,8 @@ pub fn check(fleet: &Fleet, doc: &ScheduleDoc, time_step: f64) -> CheckReport {
     for step in 0..steps {
         let t = (step as f64 * time_step).min(until);
         placed.clear();
-        for m in &movers {
-            let s = m.profile.state_at(t).s;
-            let pose = m.path.pose_at(s);
+        for m in movers {
+            let (pose, s) = m.motion.place(t);
             placed.push((Placement::at(&pose), m.footprint.world_aabb(&pose), s));
         }
         for i in 0..movers.len() {
@@ -307,10 +353,5 @@ pub fn check(fleet: &Fleet, doc: &ScheduleDoc, time_step: f64) -> CheckReport {
         _ => std::cmp::Ordering::Equal,
     });
     episodes.truncate(MAX_EPISODES);
-    violations.extend(episodes);
-    CheckReport {
-        violations,
-        steps,
-        until,
-    }
+    (episodes, steps, until)
 }

@@ -50,6 +50,9 @@ pub struct PlanConfig {
     pub bound: BoundModel,
     /// MILP settings (each MILP gets the full time limit).
     pub solver: SolveSettings,
+    /// Tracking-error budget, metres: robot footprints are grown by this much for planning,
+    /// so robots that stay within it of their setpoints never touch (0: the paper's model).
+    pub tracking_margin: f64,
 }
 
 impl Default for PlanConfig {
@@ -63,6 +66,7 @@ impl Default for PlanConfig {
                 time_limit: Duration::from_secs(30),
                 mip_gap: 0.0,
             },
+            tracking_margin: 0.0,
         }
     }
 }
@@ -134,6 +138,14 @@ pub enum PlanError {
         /// The broken rule.
         error: ProfileError,
     },
+    /// The tracking margin is unusable.
+    #[error("tracking margin {margin} m: {error}")]
+    TrackingMargin {
+        /// The margin.
+        margin: f64,
+        /// Why.
+        error: kinofleet_shared::geometry::FootprintError,
+    },
     /// The schedule failed the independent check (a bug: please report).
     #[error("internal error: the planned schedule fails its own check: {0}")]
     FailedOwnCheck(String),
@@ -187,6 +199,18 @@ pub fn plan(
     config: &PlanConfig,
     progress: &(dyn Fn(Stage) + Sync),
 ) -> Result<Plan, PlanError> {
+    let padded;
+    let fleet = if config.tracking_margin > 0.0 {
+        padded = fleet
+            .with_tracking_margin(config.tracking_margin)
+            .map_err(|error| PlanError::TrackingMargin {
+                margin: config.tracking_margin,
+                error,
+            })?;
+        &padded
+    } else {
+        fleet
+    };
     let mut times = StageTimes::default();
     progress(Stage::Zones);
     let started = Instant::now();

@@ -5,9 +5,11 @@
 
 mod scenario;
 mod schedule;
+mod trace;
 
 pub use scenario::{
     CarSpec, LimitsSpec, MovingObstacleSpec, PathPrimitive, PathSpec, RobotSpec, SCENARIO_FORMAT,
     ScenarioDoc,
 };
 pub use schedule::{Phase, RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
+pub use trace::{LatencyDoc, RobotTraceDoc, TRACE_FORMAT, TraceDoc, TraceSample};

@@ -139,6 +139,42 @@ impl Footprint {
         })
     }
 
+    /// The footprint grown outward by `margin` metres: every edge moved out along its normal,
+    /// corners mitred. It contains every point within `margin` of this footprint.
+    ///
+    /// When to use: planning with a tracking-error budget. A robot whose footprint vertices
+    /// all stay within `margin` of where its setpoint puts them lies inside the grown
+    /// footprint at the setpoint, so zones computed with grown footprints keep real robots
+    /// apart while they track within the budget.
+    pub fn grown(&self, margin: f64) -> Result<Footprint, FootprintError> {
+        if !(0.0..=MAX_FOOTPRINT_EXTENT).contains(&margin) {
+            return Err(FootprintError::OutOfRange { vertex: 0 });
+        }
+        if margin == 0.0 {
+            return Ok(self.clone());
+        }
+        let n = self.vertices.len();
+        let vertices: Vec<[f64; 2]> = (0..n)
+            .map(|i| {
+                let (a, b) = (self.normals[(i + n - 1) % n], self.normals[i]);
+                let v = self.vertices[i];
+                let cross = a[0] * b[1] - a[1] * b[0];
+                if cross.abs() < 1e-9 {
+                    // Collinear edges: move the vertex straight out.
+                    return [v[0] + margin * b[0], v[1] + margin * b[1]];
+                }
+                // Intersection of the two offset edge lines n . p = n . v + margin; the
+                // mitre vector w solves a . w = b . w = margin.
+                let w = [
+                    margin * (b[1] - a[1]) / cross,
+                    margin * (a[0] - b[0]) / cross,
+                ];
+                [v[0] + w[0], v[1] + w[1]]
+            })
+            .collect();
+        Footprint::new(&vertices)
+    }
+
     /// Body-frame vertices as given.
     pub fn vertices(&self) -> &[[f64; 2]] {
         &self.vertices
@@ -487,6 +523,47 @@ mod tests {
     use super::*;
 
     const RECT: [[f64; 2]; 4] = [[-0.2, -0.3], [0.8, -0.3], [0.8, 0.3], [-0.2, 0.3]];
+
+    #[test]
+    fn grown_rectangle_moves_every_edge_out_by_the_margin() {
+        let grown = Footprint::new(&RECT)
+            .expect("valid")
+            .grown(0.05)
+            .expect("grows");
+        let expected = [[-0.25, -0.35], [0.85, -0.35], [0.85, 0.35], [-0.25, 0.35]];
+        for (got, want) in grown.vertices().iter().zip(expected) {
+            assert!((got[0] - want[0]).abs() < 1e-12 && (got[1] - want[1]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn grown_footprint_contains_every_displacement_within_the_margin() {
+        // A hexagon with a collinear vertex: each vertex of the original displaced by up to
+        // the margin in any direction stays inside (or on) the grown polygon.
+        let hexagon = [
+            [0.0, -0.3],
+            [0.4, -0.3],
+            [0.8, -0.3],
+            [1.0, 0.0],
+            [0.6, 0.4],
+            [-0.2, 0.2],
+        ];
+        let base = Footprint::new(&hexagon).expect("valid");
+        let margin = 0.1;
+        let grown = base.grown(margin).expect("grows");
+        let (gv, gn) = (grown.vertices(), &grown.normals);
+        for v in base.vertices() {
+            for k in 0..64 {
+                let a = k as f64 * std::f64::consts::TAU / 64.0;
+                let p = [v[0] + margin * a.cos(), v[1] + margin * a.sin()];
+                for (q, n) in gv.iter().zip(gn) {
+                    let outside = n[0] * (p[0] - q[0]) + n[1] * (p[1] - q[1]);
+                    assert!(outside <= 1e-12, "{p:?} is {outside} m outside");
+                }
+            }
+        }
+        assert!(base.grown(-0.1).is_err() && base.grown(f64::NAN).is_err());
+    }
 
     #[test]
     fn rectangle_is_accepted_and_clockwise_is_rejected() {

@@ -3,7 +3,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version carried in every message header; bump with any layout change (and the type names).
-pub const MESSAGE_VERSION: u32 = 1;
+pub const MESSAGE_VERSION: u32 = 2;
 /// Most robots in one schedule.
 pub const MAX_ROBOTS: usize = 64;
 /// Most phases per robot.
@@ -87,7 +87,7 @@ pub struct RobotPlanMsg {
 
 /// A schedule for the whole fleet, starting at `start_ns` on the shared monotonic clock.
 #[derive(Debug, ZeroCopySend)]
-#[type_name("kinofleet::ScheduleV1")]
+#[type_name("kinofleet::ScheduleV2")]
 #[repr(C)]
 pub struct ScheduleMsg {
     /// [`MESSAGE_VERSION`].
@@ -109,7 +109,7 @@ pub struct ScheduleMsg {
 
 /// The setpoint of one robot at one executor tick.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::SetpointV1")]
+#[type_name("kinofleet::SetpointV2")]
 #[repr(C)]
 pub struct SetpointMsg {
     /// [`MESSAGE_VERSION`].
@@ -122,6 +122,8 @@ pub struct SetpointMsg {
     pub tick: u64,
     /// CLOCK_MONOTONIC time (ns) the setpoint is for.
     pub stamp_ns: u64,
+    /// CLOCK_MONOTONIC time (ns) at which the executor published it (for latency measurement).
+    pub sent_ns: u64,
     /// Schedule time, s.
     pub t: f64,
     /// Arc length, m.
@@ -138,7 +140,7 @@ pub struct SetpointMsg {
 
 /// The executor's status, published a few times per second.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::ExecutorStatusV1")]
+#[type_name("kinofleet::ExecutorStatusV2")]
 #[repr(C)]
 pub struct ExecutorStatusMsg {
     /// [`MESSAGE_VERSION`].
@@ -161,21 +163,29 @@ pub struct ExecutorStatusMsg {
     pub overruns: u64,
 }
 
+/// [`StateMsg::flags`] bit: the robot has reached its goal and stopped.
+pub const STATE_ARRIVED: u32 = 1;
+
 /// The state a robot endpoint reports.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::StateV1")]
+#[type_name("kinofleet::StateV2")]
 #[repr(C)]
 pub struct StateMsg {
     /// [`MESSAGE_VERSION`].
     pub version: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Bit set of [`STATE_ARRIVED`].
+    pub flags: u32,
     /// CLOCK_MONOTONIC time (ns) of the measurement.
     pub stamp_ns: u64,
-    /// Arc length, m.
+    /// Schedule of the setpoint the robot tracks (0: none yet).
+    pub schedule_id: u64,
+    /// Arc length along that schedule's path, m.
     pub s: f64,
     /// Speed, m/s.
     pub v: f64,
     /// Pose `[x, y, heading]`.
     pub pose: [f64; 3],
+    /// Distance from the setpoint: the largest displacement of any footprint vertex between
+    /// the measured pose and the setpoint pose for the same instant, m.
+    pub tracking_error: f64,
 }

@@ -27,7 +27,7 @@ pub mod zeroed;
 
 pub use messages::{
     ExecutorStatusMsg, MAX_PHASES, MAX_PIECES, MAX_ROBOTS, MESSAGE_VERSION, PhaseMsg, PieceKind,
-    PieceMsg, RobotPlanMsg, ScheduleMsg, SetpointMsg, StateMsg,
+    PieceMsg, RobotPlanMsg, STATE_ARRIVED, ScheduleMsg, SetpointMsg, StateMsg,
 };
 pub use schedule_codec::{
     DecodeError, DecodedRobot, DecodedSchedule, EncodeError, RobotDecodeError, decode_schedule,

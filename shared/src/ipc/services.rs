@@ -2,14 +2,14 @@
 //! process creates a service first, the others open it compatibly.
 
 use super::ServiceNames;
-use super::messages::{ExecutorStatusMsg, MESSAGE_VERSION, ScheduleMsg, SetpointMsg};
+use super::messages::{ExecutorStatusMsg, MESSAGE_VERSION, ScheduleMsg, SetpointMsg, StateMsg};
 use iceoryx2::node::Node;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{publish_subscribe, request_response};
 
 /// The answer to a planner status request.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::PlannerStatusV1")]
+#[type_name("kinofleet::PlannerStatusV2")]
 #[repr(C)]
 pub struct PlannerStatusMsg {
     /// [`MESSAGE_VERSION`].
@@ -90,6 +90,24 @@ pub fn setpoint_service(
     let service = names.setpoints(robot);
     node.service_builder(&name(&service)?)
         .publish_subscribe::<SetpointMsg>()
+        .subscriber_max_buffer_size(16)
+        .open_or_create()
+        .map_err(|e| ServiceError {
+            service,
+            reason: e.to_string(),
+        })
+}
+
+/// One robot's state service (the endpoint publishes; the latest state is kept).
+pub fn state_service(
+    node: &Node<ipc::Service>,
+    names: &ServiceNames,
+    robot: &str,
+) -> Result<publish_subscribe::PortFactory<ipc::Service, StateMsg, ()>, ServiceError> {
+    let service = names.state(robot);
+    node.service_builder(&name(&service)?)
+        .publish_subscribe::<StateMsg>()
+        .history_size(1)
         .subscriber_max_buffer_size(16)
         .open_or_create()
         .map_err(|e| ServiceError {

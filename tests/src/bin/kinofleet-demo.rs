@@ -1,0 +1,162 @@
+//! `kinofleet-demo`: runs a whole fleet as separate processes (planner, executor, simulated
+//! robots) on a scenario, shows live progress and ends with a checked summary.
+#![forbid(unsafe_code)]
+
+use clap::Parser;
+use kinofleet_tests::fleet_run::{FleetRunConfig, run_fleet};
+use kinofleet_tests::vehicle::VehicleModel;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// Runs a kinofleet fleet end to end: kinofleet-planner serve, kinofleet-executor run and
+/// kinofleet-sim, then verifies the recorded trajectories.
+#[derive(Parser)]
+#[command(name = "kinofleet-demo", version, about)]
+struct Cli {
+    /// Scenario file (formats.md), e.g. tests/scenarios/cross12.json.
+    scenario: PathBuf,
+    /// Executor loop rate, Hz.
+    #[arg(long, default_value_t = 100.0)]
+    rate: f64,
+    /// Schedule seconds per real second (2 runs twice as fast as real time).
+    #[arg(long, default_value_t = 1.0)]
+    time_scale: f64,
+    /// Planner tracking-error budget, m.
+    #[arg(long, default_value_t = 0.05)]
+    tracking_margin: f64,
+    /// Simulated robots' velocity time constant, s.
+    #[arg(long, default_value_t = VehicleModel::default().lag)]
+    lag: f64,
+    /// Simulated robots' position gain, 1/s.
+    #[arg(long, default_value_t = VehicleModel::default().gain)]
+    gain: f64,
+    /// Simulated robots' acceleration noise, m/s^2.
+    #[arg(long, default_value_t = VehicleModel::default().noise)]
+    noise: f64,
+    /// Simulated robots sleep between steps instead of spinning (saves a core; the measured
+    /// latency then includes up to one simulation step).
+    #[arg(long)]
+    no_busy_poll: bool,
+    /// SCHED_FIFO priority of the executor loop (0: normal scheduler).
+    #[arg(long, default_value_t = 50)]
+    realtime_priority: u8,
+    /// Where to write the recorded trajectories.
+    #[arg(long, default_value = "kinofleet-trace.json")]
+    trace: PathBuf,
+    /// Benchmark mode: keep the executor running this many seconds (robots stay at their
+    /// goals once arrived), then report loop jitter and setpoint latency over the whole run.
+    #[arg(long)]
+    hold_seconds: Option<f64>,
+    /// Service prefix (default: unique per run).
+    #[arg(long)]
+    prefix: Option<PathBuf>,
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1e3
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let mut config = FleetRunConfig::new(&cli.scenario);
+    config.rate = cli.rate;
+    config.time_scale = cli.time_scale;
+    config.tracking_margin = cli.tracking_margin;
+    config.model = VehicleModel {
+        lag: cli.lag,
+        gain: cli.gain,
+        noise: cli.noise,
+        seed: 1,
+    };
+    config.busy_poll = !cli.no_busy_poll;
+    config.realtime_priority = cli.realtime_priority;
+    config.trace = cli.trace.clone();
+    config.progress = true;
+    config.timeout = Duration::from_secs(900);
+    config.hold = cli.hold_seconds.map(Duration::from_secs_f64);
+    if let Some(p) = cli.prefix {
+        config.prefix = p.display().to_string();
+    }
+    let summary = match run_fleet(&config) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let p = &summary.planner;
+    let achieved = summary.check.makespan();
+    println!(
+        "fleet {} ({} robots)",
+        summary.trace.scenario, p.robot_count
+    );
+    println!(
+        "  makespan planned   {:.3} s (proven lower bound {:.3} s, tracking margin {} m)",
+        p.makespan, p.lower_bound, config.tracking_margin
+    );
+    match achieved {
+        Some(m) => println!(
+            "  makespan achieved  {m:.3} s (last robot within {} m of its goal)",
+            kinofleet_planner::check::trace::DEFAULT_ARRIVAL_TOLERANCE
+        ),
+        None => println!("  makespan achieved  - (a robot did not arrive)"),
+    }
+    println!(
+        "  worst tracking error {:.1} mm (robot {})",
+        summary.check.worst_error.1 * 1e3,
+        summary.check.worst_error.0
+    );
+    let e = &summary.executor;
+    if let Some(s) = e.status {
+        println!(
+            "  executor loop at {:.0} Hz (measured {:.1} Hz): jitter p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+            config.rate,
+            e.measured_rate,
+            us(s.jitter_ns[0]),
+            us(s.jitter_ns[1]),
+            us(s.jitter_ns[2]),
+            us(s.jitter_ns[3])
+        );
+        println!(
+            "  compute per tick p50 {:.1} us, p99 {:.1} us; overruns {}, skipped deadlines {}",
+            us(s.compute_ns[0]),
+            us(s.compute_ns[1]),
+            e.overruns,
+            e.skipped
+        );
+    }
+    if let Some(l) = summary.latency {
+        println!(
+            "  setpoint latency (publish to receive{}) p50 {:.2} us, p99 {:.2} us, p99.9 {:.2} us, max {:.2} us over {} setpoints",
+            if config.busy_poll {
+                ", busy polling"
+            } else {
+                ", polled each 1 ms step"
+            },
+            us(l.p50),
+            us(l.p99),
+            us(l.p999),
+            us(l.max),
+            l.count
+        );
+    }
+    println!(
+        "  trace: {} (wall time {:.1} s)",
+        cli.trace.display(),
+        summary.wall.as_secs_f64()
+    );
+    if summary.check.is_valid() {
+        println!(
+            "  check-trace: valid, no overlap of real footprints in {} samples every 1 ms",
+            summary.check.steps
+        );
+        ExitCode::SUCCESS
+    } else {
+        println!("  check-trace: INVALID");
+        for v in &summary.check.violations {
+            println!("    {v}");
+        }
+        ExitCode::FAILURE
+    }
+}

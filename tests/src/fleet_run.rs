@@ -1,0 +1,550 @@
+//! A whole fleet run as separate processes: `kinofleet-planner serve`, `kinofleet-executor
+//! run` and `kinofleet-sim`, watched over iceoryx2 (executor status, robot states, planner
+//! status), with a live progress line and a summary checked by `check_trace`.
+//!
+//! When to use: the demo (`kinofleet-demo`) and the end-to-end tests. The binaries are taken
+//! from one directory (by default the one holding the running executable), so build the
+//! workspace first (`cargo build --workspace`, or `--release`).
+
+use crate::vehicle::VehicleModel;
+use iceoryx2::prelude::*;
+use kinofleet_planner::check::trace::{DEFAULT_ARRIVAL_TOLERANCE, TraceReport, check_trace};
+use kinofleet_shared::Fleet;
+use kinofleet_shared::document::{LatencyDoc, TraceDoc};
+use kinofleet_shared::ipc::services::{
+    PlannerStatusMsg, executor_status_service, planner_status_service, state_service,
+};
+use kinofleet_shared::ipc::{ExecutorStatusMsg, STATE_ARRIVED, ServiceNames, monotonic_now_ns};
+use std::io::{BufRead, BufReader, Write as _};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+/// Settings of a fleet run.
+#[derive(Debug, Clone)]
+pub struct FleetRunConfig {
+    /// Scenario file.
+    pub scenario: PathBuf,
+    /// Service prefix (unique per run when runs share a machine).
+    pub prefix: String,
+    /// Executor loop rate, Hz.
+    pub rate: f64,
+    /// Schedule seconds per real second.
+    pub time_scale: f64,
+    /// The planner's tracking-error budget, m.
+    pub tracking_margin: f64,
+    /// The simulated robots' behaviour.
+    pub model: VehicleModel,
+    /// Simulated robots spin instead of sleeping between steps (true transport latency).
+    pub busy_poll: bool,
+    /// SCHED_FIFO priority of the executor loop (0: normal scheduler).
+    pub realtime_priority: u8,
+    /// Where the recorded trace goes.
+    pub trace: PathBuf,
+    /// Seconds from publication to the schedule's start.
+    pub start_delay: f64,
+    /// MILP time limit, s.
+    pub time_limit: f64,
+    /// Give up after this long (real time).
+    pub timeout: Duration,
+    /// Print a progress line to stderr.
+    pub progress: bool,
+    /// Directory of the kinofleet binaries.
+    pub bin_dir: PathBuf,
+    /// Keep the executor running this long (then stop the robots) instead of ending when
+    /// the fleet has arrived: for loop-jitter and latency benchmarks.
+    pub hold: Option<Duration>,
+}
+
+impl FleetRunConfig {
+    /// Defaults for `scenario`: 100 Hz, real time, 5 cm budget, default vehicle model, trace
+    /// next to the working directory, binaries next to the running executable.
+    pub fn new(scenario: impl Into<PathBuf>) -> FleetRunConfig {
+        FleetRunConfig {
+            scenario: scenario.into(),
+            prefix: format!("demo-{}", std::process::id()),
+            rate: 100.0,
+            time_scale: 1.0,
+            tracking_margin: 0.05,
+            model: VehicleModel::default(),
+            busy_poll: false,
+            realtime_priority: 50,
+            trace: PathBuf::from("kinofleet-trace.json"),
+            start_delay: 1.0,
+            time_limit: 30.0,
+            timeout: Duration::from_secs(600),
+            progress: false,
+            bin_dir: default_bin_dir(),
+            hold: None,
+        }
+    }
+}
+
+/// The directory of the running executable (for test executables in `target/*/deps`, the
+/// profile directory above it), where cargo puts the workspace's binaries.
+pub fn default_bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().unwrap_or_default();
+    let dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+    if dir.file_name().is_some_and(|n| n == "deps") {
+        dir.parent().map(Path::to_path_buf).unwrap_or(dir)
+    } else {
+        dir
+    }
+}
+
+/// Why a fleet run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum FleetRunError {
+    /// The scenario is unusable.
+    #[error("{0}")]
+    Scenario(String),
+    /// A binary is missing.
+    #[error("{name} not found in {dir}: build the workspace first (cargo build --workspace)")]
+    MissingBinary {
+        /// Binary name.
+        name: &'static str,
+        /// Where it was looked for.
+        dir: PathBuf,
+    },
+    /// A process could not start or failed.
+    #[error("{name}: {reason}")]
+    Process {
+        /// Binary name.
+        name: &'static str,
+        /// What happened (with the end of its stderr).
+        reason: String,
+    },
+    /// The run took longer than the timeout.
+    #[error("the fleet run timed out after {0:?}")]
+    Timeout(Duration),
+    /// iceoryx2 failed in the orchestrator.
+    #[error("iceoryx2: {0}")]
+    Ipc(String),
+    /// The trace could not be read.
+    #[error("trace {path}: {reason}")]
+    Trace {
+        /// Its path.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// The executor's figures at the end of a run.
+#[derive(Debug, Clone, Default)]
+pub struct ExecutorReport {
+    /// Its last status.
+    pub status: Option<ExecutorStatusMsg>,
+    /// Achieved loop rate between the first and the last status, Hz.
+    pub measured_rate: f64,
+    /// Ticks that overran their period.
+    pub overruns: u64,
+    /// Deadlines skipped after overruns.
+    pub skipped: u64,
+    /// Schedules it rejected.
+    pub rejected: u64,
+    /// Setpoints it could not send.
+    pub unsent: u64,
+    /// Its exit summary lines (jitter, compute).
+    pub summary: Vec<String>,
+}
+
+/// What a fleet run did.
+#[derive(Debug, Clone)]
+pub struct FleetRunSummary {
+    /// The planner's status (makespan, lower bound, schedule id).
+    pub planner: PlannerStatusMsg,
+    /// The independent check of the recorded trace.
+    pub check: TraceReport,
+    /// Setpoint latency as the simulated robots measured it.
+    pub latency: Option<LatencyDoc>,
+    /// The executor's figures.
+    pub executor: ExecutorReport,
+    /// The recorded trace.
+    pub trace: TraceDoc,
+    /// Wall-clock duration.
+    pub wall: Duration,
+}
+
+/// A started process whose stdout lines arrive on a channel; killed if dropped while running.
+struct Proc {
+    name: &'static str,
+    child: Child,
+    lines: mpsc::Receiver<String>,
+    stderr: std::sync::Arc<std::sync::Mutex<String>>,
+}
+
+impl Proc {
+    fn start(name: &'static str, dir: &Path, args: &[String]) -> Result<Proc, FleetRunError> {
+        let exe = dir.join(name);
+        if !exe.is_file() {
+            return Err(FleetRunError::MissingBinary {
+                name,
+                dir: dir.to_path_buf(),
+            });
+        }
+        let mut child = Command::new(&exe)
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| FleetRunError::Process {
+                name,
+                reason: format!("cannot start: {e}"),
+            })?;
+        let (tx, lines) = mpsc::channel();
+        if let Some(out) = child.stdout.take() {
+            std::thread::spawn(move || {
+                for line in BufReader::new(out).lines().map_while(Result::ok) {
+                    if tx.send(line).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        let stderr = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        if let Some(err) = child.stderr.take() {
+            let keep = stderr.clone();
+            std::thread::spawn(move || {
+                for line in BufReader::new(err).lines().map_while(Result::ok) {
+                    if let Ok(mut s) = keep.lock() {
+                        s.push_str(&line);
+                        s.push('\n');
+                    }
+                }
+            });
+        }
+        Ok(Proc {
+            name,
+            child,
+            lines,
+            stderr,
+        })
+    }
+
+    fn failure(&self, what: String) -> FleetRunError {
+        let stderr = self.stderr.lock().map(|s| s.clone()).unwrap_or_default();
+        let tail: Vec<&str> = stderr.lines().rev().take(5).collect();
+        let tail: Vec<&str> = tail.into_iter().rev().collect();
+        FleetRunError::Process {
+            name: self.name,
+            reason: format!("{what}; its stderr ends: {}", tail.join(" | ")),
+        }
+    }
+
+    /// Waits for a stdout line starting with `prefix`; all lines seen are returned too.
+    fn wait_for_line(&mut self, prefix: &str, until: Instant) -> Result<String, FleetRunError> {
+        loop {
+            match self.lines.recv_timeout(Duration::from_millis(50)) {
+                Ok(line) if line.starts_with(prefix) => return Ok(line),
+                Ok(_) => {}
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    let status = self.child.wait().ok();
+                    return Err(
+                        self.failure(format!("ended ({status:?}) before printing {prefix:?}"))
+                    );
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) if Instant::now() >= until => {
+                    return Err(self.failure(format!("did not print {prefix:?} in time")));
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => {}
+            }
+        }
+    }
+
+    fn exited(&mut self) -> Option<std::process::ExitStatus> {
+        self.child.try_wait().ok().flatten()
+    }
+
+    /// The rest of its stdout (after it exited).
+    fn drain(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        while let Ok(line) = self.lines.recv_timeout(Duration::from_millis(200)) {
+            out.push(line);
+        }
+        out
+    }
+
+    fn terminate(&mut self) {
+        if self.exited().is_some() {
+            return;
+        }
+        let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
+        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+        let deadline = Instant::now() + Duration::from_secs(3);
+        while Instant::now() < deadline {
+            if self.exited().is_some() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.terminate();
+    }
+}
+
+fn trailing_number(part: &str) -> u64 {
+    part.rsplit(' ')
+        .next()
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0)
+}
+
+/// Runs the fleet of `config.scenario` to completion and checks the recorded trace.
+pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunError> {
+    set_log_level_from_env_or(LogLevel::Error);
+    let began = Instant::now();
+    let until = began + config.timeout;
+    let fleet =
+        Fleet::load(&config.scenario).map_err(|e| FleetRunError::Scenario(e.to_string()))?;
+    let names =
+        ServiceNames::new(&config.prefix).map_err(|e| FleetRunError::Scenario(e.to_string()))?;
+    let scenario = config.scenario.display().to_string();
+    let s = |x: f64| x.to_string();
+    let dir = &config.bin_dir;
+    let _ = std::fs::remove_file(&config.trace);
+
+    let mut executor_args = vec![
+        "run".into(),
+        "--prefix".into(),
+        config.prefix.clone(),
+        "--rate".into(),
+        s(config.rate),
+        "--time-scale".into(),
+        s(config.time_scale),
+        "--realtime-priority".into(),
+        config.realtime_priority.to_string(),
+    ];
+    match config.hold {
+        Some(hold) => {
+            let ticks = (hold.as_secs_f64() * config.rate).round() as u64;
+            executor_args.extend(["--ticks".into(), ticks.to_string()]);
+        }
+        None => executor_args.push("--exit-when-done".into()),
+    }
+    let mut executor = Proc::start("kinofleet-executor", dir, &executor_args)?;
+    executor.wait_for_line("ready", until)?;
+    let mut sim_args = vec![
+        scenario.clone(),
+        "--prefix".into(),
+        config.prefix.clone(),
+        "--time-scale".into(),
+        s(config.time_scale),
+        "--lag".into(),
+        s(config.model.lag),
+        "--gain".into(),
+        s(config.model.gain),
+        "--noise".into(),
+        s(config.model.noise),
+        "--seed".into(),
+        config.model.seed.to_string(),
+        "--timeout".into(),
+        s(config.timeout.as_secs_f64()),
+        "--trace".into(),
+        config.trace.display().to_string(),
+    ];
+    if config.busy_poll {
+        sim_args.push("--busy-poll".into());
+    }
+    if config.hold.is_none() {
+        sim_args.push("--exit-when-arrived".into());
+    }
+    let mut sim = Proc::start("kinofleet-sim", dir, &sim_args)?;
+    sim.wait_for_line("ready", until)?;
+    let mut planner = Proc::start(
+        "kinofleet-planner",
+        dir,
+        &[
+            "serve".into(),
+            scenario,
+            "--prefix".into(),
+            config.prefix.clone(),
+            "--start-delay".into(),
+            s(config.start_delay),
+            "--tracking-margin".into(),
+            s(config.tracking_margin),
+            "--time-limit".into(),
+            s(config.time_limit),
+        ],
+    )?;
+    if config.progress {
+        eprint!("planning {} ...", fleet.name);
+    }
+    planner.wait_for_line("serving schedule", until)?;
+    if config.progress {
+        eprintln!(" published");
+    }
+
+    let ipc = |e: &dyn std::fmt::Display| FleetRunError::Ipc(e.to_string());
+    let node = NodeBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| ipc(&e))?;
+    let client = planner_status_service(&node, &names)
+        .map_err(|e| ipc(&e))?
+        .client_builder()
+        .create()
+        .map_err(|e| ipc(&e))?;
+    let status_sub = executor_status_service(&node, &names)
+        .map_err(|e| ipc(&e))?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| ipc(&e))?;
+    let mut state_subs = Vec::new();
+    for robot in &fleet.robots {
+        state_subs.push(
+            state_service(&node, &names, &robot.body.id)
+                .map_err(|e| ipc(&e))?
+                .subscriber_builder()
+                .create()
+                .map_err(|e| ipc(&e))?,
+        );
+    }
+    let pending = client.send_copy(0).map_err(|e| ipc(&e))?;
+    let mut planner_status = None;
+    let mut first_status: Option<ExecutorStatusMsg> = None;
+    let mut last_status: Option<ExecutorStatusMsg> = None;
+    let mut arrived = vec![false; fleet.robots.len()];
+    let mut worst_error = 0.0_f64;
+    let mut last_print = Instant::now();
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let sim_status = loop {
+        if planner_status.is_none()
+            && let Ok(Some(answer)) = pending.receive()
+        {
+            planner_status = Some(*answer);
+        }
+        while let Ok(Some(status)) = status_sub.receive() {
+            first_status.get_or_insert(*status);
+            last_status = Some(*status);
+        }
+        for (i, sub) in state_subs.iter().enumerate() {
+            while let Ok(Some(state)) = sub.receive() {
+                arrived[i] = state.flags & STATE_ARRIVED != 0;
+                worst_error = worst_error.max(state.tracking_error);
+            }
+        }
+        if config.progress
+            && last_print.elapsed() >= Duration::from_millis(if tty { 200 } else { 5000 })
+        {
+            last_print = Instant::now();
+            let t = planner_status.map_or(0.0, |p: PlannerStatusMsg| {
+                (monotonic_now_ns() as f64 - p.start_ns as f64) * 1e-9 * config.time_scale
+            });
+            let planned = planner_status.map_or(f64::NAN, |p| p.makespan);
+            let jitter = last_status.map_or(0.0, |s| s.jitter_ns[1] as f64 / 1e3);
+            let line = format!(
+                "t {t:6.1} s of {planned:.1} s | arrived {:2}/{} | worst tracking error {:5.1} mm | loop jitter p99 {jitter:.0} us",
+                arrived.iter().filter(|a| **a).count(),
+                arrived.len(),
+                worst_error * 1e3
+            );
+            if tty {
+                eprint!("\r{line}   ");
+            } else {
+                eprintln!("{line}");
+            }
+        }
+        if let Some(status) = sim.exited() {
+            break status;
+        }
+        if let Some(status) = executor.exited() {
+            if !status.success() {
+                return Err(executor.failure(format!("exited with {status}")));
+            }
+            if config.hold.is_some() {
+                // The benchmark is over: the robots stop and write their trace.
+                sim.terminate();
+                if let Some(status) = sim.exited() {
+                    break status;
+                }
+            }
+        }
+        if planner.exited().is_some() {
+            return Err(planner.failure("ended while the fleet was running".into()));
+        }
+        if Instant::now() >= until {
+            return Err(FleetRunError::Timeout(config.timeout));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    if config.progress {
+        eprintln!();
+    }
+    let sim_lines = sim.drain();
+    if !sim_status.success() {
+        return Err(sim.failure(format!(
+            "exited with {sim_status}: {}",
+            sim_lines.join(" | ")
+        )));
+    }
+    // The executor ends by itself once the schedule is done.
+    while executor.exited().is_none() {
+        if Instant::now() >= until {
+            return Err(FleetRunError::Timeout(config.timeout));
+        }
+        while let Ok(Some(status)) = status_sub.receive() {
+            last_status = Some(*status);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let executor_lines = executor.drain();
+    planner.terminate();
+    let planner_status = match planner_status {
+        Some(p) => p,
+        None => return Err(planner.failure("never answered the status request".into())),
+    };
+    drop((pending, client, status_sub, state_subs, node));
+
+    let mut report = ExecutorReport {
+        status: last_status,
+        ..ExecutorReport::default()
+    };
+    if let (Some(a), Some(b)) = (first_status, last_status)
+        && b.stamp_ns > a.stamp_ns
+    {
+        report.measured_rate =
+            (b.ticks - a.ticks) as f64 / ((b.stamp_ns - a.stamp_ns) as f64 * 1e-9);
+    }
+    for line in &executor_lines {
+        if line.starts_with("overruns") {
+            let parts: Vec<&str> = line.split(", ").collect();
+            if let [o, s, r, u] = parts[..] {
+                report.overruns = trailing_number(o);
+                report.skipped = trailing_number(s);
+                report.rejected = trailing_number(r);
+                report.unsent = trailing_number(u);
+            }
+        }
+        if line.starts_with("loop jitter") || line.starts_with("compute per tick") {
+            report.summary.push(line.clone());
+        }
+    }
+    let trace_error = |reason: String| FleetRunError::Trace {
+        path: config.trace.clone(),
+        reason,
+    };
+    let text = std::fs::read_to_string(&config.trace).map_err(|e| trace_error(e.to_string()))?;
+    let trace: TraceDoc = serde_json::from_str(&text).map_err(|e| trace_error(e.to_string()))?;
+    let check = check_trace(
+        &fleet,
+        &trace,
+        kinofleet_planner::check::DEFAULT_TIME_STEP,
+        DEFAULT_ARRIVAL_TOLERANCE,
+    );
+    let _ = std::io::stderr().flush();
+    Ok(FleetRunSummary {
+        planner: planner_status,
+        check,
+        latency: trace.setpoint_latency_ns,
+        executor: report,
+        trace,
+        wall: began.elapsed(),
+    })
+}

@@ -1,0 +1,9 @@
+//! kinofleet's test fleet: simulated robot endpoints ([`sim`], binary `kinofleet-sim`), the
+//! vehicle model they use ([`vehicle`]), and the orchestration of a whole fleet run as separate
+//! processes ([`fleet_run`], binary `kinofleet-demo`), shared by the demo and the end-to-end
+//! tests.
+#![forbid(unsafe_code)]
+
+pub mod fleet_run;
+pub mod sim;
+pub mod vehicle;

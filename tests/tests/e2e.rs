@@ -1,0 +1,145 @@
+//! End to end: planner, executor and simulated robots as real processes, over iceoryx2.
+//!
+//! Each test runs a bundled scenario at an accelerated clock under its own service prefix and
+//! asserts what a fleet operator needs: every robot arrives, the recorded trajectories of the
+//! real footprints never overlap (checked by `check_trace`, which shares no code with the
+//! zones), setpoint speeds are continuous at the robots, tracking stays within the planner's
+//! budget, the executor keeps its rate, and nothing is left in /dev/shm or /tmp/iceoryx2.
+//! The binaries come from the workspace's target directory (`cargo test --workspace` builds
+//! them).
+
+use kinofleet_shared::ipc::iceoryx_resources;
+use kinofleet_tests::fleet_run::{FleetRunConfig, FleetRunSummary, run_fleet};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// The processes of one test share two cores; runs must not overlap.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn scenario(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.json"))
+}
+
+fn config(name: &str, time_scale: f64, rate: f64) -> FleetRunConfig {
+    let mut c = FleetRunConfig::new(scenario(name));
+    c.prefix = format!("e2e-{name}-{}", std::process::id());
+    c.time_scale = time_scale;
+    c.rate = rate;
+    c.trace =
+        std::env::temp_dir().join(format!("kinofleet-e2e-{name}-{}.json", std::process::id()));
+    c.time_limit = 5.0;
+    // A watchdog, not a performance assertion: a hung process fails the test instead of CI.
+    c.timeout = Duration::from_secs(240);
+    c.realtime_priority = 0;
+    c
+}
+
+/// Runs `config` and asserts every property of a good run; returns the summary.
+fn run_and_assert(config: &FleetRunConfig) -> FleetRunSummary {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let before = iceoryx_resources();
+    let summary = run_fleet(config).unwrap_or_else(|e| panic!("fleet run failed: {e}"));
+    let name = &summary.trace.scenario;
+    assert!(
+        summary.check.is_valid(),
+        "{name}: {:#?}",
+        summary.check.violations
+    );
+    assert_eq!(
+        summary.check.arrivals.len(),
+        summary.planner.robot_count as usize,
+        "{name}: every robot is recorded"
+    );
+    assert!(summary.check.arrivals.iter().all(|(_, a)| a.is_some()));
+    let (who, worst) = &summary.check.worst_error;
+    assert!(
+        *worst < config.tracking_margin,
+        "{name}: robot {who} tracked {worst} m off, beyond the {} m budget",
+        config.tracking_margin
+    );
+    let achieved = summary.check.makespan().unwrap_or(f64::INFINITY);
+    assert!(
+        achieved <= summary.planner.makespan + 1.0,
+        "{name}: achieved {achieved} s vs planned {} s",
+        summary.planner.makespan
+    );
+    let e = &summary.executor;
+    let status = e.status.expect("the executor published its status");
+    // At 1 kHz a shared 2-core machine without SCHED_FIFO skips a few deadlines per
+    // hundred (the benchmark reports them); up to 200 Hz the loop must keep its rate.
+    let tolerance = if config.rate >= 1000.0 { 0.05 } else { 0.02 };
+    assert!(
+        (e.measured_rate - config.rate).abs() < tolerance * config.rate,
+        "{name}: loop ran at {} Hz instead of {}",
+        e.measured_rate,
+        config.rate
+    );
+    assert!(
+        e.skipped as f64 <= tolerance * status.ticks as f64,
+        "{name}: {} of {} deadlines skipped",
+        e.skipped,
+        status.ticks
+    );
+    assert_eq!((e.rejected, e.unsent), (0, 0), "{name}: rejected / unsent");
+    let latency = summary.latency.expect("latency was measured");
+    assert!(latency.count > 0);
+    let _ = std::fs::remove_file(&config.trace);
+    let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();
+    assert!(leftovers.is_empty(), "{name}: left behind {leftovers:?}");
+    summary
+}
+
+#[test]
+fn cross12_fleet_arrives_collision_free_at_200_hz_with_busy_polling_robots() {
+    let mut c = config("cross12", 4.0, 200.0);
+    c.busy_poll = true;
+    run_and_assert(&c);
+}
+
+#[test]
+fn car_like_robots_on_scc_paths_arrive_collision_free() {
+    run_and_assert(&config("scc12", 4.0, 100.0));
+}
+
+#[test]
+fn robots_clear_moving_obstacles_in_real_motion() {
+    run_and_assert(&config("obstacles4", 4.0, 100.0));
+}
+
+#[test]
+fn radial_bottleneck_fleet_arrives_collision_free() {
+    run_and_assert(&config("radial12", 4.0, 100.0));
+}
+
+#[test]
+fn waypoint_and_pose_paths_arrive_collision_free() {
+    run_and_assert(&config("waypoints6", 4.0, 100.0));
+    run_and_assert(&config("poses4", 4.0, 100.0));
+}
+
+#[test]
+fn executor_at_1_khz_drives_a_fleet_under_sched_fifo_when_permitted() {
+    // At 1 kHz on a shared 2-core machine the loop needs the real-time scheduler, as in a
+    // deployment; without the permission the executor falls back and logs it.
+    let mut c = config("cross5", 4.0, 1000.0);
+    c.realtime_priority = 50;
+    let summary = run_and_assert(&c);
+    assert!(summary.executor.status.expect("status").ticks > 5_000);
+}
+
+#[test]
+fn sluggish_robots_beyond_the_budget_are_reported_not_hidden() {
+    // A robot that lags a lot leaves the tracking budget: the run must say so (the budget
+    // assertion above is not vacuous), while the trace itself stays checkable.
+    let mut c = config("cross5", 4.0, 100.0);
+    c.model.lag = 0.6;
+    c.model.gain = 0.5;
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let summary = run_fleet(&c).unwrap_or_else(|e| panic!("fleet run failed: {e}"));
+    assert!(
+        summary.check.worst_error.1 > c.tracking_margin,
+        "lag 0.6 s still tracked within {} m",
+        summary.check.worst_error.1
+    );
+    let _ = std::fs::remove_file(&c.trace);
+}
