@@ -71,7 +71,7 @@ pub fn run<C: Clock, S: SetpointSink>(
         let woke = clock.now_ns();
         let before = executor.current().map(|p| p.schedule_id);
         while let Some(plan) = handover.incoming.dequeue() {
-            if let Some(old) = executor.offer(plan) {
+            for old in executor.offer(plan) {
                 let _ = keep.push(old);
             }
         }

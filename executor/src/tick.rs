@@ -5,11 +5,15 @@ use crate::stats::{LoopStats, Percentiles};
 use kinofleet_shared::ipc::{ExecutorStatusMsg, MAX_ROBOTS, MESSAGE_VERSION, SetpointMsg};
 use std::sync::Arc;
 
-/// The executor's state between ticks. Holds at most a running and a pending plan.
+/// Most plans waiting for their take-over time.
+pub const PENDING_PLANS: usize = 4;
+
+/// The executor's state between ticks: a running plan and up to [`PENDING_PLANS`] plans
+/// waiting for their take-over times (replans in a row), in take-over order.
 #[derive(Debug, Default)]
 pub struct Executor {
     current: Option<Arc<ActivePlan>>,
-    pending: Option<Arc<ActivePlan>>,
+    pending: heapless::Vec<Arc<ActivePlan>, PENDING_PLANS>,
     /// A plan displaced by a take-over, until the next tick hands it out.
     displaced: Option<Arc<ActivePlan>>,
     setpoints: heapless::Vec<SetpointMsg, MAX_ROBOTS>,
@@ -23,30 +27,52 @@ impl Executor {
     }
 
     /// Accepts a new plan. It becomes current at the first tick at or after its take-over
-    /// time (at once when nothing runs yet). Returns the plan it displaces from the pending
-    /// slot, for the caller to retire off the loop.
-    pub fn offer(&mut self, plan: Arc<ActivePlan>) -> Option<Arc<ActivePlan>> {
+    /// time (at once when nothing runs yet). A plan supersedes pending plans that would take
+    /// over at or after it (it was planned later and continues what runs before it). Returns
+    /// the plans it displaces, for the caller to retire off the loop. Allocation-free.
+    pub fn offer(
+        &mut self,
+        plan: Arc<ActivePlan>,
+    ) -> heapless::Vec<Arc<ActivePlan>, PENDING_PLANS> {
+        let mut displaced = heapless::Vec::new();
         if self.current.is_none() {
-            return self.current.replace(plan);
+            self.current = Some(plan);
+            return displaced;
         }
-        self.pending.replace(plan)
+        while self
+            .pending
+            .last()
+            .is_some_and(|p| p.takes_over_ns >= plan.takes_over_ns)
+        {
+            if let Some(old) = self.pending.pop() {
+                let _ = displaced.push(old);
+            }
+        }
+        if self.pending.is_full() {
+            // Keep the latest plan: drop the oldest waiting one.
+            let _ = displaced.push(self.pending.remove(0));
+        }
+        let _ = self.pending.push(plan);
+        displaced
     }
 
-    /// Makes a pending plan current if its take-over time has come. The displaced plan is
-    /// handed out by the next [`Executor::tick`].
+    /// Makes the first pending plan current if its take-over time has come. The displaced
+    /// plan is handed out by the next [`Executor::tick`].
     pub fn promote(&mut self, now_ns: u64) {
-        if self
-            .pending
-            .as_ref()
-            .is_some_and(|p| now_ns >= p.takes_over_ns)
+        if self.displaced.is_none()
+            && self
+                .pending
+                .first()
+                .is_some_and(|p| now_ns >= p.takes_over_ns)
         {
-            self.displaced = std::mem::replace(&mut self.current, self.pending.take());
+            let next = self.pending.remove(0);
+            self.displaced = self.current.replace(next);
         }
     }
 
     /// Whether the running plan has finished at `now_ns` and nothing is pending.
     pub fn idle_after(&self, now_ns: u64) -> bool {
-        self.pending.is_none() && self.current.as_ref().is_some_and(|p| p.finished(now_ns))
+        self.pending.is_empty() && self.current.as_ref().is_some_and(|p| p.finished(now_ns))
     }
 
     /// A status: running schedule, each robot's progress along its path at `now_ns`, loop

@@ -73,7 +73,7 @@ fn a_new_plan_takes_over_at_exactly_its_switch_tick() {
     ex.offer(plan(&fleet, &doc, 1, START, 0));
     assert!(
         ex.offer(plan(&fleet, &doc, 2, START + 1_000_000_000, switch))
-            .is_none()
+            .is_empty()
     );
     let (before, retired) = ex.tick(switch - 1);
     assert!(before.iter().all(|sp| sp.schedule_id == 1) && retired.is_none());
@@ -86,6 +86,45 @@ fn a_new_plan_takes_over_at_exactly_its_switch_tick() {
     );
     // the new plan's time base: schedule time at the switch is 4 s
     assert!((at[0].t - 4.0).abs() < 1e-9);
+}
+
+#[test]
+fn replans_in_a_row_take_over_in_turn_and_a_later_plan_supersedes_later_switches() {
+    // Hot replanning publishes each schedule before the previous one has taken over: each
+    // must run from its own switch tick, none may be skipped.
+    let fleet = scenario("cross5");
+    let doc = fastest_schedule(&fleet);
+    let second = 1_000_000_000;
+    let mut ex = Executor::new();
+    ex.offer(plan(&fleet, &doc, 1, START, 0));
+    assert!(
+        ex.offer(plan(&fleet, &doc, 2, START, START + 2 * second))
+            .is_empty()
+    );
+    assert!(
+        ex.offer(plan(&fleet, &doc, 3, START, START + 3 * second))
+            .is_empty()
+    );
+    let ids = |ex: &mut Executor, t: u64| {
+        let (sp, retired) = ex.tick(t);
+        (sp[0].schedule_id, retired.map(|p| p.schedule_id))
+    };
+    assert_eq!(ids(&mut ex, START + second), (1, None));
+    assert_eq!(ids(&mut ex, START + 2 * second), (2, Some(1)));
+    assert_eq!(ids(&mut ex, START + 3 * second - 1), (2, None));
+    assert_eq!(ids(&mut ex, START + 3 * second), (3, Some(2)));
+    // A plan switching before a pending one replaces it (it was planned from newer state).
+    assert!(
+        ex.offer(plan(&fleet, &doc, 4, START, START + 6 * second))
+            .is_empty()
+    );
+    let superseded = ex.offer(plan(&fleet, &doc, 5, START, START + 5 * second));
+    assert_eq!(
+        superseded.iter().map(|p| p.schedule_id).collect::<Vec<_>>(),
+        vec![4]
+    );
+    assert_eq!(ids(&mut ex, START + 5 * second), (5, Some(3)));
+    assert_eq!(ids(&mut ex, START + 7 * second), (5, None));
 }
 
 #[test]

@@ -5,7 +5,7 @@ use crate::schedule::{PlanConfig, plan};
 use kinofleet_shared::Fleet;
 use std::fmt::Write as _;
 use std::path::PathBuf;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Median and largest of some durations.
 fn median_max(mut xs: Vec<Duration>) -> (Duration, Duration) {
@@ -77,6 +77,109 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
             p.lower_bound,
             100.0 * p.gap,
             p.order.status.name()
+        );
+    }
+    Ok(out)
+}
+
+/// The replanning benchmark: for each scenario, `count` path changes (sideways detours of one
+/// or three robots from where they are, at spread-out switch times, each joined to the
+/// previous result), timed in process. Prints per-stage medians and percentiles of accepted
+/// replans, how many the model refused, and the final makespan against a from-scratch plan
+/// of the same final paths.
+pub fn run_replan(
+    scenarios: &[PathBuf],
+    count: usize,
+    budget: std::time::Duration,
+    config: &PlanConfig,
+) -> Result<String, String> {
+    use crate::replan::{PathChange, RunningPlan, replan};
+    use crate::synthetic::detour_path;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "{count} changes per scenario (1 robot, every third change 3), order budget {:.0} ms, tracking margin {} m\n",
+        budget.as_secs_f64() * 1e3,
+        config.tracking_margin
+    );
+    let _ = writeln!(
+        out,
+        "| scenario | accepted | refused | total p50 | p90 | max | zones p50 | order p50 | check p50 | makespan replanned | from scratch |"
+    );
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|");
+    for path in scenarios {
+        let fleet = Fleet::load(path).map_err(|e| e.to_string())?;
+        let plan = crate::schedule::plan(&fleet, config, &|_| {}).map_err(|e| e.to_string())?;
+        let mut running = RunningPlan::new(fleet.clone(), &plan, config.clone());
+        let n = fleet.robots.len();
+        let (mut totals, mut zones, mut orders, mut checks) = (vec![], vec![], vec![], vec![]);
+        let mut refused = 0;
+        let horizon = plan.schedule.makespan * 0.6;
+        for k in 0..count {
+            let t_s = 2.0 + horizon * k as f64 / count as f64;
+            let picks: Vec<usize> = if k % 3 == 2 {
+                vec![k % n, (k + 4) % n, (k + 8) % n]
+            } else {
+                vec![(k * 5) % n]
+            };
+            let changes: Vec<PathChange> = picks
+                .iter()
+                .filter_map(|&i| {
+                    let robot = &running.fleet.robots[i];
+                    let s = running.state_at(i, t_s - 0.1).s;
+                    let angle = if k % 2 == 0 { 0.3 } else { -0.3 };
+                    (0..60)
+                        .find_map(|j| {
+                            detour_path(&robot.body.path, s, 2.5 + 0.5 * j as f64, angle, 1.0, 1.0)
+                        })
+                        .map(|path| PathChange {
+                            robot: robot.body.id.clone(),
+                            path,
+                        })
+                })
+                .collect();
+            if changes.is_empty() {
+                continue;
+            }
+            let started = Instant::now();
+            match replan(&running, &changes, t_s, budget) {
+                Ok(done) => {
+                    totals.push(started.elapsed().as_secs_f64() * 1e3);
+                    zones.push(done.times.zones.as_secs_f64() * 1e3);
+                    orders.push(done.times.order.as_secs_f64() * 1e3);
+                    checks.push(done.times.check.as_secs_f64() * 1e3);
+                    running = done.running;
+                }
+                Err(_) => refused += 1,
+            }
+        }
+        let mut scratch_fleet = running.fleet.clone();
+        for r in &mut scratch_fleet.robots {
+            r.start_speed = 0.0;
+        }
+        let scratch = crate::schedule::plan(&scratch_fleet, config, &|_| {})
+            .map(|p| format!("{:.3} s", p.schedule.makespan))
+            .unwrap_or_else(|e| format!("failed: {e}"));
+        let q = |v: &mut Vec<f64>, p: f64| {
+            v.sort_by(f64::total_cmp);
+            v.get(((v.len() as f64 - 1.0) * p).round() as usize)
+                .copied()
+                .unwrap_or(f64::NAN)
+        };
+        let name = path
+            .file_stem()
+            .map_or(String::new(), |s| s.to_string_lossy().into_owned());
+        let _ = writeln!(
+            out,
+            "| {name} | {} | {refused} | {:.1} ms | {:.1} ms | {:.1} ms | {:.1} ms | {:.1} ms | {:.1} ms | {:.3} s | {scratch} |",
+            totals.len(),
+            q(&mut totals, 0.5),
+            q(&mut totals, 0.9),
+            q(&mut totals, 1.0),
+            q(&mut zones, 0.5),
+            q(&mut orders, 0.5),
+            q(&mut checks, 0.5),
+            running.schedule.makespan,
         );
     }
     Ok(out)

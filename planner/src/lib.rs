@@ -14,6 +14,7 @@
 pub mod bench;
 pub mod check;
 pub mod milp;
+pub mod replan;
 pub mod report;
 pub mod schedule;
 pub mod segments;

@@ -111,6 +111,32 @@ enum Command {
         /// endpoints that track their setpoints within it never touch.
         #[arg(long, default_value_t = DEFAULT_SERVE_MARGIN, value_parser = non_negative)]
         tracking_margin: f64,
+        /// Schedule seconds per real second: must match the executor's --time-scale, so
+        /// replanning predicts the fleet's state at the right instant.
+        #[arg(long, default_value_t = 1.0, value_parser = positive)]
+        time_scale: f64,
+        /// Shortest lead from a replan request to its switch, ms (the lead also grows with
+        /// the measured planning time).
+        #[arg(long, default_value_t = 40.0, value_parser = positive)]
+        min_lead_ms: f64,
+    },
+    /// Changes robots' paths while the fleet moves: sends a path change request to a running
+    /// `serve` and prints its answer. Exit status: 0 accepted, 1 refused, 2 unusable input or
+    /// no planner answering.
+    Replan {
+        /// Robot to re-route (repeat with --path for several robots at once).
+        #[arg(long = "robot", required = true)]
+        robots: Vec<String>,
+        /// File with the robot's new path from its current position onward: a formats.md
+        /// `path` object (one per --robot, in the same order).
+        #[arg(long = "path", required = true)]
+        paths: Vec<PathBuf>,
+        /// Service prefix of the running planner.
+        #[arg(long, default_value = "default")]
+        prefix: String,
+        /// Seconds to wait for the answer.
+        #[arg(long, default_value_t = 10.0, value_parser = positive)]
+        timeout: f64,
     },
     /// Plans scenarios repeatedly and prints a table of stage times, bounds and gaps.
     Bench {
@@ -141,6 +167,23 @@ enum Command {
         /// Distance from the goal within which a robot counts as arrived, metres.
         #[arg(long, default_value_t = kinofleet_planner::check::trace::DEFAULT_ARRIVAL_TOLERANCE, value_parser = positive)]
         arrival_tolerance: f64,
+    },
+    /// Times hot replanning in process: repeated detours of one or three robots joined to the
+    /// running schedule; prints stage percentiles and the final makespan against a
+    /// from-scratch plan of the final paths.
+    BenchReplan {
+        /// Scenario files.
+        #[arg(required = true)]
+        scenarios: Vec<PathBuf>,
+        /// Changes per scenario.
+        #[arg(long, default_value_t = 30)]
+        count: usize,
+        /// Order-MILP budget per replan, ms (the heuristic order is kept when it runs out).
+        #[arg(long, default_value_t = 40.0, value_parser = positive)]
+        budget_ms: f64,
+        /// Tracking-error budget, m.
+        #[arg(long, default_value_t = DEFAULT_SERVE_MARGIN, value_parser = non_negative)]
+        tracking_margin: f64,
     },
     /// Validates a schedule against its scenario, independently of the planner's zones.
     /// Exit status: 0 valid, 1 invalid, 2 unusable input.
@@ -208,6 +251,8 @@ fn main() -> ExitCode {
             exit_after,
             time_limit,
             tracking_margin,
+            time_scale,
+            min_lead_ms,
         } => {
             let names = match kinofleet_shared::ipc::ServiceNames::new(&prefix) {
                 Ok(n) => n,
@@ -228,17 +273,28 @@ fn main() -> ExitCode {
                 }
             };
             print!("{}", kinofleet_planner::report::plan_summary(&fleet, &plan));
+            let options = kinofleet_planner::serve::ServeOptions {
+                start_delay: Duration::from_secs_f64(start_delay),
+                exit_after: exit_after.map(Duration::from_secs_f64),
+                time_scale,
+                min_lead: Duration::from_secs_f64(min_lead_ms / 1e3),
+            };
             let served = kinofleet_planner::serve::serve(
                 &fleet,
                 &plan,
+                &config,
                 &names,
-                Duration::from_secs_f64(start_delay),
-                exit_after.map(Duration::from_secs_f64),
+                options,
                 |s| {
                     println!(
                         "serving schedule {} under prefix {prefix}: starts at monotonic {} ns",
                         s.schedule_id, s.start_ns
                     );
+                    use std::io::Write as _;
+                    let _ = std::io::stdout().flush();
+                },
+                |answer| {
+                    println!("{}", kinofleet_planner::replan::describe_answer(answer));
                     use std::io::Write as _;
                     let _ = std::io::stdout().flush();
                 },
@@ -249,6 +305,25 @@ fn main() -> ExitCode {
                     eprintln!("error: {e}");
                     ExitCode::FAILURE
                 }
+            }
+        }
+        Command::BenchReplan {
+            scenarios,
+            count,
+            budget_ms,
+            tracking_margin,
+        } => {
+            let config = PlanConfig {
+                tracking_margin,
+                ..PlanConfig::default()
+            };
+            let budget = Duration::from_secs_f64(budget_ms / 1e3);
+            match kinofleet_planner::bench::run_replan(&scenarios, count, budget, &config) {
+                Ok(table) => {
+                    print!("{table}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => bad_input(e),
             }
         }
         Command::Bench {
@@ -304,9 +379,16 @@ fn main() -> ExitCode {
                     mip_gap,
                 },
                 tracking_margin,
+                self_check: true,
             };
             run_plan(&scenario, output.as_deref(), svg.as_deref(), &config)
         }
+        Command::Replan {
+            robots,
+            paths,
+            prefix,
+            timeout,
+        } => run_replan(&robots, &paths, &prefix, Duration::from_secs_f64(timeout)),
         Command::CheckTrace {
             scenario,
             trace,
@@ -472,5 +554,57 @@ fn run_check_trace(
             println!("  {v}");
         }
         ExitCode::from(EXIT_INVALID)
+    }
+}
+
+fn run_replan(robots: &[String], paths: &[PathBuf], prefix: &str, timeout: Duration) -> ExitCode {
+    use kinofleet_planner::replan::{RequestError, request_replan};
+    use kinofleet_shared::ipc::replan::{DecodedChange, REPLAN_ACCEPTED};
+    if robots.len() != paths.len() {
+        return bad_input(format!(
+            "{} --robot but {} --path: give one path per robot",
+            robots.len(),
+            paths.len()
+        ));
+    }
+    let mut changes = Vec::new();
+    for (robot, path) in robots.iter().zip(paths) {
+        let text = match std::fs::read_to_string(path) {
+            Ok(t) => t,
+            Err(e) => return bad_input(format!("{}: {e}", path.display())),
+        };
+        // Validate locally first, so a typo is named before anything is sent.
+        if let Err(e) = serde_json::from_str::<kinofleet_shared::document::PathSpec>(&text)
+            .map_err(|e| e.to_string())
+            .and_then(|spec| {
+                kinofleet_shared::path::Path::from_spec(&spec)
+                    .map(|_| ())
+                    .map_err(|e| e.to_string())
+            })
+        {
+            return bad_input(format!("{} (robot {robot:?}): {e}", path.display()));
+        }
+        changes.push(DecodedChange {
+            robot: robot.clone(),
+            path_json: text,
+        });
+    }
+    let names = match kinofleet_shared::ipc::ServiceNames::new(prefix) {
+        Ok(n) => n,
+        Err(e) => return bad_input(e),
+    };
+    match request_replan(&names, &changes, timeout) {
+        Ok(answer) => {
+            println!("{}", kinofleet_planner::replan::describe_answer(&answer));
+            if answer.outcome == REPLAN_ACCEPTED {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(EXIT_INVALID)
+            }
+        }
+        Err(e @ (RequestError::NoPlanner(_) | RequestError::Timeout(_) | RequestError::Ipc(_))) => {
+            bad_input(e)
+        }
+        Err(e) => bad_input(e),
     }
 }

@@ -1,13 +1,29 @@
 //! `kinofleet-planner serve`: plans, publishes the schedule over iceoryx2, and stays up
-//! answering status requests until interrupted (SIGINT/SIGTERM end it cleanly).
+//! answering status requests and path change requests (hot replanning) until interrupted
+//! (SIGINT/SIGTERM end it cleanly).
+//!
+//! Replanning is transactional: a request is answered either with the new schedule (already
+//! published, taking over at the stated switch time) or with the reason it was refused, in
+//! which case the running schedule continues untouched. Requests that arrive while one is
+//! being planned wait in the service and are merged into the next replan (answered alike);
+//! if a merged batch fails, each of its requests is retried alone.
 
-use crate::schedule::Plan;
+use crate::replan::{PathChange, Replanned, RunningPlan, replan};
+use crate::schedule::{Plan, PlanConfig};
 use iceoryx2::port::update_connections::UpdateConnections as _;
 use iceoryx2::prelude::*;
 use kinofleet_shared::Fleet;
-use kinofleet_shared::ipc::services::{PlannerStatusMsg, planner_status_service, schedule_service};
+use kinofleet_shared::document::PathSpec;
+use kinofleet_shared::ipc::replan::{
+    MAX_REASON, REPLAN_ACCEPTED, ReplanResponseMsg, ReplanStage, decode_replan,
+};
+use kinofleet_shared::ipc::services::{
+    PlannerStatusMsg, planner_status_service, replan_service, schedule_service,
+};
 use kinofleet_shared::ipc::zeroed::publish_in_place;
-use kinofleet_shared::ipc::{ServiceNames, encode_schedule, monotonic_now_ns};
+use kinofleet_shared::ipc::{
+    MESSAGE_VERSION, ScheduleMsg, ServiceNames, encode_schedule, monotonic_now_ns,
+};
 use std::time::{Duration, Instant};
 
 /// Why serving failed.
@@ -30,15 +46,183 @@ pub struct Served {
     pub start_ns: u64,
 }
 
-/// Publishes `plan` starting `start_delay` from now and answers status requests until a
-/// termination signal or `exit_after`. `on_published` is told once the schedule is out.
+/// How `serve` runs.
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
+    /// From publication to the schedule's start.
+    pub start_delay: Duration,
+    /// End after this long (`None`: until a termination signal).
+    pub exit_after: Option<Duration>,
+    /// Schedule seconds per real second, as the executor's `--time-scale` (switch times are
+    /// predicted on the executor's clock).
+    pub time_scale: f64,
+    /// Shortest lead from a request to its switch time.
+    pub min_lead: Duration,
+}
+
+impl Default for ServeOptions {
+    fn default() -> Self {
+        ServeOptions {
+            start_delay: Duration::from_secs(1),
+            exit_after: None,
+            time_scale: 1.0,
+            min_lead: Duration::from_millis(40),
+        }
+    }
+}
+
+/// Margin between the end of planning and the switch, for publication and delivery.
+const DELIVERY_MARGIN: Duration = Duration::from_millis(5);
+/// Smallest gap between two switch times.
+const SWITCH_GAP_NS: u64 = 20_000_000;
+
+/// Serving state: the running plan and what replanning learned about its own speed.
+struct Server {
+    running: RunningPlan,
+    schedule_id: u64,
+    start_ns: u64,
+    last_switch_ns: u64,
+    /// Smoothed replanning time.
+    planning: Duration,
+    options: ServeOptions,
+}
+
+impl Server {
+    fn schedule_time(&self, ns: u64) -> f64 {
+        (ns as f64 - self.start_ns as f64) * 1e-9 * self.options.time_scale
+    }
+
+    fn status(&self, lower_bound: f64) -> PlannerStatusMsg {
+        PlannerStatusMsg::new(
+            self.schedule_id,
+            self.running.fleet.robots.len(),
+            self.start_ns,
+            self.running.schedule.makespan,
+            lower_bound,
+        )
+    }
+
+    /// Plans `changes` with a switch far enough ahead, publishes on success.
+    fn attempt(
+        &mut self,
+        changes: &[PathChange],
+        publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, ScheduleMsg, ()>,
+        received: Instant,
+    ) -> Result<ReplanResponseMsg, String> {
+        let lead = self
+            .options
+            .min_lead
+            .max(self.planning * 2 + Duration::from_millis(20));
+        let now = monotonic_now_ns();
+        let switch_ns = (now + lead.as_nanos() as u64)
+            .max(self.last_switch_ns + SWITCH_GAP_NS)
+            .max(self.start_ns);
+        let t_switch = self.schedule_time(switch_ns);
+        let planning_started = Instant::now();
+        // A replan that panics (a bug) must not take the fleet's planner down: the request is
+        // refused with the panic's message and the running schedule continues.
+        let running = &self.running;
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            replan(running, changes, t_switch, lead / 2)
+        }))
+        .map_err(|panic| {
+            let what = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default();
+            eprintln!("kinofleet-planner: replanning panicked: {what}");
+            format!("internal error: replanning panicked ({what}); please report")
+        })?;
+        let done: Replanned = outcome.map_err(|e| e.to_string())?;
+        let planned = planning_started.elapsed();
+        // Learn from every completed replan, so the next lead is long enough.
+        self.planning = (self.planning * 7 + planned * 3) / 10;
+        if monotonic_now_ns() + DELIVERY_MARGIN.as_nanos() as u64 > switch_ns {
+            return Err(format!(
+                "too late: planning took {:.1} ms but the switch was due {:.1} ms after the request; the running schedule continues (the next lead will be longer)",
+                planned.as_secs_f64() * 1e3,
+                lead.as_secs_f64() * 1e3
+            ));
+        }
+        let publish_started = Instant::now();
+        let id = self.schedule_id + 1;
+        publish_in_place(publisher, |msg| {
+            encode_schedule(
+                msg,
+                &done.running.fleet,
+                &done.running.schedule,
+                id,
+                self.start_ns,
+                switch_ns,
+            )
+        })
+        .map_err(|e| format!("cannot publish the new schedule: {e}"))?;
+        let published = publish_started.elapsed();
+        self.schedule_id = id;
+        self.last_switch_ns = switch_ns;
+        self.running = done.running;
+        let mut stage_ns = [0u64; 8];
+        let ns = |d: Duration| d.as_nanos() as u64;
+        stage_ns[ReplanStage::Prepare as usize] = ns(done.times.prepare);
+        stage_ns[ReplanStage::Zones as usize] = ns(done.times.zones);
+        stage_ns[ReplanStage::Order as usize] = ns(done.times.order);
+        stage_ns[ReplanStage::Synthesis as usize] = ns(done.times.synthesis);
+        stage_ns[ReplanStage::Check as usize] = ns(done.times.check);
+        stage_ns[ReplanStage::Publish as usize] = ns(published);
+        stage_ns[ReplanStage::Total as usize] = ns(received.elapsed());
+        Ok(ReplanResponseMsg {
+            version: MESSAGE_VERSION,
+            outcome: REPLAN_ACCEPTED,
+            request_id: 0,
+            schedule_id: id,
+            switch_ns,
+            switch_time: t_switch,
+            makespan: self.running.schedule.makespan,
+            stage_ns,
+            zones_reused: done.zones_reused as u32,
+            zones_recomputed: done.zones_recomputed as u32,
+            merged: changes.len() as u32,
+            reason_len: 0,
+            reason: [0; MAX_REASON],
+        })
+    }
+}
+
+/// Parses a request's changes (path JSON into formats.md path objects).
+fn parse_changes(
+    msg: &kinofleet_shared::ipc::replan::ReplanRequestMsg,
+) -> Result<Vec<PathChange>, String> {
+    decode_replan(msg)
+        .map_err(|e| e.to_string())?
+        .into_iter()
+        .map(|c| {
+            serde_json::from_str::<PathSpec>(&c.path_json)
+                .map(|path| PathChange {
+                    robot: c.robot.clone(),
+                    path,
+                })
+                .map_err(|e| {
+                    format!(
+                        "robot {:?}: `path` is not a formats.md path object: {e}",
+                        c.robot
+                    )
+                })
+        })
+        .collect()
+}
+
+/// Publishes `plan` starting `options.start_delay` from now, then answers status and replan
+/// requests until a termination signal or `options.exit_after`. `on_published` is told once
+/// the first schedule is out; `on_replan` gets every answer.
 pub fn serve(
     fleet: &Fleet,
     plan: &Plan,
+    config: &PlanConfig,
     names: &ServiceNames,
-    start_delay: Duration,
-    exit_after: Option<Duration>,
+    options: ServeOptions,
     on_published: impl FnOnce(Served),
+    mut on_replan: impl FnMut(&ReplanResponseMsg),
 ) -> Result<(), ServeError> {
     // iceoryx2 warns that it runs with its default configuration; keep that out of the
     // operator's log unless asked for (IOX2_LOG_LEVEL=Warn).
@@ -52,39 +236,108 @@ pub fn serve(
         .publisher_builder()
         .create()
         .map_err(|e| ipc(&e))?;
-    let server = planner_status_service(&node, names)
+    let status_server = planner_status_service(&node, names)
         .map_err(|e| ipc(&e))?
         .server_builder()
         .create()
         .map_err(|e| ipc(&e))?;
-    let schedule_id = 1;
-    let start_ns = monotonic_now_ns() + start_delay.as_nanos() as u64;
+    let replan_server = replan_service(&node, names)
+        .map_err(|e| ipc(&e))?
+        .server_builder()
+        .create()
+        .map_err(|e| ipc(&e))?;
+    let start_ns = monotonic_now_ns() + options.start_delay.as_nanos() as u64;
     publish_in_place(&publisher, |msg| {
-        encode_schedule(msg, fleet, &plan.schedule, schedule_id, start_ns, 0)
+        encode_schedule(msg, fleet, &plan.schedule, 1, start_ns, 0)
     })
     .map_err(|e| ServeError::Publish(e.to_string()))?;
-    let status = PlannerStatusMsg::new(
-        schedule_id,
-        fleet.robots.len(),
+    let exit_after = options.exit_after;
+    let mut server = Server {
+        running: RunningPlan::new(fleet.clone(), plan, config.clone()),
+        schedule_id: 1,
         start_ns,
-        plan.schedule.makespan,
-        plan.lower_bound,
-    );
+        last_switch_ns: start_ns,
+        planning: plan.times.zones + plan.times.heuristic + plan.times.order,
+        options,
+    };
+    // The first plan included the lower-bound MILP; replans skip it.
+    server.planning = server.planning.min(Duration::from_millis(200));
     on_published(Served {
-        schedule_id,
+        schedule_id: 1,
         start_ns,
     });
+    let lower_bound = plan.lower_bound;
     let began = Instant::now();
     // `wait` returns an error on SIGINT/SIGTERM: the loop ends and every port is released.
-    while node.wait(Duration::from_millis(20)).is_ok() {
+    while node.wait(Duration::from_millis(2)).is_ok() {
         // Connects subscribers that joined since the last round and hands them the history:
         // an executor started after the planner still gets the running schedule.
         if let Err(e) = publisher.update_connections() {
             eprintln!("kinofleet-planner: cannot update schedule connections: {e}");
         }
-        while let Ok(Some(request)) = server.receive() {
-            if let Err(e) = request.send_copy(status) {
+        while let Ok(Some(request)) = status_server.receive() {
+            if let Err(e) = request.send_copy(server.status(lower_bound)) {
                 eprintln!("kinofleet-planner: cannot answer a status request: {e}");
+            }
+        }
+        // Every request waiting now forms one batch.
+        let mut batch = Vec::new();
+        while let Ok(Some(request)) = replan_server.receive() {
+            batch.push(request);
+        }
+        if batch.is_empty() {
+            if exit_after.is_some_and(|d| began.elapsed() >= d) {
+                break;
+            }
+            continue;
+        }
+        let received = Instant::now();
+        let makespan = server.running.schedule.makespan;
+        let mut valid = Vec::new();
+        for request in batch {
+            let id = request.payload().request_id;
+            match parse_changes(request.payload()) {
+                Ok(changes) => valid.push((request, id, changes)),
+                Err(reason) => {
+                    let answer = ReplanResponseMsg::refused(id, makespan, &reason);
+                    on_replan(&answer);
+                    let _ = request.send_copy(answer);
+                }
+            }
+        }
+        // Merge: a later request's path for a robot replaces an earlier one's.
+        let mut merged: Vec<PathChange> = Vec::new();
+        for (_, _, changes) in &valid {
+            for c in changes {
+                merged.retain(|m| m.robot != c.robot);
+                merged.push(c.clone());
+            }
+        }
+        let together = if valid.len() > 1 {
+            server.attempt(&merged, &publisher, received).ok()
+        } else {
+            None
+        };
+        for (request, id, changes) in valid {
+            let answer = match together {
+                Some(mut answer) => {
+                    answer.request_id = id;
+                    answer
+                }
+                None => match server.attempt(&changes, &publisher, received) {
+                    Ok(mut answer) => {
+                        answer.request_id = id;
+                        answer.merged = 1;
+                        answer
+                    }
+                    Err(reason) => {
+                        ReplanResponseMsg::refused(id, server.running.schedule.makespan, &reason)
+                    }
+                },
+            };
+            on_replan(&answer);
+            if let Err(e) = request.send_copy(answer) {
+                eprintln!("kinofleet-planner: cannot answer a replan request: {e}");
             }
         }
         if exit_after.is_some_and(|d| began.elapsed() >= d) {

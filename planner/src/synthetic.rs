@@ -66,6 +66,80 @@ pub fn crossing_fleet(n: usize, seed: u64) -> ScenarioDoc {
     }
 }
 
+/// A re-route for replanning demos and tests: `path` from arc length `s_from` (so it passes
+/// through wherever the robot is at the switch), after `ahead` metres a sideways detour (an
+/// arc turning `angle` and one turning back, `straight` metres parallel, and the mirror
+/// image back, all arcs of `radius`), then the rest of `path` to its goal. With `angle = 0`
+/// it is just the rest of `path`. `None` for pose paths (no primitive form), when nothing of
+/// the path lies ahead, or when the path is not straight where the detour goes.
+pub fn detour_path(
+    path: &kinofleet_shared::path::Path,
+    s_from: f64,
+    ahead: f64,
+    angle: f64,
+    radius: f64,
+    straight: f64,
+) -> Option<PathSpec> {
+    use kinofleet_shared::path::{Path, PieceSpec};
+    let primitives = |pieces: Vec<PieceSpec>| -> Option<Vec<PathPrimitive>> {
+        pieces
+            .into_iter()
+            .map(|piece| match piece {
+                PieceSpec::Line { length, .. } => Some(PathPrimitive::Line(length)),
+                PieceSpec::Arc { kappa, length, .. } if kappa != 0.0 => Some(PathPrimitive::Arc {
+                    radius: 1.0 / kappa.abs(),
+                    angle: kappa * length,
+                }),
+                PieceSpec::Arc { length, .. } => Some(PathPrimitive::Line(length)),
+                PieceSpec::Clothoid { k0, k1, length, .. } => {
+                    Some(PathPrimitive::Clothoid { length, k0, k1 })
+                }
+                PieceSpec::PoseLerp { .. } => None,
+            })
+            .collect()
+    };
+    let tail = Path::from_pieces(&path.split_at(s_from).1).ok()?;
+    let start = tail.pose_at(0.0);
+    if angle == 0.0 {
+        return Some(primitive_path(start, primitives(tail.to_pieces())?));
+    }
+    let span = 4.0 * radius * angle.abs().sin() + straight;
+    if !(ahead + span < tail.length()) || tail.max_abs_curvature(ahead, ahead + span) > 0.0 {
+        return None;
+    }
+    let (lead, _) = tail.split_at(ahead);
+    let (_, rest) = tail.split_at(ahead + span);
+    let mut segments = primitives(lead)?;
+    for turn in [angle, -angle] {
+        segments.push(PathPrimitive::Arc {
+            radius,
+            angle: turn,
+        });
+    }
+    if straight > 0.0 {
+        segments.push(PathPrimitive::Line(straight));
+    }
+    for turn in [-angle, angle] {
+        segments.push(PathPrimitive::Arc {
+            radius,
+            angle: turn,
+        });
+    }
+    segments.extend(primitives(rest)?);
+    Some(primitive_path(start, segments))
+}
+
+fn primitive_path(start: kinofleet_shared::path::Pose, segments: Vec<PathPrimitive>) -> PathSpec {
+    PathSpec {
+        start: Some([start.x, start.y, start.theta]),
+        segments: Some(segments),
+        poses: None,
+        waypoints: None,
+        kappa_max: None,
+        sigma_max: None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -151,7 +151,7 @@ proptest! {
             cuts.push(cuts[cuts.len() - 1] + p);
         }
         let length = cuts[cuts.len() - 1];
-        let speeds = max_boundary_speeds(&cuts, &l);
+        let speeds = max_boundary_speeds(&cuts, &l, 0.0);
         prop_assert_eq!(speeds[0], 0.0);
         prop_assert_eq!(speeds[speeds.len() - 1], 0.0);
         let mut total = 0.0;

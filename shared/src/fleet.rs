@@ -242,6 +242,9 @@ pub struct Robot {
     pub body: Body,
     /// Its limits.
     pub dynamics: Dynamics,
+    /// Its speed at time 0, m/s: 0 for every scenario robot; a replanned remainder starts
+    /// robots in motion.
+    pub start_speed: f64,
 }
 
 /// An obstacle with a fixed motion along its path.
@@ -345,7 +348,11 @@ impl Fleet {
                     check_car_path(&body.path, bound)?;
                 }
                 check_static_obstacles(&body, &static_obstacles)?;
-                Ok(Robot { body, dynamics })
+                Ok(Robot {
+                    body,
+                    dynamics,
+                    start_speed: 0.0,
+                })
             })()
             .map_err(body_err(culprit))?;
             robots.push(robot);
@@ -448,6 +455,18 @@ fn build_body(
         footprint: Footprint::new(footprint)?,
         path: Path::from_spec(path)?,
     })
+}
+
+/// Checks a robot's (new) path as scenario loading does: curvature continuity and bound for
+/// car-like robots, and an exact sweep against `static_obstacles` (index into that list).
+pub fn validate_robot_path(
+    robot: &Robot,
+    static_obstacles: &[ObstaclePolygon],
+) -> Result<(), BodyError> {
+    if let Some(bound) = robot.dynamics.max_curvature {
+        check_car_path(&robot.body.path, bound)?;
+    }
+    check_static_obstacles(&robot.body, static_obstacles)
 }
 
 /// A car-like robot needs a curvature-continuous path within its curvature bound.

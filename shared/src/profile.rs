@@ -32,7 +32,7 @@ pub enum ProfileError {
         /// `t`, `s`, `v` or `a`.
         field: &'static str,
     },
-    /// The first phase is not `t = 0, s = 0, v = 0`.
+    /// The first phase is not `t = 0, s = 0, v = 0` (or the stated start speed).
     #[error("phases[0] must start at t = 0, s = 0, v = 0 (got t = {t}, s = {s}, v = {v})")]
     BadStart {
         /// Its t.
@@ -123,6 +123,17 @@ impl Profile {
         length: f64,
         limits: Option<&Limits>,
     ) -> Result<Profile, ProfileError> {
+        Profile::starting_at_speed(phases, length, limits, 0.0)
+    }
+
+    /// Like [`Profile::new`] for a motion that starts at speed `start_speed` (the remainder of
+    /// a motion cut mid-way, when replanning).
+    pub fn starting_at_speed(
+        phases: Vec<Phase>,
+        length: f64,
+        limits: Option<&Limits>,
+        start_speed: f64,
+    ) -> Result<Profile, ProfileError> {
         let tol = PROFILE_TOLERANCE;
         let first = phases.first().ok_or(ProfileError::Empty)?;
         for (phase, p) in phases.iter().enumerate() {
@@ -132,7 +143,7 @@ impl Profile {
                 }
             }
         }
-        if first.t != 0.0 || first.s.abs() > tol || first.v.abs() > tol {
+        if first.t != 0.0 || first.s.abs() > tol || (first.v - start_speed).abs() > tol {
             return Err(ProfileError::BadStart {
                 t: first.t,
                 s: first.s,

@@ -55,6 +55,33 @@ pub struct FleetRunConfig {
     /// Keep the executor running this long (then stop the robots) instead of ending when
     /// the fleet has arrived: for loop-jitter and latency benchmarks.
     pub hold: Option<Duration>,
+    /// Path changes to request while the fleet moves.
+    pub replans: Vec<ScheduledReplan>,
+    /// The planner's shortest replan lead (`None`: its default).
+    pub min_lead: Option<Duration>,
+}
+
+/// A path change the run requests at a given schedule time: each robot gets a sideways
+/// detour ([`kinofleet_planner::synthetic::detour_path`]) starting where it then is.
+#[derive(Debug, Clone)]
+pub struct ScheduledReplan {
+    /// Schedule time of the request, s.
+    pub at: f64,
+    /// Robots and their detour turn angles, rad.
+    pub robots: Vec<(String, f64)>,
+}
+
+/// What became of one requested change.
+#[derive(Debug, Clone)]
+pub struct ReplanRecord {
+    /// Schedule time of the request, s.
+    pub requested_at: f64,
+    /// CLOCK_MONOTONIC time the request was sent, ns.
+    pub sent_ns: u64,
+    /// CLOCK_MONOTONIC time the answer arrived, ns.
+    pub answered_ns: u64,
+    /// The planner's answer, or why there was none.
+    pub answer: Result<kinofleet_shared::ipc::replan::ReplanResponseMsg, String>,
 }
 
 impl FleetRunConfig {
@@ -77,6 +104,8 @@ impl FleetRunConfig {
             progress: false,
             bin_dir: default_bin_dir(),
             hold: None,
+            replans: Vec::new(),
+            min_lead: None,
         }
     }
 }
@@ -165,6 +194,10 @@ pub struct FleetRunSummary {
     pub trace: TraceDoc,
     /// Wall-clock duration.
     pub wall: Duration,
+    /// The path changes requested, in order.
+    pub replans: Vec<ReplanRecord>,
+    /// Schedule ids the executor ran (from its status), in order.
+    pub executed_schedules: Vec<u64>,
 }
 
 /// A started process whose stdout lines arrive on a channel; killed if dropped while running.
@@ -225,8 +258,12 @@ impl Proc {
 
     fn failure(&self, what: String) -> FleetRunError {
         let stderr = self.stderr.lock().map(|s| s.clone()).unwrap_or_default();
-        let tail: Vec<&str> = stderr.lines().rev().take(5).collect();
-        let tail: Vec<&str> = tail.into_iter().rev().collect();
+        // A panic's message first (its backtrace would crowd it out), else the last lines.
+        let lines: Vec<&str> = stderr.lines().collect();
+        let tail: Vec<&str> = match lines.iter().position(|l| l.contains("panicked")) {
+            Some(i) => lines[i..(i + 2).min(lines.len())].to_vec(),
+            None => lines[lines.len().saturating_sub(5)..].to_vec(),
+        };
         FleetRunError::Process {
             name: self.name,
             reason: format!("{what}; its stderr ends: {}", tail.join(" | ")),
@@ -372,6 +409,10 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
             s(config.tracking_margin),
             "--time-limit".into(),
             s(config.time_limit),
+            "--time-scale".into(),
+            s(config.time_scale),
+            "--min-lead-ms".into(),
+            s(config.min_lead.map_or(40.0, |d| d.as_secs_f64() * 1e3)),
         ],
     )?;
     if config.progress {
@@ -406,6 +447,20 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
                 .map_err(|e| ipc(&e))?,
         );
     }
+    let schedule_sub = kinofleet_shared::ipc::services::schedule_service(&node, &names)
+        .map_err(|e| ipc(&e))?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| ipc(&e))?;
+    let mut paths: std::collections::HashMap<String, kinofleet_shared::path::Path> =
+        std::collections::HashMap::new();
+    let mut replans = config.replans.clone();
+    replans.sort_by(|a, b| a.at.total_cmp(&b.at));
+    let mut replans = std::collections::VecDeque::from(replans);
+    let mut records = Vec::new();
+    let mut executed: Vec<u64> = Vec::new();
+    let mut latest_state: Vec<Option<kinofleet_shared::ipc::StateMsg>> =
+        vec![None; fleet.robots.len()];
     let pending = client.send_copy(0).map_err(|e| ipc(&e))?;
     let mut planner_status = None;
     let mut first_status: Option<ExecutorStatusMsg> = None;
@@ -423,12 +478,37 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
         while let Ok(Some(status)) = status_sub.receive() {
             first_status.get_or_insert(*status);
             last_status = Some(*status);
+            if status.schedule_id != 0 && executed.last() != Some(&status.schedule_id) {
+                executed.push(status.schedule_id);
+            }
         }
         for (i, sub) in state_subs.iter().enumerate() {
             while let Ok(Some(state)) = sub.receive() {
                 arrived[i] = state.flags & STATE_ARRIVED != 0;
                 worst_error = worst_error.max(state.tracking_error);
+                latest_state[i] = Some(*state);
             }
+        }
+        while let Ok(Some(sample)) = schedule_sub.receive() {
+            if let Ok(decoded) = kinofleet_shared::ipc::decode_schedule(&sample) {
+                for r in decoded.robots {
+                    paths.insert(r.id, r.path);
+                }
+            }
+        }
+        if let Some(p) = planner_status
+            && replans.front().is_some_and(|r| {
+                (monotonic_now_ns() as f64 - p.start_ns as f64) * 1e-9 * config.time_scale >= r.at
+            })
+            && let Some(request) = replans.pop_front()
+        {
+            records.push(request_detours(
+                &fleet,
+                &names,
+                &request,
+                &paths,
+                &latest_state,
+            ));
         }
         if config.progress
             && last_print.elapsed() >= Duration::from_millis(if tty { 200 } else { 5000 })
@@ -540,6 +620,8 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
     );
     let _ = std::io::stderr().flush();
     Ok(FleetRunSummary {
+        replans: records,
+        executed_schedules: executed,
         planner: planner_status,
         check,
         latency: trace.setpoint_latency_ns,
@@ -547,4 +629,56 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
         trace,
         wall: began.elapsed(),
     })
+}
+
+/// Builds each robot's detour from its latest reported state and asks the planner.
+fn request_detours(
+    fleet: &Fleet,
+    names: &ServiceNames,
+    request: &ScheduledReplan,
+    paths: &std::collections::HashMap<String, kinofleet_shared::path::Path>,
+    states: &[Option<kinofleet_shared::ipc::StateMsg>],
+) -> ReplanRecord {
+    use kinofleet_shared::ipc::replan::DecodedChange;
+    let sent_ns = monotonic_now_ns();
+    let record = |answer| ReplanRecord {
+        requested_at: request.at,
+        sent_ns,
+        answered_ns: monotonic_now_ns(),
+        answer,
+    };
+    let mut changes = Vec::new();
+    for (robot, angle) in &request.robots {
+        let Some(i) = fleet.robots.iter().position(|r| &r.body.id == robot) else {
+            return record(Err(format!("robot {robot:?} is not in the scenario")));
+        };
+        let (Some(path), Some(state)) = (paths.get(robot), states[i]) else {
+            return record(Err(format!("robot {robot:?} has no path or state yet")));
+        };
+        let Some(spec) = (0..60).find_map(|k| {
+            kinofleet_planner::synthetic::detour_path(
+                path,
+                state.s,
+                2.5 + 0.5 * k as f64,
+                *angle,
+                1.0,
+                1.0,
+            )
+        }) else {
+            return record(Err(format!(
+                "robot {robot:?}: no straight stretch ahead to detour along"
+            )));
+        };
+        match serde_json::to_string(&spec) {
+            Ok(path_json) => changes.push(DecodedChange {
+                robot: robot.clone(),
+                path_json,
+            }),
+            Err(e) => return record(Err(e.to_string())),
+        }
+    }
+    let answer =
+        kinofleet_planner::replan::request_replan(names, &changes, Duration::from_secs(10))
+            .map_err(|e| e.to_string());
+    record(answer)
 }

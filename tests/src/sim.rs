@@ -113,6 +113,9 @@ fn setpoint_is_sane(sp: &SetpointMsg) -> bool {
         && sp.v >= 0.0
 }
 
+/// Slack on "the setpoint is at the goal and at rest", m and m/s.
+const ARRIVED_SLACK: f64 = 1e-6;
+
 /// Latency histogram, 1 ns to 10 s.
 fn latency_histogram() -> hdrhistogram::Histogram<u64> {
     hdrhistogram::Histogram::new_with_bounds(1, 10_000_000_000, 3)
@@ -243,8 +246,10 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
                 let pose = path.pose_at(robot.vehicle.s);
                 let error = tracking_error(robot.footprint, path, robot.vehicle.s, r.s);
                 let goal = path.pose_at(length);
-                robot.arrived = r.s >= length
-                    && r.v == 0.0
+                // Replanned schedules join phases and paths in floating point: the last
+                // setpoint may sit a rounding error short of the path's end.
+                robot.arrived = r.s >= length - ARRIVED_SLACK
+                    && r.v <= ARRIVED_SLACK
                     && (pose.x - goal.x).hypot(pose.y - goal.y) <= config.arrival_tolerance
                     && robot.vehicle.v <= config.arrival_tolerance;
                 let state = StateMsg {

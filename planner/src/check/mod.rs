@@ -194,6 +194,12 @@ impl Motion<'_> {
 
 /// Checks `doc` against `fleet`, sampling overlaps every `time_step` seconds.
 pub fn check(fleet: &Fleet, doc: &ScheduleDoc, time_step: f64) -> CheckReport {
+    check_from(fleet, doc, time_step, 0.0)
+}
+
+/// Like [`check`], sampling overlaps only from time `from` on (every document rule is still
+/// checked in full). When to use: a replanned schedule whose past was checked before.
+pub fn check_from(fleet: &Fleet, doc: &ScheduleDoc, time_step: f64, from: f64) -> CheckReport {
     let mut violations = Vec::new();
     if doc.format != SCHEDULE_FORMAT {
         violations.push(Violation::Format(doc.format.clone()));
@@ -229,7 +235,12 @@ pub fn check(fleet: &Fleet, doc: &ScheduleDoc, time_step: f64) -> CheckReport {
                 got: entry.length,
             });
         }
-        match Profile::new(entry.phases.clone(), length, Some(&robot.dynamics.limits)) {
+        match Profile::starting_at_speed(
+            entry.phases.clone(),
+            length,
+            Some(&robot.dynamics.limits),
+            robot.start_speed,
+        ) {
             Ok(profile) => {
                 latest_arrival = latest_arrival.max(profile.arrival_time());
                 movers.push(Mover {
@@ -268,7 +279,7 @@ pub fn check(fleet: &Fleet, doc: &ScheduleDoc, time_step: f64) -> CheckReport {
         });
     }
     push_moving_obstacles(fleet, &mut movers);
-    let (overlaps, steps, until) = sweep(&movers, time_step);
+    let (overlaps, steps, until) = sweep(&movers, time_step, from);
     violations.extend(overlaps);
     CheckReport {
         violations,
@@ -293,14 +304,15 @@ fn push_moving_obstacles<'a>(fleet: &'a Fleet, movers: &mut Vec<Mover<'a>>) {
 
 /// Samples every `time_step` until the last mover stops and returns the overlap episodes
 /// (at most [`MAX_EPISODES`]), the number of steps and the end of the sampled interval.
-fn sweep(movers: &[Mover<'_>], time_step: f64) -> (Vec<Violation>, usize, f64) {
+fn sweep(movers: &[Mover<'_>], time_step: f64, from: f64) -> (Vec<Violation>, usize, f64) {
     let until = movers.iter().map(|m| m.motion.ends()).fold(0.0, f64::max);
-    let steps = (until / time_step).ceil() as usize + 1;
+    let from = from.clamp(0.0, until);
+    let steps = ((until - from) / time_step).ceil() as usize + 1;
     let mut open: HashMap<(usize, usize), Violation> = HashMap::new();
     let mut episodes = Vec::new();
     let mut placed: Vec<(Placement, [f64; 4], f64)> = Vec::with_capacity(movers.len());
     for step in 0..steps {
-        let t = (step as f64 * time_step).min(until);
+        let t = (from + step as f64 * time_step).min(until);
         placed.clear();
         for m in movers {
             let (pose, s) = m.motion.place(t);

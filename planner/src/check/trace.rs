@@ -253,7 +253,7 @@ pub fn check_trace(
         });
     }
     push_moving_obstacles(fleet, &mut movers);
-    let (overlaps, steps, until) = sweep(&movers, time_step);
+    let (overlaps, steps, until) = sweep(&movers, time_step, 0.0);
     violations.extend(overlaps.into_iter().map(TraceViolation::Overlap));
     TraceReport {
         violations,

@@ -165,6 +165,16 @@ pub enum ProblemError {
         /// Which rest poses the zone holds.
         reason: &'static str,
     },
+    /// A robot moving at its start speed cannot stop before the end of its path.
+    #[error("robot {robot:?} moving at {speed:.3} m/s cannot stop within its {length:.3} m path")]
+    CannotStop {
+        /// Robot id.
+        robot: String,
+        /// Its start speed, m/s.
+        speed: f64,
+        /// Its path length, m.
+        length: f64,
+    },
     /// The start/goal rules order robots in a cycle.
     #[error("the start/goal rules order robots in a cycle: {}", cycle.join(" -> "))]
     OrderCycle {
@@ -274,6 +284,16 @@ impl CoordinationProblem {
         model: TimingModel,
     ) -> Result<CoordinationProblem, ProblemError> {
         let mut speeds = Vec::new();
+        for (robot, segs) in fleet.robots.iter().zip(&segments.robots) {
+            let v = max_boundary_speeds(segs.cuts(), &robot.dynamics.limits, robot.start_speed);
+            if v[0] < robot.start_speed - 1e-9 {
+                return Err(ProblemError::CannotStop {
+                    robot: robot.body.id.clone(),
+                    speed: robot.start_speed,
+                    length: robot.body.path.length(),
+                });
+            }
+        }
         let robots = fleet
             .robots
             .iter()
@@ -283,7 +303,10 @@ impl CoordinationProblem {
                 let cuts = segs.cuts();
                 let length = robot.body.path.length();
                 let n = segs.count();
-                let v = max_boundary_speeds(cuts, l);
+                let v = max_boundary_speeds(cuts, l, robot.start_speed);
+                // The ceiling models assume a start at rest; a moving start keeps only the
+                // always-valid v_max bound.
+                let moving = robot.start_speed > 0.0;
                 let windows = (0..n)
                     .map(|k| {
                         let len = segs.length(k);
@@ -309,6 +332,12 @@ impl CoordinationProblem {
                                 min: len / l.v_max,
                                 max: None,
                             },
+                            TimingModel::Improved | TimingModel::Ceiling if moving => {
+                                SegmentWindow {
+                                    min: len / l.v_max,
+                                    max: None,
+                                }
+                            }
                             TimingModel::Improved => SegmentWindow {
                                 min: improved_time(len, k == 0, k + 1 == n, l),
                                 max: None,
@@ -383,12 +412,20 @@ impl CoordinationProblem {
             pairs,
             obstacles,
         };
-        if let Some(cycle) = problem.forced_cycle() {
-            return Err(ProblemError::OrderCycle {
-                cycle: cycle.into_iter().map(id).collect(),
-            });
-        }
         Ok(problem)
+    }
+
+    /// Why an infeasible problem is infeasible, when its start/goal rules explain it: a cycle
+    /// of forced precedences. (A cycle alone does not prove infeasibility: zones are places,
+    /// and robots may pass different places in either order. So it is only a diagnosis of a
+    /// MILP already found infeasible.)
+    pub fn forced_cycle_error(&self, fleet: &Fleet) -> Option<ProblemError> {
+        self.forced_cycle().map(|cycle| ProblemError::OrderCycle {
+            cycle: cycle
+                .into_iter()
+                .map(|i| fleet.robots[i].body.id.clone())
+                .collect(),
+        })
     }
 
     /// Whether robot `j` passes zone `z` (a pair zone holding `i` and `j`) after `i`, as

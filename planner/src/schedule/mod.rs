@@ -37,6 +37,8 @@ pub enum BoundModel {
     Ceiling,
     /// The paper's improved instantaneous model.
     Improved,
+    /// No bound MILP, only the structural bounds (replanning, where time is short).
+    StructuralOnly,
 }
 
 /// Settings of a planning run.
@@ -53,6 +55,9 @@ pub struct PlanConfig {
     /// Tracking-error budget, metres: robot footprints are grown by this much for planning,
     /// so robots that stay within it of their setpoints never touch (0: the paper's model).
     pub tracking_margin: f64,
+    /// Run the independent check on the result (replanning checks the joined schedule
+    /// instead).
+    pub self_check: bool,
 }
 
 impl Default for PlanConfig {
@@ -67,6 +72,7 @@ impl Default for PlanConfig {
                 mip_gap: 0.0,
             },
             tracking_margin: 0.0,
+            self_check: true,
         }
     }
 }
@@ -110,6 +116,9 @@ pub enum PlanError {
         "infeasible scenario: no schedule keeps every robot clear of the moving obstacles ({0})"
     )]
     NoScheduleFound(SolveError),
+    /// No realisable order was found within the MILP time limit (replanning's budget).
+    #[error("no collision-free order found within the {0:?} planning budget")]
+    OutOfTime(Duration),
     /// The order MILP failed.
     #[error("the {model} MILP failed: {error}")]
     Solver {
@@ -199,6 +208,17 @@ pub fn plan(
     config: &PlanConfig,
     progress: &(dyn Fn(Stage) + Sync),
 ) -> Result<Plan, PlanError> {
+    plan_with_zones(fleet, config, progress, None)
+}
+
+/// Like [`plan`], with the zones already computed (on the fleet grown by the tracking
+/// margin) when `zones` is given.
+pub fn plan_with_zones(
+    fleet: &Fleet,
+    config: &PlanConfig,
+    progress: &(dyn Fn(Stage) + Sync),
+    zones: Option<ZoneSet>,
+) -> Result<Plan, PlanError> {
     let padded;
     let fleet = if config.tracking_margin > 0.0 {
         padded = fleet
@@ -214,7 +234,7 @@ pub fn plan(
     let mut times = StageTimes::default();
     progress(Stage::Zones);
     let started = Instant::now();
-    let zones = compute_zones(fleet, &config.zones);
+    let zones = zones.unwrap_or_else(|| compute_zones(fleet, &config.zones));
     let segments = Segmentation::new(fleet, &zones);
     times.zones = started.elapsed();
 
@@ -253,10 +273,21 @@ pub fn plan(
         horizon,
         heuristic.as_ref(),
         config,
-    )?;
-    let compacted = setpoint
-        .compact(&order.assignment.order, order.makespan, &config.solver)
-        .unwrap_or_else(|_| order.assignment.clone());
+    )
+    .map_err(|e| match setpoint.forced_cycle_error(fleet) {
+        Some(cycle) if heuristic.is_none() => PlanError::Infeasible(cycle),
+        _ => e,
+    })?;
+    let compacted = match setpoint.compact(&order.assignment.order, order.makespan, &config.solver)
+    {
+        Ok(c) => c,
+        // The heuristic's order (kept when the MILP ran out of time) must be realisable in
+        // the setpoint windows; if it is not, there is no schedule within the budget.
+        Err(_) if order.binaries == 0 && order.status == SolveStatus::TimeLimit => {
+            return Err(PlanError::OutOfTime(config.solver.time_limit));
+        }
+        Err(_) => order.assignment.clone(),
+    };
     times.order = started.elapsed();
 
     progress(Stage::BoundMilp);
@@ -264,12 +295,17 @@ pub fn plan(
     let bound_model = match config.bound {
         BoundModel::Ceiling => TimingModel::Ceiling,
         BoundModel::Improved => TimingModel::Improved,
+        BoundModel::StructuralOnly => TimingModel::Instantaneous,
     };
     let bound_problem = CoordinationProblem::new(fleet, &segments, bound_model)?;
     let upper = compacted.makespan();
-    let bound = bound_problem
-        .solve(upper, Some(&compacted), &config.solver)
-        .ok();
+    let bound = (config.bound != BoundModel::StructuralOnly)
+        .then(|| {
+            bound_problem
+                .solve(upper, Some(&compacted), &config.solver)
+                .ok()
+        })
+        .flatten();
     // Each robot alone and each shared-core clique give bounds without a solve; the MILP's
     // proven bound can only improve on them.
     let solo_bound = bound_problem.structural_bound();
@@ -303,7 +339,15 @@ pub fn plan(
         stats: None,
     };
     let started = Instant::now();
-    let report = check::check(fleet, &schedule, DEFAULT_TIME_STEP);
+    let report = if config.self_check {
+        check::check(fleet, &schedule, DEFAULT_TIME_STEP)
+    } else {
+        check::CheckReport {
+            violations: Vec::new(),
+            steps: 0,
+            until: 0.0,
+        }
+    };
     times.check = started.elapsed();
     if !report.is_valid() {
         let first: Vec<String> = report
@@ -345,6 +389,19 @@ fn solve_order(
     let setpoint_milp = || {
         setpoint
             .solve(horizon, heuristic, &config.solver)
+            .or_else(|error| match (error, heuristic) {
+                // Out of time before the solver had its own solution: the heuristic's
+                // schedule is feasible, keep it (replanning runs on a deadline).
+                (SolveError::NoSolutionInTime, Some(h)) => Ok(CoordinationSolution {
+                    makespan: h.makespan(),
+                    assignment: h.clone(),
+                    status: SolveStatus::TimeLimit,
+                    best_bound: None,
+                    elapsed: config.solver.time_limit,
+                    binaries: 0,
+                }),
+                (error, _) => Err(error),
+            })
             .map_err(|error| match (error, heuristic) {
                 (SolveError::Infeasible, None) => {
                     PlanError::NoScheduleFound(SolveError::Infeasible)
@@ -445,7 +502,7 @@ fn synthesize_all(
                 v: 0.0,
                 a: 0.0,
             });
-            let phases = Profile::new(phases, length, Some(l))
+            let phases = Profile::starting_at_speed(phases, length, Some(l), robot.start_speed)
                 .map_err(|error| PlanError::Profile {
                     robot: robot.body.id.clone(),
                     error,
@@ -470,7 +527,7 @@ fn stats_json(plan: &Plan, config: &PlanConfig) -> serde_json::Value {
         "binaries": plan.binaries,
         "backend": config.solver.backend.name(),
         "order_model": match config.model { OrderModel::Setpoint => "setpoint", OrderModel::Instantaneous => "instantaneous" },
-        "bound_model": match config.bound { BoundModel::Ceiling => "ceiling", BoundModel::Improved => "improved" },
+        "bound_model": match config.bound { BoundModel::Ceiling => "ceiling", BoundModel::Improved => "improved", BoundModel::StructuralOnly => "structural" },
         "order_status": status(plan.order.status),
         "bound_status": plan.bound.as_ref().map(|b| status(b.status)),
         "proven_optimal": plan.order.status == SolveStatus::Optimal,

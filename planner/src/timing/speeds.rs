@@ -2,15 +2,18 @@
 
 use super::Limits;
 
-/// The largest feasible speed at every cut of a path (method.md's setpoint model): 0 at the
-/// start and goal, otherwise `min(v_max, forward pass, backward pass)`.
-pub fn max_boundary_speeds(cuts: &[f64], l: &Limits) -> Vec<f64> {
+/// The largest feasible speed at every cut of a path (method.md's setpoint model):
+/// `start_speed` at the start (0 for a robot at rest), 0 at the goal, otherwise
+/// `min(v_max, forward pass, backward pass)`. If the robot cannot stop from `start_speed`
+/// within its path, the backward pass lowers the first speed below `start_speed`: callers
+/// check that.
+pub fn max_boundary_speeds(cuts: &[f64], l: &Limits, start_speed: f64) -> Vec<f64> {
     let n = cuts.len();
     let mut v = vec![l.v_max; n];
     if n == 0 {
         return v;
     }
-    v[0] = 0.0;
+    v[0] = start_speed;
     v[n - 1] = 0.0;
     for k in 1..n {
         let reach = (v[k - 1] * v[k - 1] + 2.0 * l.a_max * (cuts[k] - cuts[k - 1])).sqrt();
@@ -112,7 +115,7 @@ mod tests {
             a_max: 0.5,
             d_max: 0.25,
         };
-        let v = max_boundary_speeds(&[0.0, 0.25, 5.0, 9.5, 10.0], &l);
+        let v = max_boundary_speeds(&[0.0, 0.25, 5.0, 9.5, 10.0], &l, 0.0);
         assert_eq!(v[0], 0.0);
         assert!((v[1] - 0.5).abs() < 1e-12); // sqrt(2 * 0.5 * 0.25)
         assert_eq!(v[2], 1.0);

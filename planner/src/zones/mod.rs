@@ -90,53 +90,99 @@ pub struct ZoneSet {
 
 /// Computes every collision zone of `fleet`.
 pub fn compute_zones(fleet: &Fleet, config: &ZoneConfig) -> ZoneSet {
+    compute_zones_reusing(fleet, config, &|_, _| None).0
+}
+
+/// Like [`compute_zones`], but a pair whose zones `reuse(robot, other)` supplies is not
+/// computed again. Returns the zones and how many of them were reused.
+///
+/// When to use: replanning, where pairs of unchanged robots keep their zones (cut to what
+/// lies ahead) and only pairs involving a changed robot need the geometry.
+pub fn compute_zones_reusing(
+    fleet: &Fleet,
+    config: &ZoneConfig,
+    reuse: &dyn Fn(usize, Other) -> Option<Vec<Zone>>,
+) -> (ZoneSet, usize) {
     let started = Instant::now();
-    let robots: Vec<SampledBody> = fleet
-        .robots
-        .iter()
-        .map(|r| SampledBody::new(&r.body, config.step))
-        .collect();
-    let obstacles: Vec<SampledBody> = fleet
-        .moving_obstacles
-        .iter()
-        .map(|o| SampledBody::new(&o.body, config.step))
-        .collect();
-    let mut zones = Vec::new();
-    let mut narrow_tests = 0;
-    for (i, a) in robots.iter().enumerate() {
-        let others = robots
-            .iter()
-            .enumerate()
-            .skip(i + 1)
-            .map(|(j, b)| (Other::Robot(j), b))
-            .chain(
-                obstacles
-                    .iter()
-                    .enumerate()
-                    .map(|(k, b)| (Other::Obstacle(k), b)),
-            );
-        for (other, b) in others {
-            let (regions, tests) = pair_regions(a, b);
-            narrow_tests += tests;
-            zones.extend(regions.into_iter().map(|r| {
-                let (sa, ea) = a.cell_span(r.a.0, r.a.1);
-                let (sb, eb) = b.cell_span(r.b.0, r.b.1);
-                Zone {
-                    robot: i,
-                    other,
-                    on_robot: Interval { start: sa, end: ea },
-                    on_other: Interval { start: sb, end: eb },
-                }
-            }));
+    let n = fleet.robots.len();
+    let m = fleet.moving_obstacles.len();
+    let mut reused: Vec<Zone> = Vec::new();
+    let mut todo: Vec<(usize, Other)> = Vec::new();
+    for i in 0..n {
+        let others = (i + 1..n)
+            .map(Other::Robot)
+            .chain((0..m).map(Other::Obstacle));
+        for other in others {
+            match reuse(i, other) {
+                Some(zones) => reused.extend(zones),
+                None => todo.push((i, other)),
+            }
         }
     }
-    ZoneSet {
-        zones,
-        robot_steps: robots.iter().map(|r| r.step).collect(),
-        obstacle_steps: obstacles.iter().map(|o| o.step).collect(),
-        narrow_tests,
-        elapsed: started.elapsed(),
+    // Sample only the bodies of pairs that need computing.
+    let mut robot_needed = vec![false; n];
+    let mut obstacle_needed = vec![false; m];
+    for (i, other) in &todo {
+        robot_needed[*i] = true;
+        match other {
+            Other::Robot(j) => robot_needed[*j] = true,
+            Other::Obstacle(k) => obstacle_needed[*k] = true,
+        }
     }
+    let robots: Vec<Option<SampledBody>> = fleet
+        .robots
+        .iter()
+        .zip(&robot_needed)
+        .map(|(r, needed)| needed.then(|| SampledBody::new(&r.body, config.step)))
+        .collect();
+    let obstacles: Vec<Option<SampledBody>> = fleet
+        .moving_obstacles
+        .iter()
+        .zip(&obstacle_needed)
+        .map(|(o, needed)| needed.then(|| SampledBody::new(&o.body, config.step)))
+        .collect();
+    let reused_count = reused.len();
+    let mut zones = reused;
+    let mut narrow_tests = 0;
+    for (i, other) in todo {
+        let b = match other {
+            Other::Robot(j) => robots[j].as_ref(),
+            Other::Obstacle(k) => obstacles[k].as_ref(),
+        };
+        let (Some(a), Some(b)) = (robots[i].as_ref(), b) else {
+            continue;
+        };
+        let (regions, tests) = pair_regions(a, b);
+        narrow_tests += tests;
+        zones.extend(regions.into_iter().map(|r| {
+            let (sa, ea) = a.cell_span(r.a.0, r.a.1);
+            let (sb, eb) = b.cell_span(r.b.0, r.b.1);
+            Zone {
+                robot: i,
+                other,
+                on_robot: Interval { start: sa, end: ea },
+                on_other: Interval { start: sb, end: eb },
+            }
+        }));
+    }
+    // A stable order (robot, other, position) whatever was reused.
+    zones.sort_by(|x, y| {
+        (x.robot, x.other)
+            .cmp(&(y.robot, y.other))
+            .then(x.on_robot.start.total_cmp(&y.on_robot.start))
+            .then(x.on_other.start.total_cmp(&y.on_other.start))
+    });
+    let step_of = |body: &Option<SampledBody>| body.as_ref().map_or(config.step, |b| b.step);
+    (
+        ZoneSet {
+            zones,
+            robot_steps: robots.iter().map(step_of).collect(),
+            obstacle_steps: obstacles.iter().map(step_of).collect(),
+            narrow_tests,
+            elapsed: started.elapsed(),
+        },
+        reused_count,
+    )
 }
 
 /// What one configuration-space quadtree node test proved.

@@ -21,6 +21,7 @@
 //! run side by side on one machine.
 
 mod messages;
+pub mod replan;
 mod schedule_codec;
 pub mod services;
 pub mod zeroed;
@@ -108,6 +109,11 @@ impl ServiceNames {
     /// One robot's state (the endpoint publishes).
     pub fn state(&self, robot: &str) -> String {
         format!("kinofleet/{}/robot/{robot}/state", self.prefix)
+    }
+
+    /// The planner's path change requests.
+    pub fn replan(&self) -> String {
+        format!("kinofleet/{}/planner/replan", self.prefix)
     }
 
     /// The planner's status query.

@@ -3,6 +3,7 @@
 
 use super::ServiceNames;
 use super::messages::{ExecutorStatusMsg, MESSAGE_VERSION, ScheduleMsg, SetpointMsg, StateMsg};
+use super::replan::{ReplanRequestMsg, ReplanResponseMsg};
 use iceoryx2::node::Node;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{publish_subscribe, request_response};
@@ -109,6 +110,29 @@ pub fn state_service(
         .publish_subscribe::<StateMsg>()
         .history_size(1)
         .subscriber_max_buffer_size(16)
+        .open_or_create()
+        .map_err(|e| ServiceError {
+            service,
+            reason: e.to_string(),
+        })
+}
+
+/// The planner's path change requests (request: [`ReplanRequestMsg`]; response:
+/// [`ReplanResponseMsg`]). Several operators may ask at once; requests that arrive while the
+/// planner is busy wait in the service, none is dropped.
+pub fn replan_service(
+    node: &Node<ipc::Service>,
+    names: &ServiceNames,
+) -> Result<
+    request_response::PortFactory<ipc::Service, ReplanRequestMsg, (), ReplanResponseMsg, ()>,
+    ServiceError,
+> {
+    let service = names.replan();
+    node.service_builder(&name(&service)?)
+        .request_response::<ReplanRequestMsg, ReplanResponseMsg>()
+        .max_clients(16)
+        .max_active_requests_per_client(4)
+        .max_loaned_requests(2)
         .open_or_create()
         .map_err(|e| ServiceError {
             service,

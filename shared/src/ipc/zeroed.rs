@@ -6,6 +6,7 @@
 use super::messages::{
     ExecutorStatusMsg, PhaseMsg, PieceMsg, RobotPlanMsg, ScheduleMsg, SetpointMsg, StateMsg,
 };
+use super::replan::{PathChangeMsg, ReplanRequestMsg, ReplanResponseMsg};
 use core::mem::MaybeUninit;
 
 /// Types whose all-zero bit pattern is a valid value.
@@ -48,6 +49,31 @@ where
     Ok(())
 }
 
+/// Loans a request from `client`, zero-initialises it in place, lets `fill` write it, and
+/// sends it; returns the pending response.
+pub fn request_in_place<T, R, E>(
+    client: &iceoryx2::port::client::Client<iceoryx2::service::ipc::Service, T, (), R, ()>,
+    fill: impl FnOnce(&mut T) -> Result<(), E>,
+) -> Result<
+    iceoryx2::pending_response::PendingResponse<iceoryx2::service::ipc::Service, T, (), R, ()>,
+    PublishError<E>,
+>
+where
+    T: Zeroable + iceoryx2::prelude::ZeroCopySend + core::fmt::Debug + 'static,
+    R: iceoryx2::prelude::ZeroCopySend + core::fmt::Debug + 'static,
+{
+    let mut request = client
+        .loan_uninit()
+        .map_err(|e| PublishError::Loan(e.to_string()))?;
+    fill(zeroed_in_place(request.payload_mut())).map_err(PublishError::Fill)?;
+    // SAFETY: `zeroed_in_place` initialised every byte of the payload above, and `fill` only
+    // wrote valid values through a `&mut T`.
+    let request = unsafe { request.assume_init() };
+    request
+        .send()
+        .map_err(|e| PublishError::Send(e.to_string()))
+}
+
 /// Why [`publish_in_place`] failed.
 #[derive(Debug, thiserror::Error)]
 pub enum PublishError<E> {
@@ -77,3 +103,9 @@ unsafe impl Zeroable for SetpointMsg {}
 unsafe impl Zeroable for StateMsg {}
 // SAFETY: as above.
 unsafe impl Zeroable for ExecutorStatusMsg {}
+// SAFETY: as above.
+unsafe impl Zeroable for PathChangeMsg {}
+// SAFETY: as above.
+unsafe impl Zeroable for ReplanRequestMsg {}
+// SAFETY: as above.
+unsafe impl Zeroable for ReplanResponseMsg {}

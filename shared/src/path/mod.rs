@@ -509,6 +509,88 @@ impl Path {
         self.length
     }
 
+    /// The pieces before and after arc length `s` (clamped): a piece holding `s` is split
+    /// there, both halves evaluating exactly like the original. Halves shorter than
+    /// [`COINCIDENT_TOLERANCE`] are dropped.
+    ///
+    /// When to use: replanning, which keeps a robot's path behind it and replaces or re-times
+    /// the part ahead (`Path::from_pieces` rebuilds either side).
+    pub fn split_at(&self, s: f64) -> (Vec<PieceSpec>, Vec<PieceSpec>) {
+        let s = s.clamp(0.0, self.length);
+        let specs = self.to_pieces();
+        let (mut before, mut after) = (Vec::new(), Vec::new());
+        for ((start, piece), spec) in self.pieces.iter().zip(specs) {
+            let length = piece.length();
+            let u = s - start;
+            if u >= length - COINCIDENT_TOLERANCE {
+                before.push(spec);
+                continue;
+            }
+            if u <= COINCIDENT_TOLERANCE {
+                after.push(spec);
+                continue;
+            }
+            let cut = piece.pose(u);
+            let rest = length - u;
+            let (head, tail) = match spec {
+                PieceSpec::Line { start, .. } => (
+                    PieceSpec::Line { start, length: u },
+                    PieceSpec::Line {
+                        start: cut,
+                        length: rest,
+                    },
+                ),
+                PieceSpec::Arc { start, kappa, .. } => (
+                    PieceSpec::Arc {
+                        start,
+                        kappa,
+                        length: u,
+                    },
+                    PieceSpec::Arc {
+                        start: cut,
+                        kappa,
+                        length: rest,
+                    },
+                ),
+                PieceSpec::Clothoid { start, k0, k1, .. } => {
+                    let k = piece.curvature(u);
+                    (
+                        PieceSpec::Clothoid {
+                            start,
+                            k0,
+                            k1: k,
+                            length: u,
+                        },
+                        PieceSpec::Clothoid {
+                            start: cut,
+                            k0: k,
+                            k1,
+                            length: rest,
+                        },
+                    )
+                }
+                PieceSpec::PoseLerp { from, to, dtheta } => {
+                    let w = u / length;
+                    (
+                        PieceSpec::PoseLerp {
+                            from,
+                            to: cut,
+                            dtheta: dtheta * w,
+                        },
+                        PieceSpec::PoseLerp {
+                            from: cut,
+                            to,
+                            dtheta: dtheta * (1.0 - w),
+                        },
+                    )
+                }
+            };
+            before.push(head);
+            after.push(tail);
+        }
+        (before, after)
+    }
+
     /// Index of the piece holding arc length `s` (already clamped) and the local offset.
     fn locate(&self, s: f64) -> (&Piece, f64) {
         let i = self

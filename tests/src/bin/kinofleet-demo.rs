@@ -3,7 +3,7 @@
 #![forbid(unsafe_code)]
 
 use clap::Parser;
-use kinofleet_tests::fleet_run::{FleetRunConfig, run_fleet};
+use kinofleet_tests::fleet_run::{FleetRunConfig, ScheduledReplan, run_fleet};
 use kinofleet_tests::vehicle::VehicleModel;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -48,9 +48,28 @@ struct Cli {
     /// goals once arrived), then report loop jitter and setpoint latency over the whole run.
     #[arg(long)]
     hold_seconds: Option<f64>,
+    /// Hot replanning: at schedule time AT, re-route robots with a sideways detour from where
+    /// they are (`AT:ROBOT:ANGLE[:ROBOT:ANGLE...]`, angle in rad; repeatable), e.g.
+    /// `--replan 8:r03:0.3`.
+    #[arg(long = "replan", value_parser = parse_replan)]
+    replans: Vec<ScheduledReplan>,
     /// Service prefix (default: unique per run).
     #[arg(long)]
     prefix: Option<PathBuf>,
+}
+
+fn parse_replan(text: &str) -> Result<ScheduledReplan, String> {
+    let parts: Vec<&str> = text.split(':').collect();
+    let bad = || format!("expected AT:ROBOT:ANGLE[:ROBOT:ANGLE...], got {text:?}");
+    if parts.len() < 3 || parts.len().is_multiple_of(2) {
+        return Err(bad());
+    }
+    let at: f64 = parts[0].parse().map_err(|_| bad())?;
+    let robots = parts[1..]
+        .chunks(2)
+        .map(|c| Ok((c[0].to_string(), c[1].parse::<f64>().map_err(|_| bad())?)))
+        .collect::<Result<Vec<_>, String>>()?;
+    Ok(ScheduledReplan { at, robots })
 }
 
 fn us(ns: u64) -> f64 {
@@ -75,6 +94,7 @@ fn main() -> ExitCode {
     config.progress = true;
     config.timeout = Duration::from_secs(900);
     config.hold = cli.hold_seconds.map(Duration::from_secs_f64);
+    config.replans = cli.replans;
     if let Some(p) = cli.prefix {
         config.prefix = p.display().to_string();
     }
@@ -140,6 +160,25 @@ fn main() -> ExitCode {
             us(l.max),
             l.count
         );
+    }
+    for r in &summary.replans {
+        let latency_ms = |a: &kinofleet_shared::ipc::replan::ReplanResponseMsg| {
+            (a.switch_ns as f64 - r.sent_ns as f64) / 1e6
+        };
+        match &r.answer {
+            Ok(a) if a.outcome == kinofleet_shared::ipc::replan::REPLAN_ACCEPTED => println!(
+                "  replan at t = {:.1} s: active in the executor {:.1} ms after the request; {}",
+                r.requested_at,
+                latency_ms(a),
+                kinofleet_planner::replan::describe_answer(a)
+            ),
+            Ok(a) => println!(
+                "  replan at t = {:.1} s: {}",
+                r.requested_at,
+                kinofleet_planner::replan::describe_answer(a)
+            ),
+            Err(e) => println!("  replan at t = {:.1} s: no answer: {e}", r.requested_at),
+        }
     }
     println!(
         "  trace: {} (wall time {:.1} s)",

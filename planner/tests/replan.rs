@@ -1,0 +1,213 @@
+//! Hot replanning at library level: path changes joined to a running schedule.
+//!
+//! Every accepted replan is checked by the planner itself (`check_from`); these tests check
+//! independently that the past is untouched, that position and velocity are continuous at the
+//! switch, that refusals leave the running plan as it was, and that repeated changes stay
+//! consistent (the full joined schedule passes the schedule check from t = 0).
+
+mod common;
+
+use kinofleet_planner::check::check;
+use kinofleet_planner::replan::{PathChange, ReplanError, RunningPlan, replan};
+use kinofleet_planner::schedule::{PlanConfig, plan};
+use kinofleet_planner::synthetic::detour_path;
+use kinofleet_shared::profile::Profile;
+use std::time::Duration;
+
+fn running(name: &str) -> RunningPlan {
+    let fleet = common::scenario(name);
+    let config = PlanConfig {
+        tracking_margin: 0.05,
+        ..PlanConfig::default()
+    };
+    let plan = plan(&fleet, &config, &|_| {}).expect("plans");
+    RunningPlan::new(fleet, &plan, config)
+}
+
+/// A sideways detour for robot `i` requested at time `t_request`, starting where it is then
+/// and rejoining its path (searching forward for a straight stretch to detour along).
+fn jog(run: &RunningPlan, i: usize, t_request: f64, angle: f64) -> PathChange {
+    let robot = &run.fleet.robots[i];
+    let s = run.state_at(i, t_request).s;
+    let path = (0..40)
+        .find_map(|k| detour_path(&robot.body.path, s, 2.5 + 0.5 * k as f64, angle, 1.0, 1.0))
+        .expect("a straight stretch ahead");
+    PathChange {
+        robot: robot.body.id.clone(),
+        path,
+    }
+}
+
+fn profile(run: &RunningPlan, i: usize) -> Profile {
+    let id = &run.fleet.robots[i].body.id;
+    let entry = run
+        .schedule
+        .robots
+        .iter()
+        .find(|r| &r.id == id)
+        .expect("entry");
+    Profile::new(
+        entry.phases.clone(),
+        run.fleet.robots[i].body.path.length(),
+        None,
+    )
+    .expect("valid")
+}
+
+/// The past is the old schedule, and pose and speed are continuous across the switch.
+fn assert_joined(old: &RunningPlan, new: &RunningPlan, t_s: f64) {
+    for i in 0..old.fleet.robots.len() {
+        let (p_old, p_new) = (profile(old, i), profile(new, i));
+        for k in 0..50 {
+            let t = t_s * k as f64 / 50.0;
+            let (a, b) = (old.pose_at(i, t), new.pose_at(i, t));
+            assert!(
+                a.distance_to(&b) < 1e-6,
+                "robot {i}: past changed at t = {t}"
+            );
+        }
+        let eps = 1e-6;
+        let (before, after) = (p_new.state_at(t_s - eps), p_new.state_at(t_s + eps));
+        assert!(
+            (before.v - after.v).abs() < 1e-4,
+            "robot {i}: speed jumps at the switch"
+        );
+        assert!((p_old.state_at(t_s).v - after.v).abs() < 1e-4);
+        let (pb, pa) = (new.pose_at(i, t_s - eps), new.pose_at(i, t_s + eps));
+        assert!(
+            pb.distance_to(&pa) < 0.021,
+            "robot {i}: position jumps {} m at the switch",
+            pb.distance_to(&pa)
+        );
+    }
+    let report = check(&new.fleet, &new.schedule, 1e-3);
+    assert!(report.is_valid(), "{:?}", report.violations);
+}
+
+#[test]
+fn the_same_path_again_is_accepted_and_changes_nothing_but_the_timing_ahead() {
+    for name in ["cross12", "radial12", "obstacles4"] {
+        let run = running(name);
+        let t_s = 7.0;
+        for i in 0..run.fleet.robots.len() {
+            let robot = &run.fleet.robots[i];
+            let s = run.state_at(i, t_s - 0.3).s;
+            let Some(path) = detour_path(&robot.body.path, s, 0.0, 0.0, 1.0, 0.0) else {
+                continue;
+            };
+            let change = PathChange {
+                robot: robot.body.id.clone(),
+                path,
+            };
+            let done = replan(&run, &[change], t_s, Duration::from_secs(2))
+                .unwrap_or_else(|e| panic!("{name} robot {i}: {e}"));
+            assert_joined(&run, &done.running, t_s);
+            let length = done.running.fleet.robots[i].body.path.length();
+            assert!((length - robot.body.path.length()).abs() < 1e-6);
+        }
+    }
+}
+
+#[test]
+fn one_robot_rerouted_mid_run_in_cross12_and_radial12() {
+    for name in ["cross12", "radial12"] {
+        let run = running(name);
+        let t_s = 8.0;
+        let change = jog(&run, 3, t_s - 0.3, 0.5);
+        let done = replan(&run, &[change], t_s, Duration::from_secs(2))
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_joined(&run, &done.running, t_s);
+        assert!(
+            done.zones_reused > 0,
+            "{name}: unchanged pairs reuse their zones"
+        );
+        assert_ne!(
+            run.fleet.robots[3].body.path.length(),
+            done.running.fleet.robots[3].body.path.length()
+        );
+    }
+}
+
+#[test]
+fn three_robots_rerouted_at_once() {
+    for name in ["cross12", "radial12"] {
+        let run = running(name);
+        let t_s = 6.0;
+        let changes: Vec<PathChange> = [1, 5, 9]
+            .iter()
+            .map(|&i| jog(&run, i, t_s - 0.2, if i % 2 == 0 { 0.3 } else { -0.3 }))
+            .collect();
+        let done = replan(&run, &changes, t_s, Duration::from_secs(2))
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_joined(&run, &done.running, t_s);
+    }
+}
+
+#[test]
+fn a_path_away_from_the_robot_is_refused_naming_it() {
+    let run = running("cross12");
+    let mut change = jog(&run, 4, 5.0, 0.5);
+    if let Some(start) = change.path.start.as_mut() {
+        start[0] += 1.0;
+    }
+    match replan(&run, &[change], 5.3, Duration::from_secs(2)) {
+        Err(ReplanError::OffPath {
+            robot, distance, ..
+        }) => {
+            assert_eq!(robot, run.fleet.robots[4].body.id);
+            assert!(distance > 0.5);
+        }
+        other => panic!("expected OffPath, got {other:?}"),
+    }
+}
+
+#[test]
+fn unknown_and_duplicate_robots_are_refused() {
+    let run = running("cross5");
+    let change = jog(&run, 0, 3.0, 0.3);
+    let mut ghost = change.clone();
+    ghost.robot = "ghost".into();
+    assert!(matches!(
+        replan(&run, &[ghost], 3.2, Duration::from_secs(1)),
+        Err(ReplanError::UnknownRobot(id)) if id == "ghost"
+    ));
+    assert!(matches!(
+        replan(&run, &[change.clone(), change], 3.2, Duration::from_secs(1)),
+        Err(ReplanError::DuplicateRobot(_))
+    ));
+}
+
+#[test]
+fn ten_changes_in_a_row_keep_a_consistent_fleet() {
+    // Ten requests, one every second on rotating robots. A request the model cannot fit
+    // (its detour blocks others for good) is refused and must leave the running plan as it
+    // was; the others are joined. The final fleet is checked from t = 0.
+    let mut run = running("cross12");
+    let mut t_s = 3.0;
+    let (mut accepted, mut refused) = (0, 0);
+    for k in 0..10 {
+        let i = (k * 5) % run.fleet.robots.len();
+        let s = run.state_at(i, t_s).s;
+        if run.fleet.robots[i].body.path.length() - s < 8.0 {
+            t_s += 1.0;
+            continue;
+        }
+        let change = jog(&run, i, t_s - 0.2, if k % 2 == 0 { 0.3 } else { -0.3 });
+        match replan(&run, &[change], t_s, Duration::from_secs(2)) {
+            Ok(done) => {
+                assert_joined(&run, &done.running, t_s);
+                run = done.running;
+                accepted += 1;
+            }
+            Err(ReplanError::Plan(e)) => {
+                eprintln!("change {k} at t = {t_s} refused: {e}");
+                refused += 1;
+            }
+            Err(e) => panic!("change {k} at t = {t_s}: {e}"),
+        }
+        t_s += 1.0;
+    }
+    assert!(accepted >= 7, "{accepted} accepted, {refused} refused");
+    let report = check(&run.fleet, &run.schedule, 1e-3);
+    assert!(report.is_valid(), "{:?}", report.violations);
+}

@@ -1,0 +1,188 @@
+//! Hot replanning end to end: planner, executor and simulated robots as real processes;
+//! path changes requested over iceoryx2 while the fleet moves.
+//!
+//! Asserted for every run: accepted changes take over in the executor (their schedule ids
+//! appear in its status), every robot still arrives, the recorded trajectories never overlap
+//! and setpoint speeds stay continuous across every switch (`check_trace`), and nothing is
+//! left in /dev/shm. Refused requests leave the running schedule to complete unharmed.
+
+use kinofleet_shared::ipc::iceoryx_resources;
+use kinofleet_shared::ipc::replan::REPLAN_ACCEPTED;
+use kinofleet_tests::fleet_run::{FleetRunConfig, FleetRunSummary, ScheduledReplan, run_fleet};
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Duration;
+
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn config(name: &str, replans: Vec<ScheduledReplan>) -> FleetRunConfig {
+    let mut c = FleetRunConfig::new(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.json")),
+    );
+    c.prefix = format!("replan-{name}-{}", std::process::id());
+    c.time_scale = 2.0;
+    c.rate = 100.0;
+    c.realtime_priority = 0;
+    c.time_limit = 5.0;
+    c.trace = std::env::temp_dir().join(format!(
+        "kinofleet-replan-{name}-{}.json",
+        std::process::id()
+    ));
+    c.timeout = Duration::from_secs(240);
+    c.replans = replans;
+    // Test builds are unoptimised: give the planner's order MILP time to finish (release
+    // builds meet the 100 ms target; see the bench in the README).
+    c.min_lead = Some(Duration::from_millis(800));
+    c
+}
+
+fn detour(at: f64, robots: &[(&str, f64)]) -> ScheduledReplan {
+    ScheduledReplan {
+        at,
+        robots: robots.iter().map(|(r, a)| (r.to_string(), *a)).collect(),
+    }
+}
+
+fn run(config: &FleetRunConfig) -> FleetRunSummary {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let before = iceoryx_resources();
+    let summary = run_fleet(config).unwrap_or_else(|e| panic!("fleet run failed: {e}"));
+    assert!(summary.check.is_valid(), "{:#?}", summary.check.violations);
+    assert!(summary.check.arrivals.iter().all(|(_, a)| a.is_some()));
+    for r in &summary.replans {
+        if let Ok(answer) = &r.answer
+            && answer.outcome == REPLAN_ACCEPTED
+        {
+            assert!(
+                summary.executed_schedules.contains(&answer.schedule_id),
+                "schedule {} was accepted but the executor never ran it: {:?}",
+                answer.schedule_id,
+                summary.executed_schedules
+            );
+            assert!(answer.switch_ns > r.sent_ns && answer.switch_ns >= r.answered_ns);
+        }
+    }
+    let _ = std::fs::remove_file(&config.trace);
+    let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();
+    assert!(leftovers.is_empty(), "left behind {leftovers:?}");
+    summary
+}
+
+fn accepted(summary: &FleetRunSummary) -> usize {
+    for r in &summary.replans {
+        match &r.answer {
+            Ok(a) => eprintln!(
+                "t = {}: {}",
+                r.requested_at,
+                kinofleet_planner::replan::describe_answer(a)
+            ),
+            Err(e) => eprintln!("t = {}: no answer: {e}", r.requested_at),
+        }
+    }
+    summary
+        .replans
+        .iter()
+        .filter(|r| matches!(&r.answer, Ok(a) if a.outcome == REPLAN_ACCEPTED))
+        .count()
+}
+
+#[test]
+fn one_robot_rerouted_mid_run_in_cross12() {
+    let summary = run(&config("cross12", vec![detour(5.5, &[("r03", 0.3)])]));
+    assert_eq!(accepted(&summary), 1);
+    assert_eq!(summary.executed_schedules, vec![1, 2]);
+}
+
+#[test]
+fn three_robots_rerouted_at_once_mid_run_in_cross12() {
+    let c = config(
+        "cross12",
+        vec![detour(6.0, &[("r02", 0.3), ("r06", -0.3), ("r10", 0.3)])],
+    );
+    let summary = run(&c);
+    assert_eq!(accepted(&summary), 1);
+}
+
+#[test]
+fn one_robot_and_then_three_robots_rerouted_mid_run_in_radial12() {
+    let c = config(
+        "radial12",
+        vec![
+            detour(6.0, &[("r03", 0.3)]),
+            detour(7.0, &[("r00", 0.3), ("r04", 0.3), ("r08", 0.3)]),
+        ],
+    );
+    let summary = run(&c);
+    assert_eq!(accepted(&summary), 2);
+}
+
+#[test]
+fn ten_changes_in_a_row_leave_a_consistent_fleet() {
+    // Some are requested 0.1 s apart: the second arrives while the first is being planned
+    // or before it has taken over.
+    let robots = [
+        "r00", "r02", "r04", "r06", "r08", "r10", "r01", "r03", "r05", "r07",
+    ];
+    let times = [3.0, 3.1, 5.0, 5.1, 7.0, 9.0, 9.1, 11.0, 13.0, 15.0];
+    let replans = robots
+        .iter()
+        .zip(times)
+        .enumerate()
+        .map(|(k, (r, t))| detour(t, &[(r, if k % 2 == 0 { 0.3 } else { -0.3 })]))
+        .collect();
+    let summary = run(&config("cross12", replans));
+    assert_eq!(summary.replans.len(), 10);
+    // Each is answered; the model may refuse a detour it cannot fit, never silently.
+    for r in &summary.replans {
+        assert!(r.answer.is_ok(), "{:?}", r.answer);
+    }
+    assert!(accepted(&summary) >= 5);
+}
+
+#[test]
+fn an_infeasible_request_is_refused_and_the_old_schedule_completes() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = config("cross5", Vec::new());
+    // Run the fleet on a thread and send, through the CLI as an operator would, a path
+    // that does not start where the robot is.
+    let prefix = c.prefix.clone();
+    let fleet = std::thread::spawn(move || run_fleet(&c));
+    std::thread::sleep(Duration::from_secs(4));
+    let path = std::env::temp_dir().join(format!("kinofleet-bad-path-{}.json", std::process::id()));
+    std::fs::write(
+        &path,
+        r#"{"start": [50.0, 50.0, 0.0], "segments": [{"line": 5.0}]}"#,
+    )
+    .expect("temp file");
+    let planner = kinofleet_tests::fleet_run::default_bin_dir().join("kinofleet-planner");
+    let out = Command::new(planner)
+        .args(["replan", "--robot"])
+        .arg("r02")
+        .arg("--path")
+        .arg(&path)
+        .args(["--prefix", &prefix])
+        .output()
+        .expect("replan runs");
+    let _ = std::fs::remove_file(&path);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let summary = fleet
+        .join()
+        .expect("no panic")
+        .expect("the fleet run completes");
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{text} {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("replan refused") && text.contains("r02"),
+        "{text}"
+    );
+    assert!(summary.check.is_valid(), "{:#?}", summary.check.violations);
+    assert_eq!(
+        summary.executed_schedules,
+        vec![1],
+        "only the original schedule ran"
+    );
+}
