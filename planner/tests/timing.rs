@@ -184,3 +184,31 @@ proptest! {
         prop_assert!(simulated >= exact - 2e-4);
     }
 }
+
+/// Regression (found by hot replanning, which starts robots moving): accelerating from
+/// 0.968 m/s to v_max over 6.3 cm, T_min and T_max are one time and rounding put T_max 2e-16 s
+/// below T_min; synthesis panicked in `f64::clamp`. Values as the replanner produced them.
+#[test]
+fn synthesis_where_rounding_puts_t_max_below_t_min_does_not_panic() {
+    let l = Limits {
+        v_max: 1.0,
+        a_max: 0.5,
+        d_max: 0.5,
+    };
+    let (length, v0, v1, duration) = (
+        6.305958237684273e-2,
+        9.679568263218964e-1,
+        1.0,
+        6.408634735620766e-2,
+    );
+    let t_min = min_time(length, v0, v1, &l).expect("feasible");
+    let Ok(MaxTime::Finite(t_max)) = max_time(length, v0, v1, &l) else {
+        panic!("a robot at 0.97 m/s cannot stop in 6 cm");
+    };
+    assert!(
+        t_max <= t_min,
+        "the case needs t_max {t_max} <= t_min {t_min}"
+    );
+    let profile = synthesize(length, v0, v1, duration, &l).expect("synthesises");
+    assert!((profile.duration - t_min).abs() < 1e-9);
+}

@@ -217,10 +217,18 @@ impl Proc {
                 dir: dir.to_path_buf(),
             });
         }
+        // KINOFLEET_LOG_DIR keeps each process's stderr in DIR/<name>.stderr.log instead.
+        let log = std::env::var_os("KINOFLEET_LOG_DIR").and_then(|dir| {
+            std::fs::File::create(Path::new(&dir).join(format!("{name}.stderr.log"))).ok()
+        });
+        let stderr_to = match log {
+            Some(file) => Stdio::from(file),
+            None => Stdio::piped(),
+        };
         let mut child = Command::new(&exe)
             .args(args)
             .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
+            .stderr(stderr_to)
             .spawn()
             .map_err(|e| FleetRunError::Process {
                 name,

@@ -314,7 +314,9 @@ pub fn synthesize(
     {
         return Err(SynthesisError::TooLong { duration, max });
     }
-    let duration = duration.clamp(t_min, t_max.as_f64());
+    // `max` then `min`, not `clamp`: rounding can put t_max a hair below t_min (a robot that
+    // cannot stop, with one traversal time), and clamp would panic.
+    let duration = duration.max(t_min).min(t_max.as_f64().max(t_min));
     let accept = |steps: &[(f64, f64)]| {
         let profile = phases_from_steps(v0, steps);
         check_profile(&profile, length, v0, v1, l)?;
