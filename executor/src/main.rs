@@ -10,6 +10,7 @@ use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, run};
 use kinofleet_executor::sink::IceoryxSink;
 use kinofleet_executor::stats::{LoopStats, Percentiles};
 use kinofleet_executor::tick::Executor;
+use kinofleet_shared::cli::positive;
 use kinofleet_shared::ipc::ServiceNames;
 use kinofleet_shared::ipc::services::schedule_service;
 use std::io::Write as _;
@@ -24,13 +25,6 @@ use std::time::Duration;
 struct Cli {
     #[command(subcommand)]
     command: Command,
-}
-
-fn positive(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("must be a finite number > 0, got {text:?}")),
-    }
 }
 
 #[derive(Subcommand)]

@@ -114,6 +114,7 @@ pub fn run_replan(
         let n = fleet.robots.len();
         let (mut totals, mut zones, mut orders, mut checks) = (vec![], vec![], vec![], vec![]);
         let mut refused = 0;
+        let mut reasons: std::collections::BTreeMap<String, usize> = Default::default();
         let horizon = plan.schedule.makespan * 0.6;
         for k in 0..count {
             let t_s = 2.0 + horizon * k as f64 / count as f64;
@@ -150,7 +151,12 @@ pub fn run_replan(
                     checks.push(done.times.check.as_secs_f64() * 1e3);
                     running = done.running;
                 }
-                Err(_) => refused += 1,
+                Err(e) => {
+                    refused += 1;
+                    let text = e.to_string();
+                    let kind = text.split(':').take(2).collect::<Vec<_>>().join(":");
+                    *reasons.entry(kind).or_insert(0usize) += 1;
+                }
             }
         }
         let mut scratch_fleet = running.fleet.clone();
@@ -181,6 +187,9 @@ pub fn run_replan(
             q(&mut checks, 0.5),
             running.schedule.makespan,
         );
+        for (reason, n) in reasons {
+            let _ = writeln!(out, "|  | refused {n}x: {reason} |");
+        }
     }
     Ok(out)
 }

@@ -8,6 +8,7 @@ use kinofleet_planner::report;
 use kinofleet_planner::schedule::{BoundModel, OrderModel, PlanConfig, plan};
 use kinofleet_planner::zones::ZoneConfig;
 use kinofleet_shared::Fleet;
+use kinofleet_shared::cli::{non_negative, positive};
 use kinofleet_shared::document::ScheduleDoc;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -201,21 +202,6 @@ enum Command {
 /// A finite number > 0 (for steps and time limits).
 /// Default tracking-error budget of `serve`, metres: a live fleet never tracks exactly.
 const DEFAULT_SERVE_MARGIN: f64 = 0.05;
-
-fn positive(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("must be a finite number > 0, got {text:?}")),
-    }
-}
-
-/// A finite number >= 0 (for the MIP gap).
-fn non_negative(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
-        _ => Err(format!("must be a finite number >= 0, got {text:?}")),
-    }
-}
 
 /// Exit code for input that cannot be used (missing file, invalid scenario, bad option).
 const EXIT_BAD_INPUT: u8 = 2;
@@ -420,11 +406,7 @@ fn main() -> ExitCode {
                 );
                 ExitCode::SUCCESS
             } else {
-                println!("invalid: {} violation(s)", report.violations.len());
-                for v in &report.violations {
-                    println!("  {v}");
-                }
-                ExitCode::from(EXIT_INVALID)
+                print_invalid(&report.violations)
             }
         }
     }
@@ -549,11 +531,7 @@ fn run_check_trace(
         );
         ExitCode::SUCCESS
     } else {
-        println!("invalid: {} violation(s)", report.violations.len());
-        for v in &report.violations {
-            println!("  {v}");
-        }
-        ExitCode::from(EXIT_INVALID)
+        print_invalid(&report.violations)
     }
 }
 
@@ -607,4 +585,13 @@ fn run_replan(robots: &[String], paths: &[PathBuf], prefix: &str, timeout: Durat
         }
         Err(e) => bad_input(e),
     }
+}
+
+/// Lists violations and returns the "invalid" exit status.
+fn print_invalid<V: std::fmt::Display>(violations: &[V]) -> ExitCode {
+    println!("invalid: {} violation(s)", violations.len());
+    for v in violations {
+        println!("  {v}");
+    }
+    ExitCode::from(EXIT_INVALID)
 }

@@ -8,8 +8,8 @@
 //! being planned wait in the service and are merged into the next replan (answered alike);
 //! if a merged batch fails, each of its requests is retried alone.
 
-use crate::replan::{PathChange, Replanned, RunningPlan, replan};
-use crate::schedule::{Plan, PlanConfig};
+use crate::replan::{PathChange, ReplanError, Replanned, RunningPlan, replan};
+use crate::schedule::{Plan, PlanConfig, PlanError};
 use iceoryx2::port::update_connections::UpdateConnections as _;
 use iceoryx2::prelude::*;
 use kinofleet_shared::Fleet;
@@ -73,8 +73,18 @@ impl Default for ServeOptions {
 
 /// Margin between the end of planning and the switch, for publication and delivery.
 const DELIVERY_MARGIN: Duration = Duration::from_millis(5);
+/// Replanning time assumed before the first replan has been measured.
+const INITIAL_PLANNING_ESTIMATE: Duration = Duration::from_millis(50);
 /// Smallest gap between two switch times.
 const SWITCH_GAP_NS: u64 = 20_000_000;
+
+/// Why one replanning attempt failed.
+enum AttemptError {
+    /// Planning ran out of its budget or missed the switch: worth a longer lead.
+    OutOfTime(String),
+    /// Anything else: refused.
+    Other(String),
+}
 
 /// Serving state: the running plan and what replanning learned about its own speed.
 struct Server {
@@ -102,17 +112,40 @@ impl Server {
         )
     }
 
-    /// Plans `changes` with a switch far enough ahead, publishes on success.
+    /// Plans `changes` with a switch far enough ahead and publishes on success. When the
+    /// order search runs out of its budget, tries again with a lead (and budget) three and
+    /// then nine times longer before refusing.
     fn attempt(
         &mut self,
         changes: &[PathChange],
         publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, ScheduleMsg, ()>,
         received: Instant,
     ) -> Result<ReplanResponseMsg, String> {
+        let mut result = Err(AttemptError::Other(String::new()));
+        for stretch in [1, 3, 9] {
+            result = self.attempt_once(changes, publisher, received, stretch);
+            match &result {
+                Err(AttemptError::OutOfTime(_)) => continue,
+                _ => break,
+            }
+        }
+        result.map_err(|e| match e {
+            AttemptError::OutOfTime(reason) | AttemptError::Other(reason) => reason,
+        })
+    }
+
+    fn attempt_once(
+        &mut self,
+        changes: &[PathChange],
+        publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, ScheduleMsg, ()>,
+        received: Instant,
+        stretch: u32,
+    ) -> Result<ReplanResponseMsg, AttemptError> {
         let lead = self
             .options
             .min_lead
-            .max(self.planning * 2 + Duration::from_millis(20));
+            .max(self.planning * 3 / 2 + Duration::from_millis(15))
+            * stretch;
         let now = monotonic_now_ns();
         let switch_ns = (now + lead.as_nanos() as u64)
             .max(self.last_switch_ns + SWITCH_GAP_NS)
@@ -132,18 +165,23 @@ impl Server {
                 .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
                 .unwrap_or_default();
             eprintln!("kinofleet-planner: replanning panicked: {what}");
-            format!("internal error: replanning panicked ({what}); please report")
+            AttemptError::Other(format!(
+                "internal error: replanning panicked ({what}); please report"
+            ))
         })?;
-        let done: Replanned = outcome.map_err(|e| e.to_string())?;
+        let done: Replanned = outcome.map_err(|e| match e {
+            ReplanError::Plan(PlanError::OutOfTime(_)) => AttemptError::OutOfTime(e.to_string()),
+            e => AttemptError::Other(e.to_string()),
+        })?;
         let planned = planning_started.elapsed();
         // Learn from every completed replan, so the next lead is long enough.
-        self.planning = (self.planning * 7 + planned * 3) / 10;
+        self.planning = (self.planning + planned) / 2;
         if monotonic_now_ns() + DELIVERY_MARGIN.as_nanos() as u64 > switch_ns {
-            return Err(format!(
+            return Err(AttemptError::OutOfTime(format!(
                 "too late: planning took {:.1} ms but the switch was due {:.1} ms after the request; the running schedule continues (the next lead will be longer)",
                 planned.as_secs_f64() * 1e3,
                 lead.as_secs_f64() * 1e3
-            ));
+            )));
         }
         let publish_started = Instant::now();
         let id = self.schedule_id + 1;
@@ -157,7 +195,7 @@ impl Server {
                 switch_ns,
             )
         })
-        .map_err(|e| format!("cannot publish the new schedule: {e}"))?;
+        .map_err(|e| AttemptError::Other(format!("cannot publish the new schedule: {e}")))?;
         let published = publish_started.elapsed();
         self.schedule_id = id;
         self.last_switch_ns = switch_ns;
@@ -257,11 +295,11 @@ pub fn serve(
         schedule_id: 1,
         start_ns,
         last_switch_ns: start_ns,
-        planning: plan.times.zones + plan.times.heuristic + plan.times.order,
+        // A first guess; every replan updates it (and a replan that would miss its switch
+        // is retried with a longer lead, never published late).
+        planning: INITIAL_PLANNING_ESTIMATE,
         options,
     };
-    // The first plan included the lower-bound MILP; replans skip it.
-    server.planning = server.planning.min(Duration::from_millis(200));
     on_published(Served {
         schedule_id: 1,
         start_ns,

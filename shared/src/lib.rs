@@ -13,6 +13,7 @@
 // shared-memory messages in place.
 #![deny(unsafe_code)]
 
+pub mod cli;
 pub mod document;
 pub mod dynamics;
 pub mod fleet;

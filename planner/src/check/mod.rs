@@ -154,6 +154,17 @@ impl CheckReport {
     pub fn is_valid(&self) -> bool {
         self.violations.is_empty()
     }
+
+    /// The first `n` violations, for an error message.
+    pub fn first_violations(&self, n: usize) -> String {
+        let first: Vec<String> = self
+            .violations
+            .iter()
+            .take(n)
+            .map(ToString::to_string)
+            .collect();
+        first.join("; ")
+    }
 }
 
 struct Mover<'a> {

@@ -250,6 +250,33 @@ fn project(path: &Path, pose: &Pose) -> (f64, f64) {
     if d < best { (s, d) } else { (best_s, best) }
 }
 
+/// Time step of the check of a joined schedule. The check places footprints grown by the
+/// tracking margin; between two samples no footprint point moves more than `v_max (1 +
+/// kappa_max r)` times the step, so a step of a quarter of the margin over the fastest
+/// relative speed keeps the unpadded footprints at least 3/4 of the margin apart wherever the
+/// padded ones are clear at the samples. Without a margin, the schedule check's 1 ms.
+fn check_step(fleet: &Fleet, margin: f64) -> f64 {
+    if margin <= 0.0 {
+        return DEFAULT_TIME_STEP;
+    }
+    let fastest_point = fleet
+        .robots
+        .iter()
+        .map(|r| {
+            let path = &r.body.path;
+            r.dynamics.limits.v_max
+                * (1.0 + path.max_abs_curvature(0.0, path.length()) * r.body.footprint.radius())
+        })
+        .chain(fleet.moving_obstacles.iter().map(|o| {
+            let path = &o.body.path;
+            let top = o.profile.phases().iter().map(|p| p.v).fold(0.0, f64::max);
+            top * (1.0 + path.max_abs_curvature(0.0, path.length()) * o.body.footprint.radius())
+        }))
+        .fold(1e-9, f64::max);
+    // Relative motion of two bodies: twice the fastest point.
+    (margin / (4.0 * 2.0 * fastest_point)).clamp(DEFAULT_TIME_STEP / 2.0, 5.0 * DEFAULT_TIME_STEP)
+}
+
 /// Phases of `profile` from time `t` on, shifted to start at time 0 and arc length 0.
 fn remainder_phases(phases: &[Phase], t: f64, state: MotionState) -> Vec<Phase> {
     let mut out = vec![Phase {
@@ -582,15 +609,9 @@ pub fn replan(
         robots: robots_doc,
         stats: None,
     };
-    let report = check_from(&padded_full, &schedule, DEFAULT_TIME_STEP, t_s);
+    let report = check_from(&padded_full, &schedule, check_step(&new_fleet, margin), t_s);
     if !report.is_valid() {
-        let first: Vec<String> = report
-            .violations
-            .iter()
-            .take(3)
-            .map(ToString::to_string)
-            .collect();
-        return Err(ReplanError::Check(first.join("; ")));
+        return Err(ReplanError::Check(report.first_violations(3)));
     }
     times.check = started.elapsed();
     Ok(Replanned {

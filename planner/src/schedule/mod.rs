@@ -350,13 +350,7 @@ pub fn plan_with_zones(
     };
     times.check = started.elapsed();
     if !report.is_valid() {
-        let first: Vec<String> = report
-            .violations
-            .iter()
-            .take(3)
-            .map(ToString::to_string)
-            .collect();
-        return Err(PlanError::FailedOwnCheck(first.join("; ")));
+        return Err(PlanError::FailedOwnCheck(report.first_violations(3)));
     }
     let binaries = order.binaries;
     let mut plan = Plan {

@@ -5,6 +5,7 @@
 
 use clap::Parser;
 use kinofleet_shared::Fleet;
+use kinofleet_shared::cli::{non_negative, positive};
 use kinofleet_shared::ipc::ServiceNames;
 use kinofleet_tests::sim::{SimConfig, run_sim};
 use kinofleet_tests::vehicle::VehicleModel;
@@ -58,20 +59,6 @@ struct Cli {
     /// Write the recorded trace (kinofleet-trace/1) here.
     #[arg(long)]
     trace: Option<PathBuf>,
-}
-
-fn positive(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("must be a finite number > 0, got {text:?}")),
-    }
-}
-
-fn non_negative(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
-        _ => Err(format!("must be a finite number >= 0, got {text:?}")),
-    }
 }
 
 /// Writes `text` to `path` through a temporary file, so a reader never sees half a trace.
