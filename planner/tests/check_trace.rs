@@ -218,6 +218,24 @@ fn setpoint_jumps_unfinished_runs_and_unknown_robots_are_reported() {
 }
 
 #[test]
+fn a_robot_that_teleports_is_reported() {
+    let fleet = common::scenario("cross5");
+    let doc = planned(&fleet, 0.0);
+    let mut trace = trace_with(&fleet, &doc, &|_, _, s| s);
+    trace.robots[2].samples[300].pose[0] += 0.2;
+    let report = check_trace(&fleet, &trace, 1e-3, 0.02);
+    let id = fleet.robots[2].body.id.clone();
+    assert!(
+        report
+            .violations
+            .iter()
+            .any(|v| matches!(v, TraceViolation::PositionJump { id: who, .. } if *who == id)),
+        "{:?}",
+        report.violations
+    );
+}
+
+#[test]
 fn samples_going_back_in_time_are_rejected_with_their_index() {
     let fleet = common::scenario("poses4");
     let doc = planned(&fleet, 0.0);

@@ -49,18 +49,27 @@ fn run(config: &FleetRunConfig) -> FleetRunSummary {
     let summary = run_fleet(config).unwrap_or_else(|e| panic!("fleet run failed: {e}"));
     assert!(summary.check.is_valid(), "{:#?}", summary.check.violations);
     assert!(summary.check.arrivals.iter().all(|(_, a)| a.is_some()));
+    // Accepted schedules must take over in the executor. Its status comes at 10 Hz, so a
+    // schedule superseded within 150 ms by the next switch may not show in it.
+    let mut switches: Vec<(u64, u64)> = Vec::new();
     for r in &summary.replans {
         if let Ok(answer) = &r.answer
             && answer.outcome == REPLAN_ACCEPTED
         {
-            assert!(
-                summary.executed_schedules.contains(&answer.schedule_id),
-                "schedule {} was accepted but the executor never ran it: {:?}",
-                answer.schedule_id,
-                summary.executed_schedules
-            );
             assert!(answer.switch_ns > r.sent_ns && answer.switch_ns >= r.answered_ns);
+            switches.push((answer.switch_ns, answer.schedule_id));
         }
+    }
+    switches.sort_unstable();
+    for (k, (switch_ns, id)) in switches.iter().enumerate() {
+        let superseded_soon = switches
+            .get(k + 1)
+            .is_some_and(|(next, _)| next - switch_ns < 150_000_000);
+        assert!(
+            superseded_soon || summary.executed_schedules.contains(id),
+            "schedule {id} was accepted but the executor never ran it: {:?}",
+            summary.executed_schedules
+        );
     }
     let _ = std::fs::remove_file(&config.trace);
     let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();

@@ -1,5 +1,6 @@
 //! Checking what robots actually did: `kinofleet-planner check-trace` verifies a recorded
-//! trace (formats: [`TraceDoc`]) for collisions, arrival and setpoint continuity.
+//! trace (formats: [`TraceDoc`]) for collisions, arrival, position continuity and setpoint
+//! speed continuity.
 //!
 //! Like the schedule check it shares nothing with zones, segments or timing: it places every
 //! robot's real footprint at its recorded pose (linearly interpolated between samples, on the
@@ -14,6 +15,9 @@ use std::fmt;
 
 /// Default distance from the goal within which a robot counts as arrived, m.
 pub const DEFAULT_ARRIVAL_TOLERANCE: f64 = 0.02;
+/// Position change between samples allowed beyond top speed times the interval, m: a
+/// replanned path joins within 2 cm of the robot (the replanner's join tolerance).
+pub const JUMP_SLACK: f64 = 0.025;
 /// Slack on the setpoint speed change between samples, m/s (rounding of recorded values).
 const SPEED_SLACK: f64 = 1e-6;
 
@@ -55,6 +59,18 @@ pub enum TraceViolation {
         /// Largest change its limits allow over the interval, m/s.
         allowed: f64,
     },
+    /// The robot moved farther between two samples than its top speed allows (plus
+    /// [`JUMP_SLACK`]): a teleport, for example a bad join of a replanned path.
+    PositionJump {
+        /// Robot id.
+        id: String,
+        /// Time of the later sample, s.
+        t: f64,
+        /// Distance between the samples, m.
+        jump: f64,
+        /// Largest distance allowed, m.
+        allowed: f64,
+    },
     /// Two footprints overlapped.
     Overlap(Violation),
 }
@@ -87,6 +103,15 @@ impl fmt::Display for TraceViolation {
             TraceViolation::SetpointJump { id, t, dv, allowed } => write!(
                 f,
                 "robot {id:?}: setpoint speed changes by {dv:.4} m/s before t = {t:.3} s, more than its limits allow ({allowed:.4} m/s)"
+            ),
+            TraceViolation::PositionJump {
+                id,
+                t,
+                jump,
+                allowed,
+            } => write!(
+                f,
+                "robot {id:?} jumps {jump:.4} m before t = {t:.3} s, more than its top speed allows ({allowed:.4} m)"
             ),
             TraceViolation::Overlap(v) => v.fmt(f),
         }
@@ -218,6 +243,19 @@ pub fn check_trace(
                     id: id.clone(),
                     t: pair[1].setpoint_t,
                     dv,
+                    allowed,
+                });
+                break;
+            }
+        }
+        for pair in samples.windows(2) {
+            let jump = (pair[1].pose[0] - pair[0].pose[0]).hypot(pair[1].pose[1] - pair[0].pose[1]);
+            let allowed = limits.v_max * (pair[1].t - pair[0].t) * 1.01 + JUMP_SLACK;
+            if jump > allowed {
+                violations.push(TraceViolation::PositionJump {
+                    id: id.clone(),
+                    t: pair[1].t,
+                    jump,
                     allowed,
                 });
                 break;
