@@ -536,7 +536,7 @@ fn run_check_trace(
 }
 
 fn run_replan(robots: &[String], paths: &[PathBuf], prefix: &str, timeout: Duration) -> ExitCode {
-    use kinofleet_planner::replan::{RequestError, request_replan};
+    use kinofleet_planner::replan::request_replan;
     use kinofleet_shared::ipc::replan::{DecodedChange, REPLAN_ACCEPTED};
     if robots.len() != paths.len() {
         return bad_input(format!(
@@ -580,9 +580,7 @@ fn run_replan(robots: &[String], paths: &[PathBuf], prefix: &str, timeout: Durat
                 ExitCode::from(EXIT_INVALID)
             }
         }
-        Err(e @ (RequestError::NoPlanner(_) | RequestError::Timeout(_) | RequestError::Ipc(_))) => {
-            bad_input(e)
-        }
+        // No answer (no planner, timeout, iceoryx2, unencodable request): unusable input.
         Err(e) => bad_input(e),
     }
 }

@@ -10,7 +10,7 @@ use crate::vehicle::VehicleModel;
 use iceoryx2::prelude::*;
 use kinofleet_planner::check::trace::{DEFAULT_ARRIVAL_TOLERANCE, TraceReport, check_trace};
 use kinofleet_shared::Fleet;
-use kinofleet_shared::document::{LatencyDoc, TraceDoc};
+use kinofleet_shared::document::TraceDoc;
 use kinofleet_shared::ipc::services::{
     PlannerStatusMsg, executor_status_service, planner_status_service, state_service,
 };
@@ -186,11 +186,9 @@ pub struct FleetRunSummary {
     pub planner: PlannerStatusMsg,
     /// The independent check of the recorded trace.
     pub check: TraceReport,
-    /// Setpoint latency as the simulated robots measured it.
-    pub latency: Option<LatencyDoc>,
     /// The executor's figures.
     pub executor: ExecutorReport,
-    /// The recorded trace.
+    /// The recorded trace (with the setpoint latency the robots measured).
     pub trace: TraceDoc,
     /// Wall-clock duration.
     pub wall: Duration,
@@ -632,7 +630,6 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
         executed_schedules: executed,
         planner: planner_status,
         check,
-        latency: trace.setpoint_latency_ns,
         executor: report,
         trace,
         wall: began.elapsed(),

@@ -81,7 +81,10 @@ fn run_and_assert(config: &FleetRunConfig) -> FleetRunSummary {
         status.ticks
     );
     assert_eq!((e.rejected, e.unsent), (0, 0), "{name}: rejected / unsent");
-    let latency = summary.latency.expect("latency was measured");
+    let latency = summary
+        .trace
+        .setpoint_latency_ns
+        .expect("latency was measured");
     assert!(latency.count > 0);
     let _ = std::fs::remove_file(&config.trace);
     let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();

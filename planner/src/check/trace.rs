@@ -233,34 +233,32 @@ pub fn check_trace(
         }
         let limits = &robot.dynamics.limits;
         let steepest = limits.a_max.max(limits.d_max);
+        // Consecutive samples: setpoint speed within the acceleration limits (setpoints of
+        // replanned schedules continue the same clock), position within the top speed.
+        let (mut speed_jump, mut position_jump) = (None, None);
         for pair in samples.windows(2) {
             let dv = (pair[1].setpoint_v - pair[0].setpoint_v).abs();
-            // Setpoints of one schedule are stamped in schedule time; a replanned schedule
-            // continues the same clock.
             let allowed = steepest * (pair[1].setpoint_t - pair[0].setpoint_t).abs() + SPEED_SLACK;
-            if dv > allowed {
-                violations.push(TraceViolation::SetpointJump {
+            if speed_jump.is_none() && dv > allowed {
+                speed_jump = Some(TraceViolation::SetpointJump {
                     id: id.clone(),
                     t: pair[1].setpoint_t,
                     dv,
                     allowed,
                 });
-                break;
             }
-        }
-        for pair in samples.windows(2) {
             let jump = (pair[1].pose[0] - pair[0].pose[0]).hypot(pair[1].pose[1] - pair[0].pose[1]);
             let allowed = limits.v_max * (pair[1].t - pair[0].t) * 1.01 + JUMP_SLACK;
-            if jump > allowed {
-                violations.push(TraceViolation::PositionJump {
+            if position_jump.is_none() && jump > allowed {
+                position_jump = Some(TraceViolation::PositionJump {
                     id: id.clone(),
                     t: pair[1].t,
                     jump,
                     allowed,
                 });
-                break;
             }
         }
+        violations.extend(speed_jump.into_iter().chain(position_jump));
         let goal = recording.goal;
         let off_goal = |s: &TraceSample| (s.pose[0] - goal[0]).hypot(s.pose[1] - goal[1]);
         let last = samples[samples.len() - 1];

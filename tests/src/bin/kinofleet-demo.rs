@@ -55,7 +55,7 @@ struct Cli {
     replans: Vec<ScheduledReplan>,
     /// Service prefix (default: unique per run).
     #[arg(long)]
-    prefix: Option<PathBuf>,
+    prefix: Option<String>,
 }
 
 fn parse_replan(text: &str) -> Result<ScheduledReplan, String> {
@@ -96,7 +96,7 @@ fn main() -> ExitCode {
     config.hold = cli.hold_seconds.map(Duration::from_secs_f64);
     config.replans = cli.replans;
     if let Some(p) = cli.prefix {
-        config.prefix = p.display().to_string();
+        config.prefix = p;
     }
     let summary = match run_fleet(&config) {
         Ok(s) => s,
@@ -146,7 +146,7 @@ fn main() -> ExitCode {
             e.skipped
         );
     }
-    if let Some(l) = summary.latency {
+    if let Some(l) = summary.trace.setpoint_latency_ns {
         println!(
             "  setpoint latency (publish to receive{}) p50 {:.2} us, p99 {:.2} us, p99.9 {:.2} us, max {:.2} us over {} setpoints",
             if config.busy_poll {
