@@ -90,23 +90,27 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
 pub fn run_replan(
     scenarios: &[PathBuf],
     count: usize,
-    budget: std::time::Duration,
+    budget: crate::replan::OrderBudget,
     config: &PlanConfig,
 ) -> Result<String, String> {
     use crate::replan::{PathChange, RunningPlan, replan};
-    use crate::synthetic::detour_path;
+    use crate::synthetic::{DetourShape, detour_path};
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{count} changes per scenario (1 robot, every third change 3), order budget {:.0} ms, tracking margin {} m\n",
-        budget.as_secs_f64() * 1e3,
+        "{count} changes per scenario (1 robot, every third change 3), order search budget {:.0} ms, local search up to {:.0} ms, tracking margin {} m\n",
+        budget.search.as_secs_f64() * 1e3,
+        budget.improve.as_secs_f64() * 1e3,
         config.tracking_margin
     );
     let _ = writeln!(
         out,
-        "| scenario | accepted | refused | total p50 | p90 | max | zones p50 | order p50 | check p50 | makespan replanned | from scratch |"
+        "| scenario | accepted | refused | total p50 | p90 | max | zones p50 | order p50 | order max | check p50 | running order kept | won back by local search | makespan replanned | from scratch |"
     );
-    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(
+        out,
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    );
     for path in scenarios {
         let fleet = Fleet::load(path).map_err(|e| e.to_string())?;
         let plan = crate::schedule::plan(&fleet, config, &|_| {}).map_err(|e| e.to_string())?;
@@ -114,6 +118,7 @@ pub fn run_replan(
         let n = fleet.robots.len();
         let (mut totals, mut zones, mut orders, mut checks) = (vec![], vec![], vec![], vec![]);
         let mut refused = 0;
+        let (mut kept, mut won_back, mut proven) = (0, 0.0, 0);
         let mut reasons: std::collections::BTreeMap<String, usize> = Default::default();
         let horizon = plan.schedule.makespan * 0.6;
         for k in 0..count {
@@ -129,9 +134,10 @@ pub fn run_replan(
                     let robot = &running.fleet.robots[i];
                     let s = running.state_at(i, t_s - 0.1).s;
                     let angle = if k % 2 == 0 { 0.3 } else { -0.3 };
+                    let shape = DetourShape::for_robot(robot, angle);
                     (0..60)
                         .find_map(|j| {
-                            detour_path(&robot.body.path, s, 2.5 + 0.5 * j as f64, angle, 1.0, 1.0)
+                            detour_path(&robot.body.path, s, 2.5 + 0.5 * j as f64, &shape)
                         })
                         .map(|path| PathChange {
                             robot: robot.body.id.clone(),
@@ -149,6 +155,11 @@ pub fn run_replan(
                     zones.push(done.times.zones.as_secs_f64() * 1e3);
                     orders.push(done.times.order.as_secs_f64() * 1e3);
                     checks.push(done.times.check.as_secs_f64() * 1e3);
+                    if let Some(search) = done.order_search {
+                        kept += usize::from(search.kept_running_order);
+                        won_back += search.first_makespan - search.improved_makespan;
+                        proven += usize::from(search.proven_optimal);
+                    }
                     running = done.running;
                 }
                 Err(e) => {
@@ -172,18 +183,19 @@ pub fn run_replan(
                 .copied()
                 .unwrap_or(f64::NAN)
         };
+        let accepted = totals.len();
         let name = path
             .file_stem()
             .map_or(String::new(), |s| s.to_string_lossy().into_owned());
         let _ = writeln!(
             out,
-            "| {name} | {} | {refused} | {:.1} ms | {:.1} ms | {:.1} ms | {:.1} ms | {:.1} ms | {:.1} ms | {:.3} s | {scratch} |",
-            totals.len(),
+            "| {name} | {accepted} | {refused} | {:.1} ms | {:.1} ms | {:.1} ms | {:.1} ms | {:.2} ms | {:.2} ms | {:.1} ms | {kept} of {accepted} | {won_back:.3} s in all; {proven} of {accepted} proven optimal | {:.3} s | {scratch} |",
             q(&mut totals, 0.5),
             q(&mut totals, 0.9),
             q(&mut totals, 1.0),
             q(&mut zones, 0.5),
             q(&mut orders, 0.5),
+            q(&mut orders, 1.0),
             q(&mut checks, 0.5),
             running.schedule.makespan,
         );

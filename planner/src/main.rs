@@ -120,6 +120,10 @@ enum Command {
         /// the measured planning time).
         #[arg(long, default_value_t = 40.0, value_parser = positive)]
         min_lead_ms: f64,
+        /// Longest local search improving a replan's crossing order, ms (it stops earlier
+        /// when no step helps; 0: keep the running order where it applies).
+        #[arg(long, default_value_t = DEFAULT_IMPROVE_MS, value_parser = non_negative)]
+        improve_ms: f64,
     },
     /// Changes robots' paths while the fleet moves: sends a path change request to a running
     /// `serve` and prints its answer. Exit status: 0 accepted, 1 refused, 2 unusable input or
@@ -179,9 +183,13 @@ enum Command {
         /// Changes per scenario.
         #[arg(long, default_value_t = 30)]
         count: usize,
-        /// Order-MILP budget per replan, ms (the heuristic order is kept when it runs out).
+        /// Order-search budget per replan, ms (the running order kept for unchanged robots,
+        /// or every zone searched when keeping it admits no schedule).
         #[arg(long, default_value_t = 40.0, value_parser = positive)]
         budget_ms: f64,
+        /// Longest local search improving each replan's order, ms.
+        #[arg(long, default_value_t = DEFAULT_IMPROVE_MS, value_parser = non_negative)]
+        improve_ms: f64,
         /// Tracking-error budget, m.
         #[arg(long, default_value_t = DEFAULT_SERVE_MARGIN, value_parser = non_negative)]
         tracking_margin: f64,
@@ -200,6 +208,9 @@ enum Command {
 }
 
 /// A finite number > 0 (for steps and time limits).
+/// Default longest local search of a replan's order, ms.
+const DEFAULT_IMPROVE_MS: f64 = 10.0;
+
 /// Default tracking-error budget of `serve`, metres: a live fleet never tracks exactly.
 const DEFAULT_SERVE_MARGIN: f64 = 0.05;
 
@@ -239,6 +250,7 @@ fn main() -> ExitCode {
             tracking_margin,
             time_scale,
             min_lead_ms,
+            improve_ms,
         } => {
             let names = match kinofleet_shared::ipc::ServiceNames::new(&prefix) {
                 Ok(n) => n,
@@ -264,6 +276,7 @@ fn main() -> ExitCode {
                 exit_after: exit_after.map(Duration::from_secs_f64),
                 time_scale,
                 min_lead: Duration::from_secs_f64(min_lead_ms / 1e3),
+                improve: Duration::from_secs_f64(improve_ms / 1e3),
             };
             let served = kinofleet_planner::serve::serve(
                 &fleet,
@@ -297,13 +310,17 @@ fn main() -> ExitCode {
             scenarios,
             count,
             budget_ms,
+            improve_ms,
             tracking_margin,
         } => {
             let config = PlanConfig {
                 tracking_margin,
                 ..PlanConfig::default()
             };
-            let budget = Duration::from_secs_f64(budget_ms / 1e3);
+            let budget = kinofleet_planner::replan::OrderBudget {
+                search: Duration::from_secs_f64(budget_ms / 1e3),
+                improve: Duration::from_secs_f64(improve_ms / 1e3),
+            };
             match kinofleet_planner::bench::run_replan(&scenarios, count, budget, &config) {
                 Ok(table) => {
                     print!("{table}");

@@ -8,7 +8,7 @@
 //! being planned wait in the service and are merged into the next replan (answered alike);
 //! if a merged batch fails, each of its requests is retried alone.
 
-use crate::replan::{PathChange, ReplanError, Replanned, RunningPlan, replan};
+use crate::replan::{OrderBudget, PathChange, ReplanError, Replanned, RunningPlan, replan};
 use crate::schedule::{Plan, PlanConfig, PlanError};
 use iceoryx2::port::update_connections::UpdateConnections as _;
 use iceoryx2::prelude::*;
@@ -58,6 +58,9 @@ pub struct ServeOptions {
     pub time_scale: f64,
     /// Shortest lead from a request to its switch time.
     pub min_lead: Duration,
+    /// Longest local search improving a replan's crossing order (also at most a quarter of
+    /// the lead).
+    pub improve: Duration,
 }
 
 impl Default for ServeOptions {
@@ -67,6 +70,7 @@ impl Default for ServeOptions {
             exit_after: None,
             time_scale: 1.0,
             min_lead: Duration::from_millis(40),
+            improve: Duration::from_millis(10),
         }
     }
 }
@@ -74,7 +78,7 @@ impl Default for ServeOptions {
 /// Margin between the end of planning and the switch, for publication and delivery.
 const DELIVERY_MARGIN: Duration = Duration::from_millis(5);
 /// Replanning time assumed before the first replan has been measured.
-const INITIAL_PLANNING_ESTIMATE: Duration = Duration::from_millis(50);
+const INITIAL_PLANNING_ESTIMATE: Duration = Duration::from_millis(25);
 /// Smallest gap between two switch times.
 const SWITCH_GAP_NS: u64 = 20_000_000;
 
@@ -156,7 +160,11 @@ impl Server {
         // refused with the panic's message and the running schedule continues.
         let running = &self.running;
         let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            replan(running, changes, t_switch, lead / 2)
+            let budget = OrderBudget {
+                search: lead / 2,
+                improve: self.options.improve.min(lead / 4),
+            };
+            replan(running, changes, t_switch, budget)
         }))
         .map_err(|panic| {
             let what = panic

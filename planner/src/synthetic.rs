@@ -66,21 +66,102 @@ pub fn crossing_fleet(n: usize, seed: u64) -> ScenarioDoc {
     }
 }
 
+/// The shape of a sideways detour: turn out by `angle`, back to parallel, `straight` metres
+/// alongside, turn in and back onto the path (the mirror image). Turns peak at curvature
+/// `1 / radius`; with `clothoid > 0` each turn is an SCC turn (a clothoid of that length up to
+/// the peak, an arc, a clothoid back to zero; shorter clothoids and no arc when the turn is
+/// small), so the detour is curvature-continuous for car-like robots.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetourShape {
+    /// Heading change of each turn, rad (sign: side).
+    pub angle: f64,
+    /// Radius at the turns' peak curvature, m.
+    pub radius: f64,
+    /// Length alongside, m.
+    pub straight: f64,
+    /// Clothoid length of each SCC turn, m (0: plain arcs).
+    pub clothoid: f64,
+}
+
+impl DetourShape {
+    /// The demos' detour for `robot`: 1 m radius arcs and 1 m alongside for a differential
+    /// drive; for a car-like robot SCC turns whose peak curvature stays within its limit.
+    pub fn for_robot(robot: &kinofleet_shared::fleet::Robot, angle: f64) -> DetourShape {
+        match robot.dynamics.max_curvature {
+            None => DetourShape {
+                angle,
+                radius: 1.0,
+                straight: 1.0,
+                clothoid: 0.0,
+            },
+            Some(kappa_max) => {
+                let radius = (1.25 / kappa_max).max(1.0);
+                DetourShape {
+                    angle,
+                    radius,
+                    straight: 1.0,
+                    clothoid: radius,
+                }
+            }
+        }
+    }
+
+    /// One turn by `theta`.
+    fn turn(&self, theta: f64) -> Vec<PathPrimitive> {
+        if self.clothoid <= 0.0 {
+            return vec![PathPrimitive::Arc {
+                radius: self.radius,
+                angle: theta,
+            }];
+        }
+        let kappa = theta.signum() / self.radius;
+        // Each clothoid turns by kappa * length / 2.
+        let clothoid = self.clothoid.min(theta.abs() * self.radius);
+        let arc = theta - kappa * clothoid;
+        let mut turn = vec![PathPrimitive::Clothoid {
+            length: clothoid,
+            k0: 0.0,
+            k1: kappa,
+        }];
+        if arc.abs() > 1e-12 {
+            turn.push(PathPrimitive::Arc {
+                radius: self.radius,
+                angle: arc,
+            });
+        }
+        turn.push(PathPrimitive::Clothoid {
+            length: clothoid,
+            k0: kappa,
+            k1: 0.0,
+        });
+        turn
+    }
+
+    /// The detour's pieces, out and back.
+    fn primitives(&self) -> Vec<PathPrimitive> {
+        let mut out = self.turn(self.angle);
+        out.extend(self.turn(-self.angle));
+        if self.straight > 0.0 {
+            out.push(PathPrimitive::Line(self.straight));
+        }
+        out.extend(self.turn(-self.angle));
+        out.extend(self.turn(self.angle));
+        out
+    }
+}
+
 /// A re-route for replanning demos and tests: `path` from arc length `s_from` (so it passes
-/// through wherever the robot is at the switch), after `ahead` metres a sideways detour (an
-/// arc turning `angle` and one turning back, `straight` metres parallel, and the mirror
-/// image back, all arcs of `radius`), then the rest of `path` to its goal. With `angle = 0`
-/// it is just the rest of `path`. `None` for pose paths (no primitive form), when nothing of
-/// the path lies ahead, or when the path is not straight where the detour goes.
+/// through wherever the robot is at the switch), after `ahead` metres the sideways detour
+/// `shape`, then the rest of `path` to its goal. With `shape.angle = 0` it is just the rest
+/// of `path`. `None` for pose paths (no primitive form), when nothing of the path lies ahead,
+/// or when the path is not straight where the detour goes.
 pub fn detour_path(
     path: &kinofleet_shared::path::Path,
     s_from: f64,
     ahead: f64,
-    angle: f64,
-    radius: f64,
-    straight: f64,
+    shape: &DetourShape,
 ) -> Option<PathSpec> {
-    use kinofleet_shared::path::{Path, PieceSpec};
+    use kinofleet_shared::path::{Path, PieceSpec, Pose};
     let primitives = |pieces: Vec<PieceSpec>| -> Option<Vec<PathPrimitive>> {
         pieces
             .into_iter()
@@ -100,31 +181,20 @@ pub fn detour_path(
     };
     let tail = Path::from_pieces(&path.split_at(s_from).1).ok()?;
     let start = tail.pose_at(0.0);
-    if angle == 0.0 {
+    if shape.angle == 0.0 {
         return Some(primitive_path(start, primitives(tail.to_pieces())?));
     }
-    let span = 4.0 * radius * angle.abs().sin() + straight;
+    // How far along the old path the detour reaches (it ends back on the line, parallel).
+    let detour = shape.primitives();
+    let alone = Path::from_spec(&primitive_path(Pose::new(0.0, 0.0, 0.0), detour.clone())).ok()?;
+    let span = alone.pose_at(alone.length()).x;
     if !(ahead + span < tail.length()) || tail.max_abs_curvature(ahead, ahead + span) > 0.0 {
         return None;
     }
     let (lead, _) = tail.split_at(ahead);
     let (_, rest) = tail.split_at(ahead + span);
     let mut segments = primitives(lead)?;
-    for turn in [angle, -angle] {
-        segments.push(PathPrimitive::Arc {
-            radius,
-            angle: turn,
-        });
-    }
-    if straight > 0.0 {
-        segments.push(PathPrimitive::Line(straight));
-    }
-    for turn in [-angle, angle] {
-        segments.push(PathPrimitive::Arc {
-            radius,
-            angle: turn,
-        });
-    }
+    segments.extend(detour);
     segments.extend(primitives(rest)?);
     Some(primitive_path(start, segments))
 }
@@ -144,6 +214,53 @@ fn primitive_path(start: kinofleet_shared::path::Pose, segments: Vec<PathPrimiti
 mod tests {
     use super::*;
     use kinofleet_shared::Fleet;
+
+    #[test]
+    fn detours_rejoin_the_path_and_scc_detours_are_curvature_continuous() {
+        for name in ["cross12", "scc12"] {
+            let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenarios");
+            let fleet = Fleet::load(dir.join(format!("{name}.json"))).expect("bundled");
+            let mut made = 0;
+            for robot in &fleet.robots {
+                let shape = DetourShape::for_robot(robot, 0.3);
+                let Some(spec) = (0..40)
+                    .find_map(|k| detour_path(&robot.body.path, 1.0, 2.0 + 0.5 * k as f64, &shape))
+                else {
+                    continue;
+                };
+                let detour = kinofleet_shared::path::Path::from_spec(&spec).expect("valid path");
+                // It ends where the robot's path ends, with the same heading.
+                let (end, goal) = (
+                    detour.pose_at(detour.length()),
+                    robot.body.path.pose_at(robot.body.path.length()),
+                );
+                assert!(
+                    (end.x - goal.x).hypot(end.y - goal.y) < 1e-6,
+                    "{name} {}",
+                    robot.body.id
+                );
+                assert!(kinofleet_shared::path::wrap_angle(end.theta - goal.theta).abs() < 1e-6);
+                // Longer than the rest of the old path: it does leave it.
+                assert!(detour.length() > robot.body.path.length() - 1.0 + 1e-3);
+                if let Some(bound) = robot.dynamics.max_curvature {
+                    let mut s = 0.0;
+                    let mut last = detour.curvature_at(0.0);
+                    while s < detour.length() {
+                        let k = detour.curvature_at(s);
+                        assert!(
+                            k.abs() <= bound + 1e-9,
+                            "{name}: curvature {k} above {bound}"
+                        );
+                        assert!((k - last).abs() < 0.02, "{name}: curvature jumps at {s}");
+                        last = k;
+                        s += 0.005;
+                    }
+                }
+                made += 1;
+            }
+            assert!(made >= 6, "{name}: only {made} detours");
+        }
+    }
 
     #[test]
     fn synthetic_fleets_are_valid_scenarios() {

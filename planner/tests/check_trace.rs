@@ -73,6 +73,7 @@ fn trace_with(
         time_scale: 1.0,
         robots,
         setpoint_latency_ns: None,
+        takeovers: Vec::new(),
     }
 }
 

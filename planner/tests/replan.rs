@@ -8,11 +8,19 @@
 mod common;
 
 use kinofleet_planner::check::check;
-use kinofleet_planner::replan::{PathChange, ReplanError, RunningPlan, replan};
+use kinofleet_planner::replan::{OrderBudget, PathChange, ReplanError, RunningPlan, replan};
 use kinofleet_planner::schedule::{PlanConfig, plan};
-use kinofleet_planner::synthetic::detour_path;
+use kinofleet_planner::synthetic::{DetourShape, detour_path};
 use kinofleet_shared::profile::Profile;
 use std::time::Duration;
+
+/// Generous for a debug build; the local search stops on its own when no step helps.
+fn budget() -> OrderBudget {
+    OrderBudget {
+        search: Duration::from_secs(2),
+        improve: Duration::from_millis(500),
+    }
+}
 
 fn running(name: &str) -> RunningPlan {
     let fleet = common::scenario(name);
@@ -30,7 +38,14 @@ fn jog(run: &RunningPlan, i: usize, t_request: f64, angle: f64) -> PathChange {
     let robot = &run.fleet.robots[i];
     let s = run.state_at(i, t_request).s;
     let path = (0..40)
-        .find_map(|k| detour_path(&robot.body.path, s, 2.5 + 0.5 * k as f64, angle, 1.0, 1.0))
+        .find_map(|k| {
+            detour_path(
+                &robot.body.path,
+                s,
+                2.5 + 0.5 * k as f64,
+                &DetourShape::for_robot(robot, angle),
+            )
+        })
         .expect("a straight stretch ahead");
     PathChange {
         robot: robot.body.id.clone(),
@@ -92,14 +107,19 @@ fn the_same_path_again_is_accepted_and_changes_nothing_but_the_timing_ahead() {
         for i in 0..run.fleet.robots.len() {
             let robot = &run.fleet.robots[i];
             let s = run.state_at(i, t_s - 0.3).s;
-            let Some(path) = detour_path(&robot.body.path, s, 0.0, 0.0, 1.0, 0.0) else {
+            let Some(path) = detour_path(
+                &robot.body.path,
+                s,
+                0.0,
+                &DetourShape::for_robot(robot, 0.0),
+            ) else {
                 continue;
             };
             let change = PathChange {
                 robot: robot.body.id.clone(),
                 path,
             };
-            let done = replan(&run, &[change], t_s, Duration::from_secs(2))
+            let done = replan(&run, &[change], t_s, budget())
                 .unwrap_or_else(|e| panic!("{name} robot {i}: {e}"));
             assert_joined(&run, &done.running, t_s);
             let length = done.running.fleet.robots[i].body.path.length();
@@ -114,8 +134,7 @@ fn one_robot_rerouted_mid_run_in_cross12_and_radial12() {
         let run = running(name);
         let t_s = 8.0;
         let change = jog(&run, 3, t_s - 0.3, 0.5);
-        let done = replan(&run, &[change], t_s, Duration::from_secs(2))
-            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        let done = replan(&run, &[change], t_s, budget()).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_joined(&run, &done.running, t_s);
         assert!(
             done.zones_reused > 0,
@@ -137,8 +156,7 @@ fn three_robots_rerouted_at_once() {
             .iter()
             .map(|&i| jog(&run, i, t_s - 0.2, if i % 2 == 0 { 0.3 } else { -0.3 }))
             .collect();
-        let done = replan(&run, &changes, t_s, Duration::from_secs(2))
-            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        let done = replan(&run, &changes, t_s, budget()).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_joined(&run, &done.running, t_s);
     }
 }
@@ -150,7 +168,7 @@ fn a_path_away_from_the_robot_is_refused_naming_it() {
     if let Some(start) = change.path.start.as_mut() {
         start[0] += 1.0;
     }
-    match replan(&run, &[change], 5.3, Duration::from_secs(2)) {
+    match replan(&run, &[change], 5.3, budget()) {
         Err(ReplanError::OffPath {
             robot, distance, ..
         }) => {
@@ -168,11 +186,11 @@ fn unknown_and_duplicate_robots_are_refused() {
     let mut ghost = change.clone();
     ghost.robot = "ghost".into();
     assert!(matches!(
-        replan(&run, &[ghost], 3.2, Duration::from_secs(1)),
+        replan(&run, &[ghost], 3.2, budget()),
         Err(ReplanError::UnknownRobot(id)) if id == "ghost"
     ));
     assert!(matches!(
-        replan(&run, &[change.clone(), change], 3.2, Duration::from_secs(1)),
+        replan(&run, &[change.clone(), change], 3.2, budget()),
         Err(ReplanError::DuplicateRobot(_))
     ));
 }
@@ -193,7 +211,7 @@ fn ten_changes_in_a_row_keep_a_consistent_fleet() {
             continue;
         }
         let change = jog(&run, i, t_s - 0.2, if k % 2 == 0 { 0.3 } else { -0.3 });
-        match replan(&run, &[change], t_s, Duration::from_secs(2)) {
+        match replan(&run, &[change], t_s, budget()) {
             Ok(done) => {
                 assert_joined(&run, &done.running, t_s);
                 run = done.running;
@@ -210,4 +228,53 @@ fn ten_changes_in_a_row_keep_a_consistent_fleet() {
     assert!(accepted >= 7, "{accepted} accepted, {refused} refused");
     let report = check(&run.fleet, &run.schedule, 1e-3);
     assert!(report.is_valid(), "{:?}", report.violations);
+}
+
+#[test]
+fn the_local_search_never_lengthens_a_replan_and_its_makespan_is_the_schedules() {
+    // The same detours with and without the local search: the search may only shorten the
+    // kept-order schedule, and the reported makespans are those of the published schedules.
+    let run = running("cross12");
+    let mut compared = 0;
+    for (i, t_s) in [(3, 4.0), (6, 5.0), (9, 6.0), (0, 7.0)] {
+        let change = jog(&run, i, t_s - 0.2, 0.3);
+        let kept_only = OrderBudget {
+            improve: Duration::ZERO,
+            ..budget()
+        };
+        let (Ok(plain), Ok(searched)) = (
+            replan(&run, std::slice::from_ref(&change), t_s, kept_only),
+            replan(&run, &[change], t_s, budget()),
+        ) else {
+            continue;
+        };
+        let (p, s) = (
+            plain
+                .order_search
+                .expect("a replan reports its order search"),
+            searched
+                .order_search
+                .expect("a replan reports its order search"),
+        );
+        assert!(
+            (p.first_makespan - s.first_makespan).abs() < 1e-9,
+            "same first schedule"
+        );
+        assert!(
+            (p.improved_makespan - p.first_makespan).abs() < 1e-9,
+            "no search, no change"
+        );
+        assert!(s.improved_makespan <= s.first_makespan + 1e-9);
+        for (done, search) in [(&plain, p), (&searched, s)] {
+            assert!(
+                (done.running.schedule.makespan - search.improved_makespan).abs() < 1e-6,
+                "reported {} vs published {}",
+                search.improved_makespan,
+                done.running.schedule.makespan
+            );
+            assert_joined(&run, &done.running, t_s);
+        }
+        compared += 1;
+    }
+    assert!(compared >= 3, "only {compared} detours were accepted");
 }

@@ -665,9 +665,7 @@ fn request_detours(
                 path,
                 state.s,
                 2.5 + 0.5 * k as f64,
-                *angle,
-                1.0,
-                1.0,
+                &kinofleet_planner::synthetic::DetourShape::for_robot(&fleet.robots[i], *angle),
             )
         }) else {
             return record(Err(format!(

@@ -11,7 +11,9 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use kinofleet_executor::clock::{Clock, MonotonicClock};
 use kinofleet_shared::Fleet;
-use kinofleet_shared::document::{LatencyDoc, RobotTraceDoc, TRACE_FORMAT, TraceDoc, TraceSample};
+use kinofleet_shared::document::{
+    LatencyDoc, RobotTraceDoc, TRACE_FORMAT, TakeoverDoc, TraceDoc, TraceSample,
+};
 use kinofleet_shared::geometry::Footprint;
 use kinofleet_shared::ipc::services::{schedule_service, setpoint_service, state_service};
 use kinofleet_shared::ipc::{
@@ -174,6 +176,8 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
     let mut known: BTreeMap<u64, HashMap<String, Path>> = BTreeMap::new();
     let mut epoch_ns: Option<u64> = None;
     let mut latency = latency_histogram();
+    // Per schedule id, the earliest publication of a setpoint from it.
+    let mut takeovers: BTreeMap<u64, u64> = BTreeMap::new();
     let (mut received, mut rejected) = (0u64, 0u64);
     let (mut timed_out, mut interrupted) = (false, false);
     let mut last_step = clock.now_ns();
@@ -208,6 +212,8 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
                     rejected += 1;
                     continue;
                 };
+                let first = takeovers.entry(sp.schedule_id).or_insert(sp.sent_ns);
+                *first = (*first).min(sp.sent_ns);
                 if robot
                     .path
                     .as_ref()
@@ -322,6 +328,13 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
             p999: percentile(0.999),
             max: latency.max(),
         }),
+        takeovers: takeovers
+            .into_iter()
+            .map(|(schedule_id, first_setpoint_ns)| TakeoverDoc {
+                schedule_id,
+                first_setpoint_ns,
+            })
+            .collect(),
     };
     Ok(SimOutcome {
         trace,

@@ -1,8 +1,8 @@
 //! Hot replanning end to end: planner, executor and simulated robots as real processes;
 //! path changes requested over iceoryx2 while the fleet moves.
 //!
-//! Asserted for every run: accepted changes take over in the executor (their schedule ids
-//! appear in its status), every robot still arrives, the recorded trajectories never overlap
+//! Asserted for every run: accepted changes take over in the executor, never before their
+//! switch time (the robots' first setpoint from them), every robot still arrives, the recorded trajectories never overlap
 //! and setpoint speeds stay continuous across every switch (`check_trace`), and nothing is
 //! left in /dev/shm. Refused requests leave the running schedule to complete unharmed.
 
@@ -30,8 +30,9 @@ fn config(name: &str, replans: Vec<ScheduledReplan>) -> FleetRunConfig {
     ));
     c.timeout = Duration::from_secs(240);
     c.replans = replans;
-    // Test builds are unoptimised: give the planner's order MILP time to finish (release
-    // builds meet the 100 ms target; see the bench in the README).
+    // Test builds are unoptimised (zones and the check run about ten times slower): a long
+    // lead keeps retries out of the tests (release builds take over within 100 ms; see the
+    // README's figures).
     c.min_lead = Some(Duration::from_millis(800));
     c
 }
@@ -49,27 +50,32 @@ fn run(config: &FleetRunConfig) -> FleetRunSummary {
     let summary = run_fleet(config).unwrap_or_else(|e| panic!("fleet run failed: {e}"));
     assert!(summary.check.is_valid(), "{:#?}", summary.check.violations);
     assert!(summary.check.arrivals.iter().all(|(_, a)| a.is_some()));
-    // Accepted schedules must take over in the executor. Its status comes at 10 Hz, so a
-    // schedule superseded within 150 ms by the next switch may not show in it.
-    let mut switches: Vec<(u64, u64)> = Vec::new();
+    // Every accepted schedule takes over in the executor (switches are at least 20 ms
+    // apart, so each runs for at least one tick) and never before its switch time: the
+    // robots' first setpoint from it was published at or after the switch.
     for r in &summary.replans {
         if let Ok(answer) = &r.answer
             && answer.outcome == REPLAN_ACCEPTED
         {
             assert!(answer.switch_ns > r.sent_ns && answer.switch_ns >= r.answered_ns);
-            switches.push((answer.switch_ns, answer.schedule_id));
+            let id = answer.schedule_id;
+            let takeover = summary
+                .trace
+                .takeovers
+                .iter()
+                .find(|t| t.schedule_id == id)
+                .unwrap_or_else(|| {
+                    panic!(
+                        "schedule {id} was accepted but no robot got a setpoint from it: {:?}",
+                        summary.trace.takeovers
+                    )
+                });
+            assert!(
+                takeover.first_setpoint_ns >= answer.switch_ns,
+                "schedule {id} took over {} ns before its switch",
+                answer.switch_ns - takeover.first_setpoint_ns
+            );
         }
-    }
-    switches.sort_unstable();
-    for (k, (switch_ns, id)) in switches.iter().enumerate() {
-        let superseded_soon = switches
-            .get(k + 1)
-            .is_some_and(|(next, _)| next - switch_ns < 150_000_000);
-        assert!(
-            superseded_soon || summary.executed_schedules.contains(id),
-            "schedule {id} was accepted but the executor never ran it: {:?}",
-            summary.executed_schedules
-        );
     }
     let _ = std::fs::remove_file(&config.trace);
     let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();

@@ -4,7 +4,10 @@
 //! bugs. It checks the document against formats.md (ids, lengths, phase rules, limits,
 //! continuity, arrival, makespan) and then samples time at a fixed step (1 ms by default),
 //! placing every robot and moving obstacle from its own phases and testing every pair of
-//! footprints for positive-area overlap with parry (broad phase by bounding boxes).
+//! footprints for positive-area overlap with parry (broad phase by bounding boxes). A pair
+//! whose bounding circles are apart is not tested again until its reference points could
+//! have closed the gap at their top speeds, which gives the same verdict as testing every
+//! sample.
 //! Static obstacles are covered by scenario validation: paths are fixed, and every path is
 //! swept against every static obstacle exactly when the scenario loads.
 
@@ -195,6 +198,35 @@ impl Motion<'_> {
         }
     }
 
+    /// A bound on the speed of the body's reference point.
+    fn max_speed(&self) -> f64 {
+        match self {
+            Motion::Planned { profile, .. } => {
+                let phases = profile.phases();
+                phases
+                    .iter()
+                    .zip(phases.iter().skip(1))
+                    .map(|(p, next)| (p.v + p.a * (next.t - p.t)).abs())
+                    .chain(phases.iter().map(|p| p.v.abs()))
+                    .fold(0.0, f64::max)
+            }
+            Motion::Recorded(samples) => samples
+                .windows(2)
+                .map(|w| {
+                    let d = (w[1].pose[0] - w[0].pose[0]).hypot(w[1].pose[1] - w[0].pose[1]);
+                    let dt = w[1].t - w[0].t;
+                    if dt > 0.0 {
+                        d / dt
+                    } else if d > 0.0 {
+                        f64::INFINITY
+                    } else {
+                        0.0
+                    }
+                })
+                .fold(0.0, f64::max),
+        }
+    }
+
     fn ends(&self) -> f64 {
         match self {
             Motion::Planned { profile, .. } => profile.arrival_time(),
@@ -315,41 +347,63 @@ fn push_moving_obstacles<'a>(fleet: &'a Fleet, movers: &mut Vec<Mover<'a>>) {
 
 /// Samples every `time_step` until the last mover stops and returns the overlap episodes
 /// (at most [`MAX_EPISODES`]), the number of steps and the end of the sampled interval.
+/// A mover placed at one sample: placement, world bounding box, report label, position.
+type Placed = (Placement, [f64; 4], f64, [f64; 2]);
+
+/// Samples `[from, end]` every `time_step` and records overlap episodes of every pair with a
+/// robot. A pair is only tested where it can touch: while their bounding circles (radius
+/// around each reference point) are `gap` apart, the pair cannot meet for `gap / (v_a + v_b)`
+/// (the speed bounds of their reference points), so samples in that window are skipped; the
+/// result is the same as testing every sample.
 fn sweep(movers: &[Mover<'_>], time_step: f64, from: f64) -> (Vec<Violation>, usize, f64) {
     let until = movers.iter().map(|m| m.motion.ends()).fold(0.0, f64::max);
     let from = from.clamp(0.0, until);
     let steps = ((until - from) / time_step).ceil() as usize + 1;
-    let mut open: HashMap<(usize, usize), Violation> = HashMap::new();
+    let n = movers.len();
+    let speeds: Vec<f64> = movers.iter().map(|m| m.motion.max_speed()).collect();
+    // Per pair `(i, j)` at `i * n + j`: its open overlap episode, and when to test it next.
+    let mut open: Vec<Option<Violation>> = vec![None; n * n];
+    let mut wake = vec![f64::NEG_INFINITY; n * n];
     let mut episodes = Vec::new();
-    let mut placed: Vec<(Placement, [f64; 4], f64)> = Vec::with_capacity(movers.len());
+    let mut placed: Vec<Option<Placed>> = vec![None; n];
     for step in 0..steps {
         let t = (from + step as f64 * time_step).min(until);
-        placed.clear();
-        for m in movers {
-            let (pose, s) = m.motion.place(t);
-            placed.push((Placement::at(&pose), m.footprint.world_aabb(&pose), s));
-        }
-        for i in 0..movers.len() {
-            for j in i + 1..movers.len() {
+        placed.iter_mut().for_each(|p| *p = None);
+        for i in 0..n {
+            for j in i + 1..n {
                 // Obstacles' fixed motions are the scenario's business, not the schedule's.
-                if !movers[i].is_robot && !movers[j].is_robot {
+                if (!movers[i].is_robot && !movers[j].is_robot) || t < wake[i * n + j] {
                     continue;
                 }
-                let (pa, ba, sa) = &placed[i];
-                let (pb, bb, sb) = &placed[j];
+                let mut place = |k: usize| {
+                    *placed[k].get_or_insert_with(|| {
+                        let (pose, s) = movers[k].motion.place(t);
+                        let aabb = movers[k].footprint.world_aabb(&pose);
+                        (Placement::at(&pose), aabb, s, [pose.x, pose.y])
+                    })
+                };
+                let (pa, ba, sa, ca) = place(i);
+                let (pb, bb, sb, cb) = place(j);
+                let gap = (ca[0] - cb[0]).hypot(ca[1] - cb[1])
+                    - movers[i].footprint.radius()
+                    - movers[j].footprint.radius();
+                if gap > 0.0 {
+                    wake[i * n + j] = t + gap / (speeds[i] + speeds[j]);
+                }
                 let boxes_meet = ba[0] < bb[2] && bb[0] < ba[2] && ba[1] < bb[3] && bb[1] < ba[3];
-                let overlapping = boxes_meet
-                    && Footprint::overlaps(movers[i].footprint, pa, movers[j].footprint, pb);
+                let overlapping = gap <= 0.0
+                    && boxes_meet
+                    && Footprint::overlaps(movers[i].footprint, &pa, movers[j].footprint, &pb);
                 if overlapping {
                     let depth =
-                        -Footprint::separation(movers[i].footprint, pa, movers[j].footprint, pb);
-                    let entry = open.entry((i, j)).or_insert_with(|| Violation::Overlap {
+                        -Footprint::separation(movers[i].footprint, &pa, movers[j].footprint, &pb);
+                    let entry = open[i * n + j].get_or_insert_with(|| Violation::Overlap {
                         a: movers[i].name.clone(),
                         b: movers[j].name.clone(),
                         from: t,
                         until: t,
                         depth,
-                        at: (*sa, *sb),
+                        at: (sa, sb),
                     });
                     if let Violation::Overlap {
                         until,
@@ -361,16 +415,16 @@ fn sweep(movers: &[Mover<'_>], time_step: f64, from: f64) -> (Vec<Violation>, us
                         *until = t;
                         if depth > *d {
                             *d = depth;
-                            *at = (*sa, *sb);
+                            *at = (sa, sb);
                         }
                     }
-                } else if let Some(done) = open.remove(&(i, j)) {
+                } else if let Some(done) = open[i * n + j].take() {
                     episodes.push(done);
                 }
             }
         }
     }
-    episodes.extend(open.into_values());
+    episodes.extend(open.into_iter().flatten());
     episodes.sort_by(|x, y| match (x, y) {
         (Violation::Overlap { from: a, .. }, Violation::Overlap { from: b, .. }) => a.total_cmp(b),
         _ => std::cmp::Ordering::Equal,

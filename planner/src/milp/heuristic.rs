@@ -115,7 +115,13 @@ pub fn release_in_order(problem: &CoordinationProblem, priority: &[usize]) -> Op
             ));
         }
         let tau = earliest_allowed(intervals);
-        if !tau.is_finite() {
+        // A robot that starts moving can only linger in its first segment as long as that
+        // segment's longest traversal allows.
+        let linger = rj
+            .segments
+            .first()
+            .and_then(|w| w.max.map(|max| max - w.min));
+        if !tau.is_finite() || linger.is_some_and(|l| tau > l + 1e-9) {
             return None;
         }
         times[j] = Some(times_for(problem, j, tau));
@@ -168,9 +174,10 @@ fn topological(
     (order.len() == n).then_some(order)
 }
 
-/// The best schedule over several priority orders, or `None` if none is admissible. Requires
-/// every robot's first segment to have no upper time limit (true for every timing model: a
-/// robot starting at rest can always wait before it departs).
+/// The best schedule over several priority orders, or `None` if none is admissible. A robot
+/// starting at rest can wait before it departs for as long as it needs; one that starts moving
+/// (replanning) only as long as its first segment's longest traversal allows, so for moving
+/// fleets this often finds nothing and replanning starts from the running order instead.
 pub fn greedy_schedule(problem: &CoordinationProblem) -> Option<Assignment> {
     let n = problem.robots.len();
     let precedences = problem.forced_precedences();

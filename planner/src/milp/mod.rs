@@ -13,6 +13,7 @@
 
 pub mod heuristic;
 pub mod lp;
+pub mod precedence;
 
 use crate::segments::{ForcedOrder, SegmentRange, Segmentation};
 use crate::timing::{
@@ -130,6 +131,38 @@ pub struct Order {
     pub a_first: Vec<bool>,
     /// Per obstacle zone: whether the robot leaves before the obstacle enters.
     pub robot_first: Vec<bool>,
+}
+
+/// A crossing order for some zones, the others left to the MILP (`None`).
+///
+/// When to use: replanning keeps the running schedule's order for pairs of unchanged robots
+/// and lets the MILP choose only where a changed robot is involved
+/// ([`CoordinationProblem::solve_keeping`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PartialOrder {
+    /// Per pair zone: whether robot `a` leaves before `b` enters, or free.
+    pub a_first: Vec<Option<bool>>,
+    /// Per obstacle zone: whether the robot leaves before the obstacle enters, or free.
+    pub robot_first: Vec<Option<bool>>,
+}
+
+impl PartialOrder {
+    /// Every zone fixed as in `order`.
+    pub fn all(order: &Order) -> PartialOrder {
+        PartialOrder {
+            a_first: order.a_first.iter().copied().map(Some).collect(),
+            robot_first: order.robot_first.iter().copied().map(Some).collect(),
+        }
+    }
+
+    /// Number of zones left free.
+    pub fn free_count(&self) -> usize {
+        self.a_first
+            .iter()
+            .chain(&self.robot_first)
+            .filter(|o| o.is_none())
+            .count()
+    }
 }
 
 /// Boundary times of every robot, with the crossing order they realise.
@@ -435,13 +468,13 @@ impl CoordinationProblem {
         z: usize,
         i: usize,
         binary: Option<Var>,
-        order: Option<&Order>,
+        order: Option<&PartialOrder>,
     ) -> (f64, f64, Option<Var>) {
         let pz = &self.pairs[z];
         let a_first = match (pz.order, order) {
             (ForcedOrder::RobotFirst, _) => Some(true),
             (ForcedOrder::OtherFirst, _) => Some(false),
-            (_, Some(o)) => Some(o.a_first[z]),
+            (_, Some(o)) => o.a_first[z],
             _ => None,
         };
         let i_is_a = pz.a == i;
@@ -560,12 +593,12 @@ impl CoordinationProblem {
                 .count()
     }
 
-    /// The program: boundary times, makespan, one binary per free zone (none when `order` is
-    /// given), every big-M derived from `horizon` (the makespan of a feasible schedule).
+    /// The program: boundary times, makespan, one binary per zone neither forced nor fixed by
+    /// `order`, every big-M derived from `horizon` (the makespan of a feasible schedule).
     fn program(
         &self,
         horizon: f64,
-        order: Option<&Order>,
+        order: Option<&PartialOrder>,
         objective: Objective,
     ) -> (Program, Layout) {
         let mut p = Program::default();
@@ -615,7 +648,7 @@ impl CoordinationProblem {
             let fixed = match (pz.order, order) {
                 (ForcedOrder::RobotFirst, _) => Some(true),
                 (ForcedOrder::OtherFirst, _) => Some(false),
-                (_, Some(o)) => Some(o.a_first[z]),
+                (_, Some(o)) => o.a_first[z],
                 _ => None,
             };
             match fixed {
@@ -642,7 +675,7 @@ impl CoordinationProblem {
             let fixed = match (robot_first_forced, obstacle_first_forced, order) {
                 (true, _, _) => Some(true),
                 (_, true, _) => Some(false),
-                (_, _, Some(o)) => Some(o.robot_first[z]),
+                (_, _, Some(o)) => o.robot_first[z],
                 _ => None,
             };
             // robot first: r_out <= enters;  obstacle first: r_in >= leaves
@@ -693,7 +726,7 @@ impl CoordinationProblem {
         times: &[Vec<Var>],
         makespan: Var,
         binaries: &[Option<Var>],
-        order: Option<&Order>,
+        order: Option<&PartialOrder>,
     ) {
         for clique in &self.cliques {
             let core_time = |(r, range): (usize, SegmentRange)| self.core_time(r, range);
@@ -795,7 +828,20 @@ impl CoordinationProblem {
         start: Option<&Assignment>,
         settings: &SolveSettings,
     ) -> Result<CoordinationSolution, SolveError> {
-        let (program, layout) = self.program(horizon, None, Objective::Makespan);
+        self.solve_keeping(horizon, start, None, settings)
+    }
+
+    /// Like [`solve`](Self::solve), with the zones `keep` fixes held in that order: only the
+    /// free zones get a binary. `horizon` must bound the makespan of some schedule keeping
+    /// that order. A start that breaks the kept order is ignored.
+    pub fn solve_keeping(
+        &self,
+        horizon: f64,
+        start: Option<&Assignment>,
+        keep: Option<&PartialOrder>,
+        settings: &SolveSettings,
+    ) -> Result<CoordinationSolution, SolveError> {
+        let (program, layout) = self.program(horizon, keep, Objective::Makespan);
         let start_values = start.map(|a| self.start_values(&layout, &program, a));
         let start_values = start_values.filter(|s| program.violation(s) < 1e-6);
         let solution = lp::solve(&program, start_values.as_deref(), settings)?;
@@ -811,8 +857,17 @@ impl CoordinationProblem {
     }
 
     /// Re-times a fixed crossing order so every boundary is reached as early as possible with
-    /// the makespan at most `cap` (a linear program).
-    pub fn compact(
+    /// the makespan at most `cap`: the longest paths of the precedence graph
+    /// ([`precedence::earliest_schedule`]), no solver needed.
+    pub fn compact(&self, order: &Order, cap: f64) -> Result<Assignment, SolveError> {
+        precedence::earliest_schedule(self, order)
+            .filter(|a| a.makespan() <= cap * (1.0 + 1e-9) + 1e-9)
+            .ok_or(SolveError::Infeasible)
+    }
+
+    /// [`compact`](Self::compact) by the order LP (every boundary time minimised in sum with
+    /// the makespan capped). The reference the precedence-graph timing is tested against.
+    pub fn compact_by_lp(
         &self,
         order: &Order,
         cap: f64,
@@ -820,7 +875,7 @@ impl CoordinationProblem {
     ) -> Result<Assignment, SolveError> {
         let (program, layout) = self.program(
             cap,
-            Some(order),
+            Some(&PartialOrder::all(order)),
             Objective::EarliestWithin(cap * (1.0 + 1e-9) + 1e-9),
         );
         let solution = lp::solve(&program, None, settings)?;
@@ -830,8 +885,11 @@ impl CoordinationProblem {
     /// Largest violation of this problem's constraints by `assignment` (0 when feasible).
     pub fn violation(&self, assignment: &Assignment) -> f64 {
         let horizon = assignment.makespan();
-        let (program, layout) =
-            self.program(horizon + 1.0, Some(&assignment.order), Objective::Makespan);
+        let (program, layout) = self.program(
+            horizon + 1.0,
+            Some(&PartialOrder::all(&assignment.order)),
+            Objective::Makespan,
+        );
         program.violation(&self.start_values(&layout, &program, assignment))
     }
 }

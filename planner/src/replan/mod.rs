@@ -19,7 +19,9 @@ mod client;
 pub use client::{RequestError, describe_answer, request_replan};
 
 use crate::check::{DEFAULT_TIME_STEP, check_from};
-use crate::schedule::{BoundModel, Plan, PlanConfig, PlanError, plan_with_zones};
+use crate::schedule::{
+    BoundModel, OrderSearch, Plan, PlanConfig, PlanError, WarmStart, plan_with_zones,
+};
 use crate::zones::{Interval, Other, Zone, ZoneSet, compute_zones_reusing};
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::{PathSpec, Phase, RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
@@ -65,22 +67,26 @@ impl RunningPlan {
         }
     }
 
-    /// Robot `i`'s planned state at schedule time `t`.
-    pub fn state_at(&self, i: usize, t: f64) -> MotionState {
+    /// Robot `i`'s planned motion (`None` if the schedule lacks it).
+    pub fn profile(&self, i: usize) -> Option<Profile> {
         let robot = &self.fleet.robots[i];
         self.schedule
             .robots
             .iter()
             .find(|r| r.id == robot.body.id)
             .and_then(|r| Profile::new(r.phases.clone(), robot.body.path.length(), None).ok())
-            .map_or(
-                MotionState {
-                    s: 0.0,
-                    v: 0.0,
-                    a: 0.0,
-                },
-                |p| p.state_at(t),
-            )
+    }
+
+    /// Robot `i`'s planned state at schedule time `t`.
+    pub fn state_at(&self, i: usize, t: f64) -> MotionState {
+        self.profile(i).map_or(
+            MotionState {
+                s: 0.0,
+                v: 0.0,
+                a: 0.0,
+            },
+            |p| p.state_at(t),
+        )
     }
 
     /// Robot `i`'s planned pose at schedule time `t`.
@@ -202,6 +208,26 @@ pub struct ReplanTimes {
     pub check: Duration,
 }
 
+/// Time a replan may spend choosing the crossing order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OrderBudget {
+    /// For the first schedule: the search keeping the running order for unchanged robots (or
+    /// over every zone when keeping it admits no schedule).
+    pub search: Duration,
+    /// For improving a kept-order schedule by local search (zero: take it as found).
+    pub improve: Duration,
+}
+
+impl OrderBudget {
+    /// The same time for both.
+    pub fn uniform(budget: Duration) -> OrderBudget {
+        OrderBudget {
+            search: budget,
+            improve: budget,
+        }
+    }
+}
+
 /// A successful replan.
 #[derive(Debug, Clone)]
 pub struct Replanned {
@@ -215,6 +241,8 @@ pub struct Replanned {
     pub zones_reused: usize,
     /// Zones computed anew.
     pub zones_recomputed: usize,
+    /// How the order search went, makespans in schedule time.
+    pub order_search: Option<OrderSearch>,
 }
 
 /// The arc length of `path` nearest to `pose`, and the distance there.
@@ -300,19 +328,44 @@ fn parked(body: &Body) -> Option<ObstaclePolygon> {
     ObstaclePolygon::new(&body.footprint.world_vertices(&goal)).ok()
 }
 
+/// Who passes zone `z` first in the running schedule (`true`: the zone's robot), judged from
+/// the bodies' motions (`mine`, `other`); `None` if neither clears it before the other enters.
+fn order_in(z: &Zone, mine: &Profile, other: &Profile) -> Option<bool> {
+    const TIME_TOLERANCE: f64 = 1e-6;
+    let (enter, leave) = (
+        mine.time_reaching(z.on_robot.start),
+        mine.time_leaving(z.on_robot.end),
+    );
+    let (other_enter, other_leave) = (
+        other.time_reaching(z.on_other.start),
+        other.time_leaving(z.on_other.end),
+    );
+    if leave <= other_enter + TIME_TOLERANCE {
+        Some(true)
+    } else if other_leave <= enter + TIME_TOLERANCE {
+        Some(false)
+    } else {
+        None
+    }
+}
+
 fn cut_interval(i: &Interval, cut: f64, length: f64) -> Option<Interval> {
     let (start, end) = ((i.start - cut).max(0.0), (i.end - cut).min(length));
     (end > ARRIVED && start <= end).then_some(Interval { start, end })
 }
 
-/// Replans the fleet of `running` with `changes` from schedule time `switch_time` on. The
-/// order MILP gets at most `order_budget`; its best order so far (at worst the greedy one) is
-/// kept when the budget runs out.
+/// Replans the fleet of `running` with `changes` from schedule time `switch_time` on.
+///
+/// The crossing order starts from the running one: zones between unchanged bodies keep their
+/// order and only zones of changed robots are chosen (a branch and bound on the precedence
+/// graph, sub-millisecond on the 12-robot fleets; the whole order is searched if keeping it
+/// admits no schedule), within `budget.search`; then a local search re-decides orders on the
+/// critical path, within `budget.improve`.
 pub fn replan(
     running: &RunningPlan,
     changes: &[PathChange],
     switch_time: f64,
-    order_budget: Duration,
+    budget: OrderBudget,
 ) -> Result<Replanned, ReplanError> {
     let started = Instant::now();
     let mut times = ReplanTimes::default();
@@ -513,7 +566,21 @@ pub fn replan(
     let (full_zones, zones_reused) =
         compute_zones_reusing(&padded_full, &running.config.zones, &reuse);
     let zones_recomputed = full_zones.zones.len() - zones_reused;
-    let cut_zones: Vec<Zone> = full_zones
+    // The running order of every zone between unchanged bodies: the remainder keeps it
+    // unless the order search finds better within its budget.
+    let profiles: Vec<Option<Profile>> = (0..fleet.robots.len())
+        .map(|i| running.profile(i))
+        .collect();
+    let running_order = |z: &Zone| -> Option<bool> {
+        let mine = profiles[z.robot]
+            .as_ref()
+            .filter(|_| !is_changed(z.robot))?;
+        match z.other {
+            Other::Robot(q) => order_in(z, mine, profiles[q].as_ref().filter(|_| !is_changed(q))?),
+            Other::Obstacle(k) => order_in(z, mine, &fleet.moving_obstacles[k].profile),
+        }
+    };
+    let (cut_zones, keep): (Vec<Zone>, Vec<Option<bool>>) = full_zones
         .zones
         .iter()
         .filter_map(|z| {
@@ -537,14 +604,15 @@ pub fn replan(
                 }
             };
             let length = remainder.robots[r].body.path.length();
-            Some(Zone {
+            let cut = Zone {
                 robot: r,
                 other,
                 on_robot: cut_interval(&z.on_robot, robot_cut[r], length)?,
                 on_other: cut_interval(&z.on_other, other_cut, other_length)?,
-            })
+            };
+            Some((cut, running_order(z)))
         })
-        .collect();
+        .unzip();
     let remainder_zones = ZoneSet {
         zones: cut_zones,
         robot_steps: robot_index
@@ -563,8 +631,13 @@ pub fn replan(
     let mut config = running.config.clone();
     config.bound = BoundModel::StructuralOnly;
     config.self_check = false;
-    config.solver.time_limit = order_budget;
-    let plan = plan_with_zones(&remainder, &config, &|_| {}, Some(remainder_zones))?;
+    config.solver.time_limit = budget.search;
+    let warm = WarmStart {
+        zones: remainder_zones,
+        keep,
+        improve: budget.improve,
+    };
+    let plan = plan_with_zones(&remainder, &config, &|_| {}, Some(warm))?;
     times.order = plan.times.heuristic + plan.times.order + plan.times.bound;
     times.synthesis = plan.times.synthesis;
 
@@ -625,5 +698,10 @@ pub fn replan(
         times,
         zones_reused,
         zones_recomputed,
+        order_search: plan.order_search.map(|k| OrderSearch {
+            first_makespan: k.first_makespan + t_s,
+            improved_makespan: k.improved_makespan + t_s,
+            ..k
+        }),
     })
 }

@@ -7,8 +7,9 @@
 use crate::check::{self, DEFAULT_TIME_STEP};
 use crate::milp::heuristic::greedy_schedule;
 use crate::milp::lp::{Backend, SolveError, SolveSettings, SolveStatus};
+use crate::milp::precedence::{improve_critical_path, search_free_zones};
 use crate::milp::{
-    Assignment, CoordinationProblem, CoordinationSolution, ProblemError, TimingModel,
+    Assignment, CoordinationProblem, CoordinationSolution, PartialOrder, ProblemError, TimingModel,
 };
 use crate::segments::Segmentation;
 use crate::timing::{SynthesisError, synthesize};
@@ -116,6 +117,12 @@ pub enum PlanError {
         "infeasible scenario: no schedule keeps every robot clear of the moving obstacles ({0})"
     )]
     NoScheduleFound(SolveError),
+    /// The order search was exhausted without a schedule: no crossing order of the zones
+    /// admits one (replanning).
+    #[error(
+        "infeasible: no crossing order of the collision zones admits a schedule (search exhausted); robots moving at the switch that cannot stop before a zone they would have to yield at, or moving obstacles, can make it so"
+    )]
+    NoCrossingOrder,
     /// No realisable order was found within the MILP time limit (replanning's budget).
     #[error("no collision-free order found within the {0:?} planning budget")]
     OutOfTime(Duration),
@@ -200,6 +207,42 @@ pub struct Plan {
     pub times: StageTimes,
     /// Binaries of the order MILP.
     pub binaries: usize,
+    /// With a [`WarmStart`]: how the order search went (`None` without one: the MILP chose).
+    pub order_search: Option<OrderSearch>,
+}
+
+/// What replanning hands the planner besides the fleet: the zones, already computed, and the
+/// running schedule's crossing order where it still applies. The order is then chosen by the
+/// precedence-graph search (see `search_order`), not by the MILP.
+#[derive(Debug, Clone)]
+pub struct WarmStart {
+    /// Zones on the fleet grown by the tracking margin.
+    pub zones: ZoneSet,
+    /// Per zone (indices of `zones`): `Some(true)` if the zone's robot passes first in the
+    /// running schedule, `Some(false)` if the other party does, `None` where the running
+    /// schedule says nothing (a changed robot takes part).
+    pub keep: Vec<Option<bool>>,
+    /// Time for improving the kept-order schedule by local search (zero: none).
+    pub improve: Duration,
+}
+
+/// How a replan's order search went.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OrderSearch {
+    /// Whether the running order could be kept for unchanged robots (otherwise the whole
+    /// order was searched).
+    pub kept_running_order: bool,
+    /// Makespan of the first schedule: the best keeping the running order, else the best of
+    /// the whole search, s.
+    pub first_makespan: f64,
+    /// Makespan after the local search, s.
+    pub improved_makespan: f64,
+    /// Local-search steps that improved it.
+    pub steps: usize,
+    /// Branch-and-bound nodes of the first search.
+    pub nodes: usize,
+    /// Whether the local search proved the makespan optimal for the whole order problem.
+    pub proven_optimal: bool,
 }
 
 /// Plans `fleet`. `progress` is told when each stage starts.
@@ -211,13 +254,14 @@ pub fn plan(
     plan_with_zones(fleet, config, progress, None)
 }
 
-/// Like [`plan`], with the zones already computed (on the fleet grown by the tracking
-/// margin) when `zones` is given.
+/// Like [`plan`], from a replan's [`WarmStart`] when given: its zones are used as they are, and
+/// the order search first keeps its running order and only chooses where it is free (a small
+/// MILP, fast), then spends what is left of the budget on the full MILP from that schedule.
 pub fn plan_with_zones(
     fleet: &Fleet,
     config: &PlanConfig,
     progress: &(dyn Fn(Stage) + Sync),
-    zones: Option<ZoneSet>,
+    warm: Option<WarmStart>,
 ) -> Result<Plan, PlanError> {
     let padded;
     let fleet = if config.tracking_margin > 0.0 {
@@ -234,52 +278,51 @@ pub fn plan_with_zones(
     let mut times = StageTimes::default();
     progress(Stage::Zones);
     let started = Instant::now();
-    let zones = zones.unwrap_or_else(|| compute_zones(fleet, &config.zones));
+    let (zones, keep) = match warm {
+        Some(w) => (w.zones, Some((w.keep, w.improve))),
+        None => (compute_zones(fleet, &config.zones), None),
+    };
     let segments = Segmentation::new(fleet, &zones);
     times.zones = started.elapsed();
 
     progress(Stage::Heuristic);
     let started = Instant::now();
     let setpoint = CoordinationProblem::new(fleet, &segments, TimingModel::Setpoint)?;
-    let heuristic = greedy_schedule(&setpoint);
+    // A replan's order search needs neither a horizon nor a MIP start.
+    let heuristic = match keep {
+        Some(_) => None,
+        None => greedy_schedule(&setpoint),
+    };
     times.heuristic = started.elapsed();
-    // Without a heuristic schedule (moving obstacles can defeat it) the horizon is a generous
-    // guess: every robot one after another, after the last obstacle has passed.
-    let horizon = heuristic.as_ref().map_or_else(
-        || {
-            let solo: f64 = setpoint.robots.iter().map(|r| r.tail(0)).sum();
-            let obstacles = setpoint
-                .obstacles
-                .iter()
-                .map(|o| {
-                    if o.leaves.is_finite() {
-                        o.leaves
-                    } else {
-                        o.enters
-                    }
-                })
-                .fold(0.0, f64::max);
-            solo + obstacles + 1.0
-        },
-        Assignment::makespan,
-    );
+    // Without a heuristic schedule (moving obstacles, or robots that start moving, can defeat
+    // it) the horizon is a generous guess.
+    let horizon = heuristic
+        .as_ref()
+        .map_or_else(|| sequential_horizon(&setpoint), Assignment::makespan);
+    let keep = keep.map(|(k, improve)| {
+        let order = PartialOrder {
+            a_first: setpoint.pairs.iter().map(|p| k[p.zone]).collect(),
+            robot_first: setpoint.obstacles.iter().map(|o| k[o.zone]).collect(),
+        };
+        (order, improve)
+    });
 
     progress(Stage::OrderMilp);
     let started = Instant::now();
-    let order = solve_order(
+    let (order, order_search) = solve_order(
         fleet,
         &segments,
         &setpoint,
         horizon,
         heuristic.as_ref(),
+        keep.as_ref().map(|(k, improve)| (k, *improve)),
         config,
     )
     .map_err(|e| match setpoint.forced_cycle_error(fleet) {
         Some(cycle) if heuristic.is_none() => PlanError::Infeasible(cycle),
         _ => e,
     })?;
-    let compacted = match setpoint.compact(&order.assignment.order, order.makespan, &config.solver)
-    {
+    let compacted = match setpoint.compact(&order.assignment.order, order.makespan) {
         Ok(c) => c,
         // The heuristic's order (kept when the MILP ran out of time) must be realisable in
         // the setpoint windows; if it is not, there is no schedule within the budget.
@@ -364,22 +407,108 @@ pub fn plan_with_zones(
         gap,
         times,
         binaries,
+        order_search,
     };
     schedule.stats = Some(stats_json(&plan, config));
     plan.schedule = schedule;
     Ok(plan)
 }
 
+/// A makespan every order admits when robots start at rest: every robot one after another,
+/// after the last moving obstacle has passed (a generous big-M horizon).
+fn sequential_horizon(problem: &CoordinationProblem) -> f64 {
+    let solo: f64 = problem.robots.iter().map(|r| r.tail(0)).sum();
+    let obstacles = problem
+        .obstacles
+        .iter()
+        .map(|o| {
+            if o.leaves.is_finite() {
+                o.leaves
+            } else {
+                o.enters
+            }
+        })
+        .fold(0.0, f64::max);
+    solo + obstacles + 1.0
+}
+
+/// A replan's order search, on the precedence graph (no solver): the zones the running order
+/// fixes stay as they are and a branch and bound over the free ones finds the shortest
+/// makespan keeping them; if keeping them admits no schedule, the same search runs over every
+/// zone. Then a local search over the orders on the critical path
+/// ([`improve_critical_path`]) wins back what keeping costs, for at most `improve`. An
+/// exhausted search without a schedule proves there is none.
+fn search_order(
+    fleet: &Fleet,
+    setpoint: &CoordinationProblem,
+    keep: &PartialOrder,
+    improve: Duration,
+    config: &PlanConfig,
+) -> Result<(CoordinationSolution, OrderSearch), PlanError> {
+    let started = Instant::now();
+    let deadline = started + config.solver.time_limit;
+    let mut kept_running_order = true;
+    let mut found = search_free_zones(setpoint, keep, deadline);
+    if found.best.is_none() {
+        kept_running_order = false;
+        let every_zone = PartialOrder {
+            a_first: vec![None; setpoint.pairs.len()],
+            robot_first: vec![None; setpoint.obstacles.len()],
+        };
+        found = search_free_zones(setpoint, &every_zone, deadline);
+    }
+    let first = match found.best {
+        Some(first) => first,
+        None if found.complete => {
+            return Err(match setpoint.forced_cycle_error(fleet) {
+                Some(cycle) => PlanError::Infeasible(cycle),
+                None => PlanError::NoCrossingOrder,
+            });
+        }
+        None => return Err(PlanError::OutOfTime(config.solver.time_limit)),
+    };
+    let first_makespan = first.makespan();
+    let improved = improve_critical_path(setpoint, first, Instant::now() + improve);
+    let makespan = improved.assignment.makespan();
+    let report = OrderSearch {
+        kept_running_order,
+        first_makespan,
+        improved_makespan: makespan,
+        steps: improved.steps,
+        nodes: found.nodes,
+        proven_optimal: improved.proven_optimal,
+    };
+    let solution = CoordinationSolution {
+        makespan,
+        assignment: improved.assignment,
+        status: if improved.proven_optimal {
+            SolveStatus::Optimal
+        } else {
+            SolveStatus::TimeLimit
+        },
+        best_bound: improved.proven_optimal.then_some(makespan),
+        elapsed: started.elapsed(),
+        binaries: keep.free_count(),
+    };
+    Ok((solution, report))
+}
+
 /// Solves the order MILP of `config.model`; for the instantaneous model its order is then timed
-/// with the setpoint windows.
+/// with the setpoint windows. With a kept running order (replanning) the setpoint search starts
+/// from it.
 fn solve_order(
     fleet: &Fleet,
     segments: &Segmentation,
     setpoint: &CoordinationProblem,
     horizon: f64,
     heuristic: Option<&Assignment>,
+    keep: Option<(&PartialOrder, Duration)>,
     config: &PlanConfig,
-) -> Result<CoordinationSolution, PlanError> {
+) -> Result<(CoordinationSolution, Option<OrderSearch>), PlanError> {
+    if let Some((keep, improve)) = keep.filter(|_| config.model == OrderModel::Setpoint) {
+        return search_order(fleet, setpoint, keep, improve, config)
+            .map(|(solution, report)| (solution, Some(report)));
+    }
     let setpoint_milp = || {
         setpoint
             .solve(horizon, heuristic, &config.solver)
@@ -406,7 +535,7 @@ fn solve_order(
                 },
             })
     };
-    match config.model {
+    let solution = match config.model {
         OrderModel::Setpoint => setpoint_milp(),
         OrderModel::Instantaneous => {
             let instantaneous =
@@ -417,24 +546,19 @@ fn solve_order(
                     model: "instantaneous",
                     error,
                 })?;
-            // Time that order with the setpoint windows: minimise the makespan with the order
-            // fixed. If the setpoint windows cannot realise it, fall back to the setpoint MILP.
-            match setpoint.compact(&chosen.assignment.order, horizon, &config.solver) {
-                Ok(timed) => {
-                    let makespan = timed.makespan();
-                    let tightened = setpoint
-                        .compact(&timed.order, makespan, &config.solver)
-                        .unwrap_or(timed);
-                    Ok(CoordinationSolution {
-                        makespan: tightened.makespan(),
-                        assignment: tightened,
-                        ..chosen
-                    })
-                }
+            // Time that order with the setpoint windows (its earliest schedule). If the
+            // setpoint windows cannot realise it, fall back to the setpoint MILP.
+            match setpoint.compact(&chosen.assignment.order, horizon) {
+                Ok(timed) => Ok(CoordinationSolution {
+                    makespan: timed.makespan(),
+                    assignment: timed,
+                    ..chosen
+                }),
                 Err(_) => setpoint_milp(),
             }
         }
-    }
+    };
+    solution.map(|s| (s, None))
 }
 
 /// Builds every robot's phases from the boundary times, segment by segment.

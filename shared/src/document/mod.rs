@@ -12,4 +12,4 @@ pub use scenario::{
     ScenarioDoc,
 };
 pub use schedule::{Phase, RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
-pub use trace::{LatencyDoc, RobotTraceDoc, TRACE_FORMAT, TraceDoc, TraceSample};
+pub use trace::{LatencyDoc, RobotTraceDoc, TRACE_FORMAT, TakeoverDoc, TraceDoc, TraceSample};

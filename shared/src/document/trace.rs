@@ -22,6 +22,20 @@ pub struct TraceDoc {
     /// Setpoint latency, executor publish to endpoint receive, ns (real time).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub setpoint_latency_ns: Option<LatencyDoc>,
+    /// Every schedule the endpoints received setpoints from, with the CLOCK_MONOTONIC time
+    /// the executor published its first one: when the schedule really took over.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub takeovers: Vec<TakeoverDoc>,
+}
+
+/// When a schedule took over: its first setpoint's publication.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TakeoverDoc {
+    /// The schedule id.
+    pub schedule_id: u64,
+    /// CLOCK_MONOTONIC time the executor published its first setpoint, ns.
+    pub first_setpoint_ns: u64,
 }
 
 /// Percentiles of a latency, ns.

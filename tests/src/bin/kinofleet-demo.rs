@@ -161,17 +161,35 @@ fn main() -> ExitCode {
             l.count
         );
     }
+    // Request to take-over: the first setpoint from the new schedule leaving the executor.
+    let mut takeover_ms = Vec::new();
     for r in &summary.replans {
-        let latency_ms = |a: &kinofleet_shared::ipc::replan::ReplanResponseMsg| {
-            (a.switch_ns as f64 - r.sent_ns as f64) / 1e6
-        };
         match &r.answer {
-            Ok(a) if a.outcome == kinofleet_shared::ipc::replan::REPLAN_ACCEPTED => println!(
-                "  replan at t = {:.1} s: active in the executor {:.1} ms after the request; {}",
-                r.requested_at,
-                latency_ms(a),
-                kinofleet_planner::replan::describe_answer(a)
-            ),
+            Ok(a) if a.outcome == kinofleet_shared::ipc::replan::REPLAN_ACCEPTED => {
+                let due_ms = (a.switch_ns as f64 - r.sent_ns as f64) / 1e6;
+                let taken = summary
+                    .trace
+                    .takeovers
+                    .iter()
+                    .find(|t| t.schedule_id == a.schedule_id)
+                    .map(|t| (t.first_setpoint_ns as f64 - r.sent_ns as f64) / 1e6);
+                let when = match taken {
+                    Some(ms) => {
+                        takeover_ms.push(ms);
+                        format!(
+                            "took over {ms:.1} ms after the request (switch due at {due_ms:.1} ms)"
+                        )
+                    }
+                    None => {
+                        format!("superseded before it took over (switch was due at {due_ms:.1} ms)")
+                    }
+                };
+                println!(
+                    "  replan at t = {:.1} s: {when}; {}",
+                    r.requested_at,
+                    kinofleet_planner::replan::describe_answer(a)
+                );
+            }
             Ok(a) => println!(
                 "  replan at t = {:.1} s: {}",
                 r.requested_at,
@@ -179,6 +197,18 @@ fn main() -> ExitCode {
             ),
             Err(e) => println!("  replan at t = {:.1} s: no answer: {e}", r.requested_at),
         }
+    }
+    if !takeover_ms.is_empty() {
+        takeover_ms.sort_by(f64::total_cmp);
+        let q = |p: f64| takeover_ms[((takeover_ms.len() - 1) as f64 * p).round() as usize];
+        println!(
+            "  replans: {} of {} requests took over; request to first setpoint of the new schedule p50 {:.1} ms, p90 {:.1} ms, max {:.1} ms",
+            takeover_ms.len(),
+            summary.replans.len(),
+            q(0.5),
+            q(0.9),
+            q(1.0)
+        );
     }
     println!(
         "  trace: {} (wall time {:.1} s)",

@@ -1,0 +1,281 @@
+//! The precedence-graph timing and order search against the solver they stand in for: the
+//! earliest schedule of a fixed order equals the order LP's, the branch and bound with every
+//! zone open reaches the MILP optimum, kept zones stay kept, and the local search never
+//! worsens a schedule and is right when it claims optimality.
+
+mod common;
+
+use common::{Rng, all_scenarios, scenario};
+use kinofleet_planner::milp::heuristic::release_in_order;
+use kinofleet_planner::milp::lp::{Backend, SolveSettings, SolveStatus};
+use kinofleet_planner::milp::precedence::{
+    earliest_schedule, improve_critical_path, search_free_zones,
+};
+use kinofleet_planner::milp::{
+    Assignment, CoordinationProblem, CoordinationSolution, Order, PairZone, PartialOrder,
+    RobotTiming, SegmentWindow, TimingModel,
+};
+use kinofleet_planner::segments::{ForcedOrder, SegmentRange, Segmentation};
+use kinofleet_planner::zones::{ZoneConfig, compute_zones};
+use kinofleet_shared::Fleet;
+use std::time::{Duration, Instant};
+
+fn setpoint_problem(fleet: &Fleet) -> CoordinationProblem {
+    let zones = compute_zones(fleet, &ZoneConfig::default());
+    let segments = Segmentation::new(fleet, &zones);
+    CoordinationProblem::new(fleet, &segments, TimingModel::Setpoint).expect("feasible scenario")
+}
+
+fn settings() -> SolveSettings {
+    SolveSettings {
+        backend: Backend::default(),
+        time_limit: Duration::from_secs(60),
+        mip_gap: 0.0,
+    }
+}
+
+/// A feasible schedule from a random release order respecting the start/goal rules.
+fn random_release(problem: &CoordinationProblem, rng: &mut Rng) -> Option<Assignment> {
+    let n = problem.robots.len();
+    let precedences = problem.forced_precedences();
+    for _ in 0..20 {
+        let mut order: Vec<usize> = (0..n).collect();
+        for i in (1..n).rev() {
+            order.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
+        }
+        let mut position = vec![0; n];
+        for (p, &r) in order.iter().enumerate() {
+            position[r] = p;
+        }
+        if precedences.iter().all(|&(u, v)| position[u] < position[v])
+            && let Some(a) = release_in_order(problem, &order)
+        {
+            return Some(a);
+        }
+    }
+    None
+}
+
+fn all_free(problem: &CoordinationProblem) -> PartialOrder {
+    PartialOrder {
+        a_first: vec![None; problem.pairs.len()],
+        robot_first: vec![None; problem.obstacles.len()],
+    }
+}
+
+/// The MILP proves `makespan` optimal.
+fn assert_milp_optimum(
+    name: &str,
+    makespan: f64,
+    milp: Result<CoordinationSolution, kinofleet_planner::milp::lp::SolveError>,
+) {
+    let milp = milp.unwrap_or_else(|e| panic!("{name}: the MILP fails: {e}"));
+    assert_eq!(milp.status, SolveStatus::Optimal, "{name}");
+    assert!(
+        (makespan - milp.makespan).abs() < 1e-5,
+        "{name}: search {makespan} vs MILP optimum {}",
+        milp.makespan
+    );
+}
+
+fn far_future() -> Instant {
+    Instant::now() + Duration::from_secs(120)
+}
+
+#[test]
+fn earliest_schedule_equals_the_order_lp_and_agrees_on_infeasible_orders() {
+    let mut rng = Rng(0xea51);
+    let (mut feasible, mut infeasible) = (0, 0);
+    for (name, fleet) in all_scenarios() {
+        let problem = setpoint_problem(&fleet);
+        for _ in 0..4 {
+            let Some(release) = random_release(&problem, &mut rng) else {
+                continue;
+            };
+            // The release order itself, and the same with a few zones flipped (often a cycle).
+            let mut flipped = release.order.clone();
+            for _ in 0..3 {
+                if !flipped.a_first.is_empty() {
+                    let z = (rng.next_u64() % flipped.a_first.len() as u64) as usize;
+                    flipped.a_first[z] = !flipped.a_first[z];
+                }
+            }
+            for order in [release.order.clone(), flipped] {
+                let cap = 1e4;
+                let graph = earliest_schedule(&problem, &order);
+                let lp = problem.compact_by_lp(&order, cap, &settings()).ok();
+                match (graph, lp) {
+                    (Some(g), Some(l)) => {
+                        for (tg, tl) in g.times.iter().flatten().zip(l.times.iter().flatten()) {
+                            assert!((tg - tl).abs() < 1e-5, "{name}: graph {tg} vs LP {tl}");
+                        }
+                        assert!(problem.violation(&g) < 1e-9, "{name}: infeasible timing");
+                        feasible += 1;
+                    }
+                    (None, None) => infeasible += 1,
+                    (g, l) => panic!(
+                        "{name}: graph feasible {}, LP feasible {}",
+                        g.is_some(),
+                        l.is_some()
+                    ),
+                }
+            }
+        }
+    }
+    assert!(feasible >= 20, "only {feasible} feasible orders compared");
+    assert!(
+        infeasible >= 3,
+        "only {infeasible} infeasible orders compared"
+    );
+}
+
+#[test]
+fn earliest_schedule_is_never_later_than_a_feasible_schedule_of_the_same_order() {
+    let mut rng = Rng(0xea52);
+    for (name, fleet) in all_scenarios() {
+        let problem = setpoint_problem(&fleet);
+        let Some(release) = random_release(&problem, &mut rng) else {
+            continue;
+        };
+        let earliest = earliest_schedule(&problem, &release.order).expect("its own order");
+        for (te, tr) in earliest
+            .times
+            .iter()
+            .flatten()
+            .zip(release.times.iter().flatten())
+        {
+            assert!(
+                *te <= tr + 1e-9,
+                "{name}: earliest {te} after a feasible {tr}"
+            );
+        }
+    }
+}
+
+#[test]
+fn search_with_every_zone_open_reaches_the_milp_optimum() {
+    for name in ["cross5", "radial8", "waypoints6", "poses4", "obstacles4"] {
+        let fleet = scenario(name);
+        let problem = setpoint_problem(&fleet);
+        let found = search_free_zones(&problem, &all_free(&problem), far_future());
+        assert!(found.complete, "{name}: the search ran out of time");
+        let best = found.best.expect("a feasible scenario has a schedule");
+        assert!(problem.violation(&best) < 1e-9, "{name}: infeasible result");
+        assert_milp_optimum(
+            name,
+            best.makespan(),
+            problem.solve(1e3, Some(&best), &settings()),
+        );
+    }
+}
+
+#[test]
+fn kept_zones_stay_kept_and_the_search_matches_the_milp_keeping_them() {
+    let mut rng = Rng(0x6ee9);
+    for name in ["cross8", "radial8"] {
+        let fleet = scenario(name);
+        let problem = setpoint_problem(&fleet);
+        let release = random_release(&problem, &mut rng).expect("a release order");
+        // Keep about two thirds of the zones as the release order has them.
+        let keep = PartialOrder {
+            a_first: release
+                .order
+                .a_first
+                .iter()
+                .map(|&f| (!rng.next_u64().is_multiple_of(3)).then_some(f))
+                .collect(),
+            robot_first: release.order.robot_first.iter().map(|&f| Some(f)).collect(),
+        };
+        let found = search_free_zones(&problem, &keep, far_future());
+        assert!(found.complete, "{name}");
+        let best = found.best.expect("the release schedule keeps them");
+        for (z, k) in keep.a_first.iter().enumerate() {
+            if let Some(k) = k {
+                assert_eq!(best.order.a_first[z], *k, "{name}: zone {z} not kept");
+            }
+        }
+        assert!(best.makespan() <= release.makespan() + 1e-9, "{name}");
+        let milp =
+            problem.solve_keeping(release.makespan(), Some(&release), Some(&keep), &settings());
+        assert_milp_optimum(name, best.makespan(), milp);
+    }
+}
+
+#[test]
+fn local_search_never_worsens_and_is_right_when_it_claims_optimality() {
+    let mut rng = Rng(0x10ca1);
+    let mut proven = 0;
+    for name in ["cross5", "cross8", "radial8", "poses4"] {
+        let fleet = scenario(name);
+        let problem = setpoint_problem(&fleet);
+        for _ in 0..3 {
+            let Some(start) = random_release(&problem, &mut rng) else {
+                continue;
+            };
+            let improved = improve_critical_path(&problem, start.clone(), far_future());
+            let a = &improved.assignment;
+            assert!(problem.violation(a) < 1e-9, "{name}: infeasible result");
+            assert!(a.makespan() <= start.makespan() + 1e-9, "{name}: worse");
+            if improved.proven_optimal {
+                proven += 1;
+                let milp = problem.solve(start.makespan(), Some(&start), &settings());
+                assert_milp_optimum(name, a.makespan(), milp);
+            }
+        }
+    }
+    assert!(proven > 0, "no run proved optimality");
+}
+
+/// Two robots, one zone, robot 1 moving at its start so its first segment can only last 1 s.
+fn crossing(first_segment_max: Option<f64>) -> CoordinationProblem {
+    let window = |min: f64, max: Option<f64>| SegmentWindow { min, max };
+    CoordinationProblem {
+        model: TimingModel::Setpoint,
+        robots: vec![
+            RobotTiming {
+                segments: vec![window(1.0, None), window(3.0, None), window(1.0, None)],
+            },
+            RobotTiming {
+                segments: vec![
+                    window(0.5, first_segment_max),
+                    window(2.0, None),
+                    window(1.0, None),
+                ],
+            },
+        ],
+        speeds: None,
+        pairs: vec![PairZone {
+            zone: 0,
+            a: 0,
+            on_a: SegmentRange { first: 1, last: 1 },
+            b: 1,
+            on_b: SegmentRange { first: 1, last: 1 },
+            order: ForcedOrder::Free,
+        }],
+        obstacles: vec![],
+        cliques: vec![],
+    }
+}
+
+#[test]
+fn a_moving_robot_cannot_wait_longer_than_its_first_segment_allows() {
+    // Robot 0 holds the zone from 1 s to 4 s. Robot 1 reaching it after would wait 3.5 s in
+    // its first segment: fine at rest, impossible when it can only stretch it to 1 s.
+    let at_rest = crossing(None);
+    let waiting = release_in_order(&at_rest, &[0, 1]).expect("robot 1 waits");
+    assert!((waiting.times[1][1] - 4.0).abs() < 1e-9);
+    let moving = crossing(Some(1.0));
+    assert!(release_in_order(&moving, &[0, 1]).is_none());
+    let only_first = Order {
+        a_first: vec![true],
+        robot_first: vec![],
+    };
+    assert!(earliest_schedule(&moving, &only_first).is_none());
+    // Robot 1 first is the only schedule, and the search finds it and proves it unique.
+    let found = search_free_zones(&moving, &all_free(&moving), far_future());
+    assert!(found.complete);
+    let best = found.best.expect("robot 1 passes first");
+    assert_eq!(best.order.a_first, vec![false]);
+    // Robot 1 clears the zone at 2.5 s; robot 0 waits for it and arrives at 6.5 s.
+    assert!((best.makespan() - 6.5).abs() < 1e-9, "{}", best.makespan());
+}
