@@ -279,3 +279,157 @@ fn a_moving_robot_cannot_wait_longer_than_its_first_segment_allows() {
     // Robot 1 clears the zone at 2.5 s; robot 0 waits for it and arrives at 6.5 s.
     assert!((best.makespan() - 6.5).abs() < 1e-9, "{}", best.makespan());
 }
+
+/// A random small coordination problem: 2-5 robots of 2-6 segments (some with a longest
+/// traversal, as for robots that start moving), 1-7 zones between random robot pairs (some
+/// under a start/goal rule), sometimes a moving obstacle's window.
+fn random_problem(rng: &mut Rng) -> CoordinationProblem {
+    let pick = |rng: &mut Rng, n: usize| (rng.next_u64() % n as u64) as usize;
+    let robots: Vec<RobotTiming> = (0..2 + pick(rng, 4))
+        .map(|_| RobotTiming {
+            segments: (0..2 + pick(rng, 5))
+                .map(|_| {
+                    let min = rng.uniform(0.2, 2.0);
+                    let max = (pick(rng, 4) == 0).then(|| min + rng.uniform(0.0, 1.5));
+                    SegmentWindow { min, max }
+                })
+                .collect(),
+        })
+        .collect();
+    let n = robots.len();
+    let range = |rng: &mut Rng, r: &RobotTiming| {
+        let first = pick(rng, r.segments.len());
+        let last = first + pick(rng, (r.segments.len() - first).min(2));
+        SegmentRange { first, last }
+    };
+    let mut pairs = Vec::new();
+    for zone in 0..1 + pick(rng, 7) {
+        let a = pick(rng, n - 1);
+        let b = a + 1 + pick(rng, n - 1 - a);
+        let order = match pick(rng, 8) {
+            0 => ForcedOrder::RobotFirst,
+            1 => ForcedOrder::OtherFirst,
+            _ => ForcedOrder::Free,
+        };
+        pairs.push(PairZone {
+            zone,
+            a,
+            on_a: range(rng, &robots[a]),
+            b,
+            on_b: range(rng, &robots[b]),
+            order,
+        });
+    }
+    let obstacles = if pick(rng, 3) == 0 {
+        let robot = pick(rng, n);
+        let enters = rng.uniform(0.5, 4.0);
+        vec![kinofleet_planner::milp::ObstacleZone {
+            zone: pairs.len(),
+            robot,
+            obstacle: 0,
+            on_robot: range(rng, &robots[robot]),
+            enters,
+            leaves: enters + rng.uniform(0.5, 3.0),
+            order: ForcedOrder::Free,
+        }]
+    } else {
+        Vec::new()
+    };
+    CoordinationProblem {
+        model: TimingModel::Setpoint,
+        robots,
+        speeds: None,
+        pairs,
+        obstacles,
+        cliques: vec![],
+    }
+}
+
+/// How many random problems the randomized tests try (`KINOFLEET_RANDOM_CASES` to scale up;
+/// failures print the case's seed).
+fn random_cases() -> u64 {
+    std::env::var("KINOFLEET_RANDOM_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(300)
+}
+
+#[test]
+fn random_problems_the_search_and_the_milp_agree_on_optimum_and_infeasibility() {
+    let (mut feasible, mut infeasible) = (0, 0);
+    for case in 0..random_cases() {
+        let seed = 0x5eed_0000 + case;
+        let problem = random_problem(&mut Rng(seed));
+        let found = search_free_zones(&problem, &all_free(&problem), far_future());
+        assert!(found.complete, "seed {seed:#x}");
+        match (found.best, problem.solve(1e3, None, &settings())) {
+            (Some(best), Ok(milp)) => {
+                assert!(
+                    problem.violation(&best) < 1e-9,
+                    "seed {seed:#x}: infeasible"
+                );
+                assert_eq!(milp.status, SolveStatus::Optimal, "seed {seed:#x}");
+                assert!(
+                    (best.makespan() - milp.makespan).abs() < 1e-6,
+                    "seed {seed:#x}: search {} vs MILP {}",
+                    best.makespan(),
+                    milp.makespan
+                );
+                feasible += 1;
+            }
+            (None, Err(kinofleet_planner::milp::lp::SolveError::Infeasible)) => infeasible += 1,
+            (best, milp) => panic!(
+                "seed {seed:#x}: search found {:?}, MILP {:?}",
+                best.map(|b| b.makespan()),
+                milp.map(|m| m.makespan)
+            ),
+        }
+    }
+    let cases = random_cases();
+    eprintln!("{cases} random problems: {feasible} feasible, {infeasible} infeasible");
+    assert!(feasible * 4 >= cases, "only {feasible} feasible of {cases}");
+    assert!(
+        infeasible > 0 || cases < 50,
+        "no infeasible case in {cases}"
+    );
+}
+
+#[test]
+fn random_problems_earliest_schedules_equal_the_order_lp() {
+    for case in 0..random_cases() {
+        let seed = 0xea57_0000 + case;
+        let mut rng = Rng(seed);
+        let problem = random_problem(&mut rng);
+        let order = Order {
+            a_first: problem
+                .pairs
+                .iter()
+                .map(|_| rng.next_u64().is_multiple_of(2))
+                .collect(),
+            robot_first: problem
+                .obstacles
+                .iter()
+                .map(|_| rng.next_u64().is_multiple_of(2))
+                .collect(),
+        };
+        match (
+            earliest_schedule(&problem, &order),
+            problem.compact_by_lp(&order, 1e3, &settings()),
+        ) {
+            (Some(g), Ok(l)) => {
+                for (tg, tl) in g.times.iter().flatten().zip(l.times.iter().flatten()) {
+                    assert!(
+                        (tg - tl).abs() < 1e-6,
+                        "seed {seed:#x}: graph {tg} vs LP {tl}"
+                    );
+                }
+            }
+            (None, Err(_)) => {}
+            (g, l) => panic!(
+                "seed {seed:#x}: graph feasible {}, LP feasible {}",
+                g.is_some(),
+                l.is_ok()
+            ),
+        }
+    }
+}
