@@ -144,7 +144,7 @@ impl fmt::Display for Violation {
 /// What `check` found.
 #[derive(Debug, Clone)]
 pub struct CheckReport {
-    /// Every violation found (overlaps: at most [`MAX_EPISODES`] episodes).
+    /// Every violation found (overlaps: at most 20 episodes).
     pub violations: Vec<Violation>,
     /// Time steps sampled.
     pub steps: usize,

@@ -7,8 +7,12 @@
 //! - [`heuristic`] finds a feasible schedule fast (robots released one by one in a priority
 //!   order); its makespan is the horizon from which every big-M is derived, and it is the MIP
 //!   start.
-//! - [`CoordinationProblem::solve`] runs the MILP; [`CoordinationProblem::compact`] re-times a
-//!   fixed crossing order so every robot moves as early as it can within a makespan.
+//! - [`CoordinationProblem::solve`] runs the MILP ([`CoordinationProblem::solve_keeping`] with
+//!   some zones' order fixed); [`CoordinationProblem::compact`] re-times a fixed crossing order
+//!   so every robot moves as early as it can within a makespan.
+//! - [`precedence`] times a fixed order without a solver (longest paths in the precedence
+//!   graph; `compact` uses it) and searches orders by branch and bound and local search
+//!   (replanning's order search).
 //! - [`lp`] is the solver-neutral program and its good_lp backends.
 
 pub mod heuristic;

@@ -10,7 +10,10 @@
 //! microseconds); [`search_free_zones`] finds the best order when only a few zones are open,
 //! as in replanning, where the running order is kept for unchanged robots: a depth-first
 //! branch and bound on the zones the current earliest schedule violates, each node bounded by
-//! its earliest makespan (the classic disjunctive-graph search of job-shop scheduling).
+//! its earliest makespan (the classic disjunctive-graph search of job-shop scheduling); with
+//! every zone open it solves the whole order problem, and an exhausted search without a
+//! schedule proves there is none. [`improve_critical_path`] improves a schedule by re-deciding
+//! the orders on its critical path, within a deadline.
 
 use super::{Assignment, CoordinationProblem, Order, PartialOrder};
 use crate::segments::ForcedOrder;

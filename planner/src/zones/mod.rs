@@ -234,7 +234,7 @@ fn node_verdict(
 /// Connected colliding regions of two sampled bodies, and the quadtree nodes it tested.
 ///
 /// A quadtree over configuration space: a node is a rectangle of cells (a sample range on
-/// each body). [`node_verdict`] proves the whole rectangle clear or the whole rectangle in
+/// each body). `node_verdict` proves the whole rectangle clear or the whole rectangle in
 /// contact, or the node is split on both sides. An undecided single cell gets parry's exact
 /// distance. Every proof is exact, so the result equals testing every cell.
 pub fn pair_regions(a: &SampledBody<'_>, b: &SampledBody<'_>) -> (Vec<Region>, u64) {
