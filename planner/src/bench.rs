@@ -40,7 +40,7 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
     );
     let _ = writeln!(
         out,
-        "| scenario | robots | zones | binaries | zones ms | lower-bound MILP s | setpoint MILP s | makespan s | lower bound s | gap % | setpoint status |"
+        "| scenario | robots | zones | binaries | zones ms | lower-bound solve s | setpoint solve s | makespan s | lower bound s | gap % | setpoint status |"
     );
     let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|");
     for path in scenarios {

@@ -202,14 +202,14 @@ pub fn plan_summary(fleet: &Fleet, plan: &crate::schedule::Plan) -> String {
         "lower bound  {:9.3} s   ({})",
         plan.lower_bound,
         match &plan.bound {
-            Some(b) if b.best_bound.is_some() => format!("lower-bound MILP: {}", b.status.name()),
+            Some(b) if b.best_bound.is_some() => format!("lower-bound model: {}", b.status.name()),
             _ => "structural: slowest robot alone, shared-core machine bounds".to_string(),
         }
     );
     let _ = writeln!(out, "gap          {:9.2} %", 100.0 * plan.gap);
     let _ = writeln!(
         out,
-        "time         zones {:.1} ms, heuristic {:.1} ms, order MILP {:.1} ms, bound MILP {:.1} ms, profiles {:.1} ms, check {:.1} ms",
+        "time         zones {:.1} ms, heuristic {:.1} ms, order {:.1} ms, lower bound {:.1} ms, profiles {:.1} ms, check {:.1} ms",
         ms(t.zones),
         ms(t.heuristic),
         ms(t.order),

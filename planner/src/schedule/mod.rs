@@ -99,8 +99,8 @@ impl Stage {
         match self {
             Stage::Zones => "collision zones",
             Stage::Heuristic => "heuristic schedule",
-            Stage::OrderMilp => "order MILP",
-            Stage::BoundMilp => "lower-bound MILP",
+            Stage::OrderMilp => "order search",
+            Stage::BoundMilp => "lower bound",
             Stage::Profiles => "profiles and check",
         }
     }
@@ -343,11 +343,7 @@ pub fn plan_with_zones(
     let bound_problem = CoordinationProblem::new(fleet, &segments, bound_model)?;
     let upper = compacted.makespan();
     let bound = (config.bound != BoundModel::StructuralOnly)
-        .then(|| {
-            bound_problem
-                .solve(upper, Some(&compacted), &config.solver)
-                .ok()
-        })
+        .then(|| solve_exactly(&bound_problem, upper, Some(&compacted), &config.solver).ok())
         .flatten();
     // Each robot alone and each shared-core clique give bounds without a solve; the MILP's
     // proven bound can only improve on them.
@@ -412,6 +408,70 @@ pub fn plan_with_zones(
     schedule.stats = Some(stats_json(&plan, config));
     plan.schedule = schedule;
     Ok(plan)
+}
+
+/// Solves an order problem to optimality as fast as this machine can: the precedence-graph
+/// branch and bound over every zone for half the time limit (it solves the same program as
+/// the MILP, exactly, without a solver; an exhausted search proves its optimum, or that there
+/// is none); if it is not exhausted by then, the MILP for the rest of the time, started from
+/// the best schedule found so far (or `start`) with its makespan as the horizon. Same contract
+/// as [`CoordinationProblem::solve`].
+fn solve_exactly(
+    problem: &CoordinationProblem,
+    horizon: f64,
+    start: Option<&Assignment>,
+    settings: &SolveSettings,
+) -> Result<CoordinationSolution, SolveError> {
+    let started = Instant::now();
+    let every_zone = PartialOrder {
+        a_first: vec![None; problem.pairs.len()],
+        robot_first: vec![None; problem.obstacles.len()],
+    };
+    let found = search_free_zones(problem, &every_zone, started + settings.time_limit / 2);
+    let binaries = problem.free_zone_count();
+    let incumbent = match (found.best, start) {
+        (Some(best), _) if found.complete => {
+            let makespan = best.makespan();
+            return Ok(CoordinationSolution {
+                makespan,
+                assignment: best,
+                status: SolveStatus::Optimal,
+                best_bound: Some(makespan),
+                elapsed: started.elapsed(),
+                binaries,
+            });
+        }
+        (None, _) if found.complete => return Err(SolveError::Infeasible),
+        (Some(best), Some(s)) if s.makespan() < best.makespan() => Some(s.clone()),
+        (Some(best), _) => Some(best),
+        (None, s) => s.cloned(),
+    };
+    let settings = SolveSettings {
+        time_limit: settings.time_limit.saturating_sub(started.elapsed()),
+        ..settings.clone()
+    };
+    let horizon = incumbent.as_ref().map_or(horizon, Assignment::makespan);
+    let kept = |a: Assignment, best_bound: Option<f64>| CoordinationSolution {
+        makespan: a.makespan(),
+        assignment: a,
+        status: SolveStatus::TimeLimit,
+        best_bound,
+        elapsed: started.elapsed(),
+        binaries,
+    };
+    match (
+        problem.solve(horizon, incumbent.as_ref(), &settings),
+        incumbent,
+    ) {
+        // The MILP may end worse than the search's schedule (a start it did not use).
+        (Ok(milp), Some(a)) if milp.makespan > a.makespan() + 1e-9 => Ok(kept(a, milp.best_bound)),
+        (Ok(milp), _) => Ok(CoordinationSolution {
+            elapsed: started.elapsed(),
+            ..milp
+        }),
+        (Err(SolveError::NoSolutionInTime), Some(a)) => Ok(kept(a, None)),
+        (Err(e), _) => Err(e),
+    }
 }
 
 /// A makespan every order admits when robots start at rest: every robot one after another,
@@ -510,8 +570,7 @@ fn solve_order(
             .map(|(solution, report)| (solution, Some(report)));
     }
     let setpoint_milp = || {
-        setpoint
-            .solve(horizon, heuristic, &config.solver)
+        solve_exactly(setpoint, horizon, heuristic, &config.solver)
             .or_else(|error| match (error, heuristic) {
                 // Out of time before the solver had its own solution: the heuristic's
                 // schedule is feasible, keep it (replanning runs on a deadline).
