@@ -56,13 +56,6 @@ fn random_release(problem: &CoordinationProblem, rng: &mut Rng) -> Option<Assign
     None
 }
 
-fn all_free(problem: &CoordinationProblem) -> PartialOrder {
-    PartialOrder {
-        a_first: vec![None; problem.pairs.len()],
-        robot_first: vec![None; problem.obstacles.len()],
-    }
-}
-
 /// The MILP proves `makespan` optimal.
 fn assert_milp_optimum(
     name: &str,
@@ -157,7 +150,7 @@ fn search_with_every_zone_open_reaches_the_milp_optimum() {
     for name in ["cross5", "radial8", "waypoints6", "poses4", "obstacles4"] {
         let fleet = scenario(name);
         let problem = setpoint_problem(&fleet);
-        let found = search_free_zones(&problem, &all_free(&problem), far_future());
+        let found = search_free_zones(&problem, &PartialOrder::open(&problem), far_future());
         assert!(found.complete, "{name}: the search ran out of time");
         let best = found.best.expect("a feasible scenario has a schedule");
         assert!(problem.violation(&best) < 1e-9, "{name}: infeasible result");
@@ -272,7 +265,7 @@ fn a_moving_robot_cannot_wait_longer_than_its_first_segment_allows() {
     };
     assert!(earliest_schedule(&moving, &only_first).is_none());
     // Robot 1 first is the only schedule, and the search finds it and proves it unique.
-    let found = search_free_zones(&moving, &all_free(&moving), far_future());
+    let found = search_free_zones(&moving, &PartialOrder::open(&moving), far_future());
     assert!(found.complete);
     let best = found.best.expect("robot 1 passes first");
     assert_eq!(best.order.a_first, vec![false]);
@@ -360,7 +353,7 @@ fn random_problems_the_search_and_the_milp_agree_on_optimum_and_infeasibility() 
     for case in 0..random_cases() {
         let seed = 0x5eed_0000 + case;
         let problem = random_problem(&mut Rng(seed));
-        let found = search_free_zones(&problem, &all_free(&problem), far_future());
+        let found = search_free_zones(&problem, &PartialOrder::open(&problem), far_future());
         assert!(found.complete, "seed {seed:#x}");
         match (found.best, problem.solve(1e3, None, &settings())) {
             (Some(best), Ok(milp)) => {

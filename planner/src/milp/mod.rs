@@ -159,6 +159,14 @@ impl PartialOrder {
         }
     }
 
+    /// Every zone of `problem` left free (the whole order problem).
+    pub fn open(problem: &CoordinationProblem) -> PartialOrder {
+        PartialOrder {
+            a_first: vec![None; problem.pairs.len()],
+            robot_first: vec![None; problem.obstacles.len()],
+        }
+    }
+
     /// Number of zones left free.
     pub fn free_count(&self) -> usize {
         self.a_first

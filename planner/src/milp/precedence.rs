@@ -228,9 +228,10 @@ impl<'a> Graph<'a> {
     /// critical path are not delayed for nothing). Both only grow as constraints are added, so
     /// a node's value bounds every schedule below it.
     fn objective(&self, times: &[f64]) -> (f64, f64) {
-        (0..self.problem.robots.len())
-            .map(|i| times[self.node(i, self.problem.robots[i].boundaries() - 1)])
-            .fold((0.0, 0.0), |(m, sum), t| (f64::max(m, t), sum + t))
+        objective_of_arrivals(
+            (0..self.problem.robots.len())
+                .map(|i| times[self.node(i, self.problem.robots[i].boundaries() - 1)]),
+        )
     }
 
     /// Entry and exit times of both parties of a pair zone.
@@ -430,10 +431,12 @@ fn search(
 
 /// The search objective of a schedule (see `Graph::objective`).
 fn objective_of(a: &Assignment) -> (f64, f64) {
-    a.times
-        .iter()
-        .map(|t| t[t.len() - 1])
-        .fold((0.0, 0.0), |(m, sum), t| (f64::max(m, t), sum + t))
+    objective_of_arrivals(a.times.iter().map(|t| t[t.len() - 1]))
+}
+
+/// The makespan and the sum of the arrival times.
+fn objective_of_arrivals(arrivals: impl Iterator<Item = f64>) -> (f64, f64) {
+    arrivals.fold((0.0, 0.0), |(m, sum), t| (f64::max(m, t), sum + t))
 }
 
 /// The result of [`improve_critical_path`].

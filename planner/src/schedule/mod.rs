@@ -423,11 +423,11 @@ fn solve_exactly(
     settings: &SolveSettings,
 ) -> Result<CoordinationSolution, SolveError> {
     let started = Instant::now();
-    let every_zone = PartialOrder {
-        a_first: vec![None; problem.pairs.len()],
-        robot_first: vec![None; problem.obstacles.len()],
-    };
-    let found = search_free_zones(problem, &every_zone, started + settings.time_limit / 2);
+    let found = search_free_zones(
+        problem,
+        &PartialOrder::open(problem),
+        started + settings.time_limit / 2,
+    );
     let binaries = problem.free_zone_count();
     let incumbent = match (found.best, start) {
         (Some(best), _) if found.complete => {
@@ -511,11 +511,7 @@ fn search_order(
     let mut found = search_free_zones(setpoint, keep, deadline);
     if found.best.is_none() {
         kept_running_order = false;
-        let every_zone = PartialOrder {
-            a_first: vec![None; setpoint.pairs.len()],
-            robot_first: vec![None; setpoint.obstacles.len()],
-        };
-        found = search_free_zones(setpoint, &every_zone, deadline);
+        found = search_free_zones(setpoint, &PartialOrder::open(setpoint), deadline);
     }
     let first = match found.best {
         Some(first) => first,
