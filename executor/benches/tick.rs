@@ -4,8 +4,8 @@
 //! Run: `cargo bench -p kinofleet-executor --bench tick`.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use kinofleet_executor::executor::Executor;
 use kinofleet_executor::plan::ActivePlan;
-use kinofleet_executor::tick::Executor;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::ScheduleDoc;
 use kinofleet_shared::ipc::zeroed::zeroed_in_place;
@@ -52,8 +52,7 @@ fn tick(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
             b.iter(|| {
                 now = (now + 7_919_000) % 30_000_000_000;
-                let (setpoints, _) = executor.tick(black_box(now));
-                black_box(setpoints.len())
+                black_box(executor.tick(black_box(now)).setpoints.len())
             })
         });
     }

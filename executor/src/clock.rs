@@ -17,7 +17,7 @@ pub struct MonotonicClock;
 
 impl Clock for MonotonicClock {
     fn now_ns(&self) -> u64 {
-        kinofleet_shared::ipc::monotonic_now_ns()
+        kinofleet_shared::time::monotonic_now_ns()
     }
 
     fn sleep_until(&self, deadline_ns: u64) {

@@ -7,15 +7,18 @@
 //! - [`plan`]: schedules are validated and turned into [`plan::ActivePlan`]s off the loop
 //!   path, and cross to the loop through lock-free fixed-capacity queues; retired plans go back
 //!   the same way, so the loop never allocates or frees.
-//! - [`tick`]: one tick: take over a pending plan at exactly its switch time, compute every
+//! - [`executor`]: the executor state and one tick: take over a pending plan at exactly its switch time, compute every
 //!   setpoint into a fixed buffer.
 //! - [`stats`]: loop jitter and compute time in pre-allocated histograms.
 //! - [`run`]: the loop itself, generic over clock and setpoint sink.
+//! - [`receiver`]: the receiver thread that validates schedules into plans off the loop.
+//! - [`sink`]: setpoints and statuses to iceoryx2.
 #![forbid(unsafe_code)]
 
 pub mod clock;
+pub mod executor;
 pub mod plan;
+pub mod receiver;
 pub mod run;
 pub mod sink;
 pub mod stats;
-pub mod tick;

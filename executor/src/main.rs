@@ -5,18 +5,18 @@
 use clap::{Parser, Subcommand};
 use iceoryx2::prelude::*;
 use kinofleet_executor::clock::MonotonicClock;
+use kinofleet_executor::executor::Executor;
 use kinofleet_executor::plan::ActivePlan;
+use kinofleet_executor::receiver::{ReceiverShared, receive};
 use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, run};
 use kinofleet_executor::sink::IceoryxSink;
 use kinofleet_executor::stats::{LoopStats, Percentiles};
-use kinofleet_executor::tick::Executor;
 use kinofleet_shared::cli::positive;
 use kinofleet_shared::ipc::ServiceNames;
-use kinofleet_shared::ipc::services::schedule_service;
 use std::io::Write as _;
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 /// kinofleet executor: drives the fleet through its schedule in real time.
@@ -108,65 +108,6 @@ fn lock_memory() {
     }
 }
 
-/// Flags between the receiver thread and the loop.
-struct Flags {
-    /// The receiver is subscribed.
-    ready: AtomicBool,
-    /// The loop has ended: the receiver may stop.
-    stop: AtomicBool,
-    /// A termination signal arrived: the loop stops.
-    terminate: AtomicBool,
-}
-
-/// Receives schedules, validates them into plans for the loop, and drops retired plans.
-fn receive(
-    names: &ServiceNames,
-    time_scale: f64,
-    mut handover_in: heapless::spsc::Producer<'_, Arc<ActivePlan>>,
-    mut retired: heapless::spsc::Consumer<'_, Arc<ActivePlan>>,
-    flags: &Flags,
-    rejected: &AtomicU64,
-) -> Result<(), String> {
-    let node = NodeBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| format!("cannot create the receiver node: {e}"))?;
-    let service = schedule_service(&node, names).map_err(|e| e.to_string())?;
-    let subscriber = service
-        .subscriber_builder()
-        .create()
-        .map_err(|e| format!("cannot subscribe to schedules: {e}"))?;
-    flags.ready.store(true, Ordering::Release);
-    while !flags.stop.load(Ordering::Acquire) {
-        while let Ok(Some(sample)) = subscriber.receive() {
-            match ActivePlan::from_message(&sample, time_scale) {
-                Ok(plan) => {
-                    eprintln!(
-                        "kinofleet-executor: schedule {} accepted ({} robots)",
-                        plan.schedule_id,
-                        plan.robots.len()
-                    );
-                    if handover_in.enqueue(plan).is_err() {
-                        eprintln!("kinofleet-executor: hand-over queue full, schedule dropped");
-                    }
-                }
-                Err(e) => {
-                    rejected.fetch_add(1, Ordering::Relaxed);
-                    eprintln!("kinofleet-executor: rejected a schedule: {e}");
-                }
-            }
-        }
-        while let Some(old) = retired.dequeue() {
-            drop(old);
-        }
-        // iceoryx2 catches SIGINT/SIGTERM; its wait reports them, and the loop then stops.
-        if node.wait(Duration::from_millis(1)).is_err() {
-            flags.terminate.store(true, Ordering::Release);
-            break;
-        }
-    }
-    Ok(())
-}
-
 fn main() -> ExitCode {
     // iceoryx2 warns that it runs with its default configuration; keep that out of the
     // operator's log unless asked for (IOX2_LOG_LEVEL=Warn).
@@ -191,15 +132,9 @@ fn main() -> ExitCode {
     let mut outgoing = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
     let (tx, rx) = incoming.split();
     let (retired_tx, retired_rx) = outgoing.split();
-    let flags = Flags {
-        ready: AtomicBool::new(false),
-        stop: AtomicBool::new(false),
-        terminate: AtomicBool::new(false),
-    };
-    let rejected = AtomicU64::new(0);
+    let flags = ReceiverShared::default();
     let outcome = std::thread::scope(|scope| {
-        let receiver =
-            scope.spawn(|| receive(&names, time_scale, tx, retired_rx, &flags, &rejected));
+        let receiver = scope.spawn(|| receive(&names, time_scale, tx, retired_rx, &flags));
         while !flags.ready.load(Ordering::Acquire) && !receiver.is_finished() {
             std::thread::sleep(Duration::from_millis(1));
         }
@@ -213,7 +148,7 @@ fn main() -> ExitCode {
         go_realtime(realtime_priority);
         println!("ready: prefix {prefix}, {rate} Hz");
         let _ = std::io::stdout().flush();
-        let mut sink = IceoryxSink::new(&node, names.clone());
+        let mut sink = IceoryxSink::new(&node, names.clone(), &flags.rejected);
         let mut stats = LoopStats::new();
         let mut executor = Executor::new();
         let mut handover = Handover {
@@ -239,14 +174,14 @@ fn main() -> ExitCode {
         let received = receiver
             .join()
             .map_err(|_| "the receiver thread panicked".to_string())?;
-        received?;
+        received.map_err(|e| e.to_string())?;
         println!("{}", line("loop jitter", stats.jitter()));
         println!("{}", line("compute per tick", stats.compute()));
         println!(
             "overruns {}, skipped deadlines {}, rejected schedules {}, unsent setpoints {}",
             stats.overruns,
             stats.skipped,
-            rejected.load(Ordering::Relaxed),
+            flags.rejected.load(Ordering::Relaxed),
             sink.send_failures
         );
         Ok(())

@@ -3,6 +3,7 @@
 use kinofleet_shared::ipc::{DecodeError, DecodedSchedule, ScheduleMsg, decode_schedule};
 use kinofleet_shared::path::Path;
 use kinofleet_shared::profile::Profile;
+use kinofleet_shared::time::ScheduleClock;
 use std::sync::Arc;
 
 /// One robot's motion and path, ready for allocation-free evaluation.
@@ -21,14 +22,12 @@ pub struct RobotTrack {
 pub struct ActivePlan {
     /// Schedule id.
     pub schedule_id: u64,
-    /// Monotonic time (ns) of schedule time 0.
-    pub start_ns: u64,
+    /// Schedule time of monotonic instants (its start and the executor's time scale).
+    pub clock: ScheduleClock,
     /// Monotonic time (ns) from which it replaces the running plan.
     pub takes_over_ns: u64,
     /// The robots.
     pub robots: Vec<RobotTrack>,
-    /// Schedule seconds per real second (1 in production; larger to run tests faster).
-    pub time_scale: f64,
 }
 
 impl ActivePlan {
@@ -37,7 +36,7 @@ impl ActivePlan {
     pub fn new(schedule: DecodedSchedule, time_scale: f64) -> ActivePlan {
         ActivePlan {
             schedule_id: schedule.schedule_id,
-            start_ns: schedule.start_ns,
+            clock: ScheduleClock::new(schedule.start_ns, time_scale),
             takes_over_ns: if schedule.switch_ns == 0 {
                 schedule.start_ns
             } else {
@@ -52,7 +51,6 @@ impl ActivePlan {
                     path: r.path,
                 })
                 .collect(),
-            time_scale,
         }
     }
 
@@ -66,7 +64,7 @@ impl ActivePlan {
 
     /// Schedule time (s) at monotonic time `now_ns` (negative before the start).
     pub fn schedule_time(&self, now_ns: u64) -> f64 {
-        (now_ns as f64 - self.start_ns as f64) * 1e-9 * self.time_scale
+        self.clock.schedule_time(now_ns)
     }
 
     /// Whether every robot has arrived at `now_ns`.

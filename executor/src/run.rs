@@ -2,11 +2,11 @@
 //! to a sink, statistics. Generic over the clock and the sink so tests run it in simulated time.
 
 use crate::clock::Clock;
+use crate::executor::Executor;
 use crate::plan::ActivePlan;
 use crate::stats::LoopStats;
-use crate::tick::Executor;
 use heapless::spsc::{Consumer, Producer};
-use kinofleet_shared::ipc::{ExecutorStatusMsg, SetpointMsg};
+use kinofleet_shared::ipc::{EXECUTOR_FINAL, ExecutorStatusMsg, SetpointMsg};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -43,7 +43,7 @@ pub struct LoopConfig {
     pub max_ticks: Option<u64>,
     /// Stop once the running plan has finished and nothing is pending.
     pub stop_when_finished: bool,
-    /// Publish a status every this many ticks (0: never).
+    /// Publish a status every this many ticks, and a final one when the loop ends (0: never).
     pub status_every: u64,
 }
 
@@ -51,8 +51,8 @@ pub struct LoopConfig {
 ///
 /// Deadlines are absolute: tick `k` is due at `first + k * period`, so wake-up latency never
 /// accumulates. After an overrun the missed deadlines are skipped, not bunched. Plans arrive
-/// on `handover.incoming`; displaced plans leave on `handover.retired` (when that queue is full they are kept
-/// until the next tick, never dropped on the loop).
+/// on `handover.incoming`; displaced plans leave on `handover.retired` (when that queue is
+/// full the executor keeps them until the next tick, never dropping them on the loop).
 pub fn run<C: Clock, S: SetpointSink>(
     clock: &C,
     config: LoopConfig,
@@ -65,33 +65,18 @@ pub fn run<C: Clock, S: SetpointSink>(
     let period = config.period_ns.max(1);
     let mut deadline = clock.now_ns() / period * period + period;
     let mut ticks = 0u64;
-    let mut keep: heapless::Vec<Arc<ActivePlan>, HANDOVER_SLOTS> = heapless::Vec::new();
     while !stop.load(Ordering::Relaxed) && config.max_ticks.is_none_or(|m| ticks < m) {
         clock.sleep_until(deadline);
         let woke = clock.now_ns();
-        let before = executor.current().map(|p| p.schedule_id);
         while let Some(plan) = handover.incoming.dequeue() {
-            for old in executor.offer(plan) {
-                let _ = keep.push(old);
-            }
+            executor.offer(plan);
         }
-        executor.promote(woke);
-        if let Some(plan) = executor.current()
-            && before != Some(plan.schedule_id)
-        {
+        let tick = executor.tick(woke);
+        if let Some(plan) = tick.took_over {
             sink.plan_changed(plan);
         }
-        let (setpoints, displaced) = executor.tick(woke);
-        sink.deliver(setpoints);
-        if let Some(old) = displaced {
-            let _ = keep.push(old);
-        }
-        while let Some(old) = keep.pop() {
-            if let Err(old) = handover.retired.enqueue(old) {
-                let _ = keep.push(old);
-                break;
-            }
-        }
+        sink.deliver(tick.setpoints);
+        executor.retire(|old| handover.retired.enqueue(old));
         let done = clock.now_ns();
         stats.record(woke.saturating_sub(deadline), done.saturating_sub(woke));
         if config.stop_when_finished && executor.idle_after(woke) {
@@ -99,7 +84,7 @@ pub fn run<C: Clock, S: SetpointSink>(
         }
         ticks += 1;
         if config.status_every > 0 && ticks.is_multiple_of(config.status_every) {
-            sink.status(&executor.status(done, stats));
+            sink.status(&status(executor, done, stats, &config, 0));
         }
         deadline += period;
         if done > deadline {
@@ -108,5 +93,29 @@ pub fn run<C: Clock, S: SetpointSink>(
             stats.skipped += missed;
             deadline += missed * period;
         }
+    }
+    if config.status_every > 0 {
+        sink.status(&status(
+            executor,
+            clock.now_ns(),
+            stats,
+            &config,
+            EXECUTOR_FINAL,
+        ));
+    }
+}
+
+/// The executor's status at `now_ns` with the loop's own figures.
+fn status(
+    executor: &Executor,
+    now_ns: u64,
+    stats: &LoopStats,
+    config: &LoopConfig,
+    flags: u64,
+) -> ExecutorStatusMsg {
+    ExecutorStatusMsg {
+        period_ns: config.period_ns,
+        flags,
+        ..executor.status(now_ns, stats)
     }
 }

@@ -6,7 +6,9 @@ use iceoryx2::node::Node;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 use kinofleet_shared::ipc::services::{executor_status_service, setpoint_service};
-use kinofleet_shared::ipc::{ExecutorStatusMsg, ServiceNames, SetpointMsg, monotonic_now_ns};
+use kinofleet_shared::ipc::{ExecutorStatusMsg, ServiceNames, SetpointMsg};
+use kinofleet_shared::time::monotonic_now_ns;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 type SetpointPublisher = Publisher<ipc::Service, SetpointMsg, ()>;
 type StatusPublisher = Publisher<ipc::Service, ExecutorStatusMsg, ()>;
@@ -21,11 +23,18 @@ pub struct IceoryxSink<'n> {
     status: Option<StatusPublisher>,
     /// Setpoints that could not be sent (counted, never blocking).
     pub send_failures: u64,
+    /// Schedules the receiver rejected, reported in every status.
+    rejected: &'n AtomicU64,
 }
 
 impl<'n> IceoryxSink<'n> {
-    /// A sink publishing through `node`.
-    pub fn new(node: &'n Node<ipc::Service>, names: ServiceNames) -> IceoryxSink<'n> {
+    /// A sink publishing through `node`; its statuses report `rejected` (the receiver's
+    /// count of rejected schedules).
+    pub fn new(
+        node: &'n Node<ipc::Service>,
+        names: ServiceNames,
+        rejected: &'n AtomicU64,
+    ) -> IceoryxSink<'n> {
         let status = executor_status_service(node, &names)
             .ok()
             .and_then(|s| s.publisher_builder().create().ok());
@@ -40,6 +49,7 @@ impl<'n> IceoryxSink<'n> {
             publishers: Vec::new(),
             status,
             send_failures: 0,
+            rejected,
         }
     }
 
@@ -70,7 +80,11 @@ impl SetpointSink for IceoryxSink<'_> {
 
     fn status(&mut self, status: &ExecutorStatusMsg) {
         if let Some(p) = &self.status {
-            let _ = p.send_copy(*status);
+            let _ = p.send_copy(ExecutorStatusMsg {
+                rejected_schedules: self.rejected.load(Ordering::Relaxed),
+                unsent_setpoints: self.send_failures,
+                ..*status
+            });
         }
     }
 

@@ -3,9 +3,9 @@
 mod support;
 
 use kinofleet_executor::clock::{Clock, SimClock};
+use kinofleet_executor::executor::Executor;
 use kinofleet_executor::plan::ActivePlan;
 use kinofleet_executor::run::SetpointSink;
-use kinofleet_executor::tick::Executor;
 use kinofleet_shared::ipc::{ScheduleMsg, SetpointMsg};
 use support::{fastest_schedule, plan, run_simulated, scenario};
 
@@ -19,8 +19,8 @@ fn setpoints_follow_each_robots_profile_and_path() {
     ex.offer(plan(&fleet, &doc, 1, START, 0));
     for k in 0..300u64 {
         let now = START + k * 100_000_000; // every 0.1 s
-        let (setpoints, retired) = ex.tick(now);
-        assert!(retired.is_none());
+        let setpoints = ex.tick(now).setpoints.to_vec();
+        assert_eq!(ex.retired_count(), 0);
         assert_eq!(setpoints.len(), 12);
         let t = k as f64 * 0.1;
         for (sp, (robot, entry)) in setpoints.iter().zip(fleet.robots.iter().zip(&doc.robots)) {
@@ -55,13 +55,38 @@ fn robots_rest_at_their_start_before_the_schedule_begins() {
     let fleet = scenario("cross5");
     let mut ex = Executor::new();
     ex.offer(plan(&fleet, &fastest_schedule(&fleet), 1, START, 0));
-    let (setpoints, _) = ex.tick(START - 3_000_000_000);
+    let setpoints = ex.tick(START - 3_000_000_000).setpoints.to_vec();
     for (sp, robot) in setpoints.iter().zip(&fleet.robots) {
         assert_eq!((sp.s, sp.v, sp.a), (0.0, 0.0, 0.0));
         let start = robot.body.path.pose_at(0.0);
         assert_eq!(sp.pose, [start.x, start.y, start.theta]);
         assert!(sp.t < 0.0);
     }
+}
+
+/// The ids of the plans the executor hands off now, in order.
+fn retired_ids(ex: &mut Executor) -> Vec<u64> {
+    let mut ids = Vec::new();
+    ex.retire(|p| {
+        ids.push(p.schedule_id);
+        Ok(())
+    });
+    ids
+}
+
+#[test]
+fn a_full_hand_off_queue_keeps_retired_plans_for_the_next_tick() {
+    let fleet = scenario("cross5");
+    let doc = fastest_schedule(&fleet);
+    let mut ex = Executor::new();
+    ex.offer(plan(&fleet, &doc, 1, START, 0));
+    ex.offer(plan(&fleet, &doc, 2, START, START + 10));
+    let _ = ex.tick(START + 10);
+    // The queue refuses: the plan stays with the executor, nothing is dropped.
+    ex.retire(Err);
+    assert_eq!(ex.retired_count(), 1);
+    assert_eq!(retired_ids(&mut ex), vec![1]);
+    assert_eq!(ex.retired_count(), 0);
 }
 
 #[test]
@@ -71,18 +96,24 @@ fn a_new_plan_takes_over_at_exactly_its_switch_tick() {
     let switch = START + 5_000_000_000;
     let mut ex = Executor::new();
     ex.offer(plan(&fleet, &doc, 1, START, 0));
-    assert!(
-        ex.offer(plan(&fleet, &doc, 2, START + 1_000_000_000, switch))
-            .is_empty()
-    );
-    let (before, retired) = ex.tick(switch - 1);
-    assert!(before.iter().all(|sp| sp.schedule_id == 1) && retired.is_none());
-    let (at, retired) = ex.tick(switch);
+    ex.offer(plan(&fleet, &doc, 2, START + 1_000_000_000, switch));
+    assert_eq!(retired_ids(&mut ex), Vec::<u64>::new());
+    let before = ex.tick(switch - 1);
+    assert!(before.setpoints.iter().all(|sp| sp.schedule_id == 1));
+    assert_eq!(before.took_over.map(|p| p.schedule_id), Some(1));
+    assert_eq!(retired_ids(&mut ex), Vec::<u64>::new());
+    let at = ex.tick(switch);
+    assert_eq!(at.took_over.map(|p| p.schedule_id), Some(2));
+    let at = at.setpoints.to_vec();
     assert!(at.iter().all(|sp| sp.schedule_id == 2));
     assert_eq!(
-        retired.map(|p| p.schedule_id),
-        Some(1),
+        retired_ids(&mut ex),
+        vec![1],
         "the old plan is handed back, not dropped"
+    );
+    assert!(
+        ex.tick(switch + 1).took_over.is_none(),
+        "one take-over per plan"
     );
     // the new plan's time base: schedule time at the switch is 4 s
     assert!((at[0].t - 4.0).abs() < 1e-9);
@@ -97,32 +128,22 @@ fn replans_in_a_row_take_over_in_turn_and_a_later_plan_supersedes_later_switches
     let second = 1_000_000_000;
     let mut ex = Executor::new();
     ex.offer(plan(&fleet, &doc, 1, START, 0));
-    assert!(
-        ex.offer(plan(&fleet, &doc, 2, START, START + 2 * second))
-            .is_empty()
-    );
-    assert!(
-        ex.offer(plan(&fleet, &doc, 3, START, START + 3 * second))
-            .is_empty()
-    );
+    ex.offer(plan(&fleet, &doc, 2, START, START + 2 * second));
+    ex.offer(plan(&fleet, &doc, 3, START, START + 3 * second));
+    assert_eq!(retired_ids(&mut ex), Vec::<u64>::new());
     let ids = |ex: &mut Executor, t: u64| {
-        let (sp, retired) = ex.tick(t);
-        (sp[0].schedule_id, retired.map(|p| p.schedule_id))
+        let id = ex.tick(t).setpoints[0].schedule_id;
+        (id, retired_ids(ex).first().copied())
     };
     assert_eq!(ids(&mut ex, START + second), (1, None));
     assert_eq!(ids(&mut ex, START + 2 * second), (2, Some(1)));
     assert_eq!(ids(&mut ex, START + 3 * second - 1), (2, None));
     assert_eq!(ids(&mut ex, START + 3 * second), (3, Some(2)));
     // A plan switching before a pending one replaces it (it was planned from newer state).
-    assert!(
-        ex.offer(plan(&fleet, &doc, 4, START, START + 6 * second))
-            .is_empty()
-    );
-    let superseded = ex.offer(plan(&fleet, &doc, 5, START, START + 5 * second));
-    assert_eq!(
-        superseded.iter().map(|p| p.schedule_id).collect::<Vec<_>>(),
-        vec![4]
-    );
+    ex.offer(plan(&fleet, &doc, 4, START, START + 6 * second));
+    assert_eq!(retired_ids(&mut ex), Vec::<u64>::new());
+    ex.offer(plan(&fleet, &doc, 5, START, START + 5 * second));
+    assert_eq!(retired_ids(&mut ex), vec![4], "plan 4 is superseded");
     assert_eq!(ids(&mut ex, START + 5 * second), (5, Some(3)));
     assert_eq!(ids(&mut ex, START + 7 * second), (5, None));
 }

@@ -5,10 +5,10 @@
 mod support;
 
 use kinofleet_executor::clock::SimClock;
+use kinofleet_executor::executor::Executor;
 use kinofleet_executor::plan::ActivePlan;
 use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, SetpointSink, run};
 use kinofleet_executor::stats::LoopStats;
-use kinofleet_executor::tick::Executor;
 use kinofleet_shared::ipc::SetpointMsg;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::Arc;
@@ -102,7 +102,10 @@ fn ticks_neither_allocate_nor_free() {
     );
     assert_eq!((a1 - a0, f1 - f0), (0, 0), "the loop allocated or freed");
     assert!(sink.checksum > 0.0);
-    assert_eq!(sink.statuses, 100, "a status every 100 of the 10,000 ticks");
+    assert_eq!(
+        sink.statuses, 101,
+        "a status every 100 of the 10,000 ticks, and the final one"
+    );
     assert_eq!(
         executor.current().map(|p| p.schedule_id),
         Some(2),

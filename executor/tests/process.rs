@@ -21,21 +21,37 @@ const WATCHDOG: Duration = Duration::from_secs(60);
 /// iceoryx2 processes run one at a time.
 static SHARED_MEMORY: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-/// Starts the executor with `args` and waits for its ready line.
+/// Starts the executor with `args` (whose `--prefix` is `prefix`) and waits until it is
+/// ready: its first status on the typed status service (its loop runs and its receiver is
+/// subscribed), not a line on its stdout.
 fn start_executor(
+    prefix: &str,
     args: &[&str],
     stderr: Stdio,
 ) -> (std::process::Child, BufReader<std::process::ChildStdout>) {
+    let names = ServiceNames::new(prefix).expect("prefix");
+    let node = NodeBuilder::new().create::<ipc::Service>().expect("node");
+    let status = executor_status_service(&node, &names)
+        .expect("status service")
+        .subscriber_builder()
+        .create()
+        .expect("status subscriber");
     let mut child = Command::new(env!("CARGO_BIN_EXE_kinofleet-executor"))
         .args(args)
         .stdout(Stdio::piped())
         .stderr(stderr)
         .spawn()
         .expect("executor starts");
-    let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
-    let mut first = String::new();
-    stdout.read_line(&mut first).expect("ready line");
-    assert!(first.starts_with("ready"), "{first}");
+    let began = Instant::now();
+    while status.receive().expect("receive").is_none() {
+        assert!(
+            child.try_wait().expect("wait").is_none(),
+            "the executor exited before it was ready"
+        );
+        assert!(began.elapsed() < WATCHDOG, "watchdog: no executor status");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let stdout = BufReader::new(child.stdout.take().expect("stdout"));
     (child, stdout)
 }
 
@@ -54,6 +70,7 @@ fn executor_process_drives_a_schedule_to_arrival() {
     let doc = support::fastest_schedule(&fleet);
     let scale = 4.0;
     let (mut child, stdout) = start_executor(
+        &prefix,
         &[
             "run",
             "--prefix",
@@ -213,6 +230,7 @@ fn sigint_stops_the_executor_cleanly_with_its_statistics() {
     let before = iceoryx_resources();
     let prefix = format!("exec-sigint-{}", std::process::id());
     let (mut child, stdout) = start_executor(
+        &prefix,
         &["run", "--prefix", &prefix, "--rate", "200"],
         Stdio::null(),
     );

@@ -66,7 +66,7 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
             fleet.name,
             fleet.robots.len(),
             p.zones.zones.len(),
-            p.binaries,
+            p.order.binaries,
             zm.as_secs_f64() * 1e3,
             zx.as_secs_f64() * 1e3,
             bm.as_secs_f64(),

@@ -5,7 +5,8 @@
 //! - [`zones`]: conservative collision zones from sampled footprint checks.
 //! - [`segments`]: paths cut at zone ends, with each zone's segment range.
 //! - [`timing`]: traversal-time bounds, boundary-speed passes and profile synthesis.
-//! - [`milp`]: the coordination MILPs, heuristic schedule and solver backends.
+//! - [`coordination`]: the crossing-order problem and its solvers (precedence search, MILP,
+//!   heuristic, solver backends).
 //! - [`schedule`]: planning end to end into a schedule document.
 //! - [`check`]: the independent schedule validator.
 //! - [`svg`], [`report`], [`bench`], [`synthetic`]: pictures, reports, benchmarks, test fleets.
@@ -13,7 +14,7 @@
 
 pub mod bench;
 pub mod check;
-pub mod milp;
+pub mod coordination;
 pub mod replan;
 pub mod report;
 pub mod schedule;

@@ -2,16 +2,24 @@
 #![forbid(unsafe_code)]
 
 use clap::{Parser, Subcommand, ValueEnum};
+use kinofleet_planner::check::trace::check_trace;
 use kinofleet_planner::check::{DEFAULT_TIME_STEP, check};
-use kinofleet_planner::milp::lp::Backend;
-use kinofleet_planner::report;
-use kinofleet_planner::schedule::{BoundModel, OrderModel, PlanConfig, plan};
+use kinofleet_planner::coordination::lp::{Backend, SolveSettings};
+use kinofleet_planner::replan::{self, OrderBudget};
+use kinofleet_planner::schedule::{
+    BoundModel, OrderModel, Plan, PlanConfig, PlanError, Stage, plan,
+};
+use kinofleet_planner::serve::{self, ServeOptions};
 use kinofleet_planner::zones::ZoneConfig;
+use kinofleet_planner::{bench, report};
 use kinofleet_shared::Fleet;
 use kinofleet_shared::cli::{non_negative, positive};
-use kinofleet_shared::document::ScheduleDoc;
+use kinofleet_shared::document::{PathSpec, ScheduleDoc, TraceDoc};
+use kinofleet_shared::ipc::ServiceNames;
+use kinofleet_shared::ipc::replan::{DecodedChange, REPLAN_ACCEPTED};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::mpsc::RecvTimeoutError;
 use std::time::Duration;
 
 /// kinofleet planner: coordinates robots on fixed paths.
@@ -207,149 +215,67 @@ enum Command {
     },
 }
 
-/// A finite number > 0 (for steps and time limits).
 /// Default longest local search of a replan's order, ms.
 const DEFAULT_IMPROVE_MS: f64 = 10.0;
 
 /// Default tracking-error budget of `serve`, metres: a live fleet never tracks exactly.
 const DEFAULT_SERVE_MARGIN: f64 = 0.05;
 
+/// How long a plan runs before its progress spinner appears.
+const PROGRESS_AFTER: Duration = Duration::from_secs(1);
+
+/// Why a command failed, and so its exit status.
+#[derive(Debug, thiserror::Error)]
+enum CliError {
+    /// Input that cannot be used (missing file, invalid scenario, bad option, no planner
+    /// answering): exit status 2.
+    #[error("{0}")]
+    BadInput(String),
+    /// The scenario admits no schedule, or a schedule, trace or replan was found wanting:
+    /// exit status 1.
+    #[error("{0}")]
+    Infeasible(String),
+    /// The command itself failed (iceoryx2, an internal error): exit status 1.
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl CliError {
+    fn bad_input(message: impl std::fmt::Display) -> CliError {
+        CliError::BadInput(message.to_string())
+    }
+
+    fn exit_code(&self) -> ExitCode {
+        match self {
+            CliError::BadInput(_) => ExitCode::from(EXIT_BAD_INPUT),
+            CliError::Infeasible(_) => ExitCode::from(EXIT_INVALID),
+            CliError::Failed(_) => ExitCode::FAILURE,
+        }
+    }
+}
+
 /// Exit code for input that cannot be used (missing file, invalid scenario, bad option).
 const EXIT_BAD_INPUT: u8 = 2;
 /// Exit code of `check` for an invalid schedule, and of `plan` for an infeasible scenario.
 const EXIT_INVALID: u8 = 1;
 
-fn bad_input(message: impl std::fmt::Display) -> ExitCode {
-    eprintln!("error: {message}");
-    ExitCode::from(EXIT_BAD_INPUT)
+fn main() -> ExitCode {
+    match run(Cli::parse().command) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e}");
+            e.exit_code()
+        }
+    }
 }
 
-fn main() -> ExitCode {
-    match Cli::parse().command {
+fn run(command: Command) -> Result<ExitCode, CliError> {
+    match command {
         Command::Zones {
             scenario,
             step,
             json,
-        } => match report::zones_report(&scenario, step) {
-            Ok(report) => {
-                if json {
-                    println!("{}", report.to_json());
-                } else {
-                    print!("{}", report.to_text());
-                }
-                ExitCode::SUCCESS
-            }
-            Err(e) => bad_input(e),
-        },
-        Command::Serve {
-            scenario,
-            prefix,
-            start_delay,
-            exit_after,
-            time_limit,
-            tracking_margin,
-            time_scale,
-            min_lead_ms,
-            improve_ms,
-        } => {
-            let names = match kinofleet_shared::ipc::ServiceNames::new(&prefix) {
-                Ok(n) => n,
-                Err(e) => return bad_input(e),
-            };
-            let fleet = match Fleet::load(&scenario) {
-                Ok(f) => f,
-                Err(e) => return bad_input(e),
-            };
-            let mut config = PlanConfig::default();
-            config.solver.time_limit = Duration::from_secs_f64(time_limit);
-            config.tracking_margin = tracking_margin;
-            let plan = match plan(&fleet, &config, &|_| {}) {
-                Ok(p) => p,
-                Err(e) => {
-                    eprintln!("error: {}: {e}", scenario.display());
-                    return ExitCode::from(EXIT_INVALID);
-                }
-            };
-            print!("{}", kinofleet_planner::report::plan_summary(&fleet, &plan));
-            let options = kinofleet_planner::serve::ServeOptions {
-                start_delay: Duration::from_secs_f64(start_delay),
-                exit_after: exit_after.map(Duration::from_secs_f64),
-                time_scale,
-                min_lead: Duration::from_secs_f64(min_lead_ms / 1e3),
-                improve: Duration::from_secs_f64(improve_ms / 1e3),
-            };
-            let served = kinofleet_planner::serve::serve(
-                &fleet,
-                &plan,
-                &config,
-                &names,
-                options,
-                |s| {
-                    println!(
-                        "serving schedule {} under prefix {prefix}: starts at monotonic {} ns",
-                        s.schedule_id, s.start_ns
-                    );
-                    use std::io::Write as _;
-                    let _ = std::io::stdout().flush();
-                },
-                |answer| {
-                    println!("{}", kinofleet_planner::replan::describe_answer(answer));
-                    use std::io::Write as _;
-                    let _ = std::io::stdout().flush();
-                },
-            );
-            match served {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::FAILURE
-                }
-            }
-        }
-        Command::BenchReplan {
-            scenarios,
-            count,
-            budget_ms,
-            improve_ms,
-            tracking_margin,
-        } => {
-            let config = PlanConfig {
-                tracking_margin,
-                ..PlanConfig::default()
-            };
-            let budget = kinofleet_planner::replan::OrderBudget {
-                search: Duration::from_secs_f64(budget_ms / 1e3),
-                improve: Duration::from_secs_f64(improve_ms / 1e3),
-            };
-            match kinofleet_planner::bench::run_replan(&scenarios, count, budget, &config) {
-                Ok(table) => {
-                    print!("{table}");
-                    ExitCode::SUCCESS
-                }
-                Err(e) => bad_input(e),
-            }
-        }
-        Command::Bench {
-            scenarios,
-            repeat,
-            time_limit,
-            solver,
-        } => {
-            let backend = match backend(solver) {
-                Ok(b) => b,
-                Err(e) => return bad_input(e),
-            };
-            let mut config = PlanConfig::default();
-            config.solver.backend = backend;
-            config.solver.time_limit = Duration::from_secs_f64(time_limit);
-            match kinofleet_planner::bench::run(&scenarios, repeat, &config) {
-                Ok(table) => {
-                    print!("{table}");
-                    ExitCode::SUCCESS
-                }
-                Err(e) => bad_input(e),
-            }
-        }
+        } => run_zones(&scenario, step, json),
         Command::Plan {
             scenario,
             output,
@@ -362,22 +288,12 @@ fn main() -> ExitCode {
             tracking_margin,
             svg,
         } => {
-            let backend = match backend(solver) {
-                Ok(b) => b,
-                Err(e) => return bad_input(e),
-            };
             let config = PlanConfig {
                 zones: ZoneConfig { step },
-                model: match model {
-                    ModelArg::Setpoint => OrderModel::Setpoint,
-                    ModelArg::Instantaneous => OrderModel::Instantaneous,
-                },
-                bound: match bound {
-                    BoundArg::Ceiling => BoundModel::Ceiling,
-                    BoundArg::Improved => BoundModel::Improved,
-                },
-                solver: kinofleet_planner::milp::lp::SolveSettings {
-                    backend,
+                model: model.into(),
+                bound: bound.into(),
+                solver: SolveSettings {
+                    backend: solver.backend()?,
                     time_limit: Duration::from_secs_f64(time_limit),
                     mip_gap,
                 },
@@ -386,12 +302,68 @@ fn main() -> ExitCode {
             };
             run_plan(&scenario, output.as_deref(), svg.as_deref(), &config)
         }
+        Command::Serve {
+            scenario,
+            prefix,
+            start_delay,
+            exit_after,
+            time_limit,
+            tracking_margin,
+            time_scale,
+            min_lead_ms,
+            improve_ms,
+        } => {
+            let mut config = PlanConfig::default();
+            config.solver.time_limit = Duration::from_secs_f64(time_limit);
+            config.tracking_margin = tracking_margin;
+            let options = ServeOptions {
+                start_delay: Duration::from_secs_f64(start_delay),
+                exit_after: exit_after.map(Duration::from_secs_f64),
+                time_scale,
+                min_lead: milliseconds(min_lead_ms),
+                improve: milliseconds(improve_ms),
+            };
+            run_serve(&scenario, &prefix, &config, options)
+        }
         Command::Replan {
             robots,
             paths,
             prefix,
             timeout,
         } => run_replan(&robots, &paths, &prefix, Duration::from_secs_f64(timeout)),
+        Command::Bench {
+            scenarios,
+            repeat,
+            time_limit,
+            solver,
+        } => {
+            let mut config = PlanConfig::default();
+            config.solver.backend = solver.backend()?;
+            config.solver.time_limit = Duration::from_secs_f64(time_limit);
+            let table = bench::run(&scenarios, repeat, &config).map_err(CliError::BadInput)?;
+            print!("{table}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::BenchReplan {
+            scenarios,
+            count,
+            budget_ms,
+            improve_ms,
+            tracking_margin,
+        } => {
+            let config = PlanConfig {
+                tracking_margin,
+                ..PlanConfig::default()
+            };
+            let budget = OrderBudget {
+                search: milliseconds(budget_ms),
+                improve: milliseconds(improve_ms),
+            };
+            let table = bench::run_replan(&scenarios, count, budget, &config)
+                .map_err(CliError::BadInput)?;
+            print!("{table}");
+            Ok(ExitCode::SUCCESS)
+        }
         Command::CheckTrace {
             scenario,
             trace,
@@ -402,50 +374,116 @@ fn main() -> ExitCode {
             scenario,
             schedule,
             time_step,
-        } => {
-            let fleet = match Fleet::load(&scenario) {
-                Ok(f) => f,
-                Err(e) => return bad_input(e),
-            };
-            let doc = match read_schedule(&schedule) {
-                Ok(d) => d,
-                Err(e) => return bad_input(e),
-            };
-            let report = check(&fleet, &doc, time_step);
-            if report.is_valid() {
-                println!(
-                    "valid: {} robots, makespan {:.3} s, no overlap in {} samples every {} s up to t = {:.3} s",
-                    doc.robots.len(),
-                    doc.makespan,
-                    report.steps,
-                    time_step,
-                    report.until
-                );
-                ExitCode::SUCCESS
-            } else {
-                print_invalid(&report.violations)
-            }
+        } => run_check(&scenario, &schedule, time_step),
+    }
+}
+
+impl From<ModelArg> for OrderModel {
+    fn from(model: ModelArg) -> OrderModel {
+        match model {
+            ModelArg::Setpoint => OrderModel::Setpoint,
+            ModelArg::Instantaneous => OrderModel::Instantaneous,
         }
     }
 }
 
-fn backend(solver: SolverArg) -> Result<Backend, &'static str> {
-    match solver {
-        SolverArg::Microlp => Ok(Backend::Microlp),
-        #[cfg(feature = "highs")]
-        SolverArg::Highs => Ok(Backend::Highs),
-        #[cfg(not(feature = "highs"))]
-        SolverArg::Highs => {
-            Err("--solver highs needs a build with `--features highs` (see README)")
+impl From<BoundArg> for BoundModel {
+    fn from(bound: BoundArg) -> BoundModel {
+        match bound {
+            BoundArg::Ceiling => BoundModel::Ceiling,
+            BoundArg::Improved => BoundModel::Improved,
         }
     }
 }
 
-fn read_schedule(path: &Path) -> Result<ScheduleDoc, String> {
+impl SolverArg {
+    /// The backend, if this build has it.
+    fn backend(self) -> Result<Backend, CliError> {
+        match self {
+            SolverArg::Microlp => Ok(Backend::Microlp),
+            #[cfg(feature = "highs")]
+            SolverArg::Highs => Ok(Backend::Highs),
+            #[cfg(not(feature = "highs"))]
+            SolverArg::Highs => Err(CliError::bad_input(
+                "--solver highs needs a build with `--features highs` (see README)",
+            )),
+        }
+    }
+}
+
+fn milliseconds(ms: f64) -> Duration {
+    Duration::from_secs_f64(ms / 1e3)
+}
+
+fn load_fleet(scenario: &Path) -> Result<Fleet, CliError> {
+    Fleet::load(scenario).map_err(CliError::bad_input)
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T, CliError> {
     let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    serde_json::from_str(&text)
-        .map_err(|e| format!("{}: not a kinofleet schedule document: {e}", path.display()))
+        .map_err(|e| CliError::bad_input(format!("cannot read {}: {e}", path.display())))?;
+    serde_json::from_str(&text).map_err(|e| {
+        CliError::bad_input(format!(
+            "{}: not a kinofleet {what} document: {e}",
+            path.display()
+        ))
+    })
+}
+
+fn write_file(path: &Path, text: &str) -> Result<(), CliError> {
+    std::fs::write(path, text)
+        .map_err(|e| CliError::bad_input(format!("cannot write {}: {e}", path.display())))
+}
+
+fn run_zones(scenario: &Path, step: f64, json: bool) -> Result<ExitCode, CliError> {
+    let report = report::zones_report(scenario, step).map_err(CliError::bad_input)?;
+    if json {
+        println!("{}", report.to_json());
+    } else {
+        print!("{}", report.to_text());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Plans with a progress spinner that appears only when planning takes longer than
+/// [`PROGRESS_AFTER`]; a short plan returns as soon as it is done (the watcher wakes when the
+/// channel closes, not after a fixed sleep).
+fn plan_with_progress(fleet: &Fleet, config: &PlanConfig) -> Result<Plan, PlanError> {
+    let spinner = indicatif::ProgressBar::hidden();
+    spinner.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {msg} {elapsed}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+    );
+    let (done, finished) = std::sync::mpsc::channel::<()>();
+    std::thread::scope(|scope| {
+        let shown = spinner.clone();
+        let watcher = scope.spawn(move || {
+            if finished.recv_timeout(PROGRESS_AFTER) == Err(RecvTimeoutError::Timeout)
+                && !shown.is_finished()
+            {
+                shown.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+                shown.enable_steady_tick(Duration::from_millis(120));
+            }
+        });
+        let label = spinner.clone();
+        let progress =
+            move |stage: Stage| label.set_message(format!("planning: {}", stage.label()));
+        let result = plan(fleet, config, &progress);
+        drop(done);
+        spinner.finish_and_clear();
+        let _ = watcher.join();
+        result
+    })
+}
+
+/// How a planning failure ends the command: an infeasible scenario exits 1 with its reason,
+/// anything else is a failure of the planner.
+fn plan_failure(scenario: &Path, error: PlanError) -> CliError {
+    let message = format!("{}: {error}", scenario.display());
+    match error {
+        PlanError::Infeasible(_) | PlanError::NoScheduleFound(_) => CliError::Infeasible(message),
+        _ => CliError::Failed(message),
+    }
 }
 
 fn run_plan(
@@ -453,68 +491,74 @@ fn run_plan(
     output: Option<&Path>,
     svg: Option<&Path>,
     config: &PlanConfig,
-) -> ExitCode {
-    let fleet = match Fleet::load(scenario) {
-        Ok(f) => f,
-        Err(e) => return bad_input(e),
-    };
-    let spinner = indicatif::ProgressBar::hidden();
-    spinner.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} {msg} {elapsed}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
-    );
-    let result = std::thread::scope(|scope| {
-        let shown = spinner.clone();
-        // Show progress only when planning takes longer than a second.
-        let watcher = scope.spawn(move || {
-            std::thread::sleep(Duration::from_secs(1));
-            if !shown.is_finished() {
-                shown.set_draw_target(indicatif::ProgressDrawTarget::stderr());
-                shown.enable_steady_tick(Duration::from_millis(120));
-            }
-        });
-        let label = spinner.clone();
-        let progress = move |stage: kinofleet_planner::schedule::Stage| {
-            label.set_message(format!("planning: {}", stage.label()))
-        };
-        let result = plan(&fleet, config, &progress);
-        spinner.finish_and_clear();
-        let _ = watcher.join();
-        result
-    });
-    let plan = match result {
-        Ok(p) => p,
-        Err(
-            e @ (kinofleet_planner::schedule::PlanError::Infeasible(_)
-            | kinofleet_planner::schedule::PlanError::NoScheduleFound(_)),
-        ) => {
-            eprintln!("error: {}: {e}", scenario.display());
-            return ExitCode::from(EXIT_INVALID);
-        }
-        Err(e) => {
-            eprintln!("error: {}: {e}", scenario.display());
-            return ExitCode::FAILURE;
-        }
-    };
-    print!("{}", kinofleet_planner::report::plan_summary(&fleet, &plan));
+) -> Result<ExitCode, CliError> {
+    let fleet = load_fleet(scenario)?;
+    let plan = plan_with_progress(&fleet, config).map_err(|e| plan_failure(scenario, e))?;
+    print!("{}", report::plan_summary(&fleet, &plan));
     if let Some(path) = output {
-        let text = match serde_json::to_string_pretty(&plan.schedule) {
-            Ok(t) => t,
-            Err(e) => return bad_input(e),
-        };
-        if let Err(e) = std::fs::write(path, text + "\n") {
-            return bad_input(format!("cannot write {}: {e}", path.display()));
-        }
+        let text = serde_json::to_string_pretty(&plan.schedule).map_err(CliError::bad_input)?;
+        write_file(path, &(text + "\n"))?;
         println!("schedule written to {}", path.display());
     }
     if let Some(path) = svg {
-        let picture = kinofleet_planner::svg::render(&fleet, &plan);
-        if let Err(e) = std::fs::write(path, picture) {
-            return bad_input(format!("cannot write {}: {e}", path.display()));
-        }
+        write_file(path, &kinofleet_planner::svg::render(&fleet, &plan))?;
         println!("picture written to {}", path.display());
     }
-    ExitCode::SUCCESS
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_serve(
+    scenario: &Path,
+    prefix: &str,
+    config: &PlanConfig,
+    options: ServeOptions,
+) -> Result<ExitCode, CliError> {
+    let names = ServiceNames::new(prefix).map_err(CliError::bad_input)?;
+    let fleet = load_fleet(scenario)?;
+    let plan = plan(&fleet, config, &|_| {}).map_err(|e| plan_failure(scenario, e))?;
+    print!("{}", report::plan_summary(&fleet, &plan));
+    let flush = || {
+        use std::io::Write as _;
+        let _ = std::io::stdout().flush();
+    };
+    serve::serve(
+        &fleet,
+        &plan,
+        config,
+        &names,
+        options,
+        |s| {
+            println!(
+                "serving schedule {} under prefix {prefix}: starts at monotonic {} ns",
+                s.schedule_id, s.start_ns
+            );
+            flush();
+        },
+        |answer| {
+            println!("{}", replan::describe_answer(answer));
+            flush();
+        },
+    )
+    .map_err(|e| CliError::Failed(e.to_string()))?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_check(scenario: &Path, schedule: &Path, time_step: f64) -> Result<ExitCode, CliError> {
+    let fleet = load_fleet(scenario)?;
+    let doc: ScheduleDoc = read_json(schedule, "schedule")?;
+    let report = check(&fleet, &doc, time_step);
+    if !report.is_valid() {
+        return Ok(print_invalid(&report.violations));
+    }
+    println!(
+        "valid: {} robots, makespan {:.3} s, no overlap in {} samples every {} s up to t = {:.3} s",
+        doc.robots.len(),
+        doc.makespan,
+        report.steps,
+        time_step,
+        report.until
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn run_check_trace(
@@ -522,84 +566,71 @@ fn run_check_trace(
     trace: &Path,
     time_step: f64,
     arrival_tolerance: f64,
-) -> ExitCode {
-    use kinofleet_planner::check::trace::check_trace;
-    let fleet = match Fleet::load(scenario) {
-        Ok(f) => f,
-        Err(e) => return bad_input(e),
-    };
-    let doc: kinofleet_shared::document::TraceDoc = match std::fs::read_to_string(trace)
-        .map_err(|e| e.to_string())
-        .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
-    {
-        Ok(d) => d,
-        Err(e) => return bad_input(format!("{}: {e}", trace.display())),
-    };
+) -> Result<ExitCode, CliError> {
+    let fleet = load_fleet(scenario)?;
+    let doc: TraceDoc = read_json(trace, "trace")?;
     let report = check_trace(&fleet, &doc, time_step, arrival_tolerance);
-    if report.is_valid() {
-        println!(
-            "valid: {} robots arrived by t = {:.3} s, no overlap in {} samples every {} s, worst tracking error {:.4} m (robot {:?})",
-            report.arrivals.len(),
-            report.makespan().unwrap_or(f64::NAN),
-            report.steps,
-            time_step,
-            report.worst_error.1,
-            report.worst_error.0
-        );
-        ExitCode::SUCCESS
-    } else {
-        print_invalid(&report.violations)
+    if !report.is_valid() {
+        return Ok(print_invalid(&report.violations));
     }
+    println!(
+        "valid: {} robots arrived by t = {:.3} s, no overlap in {} samples every {} s, worst tracking error {:.4} m (robot {:?})",
+        report.arrivals.len(),
+        report.makespan().unwrap_or(f64::NAN),
+        report.steps,
+        time_step,
+        report.worst_error.1,
+        report.worst_error.0
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
-fn run_replan(robots: &[String], paths: &[PathBuf], prefix: &str, timeout: Duration) -> ExitCode {
-    use kinofleet_planner::replan::request_replan;
-    use kinofleet_shared::ipc::replan::{DecodedChange, REPLAN_ACCEPTED};
+/// Reads one `--path` file and validates it locally, so a typo is named before anything is
+/// sent.
+fn read_change(robot: &str, path: &Path) -> Result<DecodedChange, CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::bad_input(format!("{}: {e}", path.display())))?;
+    serde_json::from_str::<PathSpec>(&text)
+        .map_err(|e| e.to_string())
+        .and_then(|spec| {
+            kinofleet_shared::path::Path::from_spec(&spec)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
+        })
+        .map_err(|e| CliError::bad_input(format!("{} (robot {robot:?}): {e}", path.display())))?;
+    Ok(DecodedChange {
+        robot: robot.to_string(),
+        path_json: text,
+    })
+}
+
+fn run_replan(
+    robots: &[String],
+    paths: &[PathBuf],
+    prefix: &str,
+    timeout: Duration,
+) -> Result<ExitCode, CliError> {
     if robots.len() != paths.len() {
-        return bad_input(format!(
+        return Err(CliError::bad_input(format!(
             "{} --robot but {} --path: give one path per robot",
             robots.len(),
             paths.len()
-        ));
+        )));
     }
-    let mut changes = Vec::new();
-    for (robot, path) in robots.iter().zip(paths) {
-        let text = match std::fs::read_to_string(path) {
-            Ok(t) => t,
-            Err(e) => return bad_input(format!("{}: {e}", path.display())),
-        };
-        // Validate locally first, so a typo is named before anything is sent.
-        if let Err(e) = serde_json::from_str::<kinofleet_shared::document::PathSpec>(&text)
-            .map_err(|e| e.to_string())
-            .and_then(|spec| {
-                kinofleet_shared::path::Path::from_spec(&spec)
-                    .map(|_| ())
-                    .map_err(|e| e.to_string())
-            })
-        {
-            return bad_input(format!("{} (robot {robot:?}): {e}", path.display()));
-        }
-        changes.push(DecodedChange {
-            robot: robot.clone(),
-            path_json: text,
-        });
-    }
-    let names = match kinofleet_shared::ipc::ServiceNames::new(prefix) {
-        Ok(n) => n,
-        Err(e) => return bad_input(e),
-    };
-    match request_replan(&names, &changes, timeout) {
-        Ok(answer) => {
-            println!("{}", kinofleet_planner::replan::describe_answer(&answer));
-            if answer.outcome == REPLAN_ACCEPTED {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::from(EXIT_INVALID)
-            }
-        }
-        // No answer (no planner, timeout, iceoryx2, unencodable request): unusable input.
-        Err(e) => bad_input(e),
-    }
+    let changes = robots
+        .iter()
+        .zip(paths)
+        .map(|(robot, path)| read_change(robot, path))
+        .collect::<Result<Vec<_>, _>>()?;
+    let names = ServiceNames::new(prefix).map_err(CliError::bad_input)?;
+    // No answer (no planner, timeout, iceoryx2, unencodable request): unusable input.
+    let answer = replan::request_replan(&names, &changes, timeout).map_err(CliError::bad_input)?;
+    println!("{}", replan::describe_answer(&answer));
+    Ok(if answer.outcome == REPLAN_ACCEPTED {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(EXIT_INVALID)
+    })
 }
 
 /// Lists violations and returns the "invalid" exit status.

@@ -173,7 +173,7 @@ pub fn plan_summary(fleet: &Fleet, plan: &crate::schedule::Plan) -> String {
     let t = &plan.times;
     let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
     let proven = match plan.order.status {
-        crate::milp::lp::SolveStatus::Optimal => "proven optimal".to_string(),
+        crate::coordination::lp::SolveStatus::Optimal => "proven optimal".to_string(),
         other => format!(
             "NOT proven optimal ({}), best bound {}",
             other.name(),
@@ -190,12 +190,14 @@ pub fn plan_summary(fleet: &Fleet, plan: &crate::schedule::Plan) -> String {
         fleet.moving_obstacles.len(),
         plan.zones.zones.len(),
         plan.segments.segment_count(),
-        plan.binaries
+        plan.order.binaries
     );
     let _ = writeln!(
         out,
-        "makespan     {:9.3} s   ({}; heuristic {:.3} s)",
-        plan.schedule.makespan, proven, plan.heuristic_makespan
+        "makespan     {:9.3} s   ({proven}{})",
+        plan.schedule.makespan,
+        plan.heuristic_makespan
+            .map_or(String::new(), |h| format!("; heuristic {h:.3} s"))
     );
     let _ = writeln!(
         out,

@@ -20,10 +20,12 @@ use kinofleet_shared::ipc::replan::{
 use kinofleet_shared::ipc::services::{
     PlannerStatusMsg, planner_status_service, replan_service, schedule_service,
 };
+use kinofleet_shared::ipc::zeroed::PublishError;
 use kinofleet_shared::ipc::zeroed::publish_in_place;
 use kinofleet_shared::ipc::{
-    MESSAGE_VERSION, ScheduleMsg, ServiceNames, encode_schedule, monotonic_now_ns,
+    EncodeError, IpcSetupError, MESSAGE_VERSION, ScheduleMsg, ServiceNames, encode_schedule,
 };
+use kinofleet_shared::time::{ScheduleClock, monotonic_now_ns};
 use std::time::{Duration, Instant};
 
 /// Why serving failed.
@@ -31,10 +33,11 @@ use std::time::{Duration, Instant};
 pub enum ServeError {
     /// iceoryx2 could not set up a node, service or port.
     #[error("iceoryx2: {0}")]
-    Ipc(String),
-    /// The schedule does not fit a message.
+    Ipc(#[from] IpcSetupError),
+    /// The first schedule could not be published (it does not fit a message, or iceoryx2
+    /// refused the sample).
     #[error("cannot publish the schedule: {0}")]
-    Publish(String),
+    Publish(#[from] PublishError<EncodeError>),
 }
 
 /// What `serve` published.
@@ -103,7 +106,7 @@ struct Server {
 
 impl Server {
     fn schedule_time(&self, ns: u64) -> f64 {
-        (ns as f64 - self.start_ns as f64) * 1e-9 * self.options.time_scale
+        ScheduleClock::new(self.start_ns, self.options.time_scale).schedule_time(ns)
     }
 
     fn status(&self, lower_bound: f64) -> PlannerStatusMsg {
@@ -273,30 +276,28 @@ pub fn serve(
     // iceoryx2 warns that it runs with its default configuration; keep that out of the
     // operator's log unless asked for (IOX2_LOG_LEVEL=Warn).
     set_log_level_from_env_or(LogLevel::Error);
-    let ipc = |e: &dyn std::fmt::Display| ServeError::Ipc(e.to_string());
     let node = NodeBuilder::new()
         .create::<ipc::Service>()
-        .map_err(|e| ipc(&e))?;
+        .map_err(IpcSetupError::from)?;
     let publisher = schedule_service(&node, names)
-        .map_err(|e| ipc(&e))?
+        .map_err(IpcSetupError::from)?
         .publisher_builder()
         .create()
-        .map_err(|e| ipc(&e))?;
+        .map_err(IpcSetupError::from)?;
     let status_server = planner_status_service(&node, names)
-        .map_err(|e| ipc(&e))?
+        .map_err(IpcSetupError::from)?
         .server_builder()
         .create()
-        .map_err(|e| ipc(&e))?;
+        .map_err(IpcSetupError::from)?;
     let replan_server = replan_service(&node, names)
-        .map_err(|e| ipc(&e))?
+        .map_err(IpcSetupError::from)?
         .server_builder()
         .create()
-        .map_err(|e| ipc(&e))?;
+        .map_err(IpcSetupError::from)?;
     let start_ns = monotonic_now_ns() + options.start_delay.as_nanos() as u64;
     publish_in_place(&publisher, |msg| {
         encode_schedule(msg, fleet, &plan.schedule, 1, start_ns, 0)
-    })
-    .map_err(|e| ServeError::Publish(e.to_string()))?;
+    })?;
     let exit_after = options.exit_after;
     let mut server = Server {
         running: RunningPlan::new(fleet.clone(), plan, config.clone()),

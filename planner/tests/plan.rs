@@ -6,8 +6,8 @@ mod common;
 
 use common::{all_scenarios, scenario};
 use kinofleet_planner::check::{DEFAULT_TIME_STEP, Violation, check};
-use kinofleet_planner::milp::ProblemError;
-use kinofleet_planner::milp::lp::SolveStatus;
+use kinofleet_planner::coordination::ProblemError;
+use kinofleet_planner::coordination::lp::SolveStatus;
 use kinofleet_planner::schedule::{BoundModel, OrderModel, Plan, PlanConfig, PlanError, plan};
 use kinofleet_planner::zones::Other;
 use kinofleet_shared::Fleet;
@@ -424,7 +424,7 @@ fn instantaneous_order_and_improved_bound_are_valid_alternatives() {
 #[cfg(feature = "highs")]
 #[test]
 fn microlp_and_highs_agree_on_the_optimum() {
-    use kinofleet_planner::milp::lp::Backend;
+    use kinofleet_planner::coordination::lp::Backend;
     for name in [
         "cross5",
         "cross8",
@@ -459,8 +459,8 @@ fn microlp_and_highs_agree_on_the_optimum() {
 /// for every timing model.
 #[test]
 fn core_clique_cuts_never_cut_off_a_feasible_schedule() {
-    use kinofleet_planner::milp::heuristic::release_in_order;
-    use kinofleet_planner::milp::{CoordinationProblem, TimingModel};
+    use kinofleet_planner::coordination::heuristic::release_in_order;
+    use kinofleet_planner::coordination::{CoordinationProblem, TimingModel};
     use kinofleet_planner::segments::Segmentation;
     use kinofleet_planner::zones::{ZoneConfig, compute_zones};
     let mut rng = common::Rng(0xc11c);

@@ -6,12 +6,12 @@
 mod common;
 
 use common::{Rng, all_scenarios, scenario};
-use kinofleet_planner::milp::heuristic::release_in_order;
-use kinofleet_planner::milp::lp::{Backend, SolveSettings, SolveStatus};
-use kinofleet_planner::milp::precedence::{
+use kinofleet_planner::coordination::heuristic::release_in_order;
+use kinofleet_planner::coordination::lp::{Backend, SolveSettings, SolveStatus};
+use kinofleet_planner::coordination::precedence::{
     earliest_schedule, improve_critical_path, search_free_zones,
 };
-use kinofleet_planner::milp::{
+use kinofleet_planner::coordination::{
     Assignment, CoordinationProblem, CoordinationSolution, Order, PairZone, PartialOrder,
     RobotTiming, SegmentWindow, TimingModel,
 };
@@ -60,7 +60,7 @@ fn random_release(problem: &CoordinationProblem, rng: &mut Rng) -> Option<Assign
 fn assert_milp_optimum(
     name: &str,
     makespan: f64,
-    milp: Result<CoordinationSolution, kinofleet_planner::milp::lp::SolveError>,
+    milp: Result<CoordinationSolution, kinofleet_planner::coordination::lp::SolveError>,
 ) {
     let milp = milp.unwrap_or_else(|e| panic!("{name}: the MILP fails: {e}"));
     assert_eq!(milp.status, SolveStatus::Optimal, "{name}");
@@ -316,7 +316,7 @@ fn random_problem(rng: &mut Rng) -> CoordinationProblem {
     let obstacles = if pick(rng, 3) == 0 {
         let robot = pick(rng, n);
         let enters = rng.uniform(0.5, 4.0);
-        vec![kinofleet_planner::milp::ObstacleZone {
+        vec![kinofleet_planner::coordination::ObstacleZone {
             zone: pairs.len(),
             robot,
             obstacle: 0,
@@ -370,7 +370,9 @@ fn random_problems_the_search_and_the_milp_agree_on_optimum_and_infeasibility() 
                 );
                 feasible += 1;
             }
-            (None, Err(kinofleet_planner::milp::lp::SolveError::Infeasible)) => infeasible += 1,
+            (None, Err(kinofleet_planner::coordination::lp::SolveError::Infeasible)) => {
+                infeasible += 1
+            }
             (best, milp) => panic!(
                 "seed {seed:#x}: search found {:?}, MILP {:?}",
                 best.map(|b| b.makespan()),

@@ -4,7 +4,8 @@
 
 use iceoryx2::prelude::*;
 use kinofleet_shared::ipc::services::{planner_status_service, schedule_service};
-use kinofleet_shared::ipc::{ServiceNames, decode_schedule, iceoryx_resources, monotonic_now_ns};
+use kinofleet_shared::ipc::{ServiceNames, decode_schedule, iceoryx_resources};
+use kinofleet_shared::time::monotonic_now_ns;
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

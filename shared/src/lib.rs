@@ -9,6 +9,7 @@
 //! - [`dynamics`]: constant double-integrator limits and the car-model reduction.
 //! - [`profile`]: validated phase lists and their evaluation.
 //! - [`ipc`]: the iceoryx2 message types shared by planner, executor and robot endpoints.
+//! - [`time`]: monotonic instants and the schedule clock every process converts through.
 // Unsafe code is denied everywhere but `ipc::zeroed`, the one place that initialises
 // shared-memory messages in place.
 #![deny(unsafe_code)]
@@ -21,5 +22,6 @@ pub mod geometry;
 pub mod ipc;
 pub mod path;
 pub mod profile;
+pub mod time;
 
 pub use fleet::{Fleet, ScenarioError, ScenarioLoadError};

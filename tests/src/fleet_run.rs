@@ -7,14 +7,17 @@
 //! workspace first (`cargo build --workspace`, or `--release`).
 
 use crate::vehicle::VehicleModel;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use kinofleet_planner::check::trace::{DEFAULT_ARRIVAL_TOLERANCE, TraceReport, check_trace};
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::TraceDoc;
+use kinofleet_shared::ipc::IpcSetupError;
 use kinofleet_shared::ipc::services::{
     PlannerStatusMsg, executor_status_service, planner_status_service, state_service,
 };
-use kinofleet_shared::ipc::{ExecutorStatusMsg, STATE_ARRIVED, ServiceNames, monotonic_now_ns};
+use kinofleet_shared::ipc::{ExecutorStatusMsg, STATE_ARRIVED, ServiceNames};
+use kinofleet_shared::time::{ScheduleClock, monotonic_now_ns};
 use std::io::{BufRead, BufReader, Write as _};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -149,7 +152,10 @@ pub enum FleetRunError {
     Timeout(Duration),
     /// iceoryx2 failed in the orchestrator.
     #[error("iceoryx2: {0}")]
-    Ipc(String),
+    Ipc(#[from] IpcSetupError),
+    /// iceoryx2 could not send the planner status request.
+    #[error("iceoryx2: cannot ask the planner for its status: {0}")]
+    StatusRequest(#[from] iceoryx2::port::client::RequestSendError),
     /// The trace could not be read.
     #[error("trace {path}: {reason}")]
     Trace {
@@ -175,8 +181,9 @@ pub struct ExecutorReport {
     pub rejected: u64,
     /// Setpoints it could not send.
     pub unsent: u64,
-    /// Its exit summary lines (jitter, compute).
-    pub summary: Vec<String>,
+    /// Period boundaries between its first and final status that are neither a tick nor a
+    /// counted skipped deadline (0 for a loop that accounts for every deadline).
+    pub unaccounted_deadlines: i64,
 }
 
 /// What a fleet run did.
@@ -276,26 +283,6 @@ impl Proc {
         }
     }
 
-    /// Waits for a stdout line starting with `prefix`; all lines seen are returned too.
-    fn wait_for_line(&mut self, prefix: &str, until: Instant) -> Result<String, FleetRunError> {
-        loop {
-            match self.lines.recv_timeout(Duration::from_millis(50)) {
-                Ok(line) if line.starts_with(prefix) => return Ok(line),
-                Ok(_) => {}
-                Err(mpsc::RecvTimeoutError::Disconnected) => {
-                    let status = self.child.wait().ok();
-                    return Err(
-                        self.failure(format!("ended ({status:?}) before printing {prefix:?}"))
-                    );
-                }
-                Err(mpsc::RecvTimeoutError::Timeout) if Instant::now() >= until => {
-                    return Err(self.failure(format!("did not print {prefix:?} in time")));
-                }
-                Err(mpsc::RecvTimeoutError::Timeout) => {}
-            }
-        }
-    }
-
     fn exited(&mut self) -> Option<std::process::ExitStatus> {
         self.child.try_wait().ok().flatten()
     }
@@ -333,11 +320,150 @@ impl Drop for Proc {
     }
 }
 
-fn trailing_number(part: &str) -> u64 {
-    part.rsplit(' ')
-        .next()
-        .and_then(|n| n.parse().ok())
-        .unwrap_or(0)
+/// The fleet's services as the orchestrator watches them.
+struct Watch {
+    node: Node<ipc::Service>,
+    names: ServiceNames,
+    status: Subscriber<ipc::Service, ExecutorStatusMsg, ()>,
+}
+
+impl Watch {
+    fn open(names: &ServiceNames) -> Result<Watch, FleetRunError> {
+        let node = NodeBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(IpcSetupError::from)?;
+        let status = executor_status_service(&node, names)
+            .map_err(IpcSetupError::from)?
+            .subscriber_builder()
+            .create()
+            .map_err(IpcSetupError::from)?;
+        Ok(Watch {
+            node,
+            names: names.clone(),
+            status,
+        })
+    }
+
+    /// Waits for the executor's first status: its loop runs and its receiver is subscribed.
+    fn executor_ready(
+        &self,
+        executor: &mut Proc,
+        until: Instant,
+    ) -> Result<ExecutorStatusMsg, FleetRunError> {
+        loop {
+            if let Ok(Some(status)) = self.status.receive() {
+                return Ok(*status);
+            }
+            self.check_alive(executor, until, "published no status")?;
+        }
+    }
+
+    /// Waits until every robot of `fleet` has its state publisher (the endpoints are up).
+    fn endpoints_ready(
+        &self,
+        fleet: &Fleet,
+        sim: &mut Proc,
+        until: Instant,
+    ) -> Result<(), FleetRunError> {
+        let mut services = Vec::new();
+        for robot in &fleet.robots {
+            services.push(
+                state_service(&self.node, &self.names, &robot.body.id)
+                    .map_err(IpcSetupError::from)?,
+            );
+        }
+        while !services
+            .iter()
+            .all(|s| s.dynamic_config().number_of_publishers() > 0)
+        {
+            self.check_alive(sim, until, "opened no state publisher for every robot")?;
+        }
+        Ok(())
+    }
+
+    /// Asks the planner for its status until it answers with a published schedule.
+    fn planner_serving(
+        &self,
+        planner: &mut Proc,
+        until: Instant,
+    ) -> Result<PlannerStatusMsg, FleetRunError> {
+        let service =
+            planner_status_service(&self.node, &self.names).map_err(IpcSetupError::from)?;
+        let client = service
+            .client_builder()
+            .create()
+            .map_err(IpcSetupError::from)?;
+        loop {
+            // The planner opens its server only after planning.
+            if service.dynamic_config().number_of_servers() > 0 {
+                let pending = client.send_copy(0)?;
+                let asked = Instant::now();
+                while asked.elapsed() < STATUS_ANSWER {
+                    if let Ok(Some(answer)) = pending.receive()
+                        && answer.schedule_id != 0
+                    {
+                        return Ok(*answer);
+                    }
+                    std::thread::sleep(POLL);
+                }
+            }
+            self.check_alive(planner, until, "served no schedule")?;
+        }
+    }
+
+    /// Fails when `process` has ended or `until` has passed; otherwise waits a moment.
+    fn check_alive(
+        &self,
+        process: &mut Proc,
+        until: Instant,
+        what: &str,
+    ) -> Result<(), FleetRunError> {
+        if let Some(status) = process.exited() {
+            return Err(process.failure(format!("ended ({status}) and {what}")));
+        }
+        if Instant::now() >= until {
+            return Err(process.failure(format!("{what} in time")));
+        }
+        std::thread::sleep(POLL);
+        Ok(())
+    }
+}
+
+/// How often the orchestrator polls while it waits.
+const POLL: Duration = Duration::from_millis(5);
+/// How long the planner may take to answer one status request.
+const STATUS_ANSWER: Duration = Duration::from_millis(500);
+
+/// The executor's figures from its first and final status.
+fn executor_report(
+    first: Option<ExecutorStatusMsg>,
+    last: Option<ExecutorStatusMsg>,
+) -> ExecutorReport {
+    let mut report = ExecutorReport {
+        status: last,
+        ..ExecutorReport::default()
+    };
+    if let Some(b) = last {
+        report.overruns = b.overruns;
+        report.skipped = b.skipped;
+        report.rejected = b.rejected_schedules;
+        report.unsent = b.unsent_setpoints;
+    }
+    if let (Some(a), Some(b)) = (first, last)
+        && b.stamp_ns > a.stamp_ns
+        && b.period_ns > 0
+    {
+        let seconds = (b.stamp_ns - a.stamp_ns) as f64 * 1e-9;
+        report.measured_rate = (b.ticks - a.ticks) as f64 / seconds;
+        // Deadlines are absolute: every period boundary is a tick or a skipped deadline.
+        // Both statuses are stamped after their tick's compute, so allow one period of
+        // jitter at each end.
+        let boundaries = ((b.stamp_ns - a.stamp_ns) as f64 / b.period_ns as f64).round() as i64;
+        let counted = (b.ticks - a.ticks + b.skipped - a.skipped) as i64;
+        let off = boundaries - counted;
+        report.unaccounted_deadlines = if off.abs() <= 2 { 0 } else { off };
+    }
+    report
 }
 
 /// Runs the fleet of `config.scenario` to completion and checks the recorded trace.
@@ -372,8 +498,9 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
         }
         None => executor_args.push("--exit-when-done".into()),
     }
+    let watch = Watch::open(&names)?;
     let mut executor = Proc::start("kinofleet-executor", dir, &executor_args)?;
-    executor.wait_for_line("ready", until)?;
+    let first_status = watch.executor_ready(&mut executor, until)?;
     let mut sim_args = vec![
         scenario.clone(),
         "--prefix".into(),
@@ -400,7 +527,7 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
         sim_args.push("--exit-when-arrived".into());
     }
     let mut sim = Proc::start("kinofleet-sim", dir, &sim_args)?;
-    sim.wait_for_line("ready", until)?;
+    watch.endpoints_ready(&fleet, &mut sim, until)?;
     let mut planner = Proc::start(
         "kinofleet-planner",
         dir,
@@ -424,40 +551,28 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
     if config.progress {
         eprint!("planning {} ...", fleet.name);
     }
-    planner.wait_for_line("serving schedule", until)?;
+    let planner_status = watch.planner_serving(&mut planner, until)?;
     if config.progress {
         eprintln!(" published");
     }
 
-    let ipc = |e: &dyn std::fmt::Display| FleetRunError::Ipc(e.to_string());
-    let node = NodeBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| ipc(&e))?;
-    let client = planner_status_service(&node, &names)
-        .map_err(|e| ipc(&e))?
-        .client_builder()
-        .create()
-        .map_err(|e| ipc(&e))?;
-    let status_sub = executor_status_service(&node, &names)
-        .map_err(|e| ipc(&e))?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| ipc(&e))?;
+    let node = &watch.node;
+    let status_sub = &watch.status;
     let mut state_subs = Vec::new();
     for robot in &fleet.robots {
         state_subs.push(
-            state_service(&node, &names, &robot.body.id)
-                .map_err(|e| ipc(&e))?
+            state_service(node, &names, &robot.body.id)
+                .map_err(IpcSetupError::from)?
                 .subscriber_builder()
                 .create()
-                .map_err(|e| ipc(&e))?,
+                .map_err(IpcSetupError::from)?,
         );
     }
-    let schedule_sub = kinofleet_shared::ipc::services::schedule_service(&node, &names)
-        .map_err(|e| ipc(&e))?
+    let schedule_sub = kinofleet_shared::ipc::services::schedule_service(node, &names)
+        .map_err(IpcSetupError::from)?
         .subscriber_builder()
         .create()
-        .map_err(|e| ipc(&e))?;
+        .map_err(IpcSetupError::from)?;
     let mut paths: std::collections::HashMap<String, kinofleet_shared::path::Path> =
         std::collections::HashMap::new();
     let mut replans = config.replans.clone();
@@ -467,22 +582,14 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
     let mut executed: Vec<u64> = Vec::new();
     let mut latest_state: Vec<Option<kinofleet_shared::ipc::StateMsg>> =
         vec![None; fleet.robots.len()];
-    let pending = client.send_copy(0).map_err(|e| ipc(&e))?;
-    let mut planner_status = None;
-    let mut first_status: Option<ExecutorStatusMsg> = None;
-    let mut last_status: Option<ExecutorStatusMsg> = None;
+    let first_status = Some(first_status);
+    let mut last_status: Option<ExecutorStatusMsg> = first_status;
     let mut arrived = vec![false; fleet.robots.len()];
     let mut worst_error = 0.0_f64;
     let mut last_print = Instant::now();
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let sim_status = loop {
-        if planner_status.is_none()
-            && let Ok(Some(answer)) = pending.receive()
-        {
-            planner_status = Some(*answer);
-        }
         while let Ok(Some(status)) = status_sub.receive() {
-            first_status.get_or_insert(*status);
             last_status = Some(*status);
             if status.schedule_id != 0 && executed.last() != Some(&status.schedule_id) {
                 executed.push(status.schedule_id);
@@ -502,11 +609,11 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
                 }
             }
         }
-        if let Some(p) = planner_status
-            && replans.front().is_some_and(|r| {
-                (monotonic_now_ns() as f64 - p.start_ns as f64) * 1e-9 * config.time_scale >= r.at
-            })
-            && let Some(request) = replans.pop_front()
+        if replans.front().is_some_and(|r| {
+            ScheduleClock::new(planner_status.start_ns, config.time_scale)
+                .schedule_time(monotonic_now_ns())
+                >= r.at
+        }) && let Some(request) = replans.pop_front()
         {
             records.push(request_detours(
                 &fleet,
@@ -520,10 +627,9 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
             && last_print.elapsed() >= Duration::from_millis(if tty { 200 } else { 5000 })
         {
             last_print = Instant::now();
-            let t = planner_status.map_or(0.0, |p: PlannerStatusMsg| {
-                (monotonic_now_ns() as f64 - p.start_ns as f64) * 1e-9 * config.time_scale
-            });
-            let planned = planner_status.map_or(f64::NAN, |p| p.makespan);
+            let t = ScheduleClock::new(planner_status.start_ns, config.time_scale)
+                .schedule_time(monotonic_now_ns());
+            let planned = planner_status.makespan;
             let jitter = last_status.map_or(0.0, |s| s.jitter_ns[1] as f64 / 1e3);
             let line = format!(
                 "t {t:6.1} s of {planned:.1} s | arrived {:2}/{} | worst tracking error {:5.1} mm | loop jitter p99 {jitter:.0} us",
@@ -580,38 +686,13 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    let executor_lines = executor.drain();
+    // Its final status comes last, after its loop ended.
+    while let Ok(Some(status)) = status_sub.receive() {
+        last_status = Some(*status);
+    }
     planner.terminate();
-    let planner_status = match planner_status {
-        Some(p) => p,
-        None => return Err(planner.failure("never answered the status request".into())),
-    };
-    drop((pending, client, status_sub, state_subs, node));
-
-    let mut report = ExecutorReport {
-        status: last_status,
-        ..ExecutorReport::default()
-    };
-    if let (Some(a), Some(b)) = (first_status, last_status)
-        && b.stamp_ns > a.stamp_ns
-    {
-        report.measured_rate =
-            (b.ticks - a.ticks) as f64 / ((b.stamp_ns - a.stamp_ns) as f64 * 1e-9);
-    }
-    for line in &executor_lines {
-        if line.starts_with("overruns") {
-            let parts: Vec<&str> = line.split(", ").collect();
-            if let [o, s, r, u] = parts[..] {
-                report.overruns = trailing_number(o);
-                report.skipped = trailing_number(s);
-                report.rejected = trailing_number(r);
-                report.unsent = trailing_number(u);
-            }
-        }
-        if line.starts_with("loop jitter") || line.starts_with("compute per tick") {
-            report.summary.push(line.clone());
-        }
-    }
+    drop((state_subs, schedule_sub, watch));
+    let report = executor_report(first_status, last_status);
     let trace_error = |reason: String| FleetRunError::Trace {
         path: config.trace.clone(),
         reason,

@@ -2,10 +2,10 @@
 #![allow(dead_code)]
 
 use kinofleet_executor::clock::SimClock;
+use kinofleet_executor::executor::Executor;
 use kinofleet_executor::plan::ActivePlan;
 use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, SetpointSink, run};
 use kinofleet_executor::stats::LoopStats;
-use kinofleet_executor::tick::Executor;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::ScheduleDoc;
 use kinofleet_shared::ipc::zeroed::zeroed_in_place;

@@ -1,13 +1,14 @@
 //! The requesting side of hot replanning: what `kinofleet-planner replan` and tests use.
 
 use iceoryx2::prelude::*;
+use kinofleet_shared::ipc::IpcSetupError;
 use kinofleet_shared::ipc::ServiceNames;
 use kinofleet_shared::ipc::replan::{
     DecodedChange, REPLAN_ACCEPTED, ReplanEncodeError, ReplanResponseMsg, ReplanStage,
     encode_replan,
 };
 use kinofleet_shared::ipc::services::replan_service;
-use kinofleet_shared::ipc::zeroed::request_in_place;
+use kinofleet_shared::ipc::zeroed::{PublishError, request_in_place};
 use std::time::{Duration, Instant};
 
 /// Why a replan request got no answer.
@@ -16,9 +17,18 @@ pub enum RequestError {
     /// The changes do not fit a request.
     #[error("{0}")]
     Encode(#[from] ReplanEncodeError),
-    /// iceoryx2 failed.
+    /// iceoryx2 could not set up the client.
     #[error("iceoryx2: {0}")]
-    Ipc(String),
+    Ipc(#[from] IpcSetupError),
+    /// iceoryx2 could not send the request.
+    #[error("iceoryx2: {0}")]
+    Send(PublishError<ReplanEncodeError>),
+    /// iceoryx2 could not receive the answer.
+    #[error("iceoryx2: cannot receive the answer: {0}")]
+    Receive(#[from] iceoryx2::port::ReceiveError),
+    /// A termination signal arrived while waiting.
+    #[error("interrupted while waiting for the answer")]
+    Interrupted,
     /// No planner serves the prefix.
     #[error("no planner answers on {0} (is `kinofleet-planner serve` running with this --prefix?)")]
     NoPlanner(String),
@@ -34,12 +44,14 @@ pub fn request_replan(
     timeout: Duration,
 ) -> Result<ReplanResponseMsg, RequestError> {
     set_log_level_from_env_or(LogLevel::Error);
-    let ipc = |e: &dyn std::fmt::Display| RequestError::Ipc(e.to_string());
     let node = NodeBuilder::new()
         .create::<ipc::Service>()
-        .map_err(|e| ipc(&e))?;
-    let service = replan_service(&node, names).map_err(|e| ipc(&e))?;
-    let client = service.client_builder().create().map_err(|e| ipc(&e))?;
+        .map_err(IpcSetupError::from)?;
+    let service = replan_service(&node, names).map_err(IpcSetupError::from)?;
+    let client = service
+        .client_builder()
+        .create()
+        .map_err(IpcSetupError::from)?;
     let began = Instant::now();
     // The planner's server may still be connecting: wait for it before sending.
     while service.dynamic_config().number_of_servers() == 0 {
@@ -51,18 +63,18 @@ pub fn request_replan(
     let request_id = began.elapsed().as_nanos() as u64 ^ u64::from(std::process::id());
     let pending = request_in_place(&client, |msg| encode_replan(msg, request_id, changes))
         .map_err(|e| match e {
-            kinofleet_shared::ipc::zeroed::PublishError::Fill(e) => RequestError::Encode(e),
-            other => RequestError::Ipc(other.to_string()),
+            PublishError::Fill(e) => RequestError::Encode(e),
+            other => RequestError::Send(other),
         })?;
     loop {
-        if let Some(answer) = pending.receive().map_err(|e| ipc(&e))? {
+        if let Some(answer) = pending.receive()? {
             return Ok(*answer);
         }
         if began.elapsed() >= timeout {
             return Err(RequestError::Timeout(timeout));
         }
         if node.wait(Duration::from_millis(1)).is_err() {
-            return Err(RequestError::Ipc("interrupted".into()));
+            return Err(RequestError::Interrupted);
         }
     }
 }

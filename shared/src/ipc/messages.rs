@@ -140,7 +140,7 @@ pub struct SetpointMsg {
 
 /// The executor's status, published a few times per second.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::ExecutorStatusV2")]
+#[type_name("kinofleet::ExecutorStatusV3")]
 #[repr(C)]
 pub struct ExecutorStatusMsg {
     /// [`MESSAGE_VERSION`].
@@ -161,7 +161,21 @@ pub struct ExecutorStatusMsg {
     pub compute_ns: [u64; 4],
     /// Ticks that overran their period.
     pub overruns: u64,
+    /// Deadlines skipped after overruns: every period boundary since the loop started is
+    /// either a tick or a skipped deadline.
+    pub skipped: u64,
+    /// The loop period, ns.
+    pub period_ns: u64,
+    /// Schedules the executor rejected (malformed, never executed).
+    pub rejected_schedules: u64,
+    /// Setpoints that could not be sent.
+    pub unsent_setpoints: u64,
+    /// [`EXECUTOR_FINAL`] and future flags.
+    pub flags: u64,
 }
+
+/// [`ExecutorStatusMsg::flags`] bit: the loop has ended; this is its last status.
+pub const EXECUTOR_FINAL: u64 = 1;
 
 /// [`StateMsg::flags`] bit: the robot has reached its goal and stopped.
 pub const STATE_ARRIVED: u32 = 1;

@@ -20,29 +20,22 @@
 //! Services are named under one prefix ([`ServiceNames`]) so that several fleets (or tests) can
 //! run side by side on one machine.
 
+pub mod error;
 mod messages;
 pub mod replan;
 mod schedule_codec;
 pub mod services;
 pub mod zeroed;
 
+pub use error::{IpcSetupError, ServiceError, ServiceOpenCause};
 pub use messages::{
-    ExecutorStatusMsg, MAX_PHASES, MAX_PIECES, MAX_ROBOTS, MESSAGE_VERSION, PhaseMsg, PieceKind,
-    PieceMsg, RobotPlanMsg, STATE_ARRIVED, ScheduleMsg, SetpointMsg, StateMsg,
+    EXECUTOR_FINAL, ExecutorStatusMsg, MAX_PHASES, MAX_PIECES, MAX_ROBOTS, MESSAGE_VERSION,
+    PhaseMsg, PieceKind, PieceMsg, RobotPlanMsg, STATE_ARRIVED, ScheduleMsg, SetpointMsg, StateMsg,
 };
 pub use schedule_codec::{
     DecodeError, DecodedRobot, DecodedSchedule, EncodeError, RobotDecodeError, decode_schedule,
     encode_schedule,
 };
-
-/// CLOCK_MONOTONIC now, in ns: the clock every kinofleet process states times on.
-pub fn monotonic_now_ns() -> u64 {
-    use nix::time::{ClockId, clock_gettime};
-    // CLOCK_MONOTONIC cannot fail on Linux; 0 would only make a schedule start late.
-    clock_gettime(ClockId::CLOCK_MONOTONIC).map_or(0, |t| {
-        t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
-    })
-}
 
 /// The iceoryx2 files this machine holds right now (in `/dev/shm` and `/tmp/iceoryx2`),
 /// except iceoryx2's one persistent, machine-wide node counter (`*.global_mgmt`), which it

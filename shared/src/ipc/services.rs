@@ -2,6 +2,7 @@
 //! process creates a service first, the others open it compatibly.
 
 use super::ServiceNames;
+use super::error::{ServiceError, ServiceOpenCause};
 use super::messages::{ExecutorStatusMsg, MESSAGE_VERSION, ScheduleMsg, SetpointMsg, StateMsg};
 use super::replan::{ReplanRequestMsg, ReplanResponseMsg};
 use iceoryx2::node::Node;
@@ -47,21 +48,19 @@ impl PlannerStatusMsg {
     }
 }
 
-/// Why a service could not be opened.
-#[derive(Debug, thiserror::Error)]
-#[error("cannot open service {service}: {reason}")]
-pub struct ServiceError {
-    /// Its name.
-    pub service: String,
-    /// iceoryx2's reason.
-    pub reason: String,
-}
-
 fn name(service: &str) -> Result<ServiceName, ServiceError> {
     service.try_into().map_err(|e| ServiceError {
         service: service.to_string(),
-        reason: format!("{e:?}"),
+        cause: ServiceOpenCause::Name(e),
     })
+}
+
+/// Attaches the service's name to iceoryx2's reason.
+fn opening<E: Into<ServiceOpenCause>>(service: &str) -> impl FnOnce(E) -> ServiceError + '_ {
+    move |e| ServiceError {
+        service: service.to_string(),
+        cause: e.into(),
+    }
 }
 
 /// The schedule service. It keeps the last schedule (history 1), so an executor that starts
@@ -76,10 +75,7 @@ pub fn schedule_service(
         .history_size(1)
         .subscriber_max_buffer_size(2)
         .open_or_create()
-        .map_err(|e| ServiceError {
-            service,
-            reason: e.to_string(),
-        })
+        .map_err(opening(&service))
 }
 
 /// One robot's setpoint service (latest values matter; a small buffer).
@@ -93,10 +89,7 @@ pub fn setpoint_service(
         .publish_subscribe::<SetpointMsg>()
         .subscriber_max_buffer_size(16)
         .open_or_create()
-        .map_err(|e| ServiceError {
-            service,
-            reason: e.to_string(),
-        })
+        .map_err(opening(&service))
 }
 
 /// One robot's state service (the endpoint publishes; the latest state is kept).
@@ -111,10 +104,7 @@ pub fn state_service(
         .history_size(1)
         .subscriber_max_buffer_size(16)
         .open_or_create()
-        .map_err(|e| ServiceError {
-            service,
-            reason: e.to_string(),
-        })
+        .map_err(opening(&service))
 }
 
 /// The planner's path change requests (request: [`ReplanRequestMsg`]; response:
@@ -134,10 +124,7 @@ pub fn replan_service(
         .max_active_requests_per_client(4)
         .max_loaned_requests(2)
         .open_or_create()
-        .map_err(|e| ServiceError {
-            service,
-            reason: e.to_string(),
-        })
+        .map_err(opening(&service))
 }
 
 /// The planner's status query (request: any number; response: [`PlannerStatusMsg`]).
@@ -150,10 +137,7 @@ pub fn planner_status_service(
     node.service_builder(&name(&service)?)
         .request_response::<u64, PlannerStatusMsg>()
         .open_or_create()
-        .map_err(|e| ServiceError {
-            service,
-            reason: e.to_string(),
-        })
+        .map_err(opening(&service))
 }
 
 /// The executor's status service (the latest status is kept for late subscribers).
@@ -167,8 +151,5 @@ pub fn executor_status_service(
         .history_size(1)
         .subscriber_max_buffer_size(4)
         .open_or_create()
-        .map_err(|e| ServiceError {
-            service,
-            reason: e.to_string(),
-        })
+        .map_err(opening(&service))
 }

@@ -36,16 +36,12 @@ pub fn publish_in_place<T, E>(
 where
     T: Zeroable + iceoryx2::prelude::ZeroCopySend + core::fmt::Debug + 'static,
 {
-    let mut sample = publisher
-        .loan_uninit()
-        .map_err(|e| PublishError::Loan(e.to_string()))?;
+    let mut sample = publisher.loan_uninit().map_err(PublishError::Loan)?;
     fill(zeroed_in_place(sample.payload_mut())).map_err(PublishError::Fill)?;
     // SAFETY: `zeroed_in_place` initialised every byte of the payload above, and `fill` only
     // wrote valid values through a `&mut T`.
     let sample = unsafe { sample.assume_init() };
-    sample
-        .send()
-        .map_err(|e| PublishError::Send(e.to_string()))?;
+    sample.send().map_err(PublishError::Send)?;
     Ok(())
 }
 
@@ -62,30 +58,29 @@ where
     T: Zeroable + iceoryx2::prelude::ZeroCopySend + core::fmt::Debug + 'static,
     R: iceoryx2::prelude::ZeroCopySend + core::fmt::Debug + 'static,
 {
-    let mut request = client
-        .loan_uninit()
-        .map_err(|e| PublishError::Loan(e.to_string()))?;
+    let mut request = client.loan_uninit().map_err(PublishError::Loan)?;
     fill(zeroed_in_place(request.payload_mut())).map_err(PublishError::Fill)?;
     // SAFETY: `zeroed_in_place` initialised every byte of the payload above, and `fill` only
     // wrote valid values through a `&mut T`.
     let request = unsafe { request.assume_init() };
-    request
-        .send()
-        .map_err(|e| PublishError::Send(e.to_string()))
+    request.send().map_err(PublishError::Request)
 }
 
-/// Why [`publish_in_place`] failed.
+/// Why [`publish_in_place`] or [`request_in_place`] failed.
 #[derive(Debug, thiserror::Error)]
 pub enum PublishError<E> {
-    /// No sample could be loaned (all in flight, or the service is gone).
+    /// No sample could be loaned (all in flight, or the service is gone): worth a retry.
     #[error("cannot loan a sample: {0}")]
-    Loan(String),
-    /// The message could not be filled.
+    Loan(#[source] iceoryx2::port::LoanError),
+    /// The message could not be filled (it does not fit the message): not worth a retry.
     #[error("cannot fill the message: {0}")]
     Fill(E),
     /// The sample could not be sent.
     #[error("cannot send the sample: {0}")]
-    Send(String),
+    Send(#[source] iceoryx2::port::SendError),
+    /// The request could not be sent.
+    #[error("cannot send the request: {0}")]
+    Request(#[source] iceoryx2::port::client::RequestSendError),
 }
 
 // SAFETY: all of these are #[repr(C)] and made only of integers, floats and arrays or structs

@@ -16,7 +16,6 @@
 //! the orders on its critical path, within a deadline.
 
 use super::{Assignment, CoordinationProblem, Order, PartialOrder};
-use crate::segments::ForcedOrder;
 use std::time::Instant;
 
 /// Times closer than this count as equal, s.
@@ -95,10 +94,14 @@ impl<'a> Graph<'a> {
             }
         }
         let decided: Vec<ZoneRef> = (0..problem.pairs.len())
-            .filter_map(|z| graph.pair_fixed(z, fixed).map(|f| ZoneRef::Pair(z, f)))
+            .filter_map(|z| {
+                problem
+                    .pair_decided(z, Some(fixed))
+                    .map(|f| ZoneRef::Pair(z, f))
+            })
             .chain((0..problem.obstacles.len()).filter_map(|z| {
-                graph
-                    .obstacle_fixed(z, fixed)
+                problem
+                    .obstacle_decided(z, Some(fixed))
                     .map(|f| ZoneRef::Obstacle(z, f))
             }))
             .collect();
@@ -141,25 +144,6 @@ impl<'a> Graph<'a> {
 
     fn node(&self, robot: usize, boundary: usize) -> usize {
         self.first_node[robot] + boundary
-    }
-
-    fn pair_fixed(&self, z: usize, fixed: &PartialOrder) -> Option<bool> {
-        match self.problem.pairs[z].order {
-            ForcedOrder::RobotFirst => Some(true),
-            ForcedOrder::OtherFirst => Some(false),
-            _ => fixed.a_first[z],
-        }
-    }
-
-    fn obstacle_fixed(&self, z: usize, fixed: &PartialOrder) -> Option<bool> {
-        let oz = &self.problem.obstacles[z];
-        if oz.order == ForcedOrder::RobotFirst || oz.leaves.is_infinite() {
-            Some(true)
-        } else if oz.order == ForcedOrder::OtherFirst || oz.enters <= 0.0 {
-            Some(false)
-        } else {
-            fixed.robot_first[z]
-        }
     }
 
     /// The constraint of one decision.
@@ -297,18 +281,23 @@ impl<'a> Graph<'a> {
         let p = self.problem;
         let a_first = (0..p.pairs.len())
             .map(|z| {
-                self.pair_fixed(z, fixed).unwrap_or_else(|| {
-                    let ((_, a_out), (b_in, _)) = self.pair_windows(z, times);
-                    a_out <= b_in + TIME_TOLERANCE
-                })
+                self.problem
+                    .pair_decided(z, Some(fixed))
+                    .unwrap_or_else(|| {
+                        let ((_, a_out), (b_in, _)) = self.pair_windows(z, times);
+                        a_out <= b_in + TIME_TOLERANCE
+                    })
             })
             .collect();
         let robot_first = (0..p.obstacles.len())
             .map(|z| {
-                self.obstacle_fixed(z, fixed).unwrap_or_else(|| {
-                    let oz = &p.obstacles[z];
-                    times[self.node(oz.robot, oz.on_robot.last + 1)] <= oz.enters + TIME_TOLERANCE
-                })
+                self.problem
+                    .obstacle_decided(z, Some(fixed))
+                    .unwrap_or_else(|| {
+                        let oz = &p.obstacles[z];
+                        times[self.node(oz.robot, oz.on_robot.last + 1)]
+                            <= oz.enters + TIME_TOLERANCE
+                    })
             })
             .collect();
         Assignment {
@@ -377,10 +366,10 @@ fn search(
 ) -> FreeZoneSearch {
     let graph = Graph::new(problem, keep);
     let open_pairs: Vec<usize> = (0..problem.pairs.len())
-        .filter(|&z| graph.pair_fixed(z, keep).is_none())
+        .filter(|&z| problem.pair_decided(z, Some(keep)).is_none())
         .collect();
     let open_obstacles: Vec<usize> = (0..problem.obstacles.len())
-        .filter(|&z| graph.obstacle_fixed(z, keep).is_none())
+        .filter(|&z| problem.obstacle_decided(z, Some(keep)).is_none())
         .collect();
     let mut root = vec![0.0; graph.nodes];
     if !graph.relax(&[], &mut root, f64::INFINITY) {

@@ -1,4 +1,5 @@
-//! One executor tick: plan take-over at exactly its stated time, and every robot's setpoint.
+//! The executor's state between ticks ([`Executor`]) and one tick: plan take-over at exactly
+//! its stated time, and every robot's setpoint.
 
 use crate::plan::ActivePlan;
 use crate::stats::{LoopStats, Percentiles};
@@ -8,14 +9,29 @@ use std::sync::Arc;
 /// Most plans waiting for their take-over time.
 pub const PENDING_PLANS: usize = 4;
 
+/// Most displaced plans the executor holds until the loop hands them off: every pending plan
+/// and the running one, twice over (a full queue of offers in one tick, and a take-over).
+pub const RETIRED_PLANS: usize = 2 * (PENDING_PLANS + 1);
+
+/// What one tick did.
+#[derive(Debug)]
+pub struct TickOutcome<'e> {
+    /// Every robot's setpoint, in plan robot order.
+    pub setpoints: &'e [SetpointMsg],
+    /// The plan that became current at this tick (its first setpoints are these), if any.
+    pub took_over: Option<&'e Arc<ActivePlan>>,
+}
+
 /// The executor's state between ticks: a running plan and up to [`PENDING_PLANS`] plans
 /// waiting for their take-over times (replans in a row), in take-over order.
 #[derive(Debug, Default)]
 pub struct Executor {
     current: Option<Arc<ActivePlan>>,
     pending: heapless::Vec<Arc<ActivePlan>, PENDING_PLANS>,
-    /// A plan displaced by a take-over, until the next tick hands it out.
-    displaced: Option<Arc<ActivePlan>>,
+    /// Plans displaced by offers and take-overs, until [`Executor::retire`] hands them out.
+    retired: heapless::Vec<Arc<ActivePlan>, RETIRED_PLANS>,
+    /// Schedule id of the plan whose take-over was last reported (0: none yet).
+    announced: u64,
     setpoints: heapless::Vec<SetpointMsg, MAX_ROBOTS>,
     tick: u64,
 }
@@ -27,17 +43,13 @@ impl Executor {
     }
 
     /// Accepts a new plan. It becomes current at the first tick at or after its take-over
-    /// time (at once when nothing runs yet). A plan supersedes pending plans that would take
-    /// over at or after it (it was planned later and continues what runs before it). Returns
-    /// the plans it displaces, for the caller to retire off the loop. Allocation-free.
-    pub fn offer(
-        &mut self,
-        plan: Arc<ActivePlan>,
-    ) -> heapless::Vec<Arc<ActivePlan>, PENDING_PLANS> {
-        let mut displaced = heapless::Vec::new();
+    /// time (at the next tick when nothing runs yet). A plan supersedes pending plans that
+    /// would take over at or after it (it was planned later and continues what runs before
+    /// it); they are retired. Allocation-free.
+    pub fn offer(&mut self, plan: Arc<ActivePlan>) {
         if self.current.is_none() {
             self.current = Some(plan);
-            return displaced;
+            return;
         }
         while self
             .pending
@@ -45,28 +57,56 @@ impl Executor {
             .is_some_and(|p| p.takes_over_ns >= plan.takes_over_ns)
         {
             if let Some(old) = self.pending.pop() {
-                let _ = displaced.push(old);
+                self.retire_later(old);
             }
         }
         if self.pending.is_full() {
             // Keep the latest plan: drop the oldest waiting one.
-            let _ = displaced.push(self.pending.remove(0));
+            let oldest = self.pending.remove(0);
+            self.retire_later(oldest);
         }
         let _ = self.pending.push(plan);
-        displaced
     }
 
-    /// Makes the first pending plan current if its take-over time has come. The displaced
-    /// plan is handed out by the next [`Executor::tick`].
-    pub fn promote(&mut self, now_ns: u64) {
-        if self.displaced.is_none()
-            && self
-                .pending
-                .first()
-                .is_some_and(|p| now_ns >= p.takes_over_ns)
+    /// Keeps a displaced plan for [`Executor::retire`]. Should the buffer ever be full, the
+    /// plan is freed here (the one place a tick could free memory; its capacity makes that
+    /// unreachable with the loop handing plans off every tick).
+    fn retire_later(&mut self, plan: Arc<ActivePlan>) {
+        let _ = self.retired.push(plan);
+    }
+
+    /// Hands every displaced plan to `hand_off` (which frees them off the loop), oldest
+    /// first; a plan it gives back (its queue is full) is kept for the next call.
+    /// Allocation-free.
+    pub fn retire(
+        &mut self,
+        mut hand_off: impl FnMut(Arc<ActivePlan>) -> Result<(), Arc<ActivePlan>>,
+    ) {
+        while !self.retired.is_empty() {
+            let plan = self.retired.remove(0);
+            if let Err(plan) = hand_off(plan) {
+                let _ = self.retired.insert(0, plan);
+                break;
+            }
+        }
+    }
+
+    /// Plans displaced and not yet handed off.
+    pub fn retired_count(&self) -> usize {
+        self.retired.len()
+    }
+
+    /// Makes the first pending plan current if its take-over time has come.
+    fn promote(&mut self, now_ns: u64) {
+        if self
+            .pending
+            .first()
+            .is_some_and(|p| now_ns >= p.takes_over_ns)
         {
             let next = self.pending.remove(0);
-            self.displaced = self.current.replace(next);
+            if let Some(old) = self.current.replace(next) {
+                self.retire_later(old);
+            }
         }
     }
 
@@ -76,7 +116,7 @@ impl Executor {
     }
 
     /// A status: running schedule, each robot's progress along its path at `now_ns`, loop
-    /// statistics. Allocation-free.
+    /// statistics (the loop adds its period, the sink its own counts). Allocation-free.
     pub fn status(&self, now_ns: u64, stats: &LoopStats) -> ExecutorStatusMsg {
         let four = |p: Percentiles| [p.p50, p.p99, p.p999, p.max];
         let mut status = ExecutorStatusMsg {
@@ -89,6 +129,11 @@ impl Executor {
             jitter_ns: four(stats.jitter()),
             compute_ns: four(stats.compute()),
             overruns: stats.overruns,
+            skipped: stats.skipped,
+            period_ns: 0,
+            rejected_schedules: 0,
+            unsent_setpoints: 0,
+            flags: 0,
         };
         if let Some(plan) = &self.current {
             let t = plan.schedule_time(now_ns);
@@ -107,14 +152,15 @@ impl Executor {
     }
 
     /// Computes the setpoints for `now_ns`, first swapping in a pending plan whose take-over
-    /// time has come. Returns the setpoints and the plan retired by the swap (to be dropped off
-    /// the loop). Allocation-free.
-    pub fn tick(&mut self, now_ns: u64) -> (&[SetpointMsg], Option<Arc<ActivePlan>>) {
+    /// time has come (the plan it displaces waits for [`Executor::retire`]). Allocation-free.
+    pub fn tick(&mut self, now_ns: u64) -> TickOutcome<'_> {
         self.promote(now_ns);
-        let retired = self.displaced.take();
         self.tick += 1;
         self.setpoints.clear();
+        let mut took_over = false;
         if let Some(plan) = &self.current {
+            took_over = plan.schedule_id != self.announced;
+            self.announced = plan.schedule_id;
             let t = plan.schedule_time(now_ns);
             for robot in plan.robots.iter().take(MAX_ROBOTS) {
                 let state = robot.profile.state_at(t);
@@ -136,6 +182,9 @@ impl Executor {
                 });
             }
         }
-        (&self.setpoints, retired)
+        TickOutcome {
+            setpoints: &self.setpoints,
+            took_over: self.current.as_ref().filter(|_| took_over),
+        }
     }
 }

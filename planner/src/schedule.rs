@@ -1,14 +1,15 @@
 //! Planning a fleet end to end (`kinofleet-planner plan`): zones, segments, a heuristic
-//! schedule, the setpoint MILP (the continuous-velocity upper bound), the lower-bound MILP, and
-//! the synthesis of every robot's bang-off-bang profile. The schedule is checked by the
+//! schedule, the crossing order of the setpoint model (the continuous-velocity upper bound), the
+//! lower bound, and the synthesis of every robot's bang-off-bang profile. The schedule is checked by the
 //! independent validator before it is returned: one that fails its own check is a bug and is
 //! reported as such, never output.
 
 use crate::check::{self, DEFAULT_TIME_STEP};
-use crate::milp::heuristic::greedy_schedule;
-use crate::milp::lp::{Backend, SolveError, SolveSettings, SolveStatus};
-use crate::milp::precedence::{improve_critical_path, search_free_zones};
-use crate::milp::{
+use crate::coordination::heuristic::greedy_schedule;
+use crate::coordination::lp::{Backend, SolveError, SolveSettings, SolveStatus};
+use crate::coordination::precedence::{improve_critical_path, search_free_zones};
+use crate::coordination::strategy::solve_exactly;
+use crate::coordination::{
     Assignment, CoordinationProblem, CoordinationSolution, PartialOrder, ProblemError, TimingModel,
 };
 use crate::segments::Segmentation;
@@ -17,6 +18,7 @@ use crate::zones::{ZoneConfig, ZoneSet, compute_zones};
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::{Phase, RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
 use kinofleet_shared::profile::{Profile, ProfileError};
+use std::borrow::Cow;
 use std::time::{Duration, Instant};
 
 /// Which model chooses the crossing order.
@@ -85,10 +87,10 @@ pub enum Stage {
     Zones,
     /// Finding a heuristic schedule.
     Heuristic,
-    /// Solving the order MILP.
-    OrderMilp,
-    /// Solving the lower-bound MILP.
-    BoundMilp,
+    /// Choosing the crossing order (precedence search, then the MILP if needed).
+    Order,
+    /// Proving the lower bound.
+    Bound,
     /// Synthesising and checking profiles.
     Profiles,
 }
@@ -99,8 +101,8 @@ impl Stage {
         match self {
             Stage::Zones => "collision zones",
             Stage::Heuristic => "heuristic schedule",
-            Stage::OrderMilp => "order search",
-            Stage::BoundMilp => "lower bound",
+            Stage::Order => "crossing order",
+            Stage::Bound => "lower bound",
             Stage::Profiles => "profiles and check",
         }
     }
@@ -174,9 +176,9 @@ pub struct StageTimes {
     pub zones: Duration,
     /// Heuristic.
     pub heuristic: Duration,
-    /// Order MILP (and compaction).
+    /// Crossing order (search or MILP, and compaction).
     pub order: Duration,
-    /// Lower-bound MILP.
+    /// Lower bound.
     pub bound: Duration,
     /// Synthesis.
     pub synthesis: Duration,
@@ -193,8 +195,9 @@ pub struct Plan {
     pub zones: ZoneSet,
     /// The segments.
     pub segments: Segmentation,
-    /// Makespan of the heuristic schedule (the MILP horizon), s.
-    pub heuristic_makespan: f64,
+    /// Makespan of the heuristic schedule (the MILP horizon), s; `None` when none ran (a
+    /// replan's order search needs none).
+    pub heuristic_makespan: Option<f64>,
     /// The order MILP's result.
     pub order: CoordinationSolution,
     /// The lower-bound MILP's result, if it ran to a solution.
@@ -205,8 +208,6 @@ pub struct Plan {
     pub gap: f64,
     /// Stage times.
     pub times: StageTimes,
-    /// Binaries of the order MILP.
-    pub binaries: usize,
     /// With a [`WarmStart`]: how the order search went (`None` without one: the MILP chose).
     pub order_search: Option<OrderSearch>,
 }
@@ -254,27 +255,20 @@ pub fn plan(
     plan_with_zones(fleet, config, progress, None)
 }
 
-/// Like [`plan`], from a replan's [`WarmStart`] when given: its zones are used as they are, and
-/// the order search first keeps its running order and only chooses where it is free (a small
-/// MILP, fast), then spends what is left of the budget on the full MILP from that schedule.
+/// Like [`plan`], from a replan's [`WarmStart`] when given: its zones are used as they are, no
+/// heuristic runs, and the order is chosen by the precedence-graph search keeping the running
+/// order where it applies (`search_order`).
+///
+/// The stages: [`planning_fleet`] (footprints grown by the tracking margin), zones and
+/// segments, the order (`choose_order`), the lower bound (`prove_bound`), the profiles
+/// (`synthesize_all`) and the checked document (`checked_document`).
 pub fn plan_with_zones(
     fleet: &Fleet,
     config: &PlanConfig,
     progress: &(dyn Fn(Stage) + Sync),
     warm: Option<WarmStart>,
 ) -> Result<Plan, PlanError> {
-    let padded;
-    let fleet = if config.tracking_margin > 0.0 {
-        padded = fleet
-            .with_tracking_margin(config.tracking_margin)
-            .map_err(|error| PlanError::TrackingMargin {
-                margin: config.tracking_margin,
-                error,
-            })?;
-        &padded
-    } else {
-        fleet
-    };
+    let fleet = &planning_fleet(fleet, config)?;
     let mut times = StageTimes::default();
     progress(Stage::Zones);
     let started = Instant::now();
@@ -285,34 +279,122 @@ pub fn plan_with_zones(
     let segments = Segmentation::new(fleet, &zones);
     times.zones = started.elapsed();
 
+    let setpoint = CoordinationProblem::new(fleet, &segments, TimingModel::Setpoint)?;
+    let chosen = choose_order(
+        fleet, &segments, &setpoint, keep, config, progress, &mut times,
+    )?;
+
+    progress(Stage::Bound);
+    let started = Instant::now();
+    let (bound, structural_bound) = prove_bound(fleet, &segments, &chosen.timed, config)?;
+    times.bound = started.elapsed();
+
+    progress(Stage::Profiles);
+    let started = Instant::now();
+    let robots = synthesize_all(fleet, &setpoint, &segments, &chosen.timed)?;
+    times.synthesis = started.elapsed();
+    let makespan = robots
+        .iter()
+        .map(|r| r.phases.last().map_or(0.0, |p| p.t))
+        .fold(0.0, f64::max);
+    let milp_bound = bound.as_ref().and_then(|b| b.best_bound).unwrap_or(0.0);
+    let lower_bound = milp_bound.max(structural_bound).min(makespan);
+    let gap = if makespan > 0.0 {
+        (makespan - lower_bound) / makespan
+    } else {
+        0.0
+    };
+    let mut plan = Plan {
+        schedule: ScheduleDoc {
+            format: SCHEDULE_FORMAT.to_string(),
+            scenario: fleet.name.clone(),
+            model: match config.model {
+                OrderModel::Setpoint => "setpoint".to_string(),
+                OrderModel::Instantaneous => "setpoint (instantaneous order)".to_string(),
+            },
+            makespan,
+            lower_bound: Some(lower_bound),
+            robots,
+            stats: None,
+        },
+        zones,
+        segments,
+        heuristic_makespan: chosen.heuristic_makespan,
+        order: chosen.solution,
+        bound,
+        lower_bound,
+        gap,
+        times,
+        order_search: chosen.search,
+    };
+    check_own_schedule(fleet, &mut plan, config)?;
+    plan.schedule.stats = Some(stats_json(&plan, config));
+    Ok(plan)
+}
+
+/// The fleet as planned: footprints grown by the tracking margin (the fleet itself at 0).
+pub fn planning_fleet<'f>(
+    fleet: &'f Fleet,
+    config: &PlanConfig,
+) -> Result<Cow<'f, Fleet>, PlanError> {
+    if config.tracking_margin > 0.0 {
+        fleet
+            .with_tracking_margin(config.tracking_margin)
+            .map(Cow::Owned)
+            .map_err(|error| PlanError::TrackingMargin {
+                margin: config.tracking_margin,
+                error,
+            })
+    } else {
+        Ok(Cow::Borrowed(fleet))
+    }
+}
+
+/// The crossing order and its earliest timing in the setpoint windows.
+struct ChosenOrder {
+    /// How the order was found.
+    solution: CoordinationSolution,
+    /// The order's earliest schedule within the solution's makespan.
+    timed: Assignment,
+    /// Makespan of the heuristic schedule, when one ran.
+    heuristic_makespan: Option<f64>,
+    /// With a kept running order: how the search went.
+    search: Option<OrderSearch>,
+}
+
+/// Stages heuristic and order: a heuristic schedule (from scratch only: it gives the MILP its
+/// horizon and start), then the order of `config.model` (`solve_order`), re-timed so every
+/// robot moves as early as it can.
+fn choose_order(
+    fleet: &Fleet,
+    segments: &Segmentation,
+    setpoint: &CoordinationProblem,
+    keep: Option<(Vec<Option<bool>>, Duration)>,
+    config: &PlanConfig,
+    progress: &(dyn Fn(Stage) + Sync),
+    times: &mut StageTimes,
+) -> Result<ChosenOrder, PlanError> {
     progress(Stage::Heuristic);
     let started = Instant::now();
-    let setpoint = CoordinationProblem::new(fleet, &segments, TimingModel::Setpoint)?;
     // A replan's order search needs neither a horizon nor a MIP start.
     let heuristic = match keep {
         Some(_) => None,
-        None => greedy_schedule(&setpoint),
+        None => greedy_schedule(setpoint),
     };
     times.heuristic = started.elapsed();
     // Without a heuristic schedule (moving obstacles, or robots that start moving, can defeat
     // it) the horizon is a generous guess.
     let horizon = heuristic
         .as_ref()
-        .map_or_else(|| sequential_horizon(&setpoint), Assignment::makespan);
-    let keep = keep.map(|(k, improve)| {
-        let order = PartialOrder {
-            a_first: setpoint.pairs.iter().map(|p| k[p.zone]).collect(),
-            robot_first: setpoint.obstacles.iter().map(|o| k[o.zone]).collect(),
-        };
-        (order, improve)
-    });
+        .map_or_else(|| setpoint.sequential_horizon(), Assignment::makespan);
+    let keep = keep.map(|(k, improve)| (PartialOrder::from_zone_orders(setpoint, &k), improve));
 
-    progress(Stage::OrderMilp);
+    progress(Stage::Order);
     let started = Instant::now();
-    let (order, order_search) = solve_order(
+    let (solution, search) = solve_order(
         fleet,
-        &segments,
-        &setpoint,
+        segments,
+        setpoint,
         horizon,
         heuristic.as_ref(),
         keep.as_ref().map(|(k, improve)| (k, *improve)),
@@ -322,174 +404,63 @@ pub fn plan_with_zones(
         Some(cycle) if heuristic.is_none() => PlanError::Infeasible(cycle),
         _ => e,
     })?;
-    let compacted = match setpoint.compact(&order.assignment.order, order.makespan) {
+    let timed = match setpoint.compact(&solution.assignment.order, solution.makespan) {
         Ok(c) => c,
         // The heuristic's order (kept when the MILP ran out of time) must be realisable in
         // the setpoint windows; if it is not, there is no schedule within the budget.
-        Err(_) if order.binaries == 0 && order.status == SolveStatus::TimeLimit => {
+        Err(_) if solution.binaries == 0 && solution.status == SolveStatus::TimeLimit => {
             return Err(PlanError::OutOfTime(config.solver.time_limit));
         }
-        Err(_) => order.assignment.clone(),
+        Err(_) => solution.assignment.clone(),
     };
     times.order = started.elapsed();
+    Ok(ChosenOrder {
+        solution,
+        timed,
+        heuristic_makespan: heuristic.as_ref().map(Assignment::makespan),
+        search,
+    })
+}
 
-    progress(Stage::BoundMilp);
-    let started = Instant::now();
+/// Stage bound: the lower-bound program of `config.bound`, solved exactly within the time
+/// limit from the chosen schedule, and the structural bound (each robot alone, each
+/// shared-core clique) that needs no solve.
+fn prove_bound(
+    fleet: &Fleet,
+    segments: &Segmentation,
+    timed: &Assignment,
+    config: &PlanConfig,
+) -> Result<(Option<CoordinationSolution>, f64), PlanError> {
     let bound_model = match config.bound {
         BoundModel::Ceiling => TimingModel::Ceiling,
         BoundModel::Improved => TimingModel::Improved,
         BoundModel::StructuralOnly => TimingModel::Instantaneous,
     };
-    let bound_problem = CoordinationProblem::new(fleet, &segments, bound_model)?;
-    let upper = compacted.makespan();
+    let problem = CoordinationProblem::new(fleet, segments, bound_model)?;
     let bound = (config.bound != BoundModel::StructuralOnly)
-        .then(|| solve_exactly(&bound_problem, upper, Some(&compacted), &config.solver).ok())
+        .then(|| solve_exactly(&problem, timed.makespan(), Some(timed), &config.solver).ok())
         .flatten();
-    // Each robot alone and each shared-core clique give bounds without a solve; the MILP's
-    // proven bound can only improve on them.
-    let solo_bound = bound_problem.structural_bound();
-    let milp_bound = bound.as_ref().and_then(|b| b.best_bound).unwrap_or(0.0);
-    times.bound = started.elapsed();
-
-    progress(Stage::Profiles);
-    let started = Instant::now();
-    let robots = synthesize_all(fleet, &setpoint, &segments, &compacted)?;
-    times.synthesis = started.elapsed();
-    let makespan = robots
-        .iter()
-        .map(|r| r.phases.last().map_or(0.0, |p| p.t))
-        .fold(0.0, f64::max);
-    let lower_bound = milp_bound.max(solo_bound).min(makespan);
-    let gap = if makespan > 0.0 {
-        (makespan - lower_bound) / makespan
-    } else {
-        0.0
-    };
-    let mut schedule = ScheduleDoc {
-        format: SCHEDULE_FORMAT.to_string(),
-        scenario: fleet.name.clone(),
-        model: match config.model {
-            OrderModel::Setpoint => "setpoint".to_string(),
-            OrderModel::Instantaneous => "setpoint (instantaneous order)".to_string(),
-        },
-        makespan,
-        lower_bound: Some(lower_bound),
-        robots,
-        stats: None,
-    };
-    let started = Instant::now();
-    let report = if config.self_check {
-        check::check(fleet, &schedule, DEFAULT_TIME_STEP)
-    } else {
-        check::CheckReport {
-            violations: Vec::new(),
-            steps: 0,
-            until: 0.0,
-        }
-    };
-    times.check = started.elapsed();
-    if !report.is_valid() {
-        return Err(PlanError::FailedOwnCheck(report.first_violations(3)));
-    }
-    let binaries = order.binaries;
-    let mut plan = Plan {
-        schedule: schedule.clone(),
-        zones,
-        segments,
-        heuristic_makespan: horizon,
-        order,
-        bound,
-        lower_bound,
-        gap,
-        times,
-        binaries,
-        order_search,
-    };
-    schedule.stats = Some(stats_json(&plan, config));
-    plan.schedule = schedule;
-    Ok(plan)
+    Ok((bound, problem.structural_bound()))
 }
 
-/// Solves an order problem to optimality as fast as this machine can: the precedence-graph
-/// branch and bound over every zone for half the time limit (it solves the same program as
-/// the MILP, exactly, without a solver; an exhausted search proves its optimum, or that there
-/// is none); if it is not exhausted by then, the MILP for the rest of the time, started from
-/// the best schedule found so far (or `start`) with its makespan as the horizon. Same contract
-/// as [`CoordinationProblem::solve`].
-fn solve_exactly(
-    problem: &CoordinationProblem,
-    horizon: f64,
-    start: Option<&Assignment>,
-    settings: &SolveSettings,
-) -> Result<CoordinationSolution, SolveError> {
-    let started = Instant::now();
-    let found = search_free_zones(
-        problem,
-        &PartialOrder::open(problem),
-        started + settings.time_limit / 2,
-    );
-    let binaries = problem.free_zone_count();
-    let incumbent = match (found.best, start) {
-        (Some(best), _) if found.complete => {
-            let makespan = best.makespan();
-            return Ok(CoordinationSolution {
-                makespan,
-                assignment: best,
-                status: SolveStatus::Optimal,
-                best_bound: Some(makespan),
-                elapsed: started.elapsed(),
-                binaries,
-            });
-        }
-        (None, _) if found.complete => return Err(SolveError::Infeasible),
-        (Some(best), Some(s)) if s.makespan() < best.makespan() => Some(s.clone()),
-        (Some(best), _) => Some(best),
-        (None, s) => s.cloned(),
-    };
-    let settings = SolveSettings {
-        time_limit: settings.time_limit.saturating_sub(started.elapsed()),
-        ..settings.clone()
-    };
-    let horizon = incumbent.as_ref().map_or(horizon, Assignment::makespan);
-    let kept = |a: Assignment, best_bound: Option<f64>| CoordinationSolution {
-        makespan: a.makespan(),
-        assignment: a,
-        status: SolveStatus::TimeLimit,
-        best_bound,
-        elapsed: started.elapsed(),
-        binaries,
-    };
-    match (
-        problem.solve(horizon, incumbent.as_ref(), &settings),
-        incumbent,
-    ) {
-        // The MILP may end worse than the search's schedule (a start it did not use).
-        (Ok(milp), Some(a)) if milp.makespan > a.makespan() + 1e-9 => Ok(kept(a, milp.best_bound)),
-        (Ok(milp), _) => Ok(CoordinationSolution {
-            elapsed: started.elapsed(),
-            ..milp
-        }),
-        (Err(SolveError::NoSolutionInTime), Some(a)) => Ok(kept(a, None)),
-        (Err(e), _) => Err(e),
+/// Stage check: the independent validator on the finished schedule (unless the caller checks
+/// a joined schedule instead); a schedule that fails it is a bug and never returned.
+fn check_own_schedule(
+    fleet: &Fleet,
+    plan: &mut Plan,
+    config: &PlanConfig,
+) -> Result<(), PlanError> {
+    if !config.self_check {
+        return Ok(());
     }
-}
-
-/// A makespan every order admits when robots start at rest: every robot one after another,
-/// after the last moving obstacle has passed (a generous big-M horizon).
-fn sequential_horizon(problem: &CoordinationProblem) -> f64 {
-    let solo: f64 = problem.robots.iter().map(|r| r.tail(0)).sum();
-    let obstacles = problem
-        .obstacles
-        .iter()
-        .map(|o| {
-            if o.leaves.is_finite() {
-                o.leaves
-            } else {
-                o.enters
-            }
-        })
-        .fold(0.0, f64::max);
-    solo + obstacles + 1.0
+    let started = Instant::now();
+    let report = check::check(fleet, &plan.schedule, DEFAULT_TIME_STEP);
+    plan.times.check = started.elapsed();
+    if report.is_valid() {
+        Ok(())
+    } else {
+        Err(PlanError::FailedOwnCheck(report.first_violations(3)))
+    }
 }
 
 /// A replan's order search, on the precedence graph (no solver): the zones the running order
@@ -697,7 +668,7 @@ fn stats_json(plan: &Plan, config: &PlanConfig) -> serde_json::Value {
     serde_json::json!({
         "zones": plan.zones.zones.len(),
         "segments": plan.segments.segment_count(),
-        "binaries": plan.binaries,
+        "binaries": plan.order.binaries,
         "backend": config.solver.backend.name(),
         "order_model": match config.model { OrderModel::Setpoint => "setpoint", OrderModel::Instantaneous => "instantaneous" },
         "bound_model": match config.bound { BoundModel::Ceiling => "ceiling", BoundModel::Improved => "improved", BoundModel::StructuralOnly => "structural" },
@@ -709,8 +680,8 @@ fn stats_json(plan: &Plan, config: &PlanConfig) -> serde_json::Value {
         "time_s": {
             "zones": secs(plan.times.zones),
             "heuristic": secs(plan.times.heuristic),
-            "order_milp": secs(plan.times.order),
-            "bound_milp": secs(plan.times.bound),
+            "order": secs(plan.times.order),
+            "bound": secs(plan.times.bound),
             "synthesis": secs(plan.times.synthesis),
             "check": secs(plan.times.check),
         },

@@ -1,0 +1,71 @@
+//! Solver strategies over a [`CoordinationProblem`]: which exact method runs first, and how
+//! the MILP takes over when the search is not exhausted.
+
+use super::lp::{SolveError, SolveSettings, SolveStatus};
+use super::precedence::search_free_zones;
+use super::{Assignment, CoordinationProblem, CoordinationSolution, PartialOrder};
+use std::time::Instant;
+
+/// Solves an order problem to optimality as fast as this machine can: the precedence-graph
+/// branch and bound over every zone for half the time limit (it solves the same program as
+/// the MILP, exactly, without a solver; an exhausted search proves its optimum, or that there
+/// is none); if it is not exhausted by then, the MILP for the rest of the time, started from
+/// the best schedule found so far (or `start`) with its makespan as the horizon. Same contract
+/// as [`CoordinationProblem::solve`].
+pub fn solve_exactly(
+    problem: &CoordinationProblem,
+    horizon: f64,
+    start: Option<&Assignment>,
+    settings: &SolveSettings,
+) -> Result<CoordinationSolution, SolveError> {
+    let started = Instant::now();
+    let found = search_free_zones(
+        problem,
+        &PartialOrder::open(problem),
+        started + settings.time_limit / 2,
+    );
+    let binaries = problem.free_zone_count();
+    let incumbent = match (found.best, start) {
+        (Some(best), _) if found.complete => {
+            let makespan = best.makespan();
+            return Ok(CoordinationSolution {
+                makespan,
+                assignment: best,
+                status: SolveStatus::Optimal,
+                best_bound: Some(makespan),
+                elapsed: started.elapsed(),
+                binaries,
+            });
+        }
+        (None, _) if found.complete => return Err(SolveError::Infeasible),
+        (Some(best), Some(s)) if s.makespan() < best.makespan() => Some(s.clone()),
+        (Some(best), _) => Some(best),
+        (None, s) => s.cloned(),
+    };
+    let settings = SolveSettings {
+        time_limit: settings.time_limit.saturating_sub(started.elapsed()),
+        ..settings.clone()
+    };
+    let horizon = incumbent.as_ref().map_or(horizon, Assignment::makespan);
+    let kept = |a: Assignment, best_bound: Option<f64>| CoordinationSolution {
+        makespan: a.makespan(),
+        assignment: a,
+        status: SolveStatus::TimeLimit,
+        best_bound,
+        elapsed: started.elapsed(),
+        binaries,
+    };
+    match (
+        problem.solve(horizon, incumbent.as_ref(), &settings),
+        incumbent,
+    ) {
+        // The MILP may end worse than the search's schedule (a start it did not use).
+        (Ok(milp), Some(a)) if milp.makespan > a.makespan() + 1e-9 => Ok(kept(a, milp.best_bound)),
+        (Ok(milp), _) => Ok(CoordinationSolution {
+            elapsed: started.elapsed(),
+            ..milp
+        }),
+        (Err(SolveError::NoSolutionInTime), Some(a)) => Ok(kept(a, None)),
+        (Err(e), _) => Err(e),
+    }
+}
