@@ -24,7 +24,7 @@ pub struct TickOutcome<'e> {
 
 /// The executor's state between ticks: a running plan and up to [`PENDING_PLANS`] plans
 /// waiting for their take-over times (replans in a row), in take-over order.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Executor {
     current: Option<Arc<ActivePlan>>,
     pending: heapless::Vec<Arc<ActivePlan>, PENDING_PLANS>,
@@ -34,12 +34,67 @@ pub struct Executor {
     announced: u64,
     setpoints: heapless::Vec<SetpointMsg, MAX_ROBOTS>,
     tick: u64,
+    /// How long after its tick an endpoint may extrapolate a setpoint, ns.
+    horizon_ns: u64,
+    /// Take-overs refused because the new plan jumped.
+    refused_takeovers: u64,
+    /// The last schedule refused (0: none).
+    last_refused: u64,
+}
+
+/// Largest position difference between the running and the new plan at a take-over, m (a
+/// replanned path joins the running one within 2 cm).
+pub const TAKEOVER_POSITION_TOLERANCE: f64 = 0.025;
+/// Largest speed difference there, m/s.
+pub const TAKEOVER_SPEED_TOLERANCE: f64 = 0.01;
+
+/// Whether every robot of `next` that `current` drives too is commanded at `at_ns` where,
+/// and as fast as, `current` commands it (within the take-over tolerances). Allocation-free.
+fn continuous(current: &ActivePlan, next: &ActivePlan, at_ns: u64) -> bool {
+    let (t_now, t_next) = (current.schedule_time(at_ns), next.schedule_time(at_ns));
+    next.robots.iter().all(|robot| {
+        let Some(running) = current.robots.iter().find(|r| r.id == robot.id) else {
+            return true;
+        };
+        let (a, b) = (
+            running.profile.state_at(t_now),
+            robot.profile.state_at(t_next),
+        );
+        let (pa, pb) = (running.path.pose_at(a.s), robot.path.pose_at(b.s));
+        (pa.x - pb.x).hypot(pa.y - pb.y) <= TAKEOVER_POSITION_TOLERANCE
+            && (a.v - b.v).abs() <= TAKEOVER_SPEED_TOLERANCE
+    })
+}
+
+/// Default validity of a setpoint beyond its tick, ns: an endpoint that hears nothing for
+/// this long brakes to a stop (100 ms, several ticks at any rate a fleet runs at).
+pub const DEFAULT_SETPOINT_HORIZON_NS: u64 = 100_000_000;
+
+impl Default for Executor {
+    fn default() -> Self {
+        Executor::with_horizon(DEFAULT_SETPOINT_HORIZON_NS)
+    }
 }
 
 impl Executor {
-    /// An executor with no plan.
+    /// An executor with no plan and the default setpoint horizon.
     pub fn new() -> Executor {
         Executor::default()
+    }
+
+    /// An executor with no plan whose setpoints are valid `horizon_ns` beyond their tick.
+    pub fn with_horizon(horizon_ns: u64) -> Executor {
+        Executor {
+            current: None,
+            pending: heapless::Vec::new(),
+            retired: heapless::Vec::new(),
+            announced: 0,
+            setpoints: heapless::Vec::new(),
+            tick: 0,
+            horizon_ns,
+            refused_takeovers: 0,
+            last_refused: 0,
+        }
     }
 
     /// Accepts a new plan. It becomes current at the first tick at or after its take-over
@@ -96,18 +151,36 @@ impl Executor {
         self.retired.len()
     }
 
-    /// Makes the first pending plan current if its take-over time has come.
+    /// Makes the first pending plan current if its take-over time has come and it is
+    /// continuous with the running plan at its stated switch instant (a replan continues the
+    /// running motion exactly there; the tick that takes over comes up to a period later, and
+    /// from the switch on the new plan's own limits govern); a discontinuous one is refused
+    /// (retired, counted, and named in the status), and the running plan goes on.
     fn promote(&mut self, now_ns: u64) {
         if self
             .pending
             .first()
-            .is_some_and(|p| now_ns >= p.takes_over_ns)
+            .is_none_or(|p| now_ns < p.takes_over_ns)
         {
-            let next = self.pending.remove(0);
-            if let Some(old) = self.current.replace(next) {
-                self.retire_later(old);
-            }
+            return;
         }
+        let next = self.pending.remove(0);
+        if let Some(current) = &self.current
+            && !continuous(current, &next, next.takes_over_ns)
+        {
+            self.refused_takeovers += 1;
+            self.last_refused = next.schedule_id;
+            self.retire_later(next);
+            return;
+        }
+        if let Some(old) = self.current.replace(next) {
+            self.retire_later(old);
+        }
+    }
+
+    /// Take-overs refused as discontinuous so far, and the last refused schedule id.
+    pub fn refused_takeovers(&self) -> (u64, u64) {
+        (self.refused_takeovers, self.last_refused)
     }
 
     /// Whether the running plan has finished at `now_ns` and nothing is pending.
@@ -133,6 +206,8 @@ impl Executor {
             period_ns: 0,
             rejected_schedules: 0,
             unsent_setpoints: 0,
+            refused_takeovers: self.refused_takeovers,
+            last_refused_schedule: self.last_refused,
             flags: 0,
         };
         if let Some(plan) = &self.current {
@@ -179,6 +254,10 @@ impl Executor {
                     a: state.a,
                     pose: [pose.x, pose.y, pose.theta],
                     curvature: robot.path.curvature_at(state.s),
+                    valid_until_ns: now_ns.saturating_add(self.horizon_ns),
+                    v_max: robot.limits.v_max,
+                    a_max: robot.limits.a_max,
+                    d_max: robot.limits.d_max,
                 });
             }
         }

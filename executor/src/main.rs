@@ -5,7 +5,7 @@
 use clap::{Parser, Subcommand};
 use iceoryx2::prelude::*;
 use kinofleet_executor::clock::MonotonicClock;
-use kinofleet_executor::executor::Executor;
+use kinofleet_executor::executor::{DEFAULT_SETPOINT_HORIZON_NS, Executor};
 use kinofleet_executor::plan::ActivePlan;
 use kinofleet_executor::receiver::{ReceiverShared, receive};
 use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, run};
@@ -46,6 +46,10 @@ enum Command {
         /// Exit after this many ticks.
         #[arg(long)]
         ticks: Option<u64>,
+        /// How long an endpoint may extrapolate a setpoint past its tick, ms: one that hears
+        /// nothing newer brakes to a stop (the endpoint watchdog).
+        #[arg(long, default_value_t = DEFAULT_SETPOINT_HORIZON_NS as f64 / 1e6, value_parser = positive)]
+        setpoint_horizon_ms: f64,
         /// SCHED_FIFO priority of the loop thread, 1 to 99 (0: keep the normal scheduler).
         #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u8).range(0..=99))]
         realtime_priority: u8,
@@ -118,6 +122,7 @@ fn main() -> ExitCode {
         time_scale,
         exit_when_done,
         ticks,
+        setpoint_horizon_ms,
         realtime_priority,
     } = Cli::parse().command;
     let names = match ServiceNames::new(&prefix) {
@@ -138,7 +143,7 @@ fn main() -> ExitCode {
         while !flags.ready.load(Ordering::Acquire) && !receiver.is_finished() {
             std::thread::sleep(Duration::from_millis(1));
         }
-        let node = match NodeBuilder::new().create::<ipc::Service>() {
+        let node = match kinofleet_shared::ipc::open_node() {
             Ok(n) => n,
             Err(e) => {
                 flags.stop.store(true, Ordering::Release);
@@ -150,7 +155,7 @@ fn main() -> ExitCode {
         let _ = std::io::stdout().flush();
         let mut sink = IceoryxSink::new(&node, names.clone(), &flags.rejected);
         let mut stats = LoopStats::new();
-        let mut executor = Executor::new();
+        let mut executor = Executor::with_horizon((setpoint_horizon_ms * 1e6).round() as u64);
         let mut handover = Handover {
             incoming: rx,
             retired: retired_tx,

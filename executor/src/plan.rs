@@ -1,5 +1,6 @@
 //! Plans the loop executes, prepared off the loop path.
 
+use kinofleet_shared::dynamics::Limits;
 use kinofleet_shared::ipc::{DecodeError, DecodedSchedule, ScheduleMsg, decode_schedule};
 use kinofleet_shared::path::Path;
 use kinofleet_shared::profile::Profile;
@@ -15,6 +16,8 @@ pub struct RobotTrack {
     pub profile: Profile,
     /// Its path.
     pub path: Path,
+    /// Its limits (sent with every setpoint for the endpoint's watchdog).
+    pub limits: Limits,
 }
 
 /// A validated schedule the loop can run.
@@ -49,6 +52,7 @@ impl ActivePlan {
                     id: r.id,
                     profile: r.profile,
                     path: r.path,
+                    limits: r.limits,
                 })
                 .collect(),
         }

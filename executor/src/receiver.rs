@@ -6,7 +6,6 @@
 //! run`); tests drive it over a real iceoryx2 service.
 
 use crate::plan::ActivePlan;
-use iceoryx2::prelude::*;
 use kinofleet_shared::ipc::services::schedule_service;
 use kinofleet_shared::ipc::{IpcSetupError, ServiceNames};
 use std::sync::Arc;
@@ -43,7 +42,7 @@ pub fn receive(
     mut retired: heapless::spsc::Consumer<'_, Arc<ActivePlan>>,
     shared: &ReceiverShared,
 ) -> Result<(), IpcSetupError> {
-    let node = NodeBuilder::new().create::<ipc::Service>()?;
+    let node = kinofleet_shared::ipc::open_node()?;
     let subscriber = schedule_service(&node, names)?
         .subscriber_builder()
         .create()?;

@@ -93,10 +93,12 @@ fn a_full_hand_off_queue_keeps_retired_plans_for_the_next_tick() {
 fn a_new_plan_takes_over_at_exactly_its_switch_tick() {
     let fleet = scenario("cross5");
     let doc = fastest_schedule(&fleet);
+    // Both plans still hold every robot at its start at the switch (continuous), on time
+    // bases a second apart.
     let switch = START + 5_000_000_000;
     let mut ex = Executor::new();
-    ex.offer(plan(&fleet, &doc, 1, START, 0));
-    ex.offer(plan(&fleet, &doc, 2, START + 1_000_000_000, switch));
+    ex.offer(plan(&fleet, &doc, 1, START + 10_000_000_000, 0));
+    ex.offer(plan(&fleet, &doc, 2, START + 11_000_000_000, switch));
     assert_eq!(retired_ids(&mut ex), Vec::<u64>::new());
     let before = ex.tick(switch - 1);
     assert!(before.setpoints.iter().all(|sp| sp.schedule_id == 1));
@@ -115,8 +117,8 @@ fn a_new_plan_takes_over_at_exactly_its_switch_tick() {
         ex.tick(switch + 1).took_over.is_none(),
         "one take-over per plan"
     );
-    // the new plan's time base: schedule time at the switch is 4 s
-    assert!((at[0].t - 4.0).abs() < 1e-9);
+    // the new plan's time base: schedule time at the switch is -6 s
+    assert!((at[0].t + 6.0).abs() < 1e-9);
 }
 
 #[test]
@@ -266,4 +268,54 @@ fn plan_changed_fires_for_the_very_first_plan_and_each_take_over() {
     run_simulated(&clock, 1_000_000, 100, plans, &mut sink);
     assert_eq!(sink.changes, vec![1, 2]);
     assert_eq!(sink.delivered_before_first_change, 0);
+}
+
+/// Regression (fault injection on main): a restarted planner's plan from the start poses was
+/// taken over mid-run and every setpoint jumped back. A plan that is not continuous with what
+/// the executor commands at its take-over tick is refused; the running plan goes on.
+#[test]
+fn a_plan_that_would_jump_the_robots_is_refused_at_its_take_over_tick() {
+    let fleet = scenario("cross5");
+    let doc = fastest_schedule(&fleet);
+    let second = 1_000_000_000;
+    let mut ex = Executor::new();
+    ex.offer(plan(&fleet, &doc, 1, START, 0));
+    // Same motion, started 3 s later: at t = 5 s every moving robot would jump back.
+    ex.offer(plan(
+        &fleet,
+        &doc,
+        2,
+        START + 3 * second,
+        START + 5 * second,
+    ));
+    let before = ex.tick(START + 5 * second - 1).setpoints.to_vec();
+    let at = ex.tick(START + 5 * second);
+    assert!(at.took_over.is_none(), "the jumping plan did not take over");
+    assert!(at.setpoints.iter().all(|sp| sp.schedule_id == 1));
+    for (a, b) in before.iter().zip(at.setpoints) {
+        assert!(
+            (b.s - a.s).abs() < 0.01 && (b.v - a.v).abs() < 1e-3,
+            "{a:?} -> {b:?}"
+        );
+    }
+    assert_eq!(ex.refused_takeovers(), (1, 2));
+    assert_eq!(
+        retired_ids(&mut ex),
+        vec![2],
+        "the refused plan is retired off the loop"
+    );
+    let status = ex.status(
+        START + 5 * second,
+        &kinofleet_executor::stats::LoopStats::new(),
+    );
+    assert_eq!(
+        (status.refused_takeovers, status.last_refused_schedule),
+        (1, 2)
+    );
+    // A continuous plan (same motion and time base) still takes over.
+    ex.offer(plan(&fleet, &doc, 3, START, START + 6 * second));
+    assert_eq!(
+        ex.tick(START + 6 * second).took_over.map(|p| p.schedule_id),
+        Some(3)
+    );
 }

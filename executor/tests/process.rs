@@ -5,7 +5,6 @@
 
 mod support;
 
-use iceoryx2::prelude::*;
 use kinofleet_shared::ipc::services::{
     executor_status_service, schedule_service, setpoint_service,
 };
@@ -30,7 +29,7 @@ fn start_executor(
     stderr: Stdio,
 ) -> (std::process::Child, BufReader<std::process::ChildStdout>) {
     let names = ServiceNames::new(prefix).expect("prefix");
-    let node = NodeBuilder::new().create::<ipc::Service>().expect("node");
+    let node = kinofleet_shared::ipc::open_node().expect("node");
     let status = executor_status_service(&node, &names)
         .expect("status service")
         .subscriber_builder()
@@ -84,7 +83,7 @@ fn executor_process_drives_a_schedule_to_arrival() {
         Stdio::piped(),
     );
     {
-        let node = NodeBuilder::new().create::<ipc::Service>().expect("node");
+        let node = kinofleet_shared::ipc::open_node().expect("node");
         let subscribers: Vec<_> = fleet
             .robots
             .iter()

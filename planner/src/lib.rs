@@ -9,7 +9,7 @@
 //!   heuristic, solver backends).
 //! - [`schedule`]: planning end to end into a schedule document.
 //! - [`check`]: the independent schedule validator.
-//! - [`svg`], [`report`], [`bench`], [`synthetic`]: pictures, reports, benchmarks, test fleets.
+//! - [`svg`], [`report`], [`bench`](mod@bench), [`synthetic`]: pictures, reports, benchmarks, test fleets.
 #![forbid(unsafe_code)]
 
 pub mod bench;

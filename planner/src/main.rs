@@ -2,7 +2,7 @@
 #![forbid(unsafe_code)]
 
 use clap::{Parser, Subcommand, ValueEnum};
-use kinofleet_planner::check::trace::check_trace;
+use kinofleet_planner::check::trace::{TraceCheckConfig, check_trace};
 use kinofleet_planner::check::{DEFAULT_TIME_STEP, check};
 use kinofleet_planner::coordination::lp::{Backend, SolveSettings};
 use kinofleet_planner::replan::{self, OrderBudget};
@@ -58,7 +58,7 @@ enum SolverArg {
 enum Command {
     /// Computes the collision zones of a scenario and the segments they cut paths into.
     Zones {
-        /// Scenario file (formats.md).
+        /// Scenario file (`shared/FORMATS.md`).
         scenario: PathBuf,
         /// Largest sampling step along each path, metres.
         #[arg(long, default_value_t = kinofleet_planner::zones::DEFAULT_STEP, value_parser = positive)]
@@ -69,9 +69,9 @@ enum Command {
     },
     /// Plans a collision-free, continuous-velocity schedule that finishes the fleet early.
     Plan {
-        /// Scenario file (formats.md).
+        /// Scenario file (`shared/FORMATS.md`).
         scenario: PathBuf,
-        /// Where to write the schedule (formats.md); printed summary only if omitted.
+        /// Where to write the schedule (`shared/FORMATS.md`); printed summary only if omitted.
         #[arg(short, long)]
         output: Option<PathBuf>,
         /// Model that chooses the crossing order.
@@ -102,7 +102,7 @@ enum Command {
     /// Plans a scenario, publishes the schedule over iceoryx2 and answers status requests
     /// until interrupted.
     Serve {
-        /// Scenario file (formats.md).
+        /// Scenario file (`shared/FORMATS.md`).
         scenario: PathBuf,
         /// Service prefix (must match the executor's).
         #[arg(long, default_value = "default")]
@@ -140,7 +140,7 @@ enum Command {
         /// Robot to re-route (repeat with --path for several robots at once).
         #[arg(long = "robot", required = true)]
         robots: Vec<String>,
-        /// File with the robot's new path from its current position onward: a formats.md
+        /// File with the robot's new path from its current position onward: a `shared/FORMATS.md`
         /// `path` object (one per --robot, in the same order).
         #[arg(long = "path", required = true)]
         paths: Vec<PathBuf>,
@@ -180,6 +180,10 @@ enum Command {
         /// Distance from the goal within which a robot counts as arrived, metres.
         #[arg(long, default_value_t = kinofleet_planner::check::trace::DEFAULT_ARRIVAL_TOLERANCE, value_parser = positive)]
         arrival_tolerance: f64,
+        /// The tracking margin the plan used, metres (serve's default): a tracking error
+        /// beyond it is reported.
+        #[arg(long, default_value_t = DEFAULT_SERVE_MARGIN, value_parser = non_negative)]
+        tracking_margin: f64,
     },
     /// Times hot replanning in process: repeated detours of one or three robots joined to the
     /// running schedule; prints stage percentiles and the final makespan against a
@@ -369,7 +373,16 @@ fn run(command: Command) -> Result<ExitCode, CliError> {
             trace,
             time_step,
             arrival_tolerance,
-        } => run_check_trace(&scenario, &trace, time_step, arrival_tolerance),
+            tracking_margin,
+        } => run_check_trace(
+            &scenario,
+            &trace,
+            &TraceCheckConfig {
+                time_step,
+                arrival_tolerance,
+                tracking_margin: Some(tracking_margin),
+            },
+        ),
         Command::Check {
             scenario,
             schedule,
@@ -564,23 +577,32 @@ fn run_check(scenario: &Path, schedule: &Path, time_step: f64) -> Result<ExitCod
 fn run_check_trace(
     scenario: &Path,
     trace: &Path,
-    time_step: f64,
-    arrival_tolerance: f64,
+    config: &TraceCheckConfig,
 ) -> Result<ExitCode, CliError> {
     let fleet = load_fleet(scenario)?;
-    let doc: TraceDoc = read_json(trace, "trace")?;
-    let report = check_trace(&fleet, &doc, time_step, arrival_tolerance);
+    let text = std::fs::read_to_string(trace)
+        .map_err(|e| CliError::bad_input(format!("cannot read {}: {e}", trace.display())))?;
+    let doc = TraceDoc::parse(&text)
+        .map_err(|e| CliError::bad_input(format!("{}: {e}", trace.display())))?;
+    let report = check_trace(&fleet, &doc, config);
+    let planned = report
+        .planned_makespan
+        .map_or(String::new(), |p| format!(" (planned {p:.3} s)"));
     if !report.is_valid() {
+        if let Some(achieved) = report.makespan() {
+            println!("makespan achieved {achieved:.3} s{planned}");
+        }
         return Ok(print_invalid(&report.violations));
     }
     println!(
-        "valid: {} robots arrived by t = {:.3} s, no overlap in {} samples every {} s, worst tracking error {:.4} m (robot {:?})",
+        "valid: {} robots arrived by t = {:.3} s{planned}, no overlap in {} samples every {} s, worst tracking error {:.4} m (robot {:?}) within the {} m margin",
         report.arrivals.len(),
         report.makespan().unwrap_or(f64::NAN),
         report.steps,
-        time_step,
+        config.time_step,
         report.worst_error.1,
-        report.worst_error.0
+        report.worst_error.0,
+        config.tracking_margin.unwrap_or(f64::NAN)
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -24,7 +24,7 @@ use std::time::{Duration, Instant};
 /// Which model chooses the crossing order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum OrderModel {
-    /// The setpoint MILP (method.md's upper-bound model).
+    /// The setpoint MILP (`planner/METHOD.md`'s upper-bound model).
     #[default]
     Setpoint,
     /// The instantaneous MILP (infinite acceleration) picks the order; the setpoint model then
@@ -53,7 +53,7 @@ pub struct PlanConfig {
     pub model: OrderModel,
     /// Lower-bound model.
     pub bound: BoundModel,
-    /// MILP settings (each MILP gets the full time limit).
+    /// Solver settings (the order and the bound program each get the full time limit).
     pub solver: SolveSettings,
     /// Tracking-error budget, metres: robot footprints are grown by this much for planning,
     /// so robots that stay within it of their setpoints never touch (0: the paper's model).
@@ -148,7 +148,7 @@ pub enum PlanError {
         /// The failure.
         error: SynthesisError,
     },
-    /// A synthesised profile broke formats.md (a bug: please report).
+    /// A synthesised profile broke `shared/FORMATS.md` (a bug: please report).
     #[error("internal error: robot {robot:?}'s synthesised profile is invalid: {error}")]
     Profile {
         /// Robot id.
@@ -189,7 +189,7 @@ pub struct StageTimes {
 /// A planned fleet.
 #[derive(Debug, Clone)]
 pub struct Plan {
-    /// The schedule document (formats.md).
+    /// The schedule document (`shared/FORMATS.md`).
     pub schedule: ScheduleDoc,
     /// The zones it was planned on.
     pub zones: ZoneSet,
@@ -198,9 +198,10 @@ pub struct Plan {
     /// Makespan of the heuristic schedule (the MILP horizon), s; `None` when none ran (a
     /// replan's order search needs none).
     pub heuristic_makespan: Option<f64>,
-    /// The order MILP's result.
+    /// How the crossing order was found (precedence search or MILP), with its makespan, status,
+    /// bound and the number of undecided zones (binaries).
     pub order: CoordinationSolution,
-    /// The lower-bound MILP's result, if it ran to a solution.
+    /// The lower-bound program's result (precedence search or MILP), if it ran to a solution.
     pub bound: Option<CoordinationSolution>,
     /// The proven lower bound, s.
     pub lower_bound: f64,
@@ -520,7 +521,8 @@ fn search_order(
     Ok((solution, report))
 }
 
-/// Solves the order MILP of `config.model`; for the instantaneous model its order is then timed
+/// Chooses the order of `config.model` (exactly: [`solve_exactly`], the precedence search
+/// first, the MILP if it is not exhausted); for the instantaneous model its order is then timed
 /// with the setpoint windows. With a kept running order (replanning) the setpoint search starts
 /// from it.
 fn solve_order(

@@ -1,4 +1,4 @@
-//! Paths cut into segments at every zone end (method.md section 1), with each zone's run of
+//! Paths cut into segments at every zone end (`planner/METHOD.md` section 1), with each zone's run of
 //! whole segments on both its parties and the start/goal occupancy rules.
 //!
 //! When to use: after [`crate::zones::compute_zones`], to build the MILP's time variables
@@ -93,7 +93,7 @@ pub struct ZoneSpan {
     /// Segments of the other robot inside it (`None` for a moving obstacle, whose timing is
     /// fixed and needs no segments).
     pub on_other: Option<SegmentRange>,
-    /// The start/goal occupancy rule of method.md for this zone.
+    /// The start/goal occupancy rule of `planner/METHOD.md` for this zone.
     pub order: ForcedOrder,
 }
 
@@ -156,7 +156,7 @@ impl Segmentation {
     }
 }
 
-/// method.md: a body waits at s = 0 before it departs and stays at L after it arrives. A zone
+/// `planner/METHOD.md`: a body waits at s = 0 before it departs and stays at L after it arrives. A zone
 /// holding the robot's start (or the other's goal) makes the robot go first; one holding the
 /// other's start (or the robot's goal) makes the other go first.
 fn forced_order(zone: &Zone, robot_len: f64, other_len: f64) -> ForcedOrder {

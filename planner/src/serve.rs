@@ -18,12 +18,13 @@ use kinofleet_shared::ipc::replan::{
     MAX_REASON, REPLAN_ACCEPTED, ReplanResponseMsg, ReplanStage, decode_replan,
 };
 use kinofleet_shared::ipc::services::{
-    PlannerStatusMsg, planner_status_service, replan_service, schedule_service,
+    executor_status_service, planner_status_service, replan_service, schedule_service,
 };
 use kinofleet_shared::ipc::zeroed::PublishError;
 use kinofleet_shared::ipc::zeroed::publish_in_place;
 use kinofleet_shared::ipc::{
-    EncodeError, IpcSetupError, MESSAGE_VERSION, ScheduleMsg, ServiceNames, encode_schedule,
+    EXECUTOR_FINAL, EncodeError, IpcSetupError, MESSAGE_VERSION, PlannerStatusMsg, ScheduleMsg,
+    ServiceNames, encode_schedule,
 };
 use kinofleet_shared::time::{ScheduleClock, monotonic_now_ns};
 use std::time::{Duration, Instant};
@@ -34,10 +35,59 @@ pub enum ServeError {
     /// iceoryx2 could not set up a node, service or port.
     #[error("iceoryx2: {0}")]
     Ipc(#[from] IpcSetupError),
+    /// An executor under this prefix is running a schedule: publishing a plan from the start
+    /// poses would jump every robot back.
+    #[error(
+        "an executor under this prefix is running schedule {schedule_id} (robots up to {progress:.0} % along their paths); refusing to publish a plan from the start poses while the fleet is mid-path: stop the executor first"
+    )]
+    FleetMoving {
+        /// The running schedule.
+        schedule_id: u64,
+        /// The furthest robot's progress, percent.
+        progress: f32,
+    },
     /// The first schedule could not be published (it does not fit a message, or iceoryx2
     /// refused the sample).
     #[error("cannot publish the schedule: {0}")]
     Publish(#[from] PublishError<EncodeError>),
+}
+
+/// How long `serve` listens for a running executor's status before it publishes.
+const EXECUTOR_STATUS_WAIT: Duration = Duration::from_millis(500);
+
+/// Refuses to start when an executor under `names` reports a running schedule (its status
+/// service has a live publisher and its latest status names a schedule and is not final).
+fn refuse_if_fleet_moving(
+    node: &iceoryx2::node::Node<ipc::Service>,
+    names: &ServiceNames,
+) -> Result<(), ServeError> {
+    let service = executor_status_service(node, names).map_err(IpcSetupError::from)?;
+    if service.dynamic_config().number_of_publishers() == 0 {
+        return Ok(());
+    }
+    let subscriber = service
+        .subscriber_builder()
+        .create()
+        .map_err(IpcSetupError::from)?;
+    let began = Instant::now();
+    while began.elapsed() < EXECUTOR_STATUS_WAIT {
+        if let Ok(Some(status)) = subscriber.receive() {
+            let running = status.schedule_id != 0 && status.flags & EXECUTOR_FINAL == 0;
+            if !running {
+                return Ok(());
+            }
+            let count = (status.robot_count as usize).min(status.progress.len());
+            let progress = status.progress[..count]
+                .iter()
+                .fold(0.0_f32, |m, p| m.max(*p));
+            return Err(ServeError::FleetMoving {
+                schedule_id: status.schedule_id,
+                progress: 100.0 * progress,
+            });
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    Ok(())
 }
 
 /// What `serve` published.
@@ -238,7 +288,7 @@ impl Server {
     }
 }
 
-/// Parses a request's changes (path JSON into formats.md path objects).
+/// Parses a request's changes (path JSON into `shared/FORMATS.md` path objects).
 fn parse_changes(
     msg: &kinofleet_shared::ipc::replan::ReplanRequestMsg,
 ) -> Result<Vec<PathChange>, String> {
@@ -253,7 +303,7 @@ fn parse_changes(
                 })
                 .map_err(|e| {
                     format!(
-                        "robot {:?}: `path` is not a formats.md path object: {e}",
+                        "robot {:?}: `path` is not a `shared/FORMATS.md` path object: {e}",
                         c.robot
                     )
                 })
@@ -276,9 +326,7 @@ pub fn serve(
     // iceoryx2 warns that it runs with its default configuration; keep that out of the
     // operator's log unless asked for (IOX2_LOG_LEVEL=Warn).
     set_log_level_from_env_or(LogLevel::Error);
-    let node = NodeBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(IpcSetupError::from)?;
+    let node = kinofleet_shared::ipc::open_node()?;
     let publisher = schedule_service(&node, names)
         .map_err(IpcSetupError::from)?
         .publisher_builder()
@@ -294,14 +342,18 @@ pub fn serve(
         .server_builder()
         .create()
         .map_err(IpcSetupError::from)?;
+    refuse_if_fleet_moving(&node, names)?;
+    // Ids are unique across planner restarts: the first is this instant on CLOCK_MONOTONIC
+    // (ns), every replan adds one; a restarted planner starts later, above any id before.
+    let first_id = monotonic_now_ns();
     let start_ns = monotonic_now_ns() + options.start_delay.as_nanos() as u64;
     publish_in_place(&publisher, |msg| {
-        encode_schedule(msg, fleet, &plan.schedule, 1, start_ns, 0)
+        encode_schedule(msg, fleet, &plan.schedule, first_id, start_ns, 0)
     })?;
     let exit_after = options.exit_after;
     let mut server = Server {
         running: RunningPlan::new(fleet.clone(), plan, config.clone()),
-        schedule_id: 1,
+        schedule_id: first_id,
         start_ns,
         last_switch_ns: start_ns,
         // A first guess; every replan updates it (and a replan that would miss its switch
@@ -310,7 +362,7 @@ pub fn serve(
         options,
     };
     on_published(Served {
-        schedule_id: 1,
+        schedule_id: first_id,
         start_ns,
     });
     let lower_bound = plan.lower_bound;

@@ -2,7 +2,6 @@
 //! status query answers, SIGTERM ends it cleanly and nothing is left in /dev/shm. A watchdog
 //! bounds every wait; nothing asserts a duration.
 
-use iceoryx2::prelude::*;
 use kinofleet_shared::ipc::services::{planner_status_service, schedule_service};
 use kinofleet_shared::ipc::{ServiceNames, decode_schedule, iceoryx_resources};
 use kinofleet_shared::time::monotonic_now_ns;
@@ -18,6 +17,7 @@ fn serve_publishes_answers_status_and_exits_cleanly_on_sigterm() {
     let prefix = format!("serve-test-{}", std::process::id());
     let scenario =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenarios/cross5.json");
+    let launched = monotonic_now_ns();
     let mut child = Command::new(env!("CARGO_BIN_EXE_kinofleet-planner"))
         .args([
             "serve",
@@ -43,7 +43,7 @@ fn serve_publishes_answers_status_and_exits_cleanly_on_sigterm() {
     }
     let names = ServiceNames::new(&prefix).expect("prefix");
     {
-        let node = NodeBuilder::new().create::<ipc::Service>().expect("node");
+        let node = kinofleet_shared::ipc::open_node().expect("node");
         // subscribing after the schedule went out: the service's history delivers it
         let subscriber = schedule_service(&node, &names)
             .expect("service")
@@ -58,7 +58,13 @@ fn serve_publishes_answers_status_and_exits_cleanly_on_sigterm() {
             assert!(began.elapsed() < WATCHDOG, "watchdog: no schedule");
             std::thread::sleep(Duration::from_millis(5));
         };
-        assert_eq!((schedule.schedule_id, schedule.robots.len()), (1, 5));
+        // The id is the planner's start instant on CLOCK_MONOTONIC: unique across restarts.
+        assert_eq!(schedule.robots.len(), 5);
+        assert!(
+            schedule.schedule_id > launched && schedule.schedule_id < monotonic_now_ns(),
+            "schedule id {} is not an instant of this planner's life",
+            schedule.schedule_id
+        );
         assert!(
             schedule.start_ns > monotonic_now_ns(),
             "the start lies in the future (5 s delay)"
@@ -79,7 +85,7 @@ fn serve_publishes_answers_status_and_exits_cleanly_on_sigterm() {
         };
         assert_eq!(
             (status.schedule_id, status.robot_count, status.start_ns),
-            (1, 5, schedule.start_ns)
+            (schedule.schedule_id, 5, schedule.start_ns)
         );
         assert_eq!(status.makespan, schedule.makespan);
         assert!(status.lower_bound <= status.makespan);

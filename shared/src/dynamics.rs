@@ -98,7 +98,7 @@ impl Dynamics {
         }
     }
 
-    /// The car model of method.md section 4: `a_max = f_max/m`, `d_max = -f_min/m`, and the
+    /// The car model of `planner/METHOD.md` section 4: `a_max = f_max/m`, `d_max = -f_min/m`, and the
     /// curvature bound `sqrt(mu^2 g^2 - (max(f_max, -f_min)/m)^2) / v_max^2` under which the
     /// friction circle never binds.
     pub fn from_car(car: &CarSpec) -> Result<Dynamics, LimitsError> {

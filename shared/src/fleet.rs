@@ -1,4 +1,4 @@
-//! The validated form of a scenario: every rule of formats.md checked once, at the boundary.
+//! The validated form of a scenario: every rule of `shared/FORMATS.md` checked once, at the boundary.
 //!
 //! When to use: call [`Fleet::load`] (or [`Fleet::from_json`] / [`Fleet::from_scenario`]) and
 //! work with the [`Fleet`] afterwards; nothing downstream re-checks the document.
@@ -10,7 +10,7 @@ use crate::path::{Path, PathError, Pose};
 use crate::profile::{Profile, ProfileError};
 use std::fmt;
 
-/// Longest id in bytes (formats.md).
+/// Longest id in bytes (`shared/FORMATS.md`).
 pub const MAX_ID_BYTES: usize = 31;
 /// Junction curvature jump (1/m) a car-like robot's path may have.
 pub const CURVATURE_CONTINUITY_TOLERANCE: f64 = 1e-6;
@@ -166,7 +166,7 @@ pub enum ScenarioLoadError {
         /// serde_json's message, with line and column.
         source: serde_json::Error,
     },
-    /// The document breaks a rule of formats.md.
+    /// The document breaks a rule of `shared/FORMATS.md`.
     #[error("{path}: {source}")]
     Invalid {
         /// The file.
@@ -316,7 +316,7 @@ impl Fleet {
         })
     }
 
-    /// Validates a parsed scenario document against every rule of formats.md.
+    /// Validates a parsed scenario document against every rule of `shared/FORMATS.md`.
     pub fn from_scenario(doc: &ScenarioDoc) -> Result<Fleet, ScenarioError> {
         if doc.format != SCENARIO_FORMAT {
             return Err(ScenarioError::Format {

@@ -1,4 +1,4 @@
-//! Types both kinofleet processes use: the scenario and schedule documents of formats.md, their
+//! Types both kinofleet processes use: the scenario and schedule documents of `shared/FORMATS.md`, their
 //! validation, path geometry, footprint geometry and motion profiles.
 //!
 //! Module map:

@@ -1,10 +1,10 @@
-//! Validated piecewise-constant-acceleration profiles (the phase format of formats.md) and
+//! Validated piecewise-constant-acceleration profiles (the phase format of `shared/FORMATS.md`) and
 //! their evaluation. Moving obstacles' motions and schedules' robot motions are profiles.
 
 use crate::document::Phase;
 use crate::dynamics::Limits;
 
-/// Tolerance of formats.md for continuity, limits and arrival.
+/// Tolerance of `shared/FORMATS.md` for continuity, limits and arrival.
 pub const PROFILE_TOLERANCE: f64 = 1e-6;
 
 /// Position, speed and acceleration of a body along its path at one instant.

@@ -1,4 +1,4 @@
-//! Every scenario bundled under tests/scenarios is a valid document of formats.md.
+//! Every scenario bundled under tests/scenarios is a valid document of `shared/FORMATS.md`.
 
 use kinofleet_shared::Fleet;
 

@@ -270,15 +270,19 @@ fn oversized_schedule_is_refused_naming_the_robot() {
     );
 }
 
+/// The leftover checks compare snapshots of /dev/shm, so the tests of this binary that open
+/// iceoryx2 services run one at a time.
+static SHARED_MEMORY: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn schedule_crosses_shared_memory_and_leaves_nothing_behind() {
-    use iceoryx2::prelude::*;
+    let _serial = SHARED_MEMORY.lock().unwrap_or_else(|e| e.into_inner());
     let before = iceoryx_resources();
     {
         let names = ServiceNames::new(&format!("test-{}", std::process::id())).expect("prefix");
         let fleet = scenario("scc12");
         let doc = schedule_for(&fleet);
-        let node = NodeBuilder::new().create::<ipc::Service>().expect("node");
+        let node = kinofleet_shared::ipc::open_node().expect("node");
         let service = node
             .service_builder(&names.schedule().as_str().try_into().expect("service name"))
             .publish_subscribe::<ScheduleMsg>()
@@ -311,4 +315,69 @@ fn service_prefixes_are_checked() {
     }
     let names = ServiceNames::new("f1").expect("valid");
     assert_eq!(names.setpoints("r00"), "kinofleet/f1/robot/r00/setpoint");
+}
+
+/// Regression (fault injection on main): any process could open a second publisher on a
+/// robot's setpoint service and move that robot. Every owned service now admits exactly one.
+#[test]
+fn a_second_publisher_on_an_owned_service_is_refused() {
+    use kinofleet_shared::ipc::services::{
+        executor_status_service, planner_status_service, replan_service, schedule_service,
+        setpoint_service, state_service,
+    };
+    let _serial = SHARED_MEMORY.lock().unwrap_or_else(|e| e.into_inner());
+    let before = iceoryx_resources();
+    {
+        let names = ServiceNames::new(&format!("owners-{}", std::process::id())).expect("prefix");
+        let owner = kinofleet_shared::ipc::open_node().expect("owner node");
+        let intruder = kinofleet_shared::ipc::open_node().expect("intruder node");
+        macro_rules! one_publisher {
+            ($open:expr) => {{
+                let open = $open;
+                let first = open(&owner).expect("service").publisher_builder().create();
+                assert!(first.is_ok(), "the owner publishes");
+                let second = open(&intruder)
+                    .expect("service")
+                    .publisher_builder()
+                    .create();
+                assert!(second.is_err(), "a second publisher was admitted");
+                first
+            }};
+        }
+        let _schedule = one_publisher!(|n| schedule_service(n, &names));
+        let _setpoint = one_publisher!(|n| setpoint_service(n, &names, "r00"));
+        let _state = one_publisher!(|n| state_service(n, &names, "r00"));
+        let _status = one_publisher!(|n| executor_status_service(n, &names));
+        let server = planner_status_service(&owner, &names)
+            .expect("service")
+            .server_builder()
+            .create();
+        assert!(server.is_ok());
+        let second = planner_status_service(&intruder, &names)
+            .expect("service")
+            .server_builder()
+            .create();
+        assert!(
+            second.is_err(),
+            "a second planner status server was admitted"
+        );
+        let replan = replan_service(&owner, &names)
+            .expect("service")
+            .server_builder()
+            .create();
+        assert!(replan.is_ok());
+        let second = replan_service(&intruder, &names)
+            .expect("service")
+            .server_builder()
+            .create();
+        assert!(second.is_err(), "a second replan server was admitted");
+        // Subscribers stay open to everyone.
+        let _watcher = setpoint_service(&intruder, &names, "r00")
+            .expect("service")
+            .subscriber_builder()
+            .create()
+            .expect("anyone may watch");
+    }
+    let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();
+    assert!(leftovers.is_empty(), "left behind: {leftovers:?}");
 }

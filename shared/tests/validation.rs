@@ -1,4 +1,4 @@
-//! Every rule of formats.md turns into an error that names the culprit (robot id, field, arc
+//! Every rule of `shared/FORMATS.md` turns into an error that names the culprit (robot id, field, arc
 //! length, index). Each test starts from a valid two-robot scenario and breaks one thing.
 
 use kinofleet_shared::Fleet;

@@ -9,14 +9,14 @@
 use crate::vehicle::VehicleModel;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use kinofleet_planner::check::trace::{DEFAULT_ARRIVAL_TOLERANCE, TraceReport, check_trace};
+use kinofleet_planner::check::trace::{TraceCheckConfig, TraceReport, check_trace};
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::TraceDoc;
 use kinofleet_shared::ipc::IpcSetupError;
 use kinofleet_shared::ipc::services::{
-    PlannerStatusMsg, executor_status_service, planner_status_service, state_service,
+    executor_status_service, planner_status_service, state_service,
 };
-use kinofleet_shared::ipc::{ExecutorStatusMsg, STATE_ARRIVED, ServiceNames};
+use kinofleet_shared::ipc::{ExecutorStatusMsg, PlannerStatusMsg, STATE_ARRIVED, ServiceNames};
 use kinofleet_shared::time::{ScheduleClock, monotonic_now_ns};
 use std::io::{BufRead, BufReader, Write as _};
 use std::path::{Path, PathBuf};
@@ -62,7 +62,16 @@ pub struct FleetRunConfig {
     pub replans: Vec<ScheduledReplan>,
     /// The planner's shortest replan lead (`None`: its default).
     pub min_lead: Option<Duration>,
+    /// Fault injection: SIGKILL the executor at this schedule time, then let the blind
+    /// endpoints settle for [`EXECUTOR_KILL_SETTLE`] and end the run.
+    pub kill_executor_at: Option<f64>,
+    /// Fault injection: SIGKILL the planner at this schedule time and start a new one with
+    /// the same prefix while the fleet moves.
+    pub restart_planner_at: Option<f64>,
 }
+
+/// Real time the endpoints get to brake to a stop after the executor was killed.
+pub const EXECUTOR_KILL_SETTLE: Duration = Duration::from_secs(3);
 
 /// A path change the run requests at a given schedule time: each robot gets a sideways
 /// detour ([`kinofleet_planner::synthetic::detour_path`]) starting where it then is.
@@ -109,6 +118,8 @@ impl FleetRunConfig {
             hold: None,
             replans: Vec::new(),
             min_lead: None,
+            kill_executor_at: None,
+            restart_planner_at: None,
         }
     }
 }
@@ -203,6 +214,11 @@ pub struct FleetRunSummary {
     pub replans: Vec<ReplanRecord>,
     /// Schedule ids the executor ran (from its status), in order.
     pub executed_schedules: Vec<u64>,
+    /// Schedule time at which the executor was killed (fault injection), s.
+    pub executor_killed_at: Option<f64>,
+    /// How the planner started after a SIGKILL mid-run (fault injection) ended: its exit
+    /// status and stderr (`None`: no restart, or it was still running at the end).
+    pub planner_restart: Option<(std::process::ExitStatus, String)>,
 }
 
 /// A started process whose stdout lines arrive on a channel; killed if dropped while running.
@@ -296,6 +312,12 @@ impl Proc {
         out
     }
 
+    /// SIGKILL: the process gets no chance to clean up (fault injection).
+    fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
     fn terminate(&mut self) {
         if self.exited().is_some() {
             return;
@@ -329,9 +351,7 @@ struct Watch {
 
 impl Watch {
     fn open(names: &ServiceNames) -> Result<Watch, FleetRunError> {
-        let node = NodeBuilder::new()
-            .create::<ipc::Service>()
-            .map_err(IpcSetupError::from)?;
+        let node = kinofleet_shared::ipc::open_node()?;
         let status = executor_status_service(&node, names)
             .map_err(IpcSetupError::from)?
             .subscriber_builder()
@@ -528,26 +548,23 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
     }
     let mut sim = Proc::start("kinofleet-sim", dir, &sim_args)?;
     watch.endpoints_ready(&fleet, &mut sim, until)?;
-    let mut planner = Proc::start(
-        "kinofleet-planner",
-        dir,
-        &[
-            "serve".into(),
-            scenario,
-            "--prefix".into(),
-            config.prefix.clone(),
-            "--start-delay".into(),
-            s(config.start_delay),
-            "--tracking-margin".into(),
-            s(config.tracking_margin),
-            "--time-limit".into(),
-            s(config.time_limit),
-            "--time-scale".into(),
-            s(config.time_scale),
-            "--min-lead-ms".into(),
-            s(config.min_lead.map_or(40.0, |d| d.as_secs_f64() * 1e3)),
-        ],
-    )?;
+    let planner_args: Vec<String> = vec![
+        "serve".into(),
+        scenario,
+        "--prefix".into(),
+        config.prefix.clone(),
+        "--start-delay".into(),
+        s(config.start_delay),
+        "--tracking-margin".into(),
+        s(config.tracking_margin),
+        "--time-limit".into(),
+        s(config.time_limit),
+        "--time-scale".into(),
+        s(config.time_scale),
+        "--min-lead-ms".into(),
+        s(config.min_lead.map_or(40.0, |d| d.as_secs_f64() * 1e3)),
+    ];
+    let mut planner = Proc::start("kinofleet-planner", dir, &planner_args)?;
     if config.progress {
         eprint!("planning {} ...", fleet.name);
     }
@@ -587,6 +604,8 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
     let mut arrived = vec![false; fleet.robots.len()];
     let mut worst_error = 0.0_f64;
     let mut last_print = Instant::now();
+    let mut killed: Option<(f64, Instant)> = None;
+    let mut restarted: Option<Option<(std::process::ExitStatus, String)>> = None;
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let sim_status = loop {
         while let Ok(Some(status)) = status_sub.receive() {
@@ -643,10 +662,22 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
                 eprintln!("{line}");
             }
         }
+        let now_t = ScheduleClock::new(planner_status.start_ns, config.time_scale)
+            .schedule_time(monotonic_now_ns());
+        if let Some(at) = config.kill_executor_at
+            && killed.is_none()
+            && now_t >= at
+        {
+            executor.kill();
+            killed = Some((now_t, Instant::now()));
+        }
+        if killed.is_some_and(|(_, when)| when.elapsed() >= EXECUTOR_KILL_SETTLE) {
+            sim.terminate();
+        }
         if let Some(status) = sim.exited() {
             break status;
         }
-        if let Some(status) = executor.exited() {
+        if let Some(status) = executor.exited().filter(|_| killed.is_none()) {
             if !status.success() {
                 return Err(executor.failure(format!("exited with {status}")));
             }
@@ -658,7 +689,22 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
                 }
             }
         }
-        if planner.exited().is_some() {
+        if let Some(at) = config.restart_planner_at
+            && restarted.is_none()
+            && now_t >= at
+        {
+            // SIGKILL, then a new planner with the same prefix while the fleet moves.
+            planner.kill();
+            planner = Proc::start("kinofleet-planner", dir, &planner_args)?;
+            restarted = Some(None);
+        }
+        if let Some(None) = restarted
+            && let Some(status) = planner.exited()
+        {
+            let stderr = planner.stderr.lock().map(|s| s.clone()).unwrap_or_default();
+            restarted = Some(Some((status, stderr)));
+        }
+        if restarted.is_none() && planner.exited().is_some() {
             return Err(planner.failure("ended while the fleet was running".into()));
         }
         if Instant::now() >= until {
@@ -670,7 +716,8 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
         eprintln!();
     }
     let sim_lines = sim.drain();
-    if !sim_status.success() {
+    // After a fault the endpoints are stopped by hand, before every robot arrived.
+    if !sim_status.success() && killed.is_none() {
         return Err(sim.failure(format!(
             "exited with {sim_status}: {}",
             sim_lines.join(" | ")
@@ -698,17 +745,21 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
         reason,
     };
     let text = std::fs::read_to_string(&config.trace).map_err(|e| trace_error(e.to_string()))?;
-    let trace: TraceDoc = serde_json::from_str(&text).map_err(|e| trace_error(e.to_string()))?;
+    let trace = TraceDoc::parse(&text).map_err(|e| trace_error(e.to_string()))?;
     let check = check_trace(
         &fleet,
         &trace,
-        kinofleet_planner::check::DEFAULT_TIME_STEP,
-        DEFAULT_ARRIVAL_TOLERANCE,
+        &TraceCheckConfig {
+            tracking_margin: Some(config.tracking_margin),
+            ..TraceCheckConfig::default()
+        },
     );
     let _ = std::io::stderr().flush();
     Ok(FleetRunSummary {
         replans: records,
         executed_schedules: executed,
+        executor_killed_at: killed.map(|(t, _)| t),
+        planner_restart: restarted.flatten(),
         planner: planner_status,
         check,
         executor: report,

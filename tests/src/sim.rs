@@ -12,8 +12,10 @@ use iceoryx2::prelude::*;
 use kinofleet_executor::clock::{Clock, MonotonicClock};
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::{
-    LatencyDoc, RobotTraceDoc, TRACE_FORMAT, TakeoverDoc, TraceDoc, TraceSample,
+    LatencyDoc, RobotTraceDoc, TRACE_FORMAT, TakeoverDoc, TraceDoc, TraceEnd, TraceSample,
+    TraceWriter,
 };
+use kinofleet_shared::dynamics::Limits;
 use kinofleet_shared::geometry::Footprint;
 use kinofleet_shared::ipc::IpcSetupError;
 use kinofleet_shared::ipc::services::{schedule_service, setpoint_service, state_service};
@@ -50,6 +52,8 @@ pub struct SimConfig {
     pub timeout: Option<Duration>,
     /// Distance from the goal, at rest, that counts as arrived, m.
     pub arrival_tolerance: f64,
+    /// Where the trace is streamed as it is recorded (`None`: kept in memory only).
+    pub trace: Option<std::path::PathBuf>,
 }
 
 /// Why a simulation run failed.
@@ -61,6 +65,14 @@ pub enum SimError {
     /// iceoryx2 could not set up a node, service or port.
     #[error("iceoryx2: {0}")]
     Ipc(#[from] IpcSetupError),
+    /// The trace file could not be written.
+    #[error("cannot write the trace {path}: {error}")]
+    Trace {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        error: std::io::Error,
+    },
 }
 
 /// What a run did.
@@ -72,6 +84,11 @@ pub struct SimOutcome {
     pub not_arrived: Vec<String>,
     /// Setpoints received.
     pub received: u64,
+    /// Setpoints lost on the way (the subscriber's buffer overflowed), from gaps in the
+    /// executor's tick count.
+    pub lost: u64,
+    /// Times a robot's watchdog braked it because its last setpoint expired.
+    pub watchdog_stops: u64,
     /// Setpoints rejected (wrong version, not finite, unknown schedule).
     pub rejected: u64,
     /// Whether the run ended by timeout.
@@ -86,6 +103,8 @@ struct SimRobot<'f> {
     subscriber: Subscriber<ipc::Service, SetpointMsg, ()>,
     publisher: Publisher<ipc::Service, StateMsg, ()>,
     vehicle: Vehicle,
+    /// The vehicle's own limits (from the scenario).
+    limits: Limits,
     /// Path and id of the schedule whose setpoints the robot tracks.
     path: Option<(u64, Path)>,
     last: Option<SetpointMsg>,
@@ -95,6 +114,12 @@ struct SimRobot<'f> {
     inbox: VecDeque<SetpointMsg>,
     samples: Vec<TraceSample>,
     arrived: bool,
+    /// The watchdog is braking the vehicle: its last setpoint expired.
+    blind: bool,
+    /// Times the watchdog fired.
+    watchdog_stops: u64,
+    /// Setpoints lost before they were received (gaps in the executor's tick count).
+    lost: u64,
 }
 
 /// What the robot does at one simulated instant, as published and recorded.
@@ -138,7 +163,23 @@ impl SimRobot<'_> {
         };
         let length = path.length();
         let r = reference(sp, at_ns, config.time_scale, length);
-        self.vehicle.step(&config.model, r, dt, length);
+        let blind = is_blind(sp, at_ns);
+        if blind && !self.blind {
+            self.watchdog_stops += 1;
+        }
+        self.blind = blind;
+        // Blind: brake to a stop with the robot's braking limit, and hold. Tracking, the drive
+        // has some acceleration headroom to correct its lag (never speed headroom).
+        let (target, drive) = if blind {
+            let stop = Reference {
+                s: self.vehicle.s,
+                v: 0.0,
+            };
+            (stop, self.limits)
+        } else {
+            (r, with_accel_headroom(&self.limits))
+        };
+        self.vehicle.step(&config.model, &drive, target, dt, length);
         let pose = path.pose_at(self.vehicle.s);
         let goal = path.pose_at(length);
         // Replanned schedules join phases and paths in floating point: the last setpoint may
@@ -156,8 +197,9 @@ impl SimRobot<'_> {
         })
     }
 
-    fn record(&mut self, t: f64, seen: &Observed) {
-        self.samples.push(TraceSample {
+    /// Records a sample at schedule time `t` and returns it (for the streamed trace).
+    fn record(&mut self, t: f64, seen: &Observed) -> TraceSample {
+        let sample = TraceSample {
             t,
             pose: [seen.pose.x, seen.pose.y, seen.pose.theta],
             s: self.vehicle.s,
@@ -165,7 +207,17 @@ impl SimRobot<'_> {
             setpoint_t: seen.setpoint_t,
             setpoint_v: seen.setpoint_v,
             error: seen.error,
-        });
+        };
+        self.samples.push(sample);
+        sample
+    }
+
+    /// The end pose of the path it tracks.
+    fn goal(&self) -> [f64; 3] {
+        self.path.as_ref().map_or([0.0; 3], |(_, p)| {
+            let g = p.pose_at(p.length());
+            [g.x, g.y, g.theta]
+        })
     }
 
     fn publish(&self, now_ns: u64, seen: &Observed) {
@@ -188,6 +240,8 @@ impl SimRobot<'_> {
 #[derive(Default)]
 struct KnownPaths {
     paths: BTreeMap<u64, HashMap<String, Path>>,
+    /// Per schedule, its makespan (the latest arrival of its robots), s.
+    makespans: BTreeMap<u64, f64>,
     epoch: Option<ScheduleClock>,
     time_scale: f64,
 }
@@ -211,6 +265,12 @@ impl KnownPaths {
                     let scale = self.time_scale;
                     self.epoch
                         .get_or_insert(ScheduleClock::new(decoded.start_ns, scale));
+                    let makespan = decoded
+                        .robots
+                        .iter()
+                        .map(|r| r.profile.arrival_time())
+                        .fold(0.0, f64::max);
+                    self.makespans.insert(decoded.schedule_id, makespan);
                     let paths = decoded.robots.into_iter().map(|r| (r.id, r.path)).collect();
                     self.paths.insert(decoded.schedule_id, paths);
                     while self.paths.len() > KNOWN_SCHEDULES {
@@ -222,24 +282,56 @@ impl KnownPaths {
         }
     }
 
+    /// Makespan of the newest schedule received.
+    fn latest_makespan(&self) -> Option<f64> {
+        self.makespans.last_key_value().map(|(_, m)| *m)
+    }
+
     fn path(&self, schedule_id: u64, robot: &str) -> Option<&Path> {
         self.paths.get(&schedule_id).and_then(|m| m.get(robot))
     }
 }
 
-/// Setpoint extrapolated to `now_ns` with its own acceleration.
+/// The setpoint extrapolated to `now_ns` as the endpoint contract allows: with its own
+/// acceleration, the speed held within `[0, v_max]`, and never past `valid_until_ns` (beyond
+/// it the reference stays where the extrapolation ended; the watchdog brakes the vehicle).
 fn reference(sp: &SetpointMsg, now_ns: u64, time_scale: f64, length: f64) -> Reference {
+    let until = now_ns.min(sp.valid_until_ns.max(sp.stamp_ns));
     let dt = ScheduleClock::new(sp.stamp_ns, time_scale)
-        .schedule_time(now_ns)
+        .schedule_time(until)
         .max(0.0);
-    let v = (sp.v + sp.a * dt).max(0.0);
-    // While braking the extrapolation stops where the speed reaches zero.
-    let dt_moving = if sp.a < 0.0 { dt.min(sp.v / -sp.a) } else { dt };
-    let s = sp.s + sp.v * dt_moving + 0.5 * sp.a * dt_moving * dt_moving;
+    // The speed changes at `a` until it reaches 0 (braking) or v_max (accelerating), then
+    // holds.
+    let bound = if sp.a < 0.0 { 0.0 } else { sp.v_max.max(sp.v) };
+    let ramp = if sp.a == 0.0 {
+        0.0
+    } else {
+        ((bound - sp.v) / sp.a).clamp(0.0, dt)
+    };
+    let v_end = sp.v + sp.a * ramp;
+    let s = sp.s + sp.v * ramp + 0.5 * sp.a * ramp * ramp + v_end * (dt - ramp);
     Reference {
         s: s.min(length),
-        v: if s >= length { 0.0 } else { v },
+        v: if s >= length { 0.0 } else { v_end.max(0.0) },
     }
+}
+
+/// How much harder than the plan's limits a simulated drive may accelerate and brake while it
+/// corrects its tracking lag (real drives have such headroom; without it a vehicle that lags
+/// during a ramp at the plan's `a_max` could never catch up). Its speed stays within `v_max`.
+pub const VEHICLE_ACCEL_HEADROOM: f64 = 1.25;
+
+fn with_accel_headroom(limits: &Limits) -> Limits {
+    Limits {
+        v_max: limits.v_max,
+        a_max: limits.a_max * VEHICLE_ACCEL_HEADROOM,
+        d_max: limits.d_max * VEHICLE_ACCEL_HEADROOM,
+    }
+}
+
+/// Whether the endpoint has outlived its last setpoint at `now_ns` (the watchdog fires).
+fn is_blind(sp: &SetpointMsg, now_ns: u64) -> bool {
+    now_ns > sp.valid_until_ns
 }
 
 fn setpoint_is_sane(sp: &SetpointMsg) -> bool {
@@ -250,6 +342,9 @@ fn setpoint_is_sane(sp: &SetpointMsg) -> bool {
             .all(|x| x.is_finite())
         && sp.s >= 0.0
         && sp.v >= 0.0
+        && [sp.v_max, sp.a_max, sp.d_max]
+            .iter()
+            .all(|x| x.is_finite() && *x > 0.0)
 }
 
 /// Slack on "the setpoint is at the goal and at rest", m and m/s.
@@ -271,9 +366,7 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
             return Err(SimError::UnknownRobot(id.clone()));
         }
     }
-    let node = NodeBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(IpcSetupError::from)?;
+    let node = kinofleet_shared::ipc::open_node()?;
     let schedules = schedule_service(&node, &config.names)
         .map_err(IpcSetupError::from)?
         .subscriber_builder()
@@ -301,13 +394,43 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
             subscriber,
             publisher,
             vehicle: Vehicle::at_rest(0.0, config.model.seed ^ robots.len() as u64),
+            limits: robot.dynamics.limits,
             path: None,
             last: None,
             inbox: VecDeque::new(),
             samples: Vec::new(),
             arrived: false,
+            blind: false,
+            watchdog_stops: 0,
+            lost: 0,
         });
     }
+    let mut writer = match &config.trace {
+        Some(path) => Some(
+            std::fs::File::create(path)
+                .and_then(|f| {
+                    TraceWriter::new(f, &fleet.name, config.time_scale, config.record_step)
+                })
+                .map_err(|error| SimError::Trace {
+                    path: path.clone(),
+                    error,
+                })?,
+        ),
+        None => None,
+    };
+    // Streaming is best effort once running: a full disk is reported once, the run goes on.
+    let mut trace_failed = false;
+    let mut stream =
+        |writer: &mut Option<TraceWriter<std::fs::File>>,
+         write: &dyn Fn(&mut TraceWriter<std::fs::File>) -> std::io::Result<()>| {
+            if let Some(w) = writer
+                && let Err(e) = write(w)
+                && !trace_failed
+            {
+                trace_failed = true;
+                eprintln!("kinofleet-sim: cannot write the trace: {e}");
+            }
+        };
     let clock = MonotonicClock;
     let began = clock.now_ns();
     let mut known = KnownPaths::new(config.time_scale);
@@ -333,6 +456,12 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
                 }
                 let first = takeovers.entry(sp.schedule_id).or_insert(sp.sent_ns);
                 *first = (*first).min(sp.sent_ns);
+                if let Some(last) = robot.inbox.back().or(robot.last.as_ref())
+                    && sp.tick > last.tick
+                {
+                    // A restarted executor counts from 1 again: only forward gaps are losses.
+                    robot.lost += sp.tick - last.tick - 1;
+                }
                 robot.inbox.push_back(sp);
             }
         }
@@ -356,12 +485,18 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
                     {
                         robot.inbox.pop_front();
                         if let Some(path) = known.path(sp.schedule_id, &robot.id) {
+                            let before = robot.goal();
                             robot.apply(sp, path, at, config.time_scale);
+                            let goal = robot.goal();
+                            if goal != before || robot.samples.is_empty() {
+                                stream(&mut writer, &|w| w.goal(&robot.id, goal));
+                            }
                         }
                     }
                     *seen = robot.advance(config, at, dt);
                     if let (true, Some(t), Some(observed)) = (record, t, &*seen) {
-                        robot.record(t, observed);
+                        let sample = robot.record(t, observed);
+                        stream(&mut writer, &|w| w.sample(&robot.id, sample));
                     }
                 }
             }
@@ -370,6 +505,7 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
                     robot.publish(now, observed);
                 }
             }
+            stream(&mut writer, &|w| w.flush());
             last_step = now;
             next_step = (next_step + config.step_ns).max(now + config.step_ns / 2);
             if config.exit_when_arrived && robots.iter().all(|r| r.arrived) {
@@ -394,24 +530,10 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
         }
     }
     let percentile = |q: f64| latency.value_at_quantile(q);
-    let trace = TraceDoc {
-        format: TRACE_FORMAT.to_string(),
-        scenario: fleet.name.clone(),
-        time_scale: config.time_scale,
-        robots: robots
-            .iter()
-            .map(|r| {
-                let goal = r.path.as_ref().map_or([0.0; 3], |(_, p)| {
-                    let g = p.pose_at(p.length());
-                    [g.x, g.y, g.theta]
-                });
-                RobotTraceDoc {
-                    id: r.id.clone(),
-                    goal,
-                    samples: r.samples.clone(),
-                }
-            })
-            .collect(),
+    let end = TraceEnd {
+        planned_makespan: known.latest_makespan(),
+        lost_setpoints: robots.iter().map(|r| r.lost).sum(),
+        watchdog_stops: robots.iter().map(|r| r.watchdog_stops).sum(),
         setpoint_latency_ns: (!latency.is_empty()).then(|| LatencyDoc {
             count: latency.len(),
             p50: percentile(0.5),
@@ -427,6 +549,32 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
             })
             .collect(),
     };
+    if let Some(w) = writer.take()
+        && let Err(e) = w.end(end.clone())
+    {
+        eprintln!("kinofleet-sim: cannot end the trace: {e}");
+    }
+    let trace = TraceDoc {
+        format: TRACE_FORMAT.to_string(),
+        scenario: fleet.name.clone(),
+        time_scale: config.time_scale,
+        robots: robots
+            .iter()
+            .map(|r| RobotTraceDoc {
+                id: r.id.clone(),
+                goal: r.goal(),
+                samples: r.samples.clone(),
+            })
+            .collect(),
+        setpoint_latency_ns: end.setpoint_latency_ns,
+        takeovers: end.takeovers,
+        record_step: Some(config.record_step),
+        planned_makespan: end.planned_makespan,
+        lost_setpoints: end.lost_setpoints,
+        watchdog_stops: end.watchdog_stops,
+        complete: true,
+        torn_lines: 0,
+    };
     Ok(SimOutcome {
         trace,
         not_arrived: robots
@@ -435,8 +583,64 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
             .map(|r| r.id.clone())
             .collect(),
         received,
+        lost: robots.iter().map(|r| r.lost).sum(),
+        watchdog_stops: robots.iter().map(|r| r.watchdog_stops).sum(),
         rejected,
         timed_out,
         interrupted,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn setpoint(v: f64, a: f64, valid_for_ns: u64) -> SetpointMsg {
+        SetpointMsg {
+            version: MESSAGE_VERSION,
+            reserved: 0,
+            schedule_id: 1,
+            tick: 1,
+            stamp_ns: 1_000_000_000,
+            sent_ns: 1_000_000_000,
+            t: 0.0,
+            s: 1.0,
+            v,
+            a,
+            pose: [0.0; 3],
+            curvature: 0.0,
+            valid_until_ns: 1_000_000_000 + valid_for_ns,
+            v_max: 1.0,
+            a_max: 0.5,
+            d_max: 0.5,
+        }
+    }
+
+    #[test]
+    fn extrapolation_never_exceeds_v_max() {
+        // 0.9 m/s accelerating at 0.5 m/s^2: v_max after 0.2 s, then cruise.
+        let sp = setpoint(0.9, 0.5, 10_000_000_000);
+        let r = reference(&sp, 1_000_000_000 + 2_000_000_000, 1.0, 100.0);
+        assert!((r.v - 1.0).abs() < 1e-12, "{r:?}");
+        let expected = 1.0 + 0.9 * 0.2 + 0.5 * 0.5 * 0.04 + 1.0 * 1.8;
+        assert!((r.s - expected).abs() < 1e-9, "{} vs {expected}", r.s);
+    }
+
+    #[test]
+    fn extrapolation_stops_at_the_validity_horizon_and_the_endpoint_goes_blind() {
+        let sp = setpoint(1.0, 0.0, 100_000_000);
+        let at_horizon = reference(&sp, 1_100_000_000, 1.0, 100.0);
+        let later = reference(&sp, 3_000_000_000, 1.0, 100.0);
+        assert_eq!(at_horizon, later, "no extrapolation past the horizon");
+        assert!((later.s - 1.1).abs() < 1e-12);
+        assert!(!is_blind(&sp, 1_100_000_000) && is_blind(&sp, 1_100_000_001));
+    }
+
+    #[test]
+    fn braking_extrapolation_stops_at_rest() {
+        let sp = setpoint(0.5, -0.5, 10_000_000_000);
+        let r = reference(&sp, 1_000_000_000 + 5_000_000_000, 1.0, 100.0);
+        assert_eq!(r.v, 0.0);
+        assert!((r.s - (1.0 + 0.25)).abs() < 1e-12, "{}", r.s);
+    }
 }

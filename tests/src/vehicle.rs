@@ -4,6 +4,7 @@
 //! When to use: tests and the demo. A real vehicle driver replaces it; its tracking error must
 //! then stay within the planner's `--tracking-margin` the same way.
 
+use kinofleet_shared::dynamics::Limits;
 use kinofleet_shared::geometry::Footprint;
 use kinofleet_shared::path::{Path, Pose};
 
@@ -77,8 +78,18 @@ impl Vehicle {
         (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * w).cos()
     }
 
-    /// Advances `dt` seconds towards `reference` (held over the step) on a path `length` long.
-    pub fn step(&mut self, model: &VehicleModel, reference: Reference, dt: f64, length: f64) {
+    /// Advances `dt` seconds towards `reference` (held over the step) on a path `length` long,
+    /// within the vehicle's own `limits`: it never drives faster than `v_max`, and its drive
+    /// accelerates at most `a_max` and brakes at most `d_max` (the disturbance comes on top, as
+    /// a slope or a slipping wheel would), so catching up after a gap is as a real vehicle's.
+    pub fn step(
+        &mut self,
+        model: &VehicleModel,
+        limits: &Limits,
+        reference: Reference,
+        dt: f64,
+        length: f64,
+    ) {
         if !(dt > 0.0) {
             return;
         }
@@ -90,12 +101,15 @@ impl Vehicle {
         let h = dt / substeps;
         let disturbance = model.noise * self.gaussian();
         for _ in 0..substeps as usize {
-            let command = (reference.v + model.gain * (reference.s - self.s)).max(0.0);
-            self.v = if model.lag > 0.0 {
-                (self.v + h * ((command - self.v) / model.lag + disturbance)).max(0.0)
+            let command =
+                (reference.v + model.gain * (reference.s - self.s)).clamp(0.0, limits.v_max);
+            let drive = if model.lag > 0.0 {
+                (command - self.v) / model.lag
             } else {
-                command
+                (command - self.v) / h
             };
+            let accel = drive.clamp(-limits.d_max, limits.a_max) + disturbance;
+            self.v = (self.v + h * accel).clamp(0.0, limits.v_max);
             self.s = (self.s + h * self.v).clamp(0.0, length);
         }
     }
@@ -122,6 +136,13 @@ pub fn tracking_error(footprint: &Footprint, path: &Path, s: f64, s_ref: f64) ->
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The test vehicle's limits: room above the trapezoid's 2 m/s and 1 m/s^2.
+    const LIMITS: Limits = Limits {
+        v_max: 2.5,
+        a_max: 2.0,
+        d_max: 2.0,
+    };
 
     /// Trapezoid reference: 1 m/s^2 up to 2 m/s, cruise, 1 m/s^2 down, over 20 m.
     fn trapezoid(t: f64) -> Reference {
@@ -155,7 +176,7 @@ mod tests {
         let mut t = 0.0;
         while t < 16.0 {
             let before = robot.v;
-            robot.step(model, trapezoid(t), dt, 20.0);
+            robot.step(model, &LIMITS, trapezoid(t), dt, 20.0);
             t += dt;
             worst = worst.max((trapezoid(t).s - robot.s).abs());
             largest_dv = largest_dv.max((robot.v - before).abs());
@@ -203,6 +224,31 @@ mod tests {
     }
 
     #[test]
+    fn catching_up_after_a_gap_stays_within_the_vehicles_limits() {
+        // 2 m behind a reference at 1 m/s: the position feedback asks for 11 m/s.
+        let model = VehicleModel {
+            noise: 0.0,
+            ..VehicleModel::default()
+        };
+        let mut robot = Vehicle::at_rest(0.0, 1);
+        let dt = 0.001;
+        let mut before = robot.v;
+        for k in 0..5_000 {
+            let t = k as f64 * dt;
+            let reference = Reference { s: 2.0 + t, v: 1.0 };
+            robot.step(&model, &LIMITS, reference, dt, 100.0);
+            assert!(robot.v <= LIMITS.v_max + 1e-12, "{} m/s", robot.v);
+            let a = (robot.v - before) / dt;
+            assert!(
+                (-LIMITS.d_max - 1e-9..=LIMITS.a_max + 1e-9).contains(&a),
+                "{a} m/s^2"
+            );
+            before = robot.v;
+        }
+        assert!(robot.v >= LIMITS.v_max - 1e-9 || (robot.s - 7.0).abs() < 0.1);
+    }
+
+    #[test]
     fn a_robot_never_reverses_or_leaves_its_path() {
         let model = VehicleModel {
             noise: 5.0,
@@ -210,7 +256,7 @@ mod tests {
         };
         let mut robot = Vehicle::at_rest(19.99, 3);
         for _ in 0..10_000 {
-            robot.step(&model, Reference { s: 20.0, v: 0.0 }, 0.001, 20.0);
+            robot.step(&model, &LIMITS, Reference { s: 20.0, v: 0.0 }, 0.001, 20.0);
             assert!(robot.v >= 0.0 && (0.0..=20.0).contains(&robot.s));
         }
     }

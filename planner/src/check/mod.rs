@@ -1,7 +1,7 @@
 //! An independent validator of schedule documents (`kinofleet-planner check`).
 //!
 //! It shares no code with the zone, segment, timing or MILP modules: its job is to catch their
-//! bugs. It checks the document against formats.md (ids, lengths, phase rules, limits,
+//! bugs. It checks the document against `shared/FORMATS.md` (ids, lengths, phase rules, limits,
 //! continuity, arrival, makespan) and then samples time at a fixed step (1 ms by default),
 //! placing every robot and moving obstacle from its own phases and testing every pair of
 //! footprints for positive-area overlap with parry (broad phase by bounding boxes). A pair
@@ -27,7 +27,7 @@ const DOC_TOLERANCE: f64 = 1e-6;
 /// Most overlap episodes reported.
 const MAX_EPISODES: usize = 20;
 
-/// One way a schedule breaks formats.md.
+/// One way a schedule breaks `shared/FORMATS.md`.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Violation {
     /// Wrong `format`.

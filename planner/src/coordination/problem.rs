@@ -1,4 +1,4 @@
-//! The coordination problem of method.md section 3 (`planner/METHOD.md`): one time variable per
+//! The coordination problem of `planner/METHOD.md` section 3 (`planner/METHOD.md`): one time variable per
 //! segment boundary, per-segment traversal-time windows of a [`TimingModel`], and one ordering
 //! decision per collision zone (robot-robot zones as disjunctions, zones with moving obstacles
 //! against the obstacle's fixed occupancy window).
@@ -155,11 +155,13 @@ pub struct Order {
     pub robot_first: Vec<bool>,
 }
 
-/// A crossing order for some zones, the others left to the MILP (`None`).
+/// A crossing order for some zones, the others left open (`None`) for the solver.
 ///
 /// When to use: replanning keeps the running schedule's order for pairs of unchanged robots
-/// and lets the MILP choose only where a changed robot is involved
-/// ([`CoordinationProblem::solve_keeping`]).
+/// and lets the precedence search ([`search_free_zones`](super::precedence::search_free_zones))
+/// choose only where a changed robot is involved; the MILP takes one too
+/// ([`CoordinationProblem::solve_keeping`]). [`PartialOrder::open`] leaves every zone open:
+/// the whole order problem.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct PartialOrder {
     /// Per pair zone: whether robot `a` leaves before `b` enters, or free.

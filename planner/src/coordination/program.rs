@@ -1,6 +1,6 @@
 //! The coordination MILP: the [`CoordinationProblem`] as a mixed-integer program with one
 //! binary per undecided zone, every big-M derived from a feasible horizon, machine cuts of the
-//! core cliques; solved through the solver-neutral [`lp`](super::lp) layer.
+//! core cliques; solved through the solver-neutral [`lp`] layer.
 
 use super::lp::{self, Program, ProgramSolution, SolveError, SolveSettings, SolveStatus, Var};
 use super::{Assignment, CoordinationProblem, Order, PartialOrder};

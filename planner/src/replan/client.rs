@@ -44,9 +44,7 @@ pub fn request_replan(
     timeout: Duration,
 ) -> Result<ReplanResponseMsg, RequestError> {
     set_log_level_from_env_or(LogLevel::Error);
-    let node = NodeBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(IpcSetupError::from)?;
+    let node = kinofleet_shared::ipc::open_node()?;
     let service = replan_service(&node, names).map_err(IpcSetupError::from)?;
     let client = service
         .client_builder()

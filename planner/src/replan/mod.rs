@@ -2,7 +2,7 @@
 //!
 //! At a switch time `t_s` every robot's state `(s, v)` is predicted from the running schedule.
 //! The remainder of every path from there is planned with the same pipeline (robots start
-//! moving: [`Robot::start_speed`]; a robot inside a zone starts inside it, which forces its
+//! moving: [`Robot::start_speed`](kinofleet_shared::fleet::Robot::start_speed); a robot inside a zone starts inside it, which forces its
 //! order; arrived robots and finished moving obstacles stay where they are, as static
 //! obstacles; moving obstacles keep their remaining motion). Zones of pairs of unchanged
 //! robots are reused (cut at the switch), only pairs involving a changed robot are computed.
@@ -113,7 +113,7 @@ impl RunningPlan {
 pub struct PathChange {
     /// Robot id.
     pub robot: String,
-    /// The new path from (about) its current position onward, as formats.md describes.
+    /// The new path from (about) its current position onward, as `shared/FORMATS.md` describes.
     pub path: PathSpec,
 }
 

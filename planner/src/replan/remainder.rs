@@ -123,13 +123,17 @@ pub(super) fn cut_at_switch(
     })
 }
 
+/// The moving obstacles still under way at the switch, each with its index in the running
+/// fleet and the arc length where its remainder starts.
+type CutObstacles = (Vec<MovingObstacle>, Vec<usize>, Vec<f64>);
+
 /// The moving obstacles still under way at `t_s`, cut there (with their indices and cut arc
 /// lengths); finished ones are parked in `statics`.
 fn cut_obstacles(
     fleet: &Fleet,
     t_s: f64,
     statics: &mut Vec<ObstaclePolygon>,
-) -> Result<(Vec<MovingObstacle>, Vec<usize>, Vec<f64>), ReplanError> {
+) -> Result<CutObstacles, ReplanError> {
     let mut obstacles = Vec::new();
     let mut index = Vec::new();
     let mut cuts = Vec::new();

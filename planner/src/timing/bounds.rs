@@ -1,4 +1,4 @@
-//! Minimum and maximum traversal times of one segment (method.md section 2).
+//! Minimum and maximum traversal times of one segment (`planner/METHOD.md` section 2).
 
 use super::{Limits, TIMING_TOLERANCE};
 
@@ -167,7 +167,7 @@ mod tests {
 
     #[test]
     fn symmetric_case_matches_method_md_formulas() {
-        // method.md, short segment: peak sqrt((2aS + v0^2 + v1^2)/2).
+        // `planner/METHOD.md`, short segment: peak sqrt((2aS + v0^2 + v1^2)/2).
         let (s, v0, v1, a) = (0.5, 0.3, 0.6, 0.5);
         let vp = ((2.0 * a * s + v0 * v0 + v1 * v1) / 2.0f64).sqrt();
         let expected = (vp - v0) / a + (vp - v1) / a;

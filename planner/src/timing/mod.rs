@@ -1,4 +1,4 @@
-//! Double-integrator timing of path segments (method.md section 2), with separate
+//! Double-integrator timing of path segments (`planner/METHOD.md` section 2), with separate
 //! acceleration and braking limits.
 //!
 //! - [`bounds`]: minimum and maximum traversal time of a segment for given boundary speeds.

@@ -2,7 +2,7 @@
 
 use super::Limits;
 
-/// The largest feasible speed at every cut of a path (method.md's setpoint model):
+/// The largest feasible speed at every cut of a path (`planner/METHOD.md`'s setpoint model):
 /// `start_speed` at the start (0 for a robot at rest), 0 at the goal, otherwise
 /// `min(v_max, forward pass, backward pass)`. If the robot cannot stop from `start_speed`
 /// within its path, the backward pass lowers the first speed below `start_speed`: callers
@@ -28,7 +28,7 @@ pub fn max_boundary_speeds(cuts: &[f64], l: &Limits, start_speed: f64) -> Vec<f6
 
 /// Traversal time of `[s0, s1]` at the single-robot speed ceiling
 /// `vbar(s) = min(v_max, sqrt(2 a s), sqrt(2 d (L - s)))`: a valid lower bound on the time any
-/// schedule spends there (method.md, the tighter lower-bound model). Integrated in closed form.
+/// schedule spends there (`planner/METHOD.md`, the tighter lower-bound model). Integrated in closed form.
 pub fn ceiling_time(s0: f64, s1: f64, length: f64, l: &Limits) -> f64 {
     let (a, d, vm) = (l.a_max, l.d_max, l.v_max);
     let (s0, s1) = (s0.clamp(0.0, length), s1.clamp(0.0, length));

@@ -1,4 +1,4 @@
-//! Profiles that cross a segment in a prescribed time (method.md section 2).
+//! Profiles that cross a segment in a prescribed time (`planner/METHOD.md` section 2).
 //!
 //! Like Ruckig, synthesis proposes closed-form candidates, re-integrates each and accepts the
 //! first that passes [`check_profile`]. For durations in `[T_min, T_stop]` the candidates are

@@ -1,4 +1,4 @@
-//! Collision zones (method.md section 1): for every pair of robots, and every robot with every
+//! Collision zones (`planner/METHOD.md` section 1): for every pair of robots, and every robot with every
 //! moving obstacle, the boxes in (s_i, s_j) that contain all colliding configurations.
 //!
 //! Pipeline: [`sampling`] places each body's inflated footprint at a uniform arc-length step;

@@ -1,4 +1,4 @@
-//! The two JSON documents of formats.md: the scenario a user gives and the schedule the planner
+//! The JSON documents of `shared/FORMATS.md`: the scenario a user gives and the schedule the planner
 //! answers. These are plain serde types with `deny_unknown_fields`; a parsed document is not yet
 //! trusted: [`crate::fleet::Fleet::from_scenario`] validates a scenario, and
 //! [`crate::profile::Profile::new`] validates phases.
@@ -12,4 +12,7 @@ pub use scenario::{
     ScenarioDoc,
 };
 pub use schedule::{Phase, RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
-pub use trace::{LatencyDoc, RobotTraceDoc, TRACE_FORMAT, TakeoverDoc, TraceDoc, TraceSample};
+pub use trace::{
+    LatencyDoc, RobotTraceDoc, TRACE_FORMAT, TRACE_FORMAT_V1, TakeoverDoc, TraceDoc, TraceEnd,
+    TraceReadError, TraceSample, TraceWriter,
+};

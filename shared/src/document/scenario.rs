@@ -71,7 +71,7 @@ pub struct CarSpec {
     pub v_max: f64,
 }
 
-/// A path object: exactly one of the three kinds of formats.md. Kept flat so a wrong
+/// A path object: exactly one of the three kinds of `shared/FORMATS.md`. Kept flat so a wrong
 /// combination gets a precise message from [`crate::path::Path::from_spec`].
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -1,7 +1,28 @@
-use serde::{Deserialize, Serialize};
+//! Recorded traces: what robots actually did, for `kinofleet-planner check-trace`.
+//!
+//! A trace is streamed to disk as it is recorded ([`TraceWriter`], format
+//! [`TRACE_FORMAT`], JSON Lines), so an endpoint that is killed leaves a readable trace up to
+//! its death; [`TraceDoc::parse`] reads it back (and the single-document
+//! [`TRACE_FORMAT_V1`] of earlier versions):
+//!
+//! ```text
+//! {"format":"kinofleet-trace/2","scenario":"cross12","time_scale":4.0,"record_step":0.005}
+//! {"robot":"r00","goal":[x,y,heading]}          a robot's goal, whenever it is (re)given one
+//! {"robot":"r00","sample":[t,x,y,heading,s,v,setpoint_t,setpoint_v,error]}
+//! ...
+//! {"end":{"planned_makespan":39.3,"setpoint_latency_ns":{...},"takeovers":[...]}}
+//! ```
+//!
+//! A trace without its `end` line (the recorder died) reads with `complete: false`; a torn
+//! last line (killed mid-write) is dropped and counted.
 
-/// The `format` value of a version-1 trace.
-pub const TRACE_FORMAT: &str = "kinofleet-trace/1";
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+
+/// The `format` value of a streamed (version-2) trace.
+pub const TRACE_FORMAT: &str = "kinofleet-trace/2";
+/// The `format` value of a single-document version-1 trace (still read).
+pub const TRACE_FORMAT_V1: &str = "kinofleet-trace/1";
 
 /// What robots actually did: sampled poses and speeds of every robot, as recorded by their
 /// endpoints (`kinofleet-sim`), for `kinofleet-planner check-trace` to verify.
@@ -26,6 +47,238 @@ pub struct TraceDoc {
     /// the executor published its first one: when the schedule really took over.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub takeovers: Vec<TakeoverDoc>,
+    /// Schedule seconds between recorded samples (the recorder's step).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub record_step: Option<f64>,
+    /// Makespan of the last schedule the endpoints received, s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub planned_makespan: Option<f64>,
+    /// Setpoints lost before the endpoints received them (streamed traces).
+    #[serde(default, skip_serializing_if = "is_zero_u64")]
+    pub lost_setpoints: u64,
+    /// Times an endpoint's watchdog braked its robot (streamed traces).
+    #[serde(default, skip_serializing_if = "is_zero_u64")]
+    pub watchdog_stops: u64,
+    /// Whether the recording ended cleanly (its `end` line was written).
+    #[serde(default = "complete_by_default")]
+    pub complete: bool,
+    /// Torn lines dropped while reading (a recorder killed mid-write leaves one).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub torn_lines: usize,
+}
+
+fn complete_by_default() -> bool {
+    true
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+fn is_zero_u64(n: &u64) -> bool {
+    *n == 0
+}
+
+/// The header line of a streamed trace.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TraceHeader {
+    format: String,
+    scenario: String,
+    time_scale: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    record_step: Option<f64>,
+}
+
+/// What a streamed trace's `end` line holds.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TraceEnd {
+    /// Makespan of the last schedule the endpoints received, s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub planned_makespan: Option<f64>,
+    /// Setpoint latency, executor publish to endpoint receive, ns.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub setpoint_latency_ns: Option<LatencyDoc>,
+    /// When each schedule took over.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub takeovers: Vec<TakeoverDoc>,
+    /// Setpoints lost before the endpoints received them (gaps in the executor's ticks).
+    #[serde(default)]
+    pub lost_setpoints: u64,
+    /// Times an endpoint's watchdog braked its robot because its last setpoint expired.
+    #[serde(default)]
+    pub watchdog_stops: u64,
+}
+
+/// One body line of a streamed trace.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+enum TraceLine {
+    Goal { robot: String, goal: [f64; 3] },
+    Sample { robot: String, sample: TraceSample },
+    End { end: TraceEnd },
+}
+
+/// Why a trace file cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum TraceReadError {
+    /// The file is empty.
+    #[error("the trace is empty")]
+    Empty,
+    /// The first line is neither a streamed header nor a version-1 document.
+    #[error("not a kinofleet trace: {0}")]
+    NotATrace(String),
+    /// A line other than the last is malformed.
+    #[error("line {line}: {reason}")]
+    BadLine {
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong with it.
+        reason: String,
+    },
+}
+
+impl TraceDoc {
+    /// Reads a trace: the streamed format line by line (a torn last line is dropped and
+    /// counted; a missing `end` line leaves `complete` false), or a version-1 document.
+    pub fn parse(text: &str) -> Result<TraceDoc, TraceReadError> {
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty());
+        let Some((_, first)) = lines.next() else {
+            return Err(TraceReadError::Empty);
+        };
+        let header: TraceHeader = match serde_json::from_str(first) {
+            Ok(h) => h,
+            // Not a header line: a version-1 document (one JSON value, possibly multi-line).
+            Err(_) => {
+                return serde_json::from_str(text)
+                    .map_err(|e| TraceReadError::NotATrace(e.to_string()));
+            }
+        };
+        let mut doc = TraceDoc {
+            format: header.format,
+            scenario: header.scenario,
+            time_scale: header.time_scale,
+            robots: Vec::new(),
+            setpoint_latency_ns: None,
+            takeovers: Vec::new(),
+            record_step: header.record_step,
+            planned_makespan: None,
+            lost_setpoints: 0,
+            watchdog_stops: 0,
+            complete: false,
+            torn_lines: 0,
+        };
+        let body: Vec<(usize, &str)> = lines.collect();
+        for (k, (index, line)) in body.iter().enumerate() {
+            let parsed = match serde_json::from_str::<TraceLine>(line) {
+                Ok(p) => p,
+                Err(_) if k + 1 == body.len() => {
+                    doc.torn_lines += 1;
+                    break;
+                }
+                Err(e) => {
+                    return Err(TraceReadError::BadLine {
+                        line: index + 1,
+                        reason: e.to_string(),
+                    });
+                }
+            };
+            match parsed {
+                TraceLine::Goal { robot, goal } => doc.robot_mut(&robot).goal = goal,
+                TraceLine::Sample { robot, sample } => doc.robot_mut(&robot).samples.push(sample),
+                TraceLine::End { end } => {
+                    doc.planned_makespan = end.planned_makespan;
+                    doc.setpoint_latency_ns = end.setpoint_latency_ns;
+                    doc.takeovers = end.takeovers;
+                    doc.lost_setpoints = end.lost_setpoints;
+                    doc.watchdog_stops = end.watchdog_stops;
+                    doc.complete = true;
+                }
+            }
+        }
+        Ok(doc)
+    }
+
+    fn robot_mut(&mut self, id: &str) -> &mut RobotTraceDoc {
+        let i = match self.robots.iter().position(|r| r.id == id) {
+            Some(i) => i,
+            None => {
+                self.robots.push(RobotTraceDoc {
+                    id: id.to_string(),
+                    goal: [0.0; 3],
+                    samples: Vec::new(),
+                });
+                self.robots.len() - 1
+            }
+        };
+        &mut self.robots[i]
+    }
+}
+
+/// Streams a trace to a writer as it is recorded (see the module docs for the format).
+///
+/// When to use: in an endpoint, one writer for all the robots it drives; call
+/// [`TraceWriter::flush`] after each step so a killed process loses at most that step.
+pub struct TraceWriter<W: Write> {
+    out: std::io::BufWriter<W>,
+}
+
+impl<W: Write> TraceWriter<W> {
+    /// Starts a trace of `scenario` recorded at `time_scale` every `record_step` seconds.
+    pub fn new(
+        out: W,
+        scenario: &str,
+        time_scale: f64,
+        record_step: f64,
+    ) -> std::io::Result<TraceWriter<W>> {
+        let mut writer = TraceWriter {
+            out: std::io::BufWriter::new(out),
+        };
+        writer.line(&TraceHeader {
+            format: TRACE_FORMAT.to_string(),
+            scenario: scenario.to_string(),
+            time_scale,
+            record_step: Some(record_step),
+        })?;
+        writer.flush()?;
+        Ok(writer)
+    }
+
+    fn line<T: Serialize>(&mut self, value: &T) -> std::io::Result<()> {
+        serde_json::to_writer(&mut self.out, value)?;
+        self.out.write_all(b"\n")
+    }
+
+    /// Records that `robot` now drives towards `goal`.
+    pub fn goal(&mut self, robot: &str, goal: [f64; 3]) -> std::io::Result<()> {
+        self.line(&TraceLine::Goal {
+            robot: robot.to_string(),
+            goal,
+        })
+    }
+
+    /// Records one sample of `robot`.
+    pub fn sample(&mut self, robot: &str, sample: TraceSample) -> std::io::Result<()> {
+        self.line(&TraceLine::Sample {
+            robot: robot.to_string(),
+            sample,
+        })
+    }
+
+    /// Writes buffered lines through to the file.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
+
+    /// Ends the trace cleanly with its summary.
+    pub fn end(mut self, end: TraceEnd) -> std::io::Result<()> {
+        self.line(&TraceLine::End { end })?;
+        self.flush()
+    }
 }
 
 /// When a schedule took over: its first setpoint's publication.

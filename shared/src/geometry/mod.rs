@@ -3,7 +3,7 @@
 //! move to its glam-based line) stays local to this file.
 //!
 //! When to use: [`Footprint::distance`] for clearance (zero when touching or overlapping),
-//! [`Footprint::overlaps`] for formats.md's "overlap with positive area", and
+//! [`Footprint::overlaps`] for `shared/FORMATS.md`'s "overlap with positive area", and
 //! [`ObstaclePolygon::touches`] for static obstacles, where touching already counts.
 
 mod polygon;
@@ -61,7 +61,7 @@ pub enum FootprintError {
     #[error("footprint has zero area")]
     Degenerate,
     /// Vertices are listed clockwise.
-    #[error("footprint is clockwise; formats.md requires counter-clockwise vertices")]
+    #[error("footprint is clockwise; `shared/FORMATS.md` requires counter-clockwise vertices")]
     Clockwise,
     /// The polygon turns the wrong way at a vertex (or winds more than once).
     #[error("footprint is not convex at footprint[{vertex}]")]
@@ -100,7 +100,7 @@ impl Footprint {
     pub fn new(vertices: &[[f64; 2]]) -> Result<Footprint, FootprintError> {
         check_convex_ccw(vertices)?;
         let points = vertices.iter().map(|v| Point::new(v[0], v[1])).collect();
-        // Collinear vertices are allowed by formats.md; parry drops them.
+        // Collinear vertices are allowed by `shared/FORMATS.md`; parry drops them.
         let shape =
             ConvexPolygon::from_convex_polyline(points).ok_or(FootprintError::Degenerate)?;
         let radius = vertices
@@ -450,7 +450,7 @@ fn polygon_centroid(vertices: &[[f64; 2]]) -> [f64; 2] {
     [cx / (3.0 * a2), cy / (3.0 * a2)]
 }
 
-/// Checks formats.md's footprint rule: at least 3 finite vertices, convex, counter-clockwise.
+/// Checks `shared/FORMATS.md`'s footprint rule: at least 3 finite vertices, convex, counter-clockwise.
 fn check_convex_ccw(vertices: &[[f64; 2]]) -> Result<(), FootprintError> {
     let n = vertices.len();
     if n < 3 {

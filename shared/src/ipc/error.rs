@@ -40,6 +40,14 @@ pub enum ServiceOpenCause {
 /// Why a process could not set up its iceoryx2 node, services and ports.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcSetupError {
+    /// The iceoryx2 configuration file named by `KINOFLEET_IOX2_CONFIG` cannot be used.
+    #[error("iceoryx2 configuration {path}: {reason}")]
+    Config {
+        /// The file.
+        path: String,
+        /// Why.
+        reason: String,
+    },
     /// The node could not be created.
     #[error("cannot create the iceoryx2 node: {0}")]
     Node(#[from] NodeCreationFailure),

@@ -11,7 +11,7 @@ pub const MAX_PHASES: usize = 256;
 /// Most path pieces per robot.
 pub const MAX_PIECES: usize = 96;
 
-/// One phase of piecewise-constant acceleration (formats.md).
+/// One phase of piecewise-constant acceleration (`shared/FORMATS.md`).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
 pub struct PhaseMsg {
@@ -108,8 +108,14 @@ pub struct ScheduleMsg {
 }
 
 /// The setpoint of one robot at one executor tick.
+///
+/// It carries what an endpoint needs to act safely on its own (the endpoint contract, see
+/// the README): it may extrapolate the setpoint with its acceleration, but never past
+/// `valid_until_ns` and never above `v_max`; with no fresh setpoint by then it brakes to a
+/// stop with at most `d_max` and holds. Catching up after a gap stays within `v_max` and
+/// `a_max`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::SetpointV2")]
+#[type_name("kinofleet::SetpointV3")]
 #[repr(C)]
 pub struct SetpointMsg {
     /// [`MESSAGE_VERSION`].
@@ -136,6 +142,15 @@ pub struct SetpointMsg {
     pub pose: [f64; 3],
     /// Path curvature at `s`, 1/m (a differential drive takes `omega = v * kappa`).
     pub curvature: f64,
+    /// CLOCK_MONOTONIC time (ns) after which the endpoint must not extrapolate this setpoint:
+    /// without a newer one it brakes to a stop and holds (the watchdog).
+    pub valid_until_ns: u64,
+    /// The robot's speed limit, m/s.
+    pub v_max: f64,
+    /// Its acceleration limit, m/s^2.
+    pub a_max: f64,
+    /// Its braking limit, m/s^2.
+    pub d_max: f64,
 }
 
 /// The executor's status, published a few times per second.
@@ -170,12 +185,56 @@ pub struct ExecutorStatusMsg {
     pub rejected_schedules: u64,
     /// Setpoints that could not be sent.
     pub unsent_setpoints: u64,
+    /// New schedules refused at their take-over tick because they were not continuous with
+    /// what the executor was commanding (position or speed would have jumped).
+    pub refused_takeovers: u64,
+    /// The last schedule so refused (0: none).
+    pub last_refused_schedule: u64,
     /// [`EXECUTOR_FINAL`] and future flags.
     pub flags: u64,
 }
 
 /// [`ExecutorStatusMsg::flags`] bit: the loop has ended; this is its last status.
 pub const EXECUTOR_FINAL: u64 = 1;
+
+/// The answer to a planner status request.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("kinofleet::PlannerStatusV2")]
+#[repr(C)]
+pub struct PlannerStatusMsg {
+    /// [`MESSAGE_VERSION`].
+    pub version: u32,
+    /// Robots in the published schedule.
+    pub robot_count: u32,
+    /// Id of the published schedule (0: none yet).
+    pub schedule_id: u64,
+    /// Its start time on CLOCK_MONOTONIC, ns.
+    pub start_ns: u64,
+    /// Its makespan, s.
+    pub makespan: f64,
+    /// Its proven lower bound, s.
+    pub lower_bound: f64,
+}
+
+impl PlannerStatusMsg {
+    /// A status for a published schedule.
+    pub fn new(
+        schedule_id: u64,
+        robot_count: usize,
+        start_ns: u64,
+        makespan: f64,
+        lower_bound: f64,
+    ) -> PlannerStatusMsg {
+        PlannerStatusMsg {
+            version: MESSAGE_VERSION,
+            robot_count: robot_count as u32,
+            schedule_id,
+            start_ns,
+            makespan,
+            lower_bound,
+        }
+    }
+}
 
 /// [`StateMsg::flags`] bit: the robot has reached its goal and stopped.
 pub const STATE_ARRIVED: u32 = 1;

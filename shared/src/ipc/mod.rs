@@ -17,11 +17,24 @@
 //! limits, phases and exact path pieces. Receivers validate everything with
 //! [`decode_schedule`] before use; a malformed message is rejected, never executed.
 //!
+//! Every message type lives in `messages` (re-exported here), except the replan request and
+//! response, which live with their codec in [`replan`]:
+//!
+//! | message | service | publisher / server | subscriber / client |
+//! |---|---|---|---|
+//! | [`ScheduleMsg`] | `schedule` | planner | executor, endpoints |
+//! | [`SetpointMsg`] | `robot/<id>/setpoint` | executor | the robot's endpoint |
+//! | [`StateMsg`] | `robot/<id>/state` | the robot's endpoint | anyone watching |
+//! | [`ExecutorStatusMsg`] | `executor/status` | executor | anyone watching |
+//! | [`PlannerStatusMsg`] | `planner/status` (request-response) | planner | anyone asking |
+//! | [`replan::ReplanRequestMsg`], [`replan::ReplanResponseMsg`] | `planner/replan` | planner | operators |
+//!
 //! Services are named under one prefix ([`ServiceNames`]) so that several fleets (or tests) can
 //! run side by side on one machine.
 
 pub mod error;
 mod messages;
+pub mod node;
 pub mod replan;
 mod schedule_codec;
 pub mod services;
@@ -30,8 +43,10 @@ pub mod zeroed;
 pub use error::{IpcSetupError, ServiceError, ServiceOpenCause};
 pub use messages::{
     EXECUTOR_FINAL, ExecutorStatusMsg, MAX_PHASES, MAX_PIECES, MAX_ROBOTS, MESSAGE_VERSION,
-    PhaseMsg, PieceKind, PieceMsg, RobotPlanMsg, STATE_ARRIVED, ScheduleMsg, SetpointMsg, StateMsg,
+    PhaseMsg, PieceKind, PieceMsg, PlannerStatusMsg, RobotPlanMsg, STATE_ARRIVED, ScheduleMsg,
+    SetpointMsg, StateMsg,
 };
+pub use node::{CONFIG_ENV, iceoryx_config, open_node};
 pub use schedule_codec::{
     DecodeError, DecodedRobot, DecodedSchedule, EncodeError, RobotDecodeError, decode_schedule,
     encode_schedule,

@@ -6,7 +6,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// Most robots one replan request changes.
 pub const MAX_CHANGES: usize = 16;
-/// Most bytes of one new path, as formats.md JSON (a robot's `path` object).
+/// Most bytes of one new path, as `shared/FORMATS.md` JSON (a robot's `path` object).
 pub const MAX_PATH_JSON: usize = 16 * 1024;
 /// Most bytes of a refusal reason.
 pub const MAX_REASON: usize = 480;
@@ -21,7 +21,7 @@ pub struct PathChangeMsg {
     pub id_len: u32,
     /// Used bytes of `path_json`.
     pub path_json_len: u32,
-    /// The new path from the robot's current position onward: a formats.md `path` object.
+    /// The new path from the robot's current position onward: a `shared/FORMATS.md` `path` object.
     pub path_json: [u8; MAX_PATH_JSON],
 }
 
@@ -53,7 +53,8 @@ pub enum ReplanStage {
     Prepare = 0,
     /// Zones of pairs involving changed robots (the others are reused).
     Zones = 1,
-    /// Heuristic and order MILP.
+    /// Choosing the crossing order: the precedence search keeping the running order, then the
+    /// critical-path local search.
     Order = 2,
     /// Profile synthesis.
     Synthesis = 3,

@@ -204,7 +204,7 @@ pub enum RobotDecodeError {
         /// From the pieces.
         path: f64,
     },
-    /// The phases break formats.md (continuity, limits, monotone time, arrival).
+    /// The phases break `shared/FORMATS.md` (continuity, limits, monotone time, arrival).
     #[error("phases: {0}")]
     Profile(#[from] ProfileError),
 }
@@ -269,7 +269,7 @@ pub struct DecodedSchedule {
 }
 
 /// Validates a received message completely: version, counts, ids, limits, path pieces,
-/// lengths and every phase rule of formats.md.
+/// lengths and every phase rule of `shared/FORMATS.md`.
 pub fn decode_schedule(msg: &ScheduleMsg) -> Result<DecodedSchedule, DecodeError> {
     if msg.version != MESSAGE_VERSION {
         return Err(DecodeError::Version { found: msg.version });

@@ -1,52 +1,22 @@
 //! Opening the fleet's services with one quality-of-service setting each, so that whichever
 //! process creates a service first, the others open it compatibly.
+//!
+//! Every service admits exactly one publisher (or server): its owner. The planner owns the
+//! schedule and its request-response services, the executor the setpoint and status
+//! services, each endpoint its robot's state. A second process that tries to publish on one
+//! (a stray test, a second executor) is refused by iceoryx2 and cannot move a robot.
 
 use super::ServiceNames;
 use super::error::{ServiceError, ServiceOpenCause};
-use super::messages::{ExecutorStatusMsg, MESSAGE_VERSION, ScheduleMsg, SetpointMsg, StateMsg};
+use super::messages::{ExecutorStatusMsg, PlannerStatusMsg, ScheduleMsg, SetpointMsg, StateMsg};
 use super::replan::{ReplanRequestMsg, ReplanResponseMsg};
 use iceoryx2::node::Node;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{publish_subscribe, request_response};
 
-/// The answer to a planner status request.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::PlannerStatusV2")]
-#[repr(C)]
-pub struct PlannerStatusMsg {
-    /// [`MESSAGE_VERSION`].
-    pub version: u32,
-    /// Robots in the published schedule.
-    pub robot_count: u32,
-    /// Id of the published schedule (0: none yet).
-    pub schedule_id: u64,
-    /// Its start time on CLOCK_MONOTONIC, ns.
-    pub start_ns: u64,
-    /// Its makespan, s.
-    pub makespan: f64,
-    /// Its proven lower bound, s.
-    pub lower_bound: f64,
-}
-
-impl PlannerStatusMsg {
-    /// A status for a published schedule.
-    pub fn new(
-        schedule_id: u64,
-        robot_count: usize,
-        start_ns: u64,
-        makespan: f64,
-        lower_bound: f64,
-    ) -> PlannerStatusMsg {
-        PlannerStatusMsg {
-            version: MESSAGE_VERSION,
-            robot_count: robot_count as u32,
-            schedule_id,
-            start_ns,
-            makespan,
-            lower_bound,
-        }
-    }
-}
+/// Setpoints a robot's endpoint may fall behind before the oldest is lost: a quarter of a
+/// second at 1 kHz. An endpoint counts losses from gaps in [`SetpointMsg::tick`].
+pub const SETPOINT_BUFFER: usize = 256;
 
 fn name(service: &str) -> Result<ServiceName, ServiceError> {
     service.try_into().map_err(|e| ServiceError {
@@ -72,6 +42,7 @@ pub fn schedule_service(
     let service = names.schedule();
     node.service_builder(&name(&service)?)
         .publish_subscribe::<ScheduleMsg>()
+        .max_publishers(1)
         .history_size(1)
         .subscriber_max_buffer_size(2)
         .open_or_create()
@@ -87,7 +58,8 @@ pub fn setpoint_service(
     let service = names.setpoints(robot);
     node.service_builder(&name(&service)?)
         .publish_subscribe::<SetpointMsg>()
-        .subscriber_max_buffer_size(16)
+        .max_publishers(1)
+        .subscriber_max_buffer_size(SETPOINT_BUFFER)
         .open_or_create()
         .map_err(opening(&service))
 }
@@ -101,6 +73,7 @@ pub fn state_service(
     let service = names.state(robot);
     node.service_builder(&name(&service)?)
         .publish_subscribe::<StateMsg>()
+        .max_publishers(1)
         .history_size(1)
         .subscriber_max_buffer_size(16)
         .open_or_create()
@@ -120,6 +93,7 @@ pub fn replan_service(
     let service = names.replan();
     node.service_builder(&name(&service)?)
         .request_response::<ReplanRequestMsg, ReplanResponseMsg>()
+        .max_servers(1)
         .max_clients(16)
         .max_active_requests_per_client(4)
         .max_loaned_requests(2)
@@ -136,6 +110,7 @@ pub fn planner_status_service(
     let service = names.planner_status();
     node.service_builder(&name(&service)?)
         .request_response::<u64, PlannerStatusMsg>()
+        .max_servers(1)
         .open_or_create()
         .map_err(opening(&service))
 }
@@ -148,6 +123,7 @@ pub fn executor_status_service(
     let service = names.status();
     node.service_builder(&name(&service)?)
         .publish_subscribe::<ExecutorStatusMsg>()
+        .max_publishers(1)
         .history_size(1)
         .subscriber_max_buffer_size(4)
         .open_or_create()

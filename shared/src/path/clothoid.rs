@@ -2,7 +2,7 @@
 //!
 //! Heading along a clothoid is a quadratic in arc length, so position is the integral of
 //! `(cos theta(u), sin theta(u))`. The integral is split at knots where the heading changes by at
-//! most [`MAX_KNOT_TURN`] radians; on such an interval a 10-point Gauss-Legendre rule is accurate
+//! most `MAX_KNOT_TURN` radians; on such an interval a 10-point Gauss-Legendre rule is accurate
 //! far below 1e-12 m. Knot poses are precomputed once, so a lookup integrates one short interval.
 
 use super::pose::Pose;

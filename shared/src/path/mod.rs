@@ -15,14 +15,14 @@ use crate::document::{PathPrimitive, PathSpec};
 
 /// Two consecutive poses or waypoints closer than this (metres) coincide.
 pub const COINCIDENT_TOLERANCE: f64 = 1e-9;
-/// Longest supported path, metres (a limit of this implementation, not of formats.md).
+/// Longest supported path, metres (a limit of this implementation, not of `shared/FORMATS.md`).
 pub const MAX_PATH_LENGTH: f64 = 1e5;
 /// Largest supported world coordinate magnitude, metres.
 pub const MAX_COORDINATE: f64 = 1e6;
 /// Largest supported heading magnitude, radians.
 pub const MAX_HEADING: f64 = 1e3;
 
-/// Why a path description does not describe a usable path. Field names follow formats.md.
+/// Why a path description does not describe a usable path. Field names follow `shared/FORMATS.md`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PathError {
     /// None or more than one of `segments`, `poses`, `waypoints` is given.

@@ -1,4 +1,4 @@
-//! Rounding a waypoint polyline into a unique path (formats.md, `waypoints`).
+//! Rounding a waypoint polyline into a unique path (`shared/FORMATS.md`, `waypoints`).
 //!
 //! Without `sigma_max` each corner becomes the circular arc of radius `1/kappa_max` tangent to
 //! both legs; with it, the symmetric simple continuous-curvature (SCC) turn: clothoid, arc,

@@ -14,7 +14,7 @@ use std::time::Duration;
 #[derive(Parser)]
 #[command(name = "kinofleet-demo", version, about)]
 struct Cli {
-    /// Scenario file (formats.md), e.g. tests/scenarios/cross12.json.
+    /// Scenario file (`shared/FORMATS.md`), e.g. tests/scenarios/cross12.json.
     scenario: PathBuf,
     /// Executor loop rate, Hz.
     #[arg(long, default_value_t = 100.0)]

@@ -56,17 +56,10 @@ struct Cli {
     /// Give up after this many real seconds.
     #[arg(long, value_parser = positive)]
     timeout: Option<f64>,
-    /// Write the recorded trace (kinofleet-trace/1) here.
+    /// Stream the recorded trace (kinofleet-trace/2, JSON Lines) here as it is recorded: a
+    /// killed endpoint leaves a readable trace up to its death.
     #[arg(long)]
     trace: Option<PathBuf>,
-}
-
-/// Writes `text` to `path` through a temporary file, so a reader never sees half a trace.
-fn write_atomically(path: &std::path::Path, text: &str) -> std::io::Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".part");
-    std::fs::write(&tmp, text)?;
-    std::fs::rename(&tmp, path)
 }
 
 fn main() -> ExitCode {
@@ -99,21 +92,13 @@ fn main() -> ExitCode {
         exit_when_arrived: cli.exit_when_arrived,
         timeout: cli.timeout.map(Duration::from_secs_f64),
         arrival_tolerance: 0.01,
+        trace: cli.trace.clone(),
     };
     println!("ready: {} robots", fleet.robots.len());
     let outcome = match run_sim(&fleet, &config) {
         Ok(o) => o,
         Err(e) => return fail(&e),
     };
-    if let Some(path) = &cli.trace {
-        let written = serde_json::to_string(&outcome.trace)
-            .map_err(|e| e.to_string())
-            .and_then(|text| write_atomically(path, &text).map_err(|e| e.to_string()));
-        if let Err(e) = written {
-            eprintln!("error: cannot write the trace to {}: {e}", path.display());
-            return ExitCode::FAILURE;
-        }
-    }
     if let Some(l) = &outcome.trace.setpoint_latency_ns {
         println!(
             "setpoint latency p50 {:.2} us, p99 {:.2} us, p99.9 {:.2} us, max {:.2} us ({} setpoints{})",
@@ -130,8 +115,8 @@ fn main() -> ExitCode {
         );
     }
     println!(
-        "received {} setpoints, rejected {}",
-        outcome.received, outcome.rejected
+        "received {} setpoints, rejected {}, lost {}; watchdog stops {}",
+        outcome.received, outcome.rejected, outcome.lost, outcome.watchdog_stops
     );
     if outcome.not_arrived.is_empty() {
         println!("all {} robots arrived", outcome.trace.robots.len());
