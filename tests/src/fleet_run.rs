@@ -124,6 +124,27 @@ impl FleetRunConfig {
     }
 }
 
+impl FleetRunConfig {
+    /// Settings for an end-to-end test of the bundled scenario `name` (`tests/scenarios/`):
+    /// a service prefix and trace file unique to `tag` and this process, the executor under
+    /// the normal scheduler, a 5 s planning limit, four times real time at 100 Hz, and a 240 s
+    /// watchdog (not a performance assertion).
+    pub fn for_test(name: &str, tag: &str) -> FleetRunConfig {
+        let scenario =
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.json"));
+        let mut c = FleetRunConfig::new(scenario);
+        let id = format!("{tag}-{name}-{}", std::process::id());
+        c.prefix = id.clone();
+        c.trace = std::env::temp_dir().join(format!("kinofleet-{id}.json"));
+        c.time_scale = 4.0;
+        c.rate = 100.0;
+        c.realtime_priority = 0;
+        c.time_limit = 5.0;
+        c.timeout = Duration::from_secs(240);
+        c
+    }
+}
+
 /// The directory of the running executable (for test executables in `target/*/deps`, the
 /// profile directory above it), where cargo puts the workspace's binaries.
 pub fn default_bin_dir() -> PathBuf {

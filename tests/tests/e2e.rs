@@ -10,27 +10,14 @@
 
 use kinofleet_shared::ipc::{EXECUTOR_FINAL, iceoryx_resources};
 use kinofleet_tests::fleet_run::{FleetRunConfig, FleetRunSummary, run_fleet};
-use std::path::PathBuf;
-use std::time::Duration;
 
 /// The processes of one test share two cores; runs must not overlap.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn scenario(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.json"))
-}
-
 fn config(name: &str, time_scale: f64, rate: f64) -> FleetRunConfig {
-    let mut c = FleetRunConfig::new(scenario(name));
-    c.prefix = format!("e2e-{name}-{}", std::process::id());
+    let mut c = FleetRunConfig::for_test(name, "e2e");
     c.time_scale = time_scale;
     c.rate = rate;
-    c.trace =
-        std::env::temp_dir().join(format!("kinofleet-e2e-{name}-{}.json", std::process::id()));
-    c.time_limit = 5.0;
-    // A watchdog, not a performance assertion: a hung process fails the test instead of CI.
-    c.timeout = Duration::from_secs(240);
-    c.realtime_priority = 0;
     c
 }
 
@@ -78,6 +65,10 @@ fn run_and_assert(config: &FleetRunConfig) -> FleetRunSummary {
         e.measured_rate, e.skipped
     );
     assert_eq!((e.rejected, e.unsent), (0, 0), "{name}: rejected / unsent");
+    assert_eq!(
+        summary.trace.lost_setpoints, 0,
+        "{name}: setpoints lost on a full subscriber buffer"
+    );
     let latency = summary
         .trace
         .setpoint_latency_ns

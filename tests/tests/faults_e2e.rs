@@ -11,7 +11,6 @@ use kinofleet_planner::check::trace::TraceViolation;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::ipc::iceoryx_resources;
 use kinofleet_tests::fleet_run::{FleetRunConfig, run_fleet};
-use std::path::PathBuf;
 use std::time::Duration;
 
 /// Real time an endpoint may extrapolate a setpoint (the executor's default horizon).
@@ -20,26 +19,11 @@ const HORIZON_S: f64 = kinofleet_executor::executor::DEFAULT_SETPOINT_HORIZON_NS
 /// The processes of one test share two cores; runs must not overlap.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn scenario(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.json"))
-}
-
 #[test]
 fn endpoints_brake_to_a_stop_within_their_braking_distance_when_the_executor_is_killed() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let before = iceoryx_resources();
-    let mut c = FleetRunConfig::new(scenario("cross12"));
-    c.prefix = format!("faults-kill-executor-{}", std::process::id());
-    c.time_scale = 4.0;
-    c.rate = 100.0;
-    c.realtime_priority = 0;
-    c.time_limit = 5.0;
-    c.trace = std::env::temp_dir().join(format!(
-        "kinofleet-faults-kill-executor-{}.json",
-        std::process::id()
-    ));
-    // A watchdog, not a performance assertion.
-    c.timeout = Duration::from_secs(240);
+    let mut c = FleetRunConfig::for_test("cross12", "faults-kill-executor");
     // Mid-crossing, while robots accelerate and cruise (the t = 12.5 s).
     c.kill_executor_at = Some(12.5);
     let fleet = Fleet::load(&c.scenario).expect("scenario");
@@ -122,16 +106,7 @@ fn endpoints_brake_to_a_stop_within_their_braking_distance_when_the_executor_is_
 #[test]
 fn a_planner_restarted_while_the_fleet_moves_refuses_to_publish_from_the_start_poses() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let mut c = FleetRunConfig::new(scenario("cross5"));
-    c.prefix = format!("faults-restart-planner-{}", std::process::id());
-    c.time_scale = 4.0;
-    c.realtime_priority = 0;
-    c.time_limit = 5.0;
-    c.trace = std::env::temp_dir().join(format!(
-        "kinofleet-faults-restart-planner-{}.json",
-        std::process::id()
-    ));
-    c.timeout = Duration::from_secs(240);
+    let mut c = FleetRunConfig::for_test("cross5", "faults-restart-planner");
     c.restart_planner_at = Some(6.0);
     let summary = run_fleet(&c).unwrap_or_else(|e| panic!("fleet run failed: {e}"));
     let (status, stderr) = summary
@@ -164,16 +139,7 @@ fn a_foreign_publisher_is_refused_on_every_owned_service_of_a_running_fleet() {
     use kinofleet_shared::ipc::services::{
         executor_status_service, schedule_service, setpoint_service, state_service,
     };
-    let mut c = FleetRunConfig::new(scenario("cross5"));
-    c.prefix = format!("faults-foreign-{}", std::process::id());
-    c.time_scale = 4.0;
-    c.realtime_priority = 0;
-    c.time_limit = 5.0;
-    c.trace = std::env::temp_dir().join(format!(
-        "kinofleet-faults-foreign-{}.json",
-        std::process::id()
-    ));
-    c.timeout = Duration::from_secs(240);
+    let c = FleetRunConfig::for_test("cross5", "faults-foreign");
     let names = ServiceNames::new(&c.prefix).expect("prefix");
     let fleet = Fleet::load(&c.scenario).expect("scenario");
     let run = std::thread::spawn({

@@ -9,26 +9,14 @@
 use kinofleet_shared::ipc::iceoryx_resources;
 use kinofleet_shared::ipc::replan::REPLAN_ACCEPTED;
 use kinofleet_tests::fleet_run::{FleetRunConfig, FleetRunSummary, ScheduledReplan, run_fleet};
-use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
 
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn config(name: &str, replans: Vec<ScheduledReplan>) -> FleetRunConfig {
-    let mut c = FleetRunConfig::new(
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.json")),
-    );
-    c.prefix = format!("replan-{name}-{}", std::process::id());
+    let mut c = FleetRunConfig::for_test(name, "replan");
     c.time_scale = 2.0;
-    c.rate = 100.0;
-    c.realtime_priority = 0;
-    c.time_limit = 5.0;
-    c.trace = std::env::temp_dir().join(format!(
-        "kinofleet-replan-{name}-{}.json",
-        std::process::id()
-    ));
-    c.timeout = Duration::from_secs(240);
     c.replans = replans;
     // Test builds are unoptimised (zones and the check run about ten times slower): a long
     // lead keeps retries out of the tests (release builds take over within 100 ms; see the
