@@ -179,7 +179,11 @@ impl SimRobot<'_> {
         } else {
             (r, with_accel_headroom(&self.limits))
         };
-        self.vehicle.step(&config.model, &drive, target, dt, length);
+        // A blind vehicle that has come to rest holds on its brake: the disturbance (a slope,
+        // a push) does not make it creep.
+        if !(blind && self.vehicle.v == 0.0) {
+            self.vehicle.step(&config.model, &drive, target, dt, length);
+        }
         let pose = path.pose_at(self.vehicle.s);
         let goal = path.pose_at(length);
         // Replanned schedules join phases and paths in floating point: the last setpoint may
