@@ -1,13 +1,16 @@
 //! Executor compute per tick (criterion, release): every robot's setpoint for one instant, for
-//! 12, 64 (the message capacity) robots on SCC paths (clothoids are the costly pieces).
+//! 12, 64 (the message capacity) robots on SCC paths (clothoids are the costly pieces), open
+//! loop and closed loop (robot states in, about 60 gates per 12 robots, as scc12's zones).
 //!
 //! Run: `cargo bench -p kinofleet-executor --bench tick`.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use kinofleet_executor::executor::Executor;
+use kinofleet_executor::executor::{DEFAULT_SETPOINT_HORIZON_NS, Executor};
+use kinofleet_executor::gating::{GatingConfig, Report};
 use kinofleet_executor::plan::ActivePlan;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::ScheduleDoc;
+use kinofleet_shared::gating::{Gate, Release};
 use kinofleet_shared::ipc::zeroed::zeroed_in_place;
 use kinofleet_shared::ipc::{ScheduleMsg, encode_schedule};
 use std::hint::black_box;
@@ -41,23 +44,92 @@ fn plan_for(fleet: &Fleet) -> std::sync::Arc<ActivePlan> {
     ActivePlan::from_message(msg, 1.0).expect("valid")
 }
 
-fn tick(c: &mut Criterion) {
-    let mut group = c.benchmark_group("executor_tick");
+/// `plan` with gates between the robots of each 12-robot copy: every robot waits on each
+/// earlier robot of its copy, at a third of its path, until that one is a fifth along its own.
+fn gated(plan: &ActivePlan) -> std::sync::Arc<ActivePlan> {
+    let mut plan = plan.clone();
+    let n = plan.robots.len();
+    for j in 0..n {
+        for i in (j - j % 12)..j {
+            let gate = Gate {
+                robot: j,
+                stop_s: plan.robots[j].path.length() / 3.0,
+                clear_s: plan.robots[j].path.length() / 2.0,
+                release: Release::Robot {
+                    robot: i,
+                    past_s: plan.robots[i].path.length() / 5.0,
+                },
+            };
+            plan.robot_gates[j].push(plan.gates.len());
+            plan.gates.push(gate);
+        }
+    }
+    std::sync::Arc::new(plan)
+}
+
+/// Closed loop: each tick gets the robots' states (here: where the last tick commanded them).
+fn tick_gated(c: &mut Criterion) {
+    let mut group = c.benchmark_group("executor_tick_gated");
     for n in [12, 64] {
         let fleet = fleet_of(n);
-        let mut executor = Executor::new();
-        executor.offer(plan_for(&fleet));
-        // Sweep through the whole motion so every piece kind (lines, clothoids, arcs) is hit.
+        let plan = gated(&plan_for(&fleet));
         let mut now = 0u64;
+        let mut executor =
+            Executor::with_config(DEFAULT_SETPOINT_HORIZON_NS, GatingConfig::default());
+        executor.offer(plan.clone());
+        let mut reports = vec![None; n];
         group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
             b.iter(|| {
-                now = (now + 7_919_000) % 30_000_000_000;
-                black_box(executor.tick(black_box(now)).setpoints.len())
+                if now > 40_000_000_000 {
+                    // Start over: a fresh executor on the same plan.
+                    now = 0;
+                    executor =
+                        Executor::with_config(DEFAULT_SETPOINT_HORIZON_NS, GatingConfig::default());
+                    executor.offer(plan.clone());
+                }
+                let _ = executor.take_over(now);
+                let setpoints = executor.tick(black_box(now), &reports);
+                for sp in setpoints {
+                    reports[sp.robot as usize] = Some(Report {
+                        s: sp.s,
+                        v: sp.v,
+                        following: (sp.s, sp.v),
+                        stamp_ns: now,
+                        flags: 0,
+                    });
+                }
+                now += 10_000_000;
+                black_box(setpoints.len())
             })
         });
     }
     group.finish();
 }
 
-criterion_group!(benches, tick);
+fn tick(c: &mut Criterion) {
+    let mut group = c.benchmark_group("executor_tick");
+    for n in [12, 64] {
+        let fleet = fleet_of(n);
+        let mut executor = Executor::with_config(
+            DEFAULT_SETPOINT_HORIZON_NS,
+            GatingConfig {
+                open_loop: true,
+                ..GatingConfig::default()
+            },
+        );
+        executor.offer(plan_for(&fleet));
+        // Sweep through the whole motion so every piece kind (lines, clothoids, arcs) is hit.
+        let mut now = 0u64;
+        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| {
+                now = (now + 7_919_000) % 30_000_000_000;
+                let _ = executor.take_over(now);
+                black_box(executor.tick(black_box(now), &[]).len())
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, tick, tick_gated);
 criterion_main!(benches);

@@ -1,9 +1,13 @@
 //! The executor's state between ticks ([`Executor`]) and one tick: plan take-over at exactly
 //! its stated time, and every robot's setpoint.
 
+use crate::gating::envelope::stopping_point;
+use crate::gating::{Cap, GateBook, GatingConfig, Governor, LEAD_GAIN, LOCK_TOLERANCE, Report};
 use crate::plan::ActivePlan;
 use crate::stats::{LoopStats, Percentiles};
-use kinofleet_shared::ipc::{ExecutorStatusMsg, MAX_ROBOTS, MESSAGE_VERSION, SetpointMsg};
+use kinofleet_shared::ipc::{
+    EXECUTOR_PAUSED, ExecutorStatusMsg, MAX_ROBOTS, MESSAGE_VERSION, SetpointMsg,
+};
 use std::sync::Arc;
 
 /// Most plans waiting for their take-over time.
@@ -13,17 +17,9 @@ pub const PENDING_PLANS: usize = 4;
 /// and the running one, twice over (a full queue of offers in one tick, and a take-over).
 pub const RETIRED_PLANS: usize = 2 * (PENDING_PLANS + 1);
 
-/// What one tick did.
-#[derive(Debug)]
-pub struct TickOutcome<'e> {
-    /// Every robot's setpoint, in plan robot order.
-    pub setpoints: &'e [SetpointMsg],
-    /// The plan that became current at this tick (its first setpoints are these), if any.
-    pub took_over: Option<&'e Arc<ActivePlan>>,
-}
-
 /// The executor's state between ticks: a running plan and up to [`PENDING_PLANS`] plans
-/// waiting for their take-over times (replans in a row), in take-over order.
+/// waiting for their take-over times (replans in a row), in take-over order; every robot's
+/// command and schedule clock, and the gates of the running plan.
 #[derive(Debug)]
 pub struct Executor {
     current: Option<Arc<ActivePlan>>,
@@ -40,30 +36,54 @@ pub struct Executor {
     refused_takeovers: u64,
     /// The last schedule refused (0: none).
     last_refused: u64,
+    /// Closed-loop settings.
+    gating: GatingConfig,
+    /// Per robot of the running plan, its command and clock.
+    governors: heapless::Vec<Governor, MAX_ROBOTS>,
+    /// Per robot of the running plan, its latest report.
+    reports: [Option<Report>; MAX_ROBOTS],
+    /// The running plan's gates.
+    book: GateBook,
+    /// Fleet schedule time of the last tick (`None`: no tick of this plan yet).
+    last_t: Option<f64>,
+    /// Whether an operator has paused the fleet.
+    paused: bool,
 }
 
-/// Largest position difference between the running and the new plan at a take-over, m (a
-/// replanned path joins the running one within 2 cm).
+/// Largest position difference between a robot's command and the new plan at the robot's
+/// clock when the new plan takes over, m (a replanned path joins the running one within
+/// 2 cm); the command then rejoins the new plan smoothly within its limits.
 pub const TAKEOVER_POSITION_TOLERANCE: f64 = 0.025;
 /// Largest speed difference there, m/s.
-pub const TAKEOVER_SPEED_TOLERANCE: f64 = 0.01;
+pub const TAKEOVER_SPEED_TOLERANCE: f64 = 0.05;
 
-/// Whether every robot of `next` that `current` drives too is commanded at `at_ns` where,
-/// and as fast as, `current` commands it (within the take-over tolerances). Allocation-free.
-fn continuous(current: &ActivePlan, next: &ActivePlan, at_ns: u64) -> bool {
-    let (t_now, t_next) = (current.schedule_time(at_ns), next.schedule_time(at_ns));
-    next.robots.iter().all(|robot| {
-        let Some(running) = current.robots.iter().find(|r| r.id == robot.id) else {
-            return true;
-        };
-        let (a, b) = (
-            running.profile.state_at(t_now),
-            robot.profile.state_at(t_next),
-        );
-        let (pa, pb) = (running.path.pose_at(a.s), robot.path.pose_at(b.s));
-        (pa.x - pb.x).hypot(pa.y - pb.y) <= TAKEOVER_POSITION_TOLERANCE
-            && (a.v - b.v).abs() <= TAKEOVER_SPEED_TOLERANCE
-    })
+/// Whether `next` cannot take over from the running commands (`carried`, in `next`'s robot
+/// order and on its time base): a robot's commanded pose or speed off the new plan at the
+/// robot's clock beyond the take-over tolerances, or a command that could not stop before a
+/// stop line of the new plan whose gate is not released (`book`).
+fn takeover_conflict(
+    next: &ActivePlan,
+    carried: &[Governor],
+    old: &ActivePlan,
+    book: &GateBook,
+) -> bool {
+    next.robots
+        .iter()
+        .zip(carried)
+        .enumerate()
+        .any(|(i, (robot, g))| {
+            if !g.known {
+                return false;
+            }
+            let planned = robot.profile.state_at(g.tau);
+            let commanded = old.robots.iter().find(|r| r.id == robot.id);
+            let off = commanded.is_none_or(|r| {
+                let (pa, pb) = (r.path.pose_at(g.command.s), robot.path.pose_at(planned.s));
+                (pa.x - pb.x).hypot(pa.y - pb.y) > TAKEOVER_POSITION_TOLERANCE
+                    || (g.command.v - planned.v).abs() > TAKEOVER_SPEED_TOLERANCE
+            });
+            off || stopping_point(&g.command, robot.limits.d_max) > book.next_stop(next, i) + 1e-9
+        })
 }
 
 /// Default validity of a setpoint beyond its tick, ns: an endpoint that hears nothing for
@@ -84,6 +104,11 @@ impl Executor {
 
     /// An executor with no plan whose setpoints are valid `horizon_ns` beyond their tick.
     pub fn with_horizon(horizon_ns: u64) -> Executor {
+        Executor::with_config(horizon_ns, GatingConfig::default())
+    }
+
+    /// An executor with no plan, the given setpoint horizon and closed-loop settings.
+    pub fn with_config(horizon_ns: u64, gating: GatingConfig) -> Executor {
         Executor {
             current: None,
             pending: heapless::Vec::new(),
@@ -94,6 +119,12 @@ impl Executor {
             horizon_ns,
             refused_takeovers: 0,
             last_refused: 0,
+            gating,
+            governors: heapless::Vec::new(),
+            reports: [None; MAX_ROBOTS],
+            book: GateBook::default(),
+            last_t: None,
+            paused: false,
         }
     }
 
@@ -103,7 +134,7 @@ impl Executor {
     /// it); they are retired. Allocation-free.
     pub fn offer(&mut self, plan: Arc<ActivePlan>) {
         if self.current.is_none() {
-            self.current = Some(plan);
+            self.install(plan);
             return;
         }
         while self
@@ -151,11 +182,26 @@ impl Executor {
         self.retired.len()
     }
 
-    /// Makes the first pending plan current if its take-over time has come and it is
-    /// continuous with the running plan at its stated switch instant (a replan continues the
-    /// running motion exactly there; the tick that takes over comes up to a period later, and
-    /// from the switch on the new plan's own limits govern); a discontinuous one is refused
-    /// (retired, counted, and named in the status), and the running plan goes on.
+    /// Makes `plan` current with fresh commands: every robot unknown until the next tick sets
+    /// it from its report or the plan's start.
+    fn install(&mut self, plan: Arc<ActivePlan>) {
+        self.governors.clear();
+        for _ in plan.robots.iter().take(MAX_ROBOTS) {
+            let _ = self.governors.push(Governor::default());
+        }
+        self.reports = [None; MAX_ROBOTS];
+        self.book.reset(&plan);
+        self.last_t = None;
+        if let Some(old) = self.current.replace(plan) {
+            self.retire_later(old);
+        }
+    }
+
+    /// Makes the first pending plan current if its take-over time has come and the running
+    /// commands can continue on it: each robot's command within the take-over tolerances of
+    /// the new plan at the robot's own clock, and able to stop before every stop line of the
+    /// new plan that is not released yet. A plan that fails is refused (retired, counted,
+    /// and named in the status), and the running plan goes on.
     fn promote(&mut self, now_ns: u64) {
         if self
             .pending
@@ -165,31 +211,104 @@ impl Executor {
             return;
         }
         let next = self.pending.remove(0);
-        if let Some(current) = &self.current
-            && !continuous(current, &next, next.takes_over_ns)
-        {
+        let Some(current) = self.current.clone() else {
+            self.install(next);
+            return;
+        };
+        // Carry every robot's command, clock and report over by id.
+        let mut carried: heapless::Vec<Governor, MAX_ROBOTS> = heapless::Vec::new();
+        let mut reports = [None; MAX_ROBOTS];
+        for (i, robot) in next.robots.iter().take(MAX_ROBOTS).enumerate() {
+            let old = current.robots.iter().position(|r| r.id == robot.id);
+            let governor = old.and_then(|k| self.governors.get(k).copied());
+            let _ = carried.push(governor.unwrap_or_default());
+            reports[i] = old.and_then(|k| self.reports[k]);
+        }
+        // Clocks carry over on the new plan's time base (replans share the first start).
+        let t = next.schedule_time(now_ns);
+        let rebase = t - current.schedule_time(now_ns);
+        for g in carried.iter_mut() {
+            g.tau += rebase;
+        }
+        let mut book = GateBook::default();
+        book.reset(&next);
+        let positions = self.positions_of(&next, &carried, &reports);
+        book.release(&next, &positions[..next.robots.len().min(MAX_ROBOTS)], t);
+        pass_behind(&mut book, &next, &carried);
+        if takeover_conflict(&next, &carried, &current, &book) {
             self.refused_takeovers += 1;
             self.last_refused = next.schedule_id;
             self.retire_later(next);
             return;
         }
+        for (i, g) in carried.iter_mut().enumerate() {
+            let planned = next.robots[i].profile.state_at(g.tau);
+            g.locked = g.locked
+                && (planned.s - g.command.s).abs() <= LOCK_TOLERANCE
+                && (planned.v - g.command.v).abs() <= LOCK_TOLERANCE / 10.0;
+        }
+        self.governors = carried;
+        self.reports = reports;
+        self.book = book;
+        self.last_t = self.last_t.map(|last| last + rebase);
         if let Some(old) = self.current.replace(next) {
             self.retire_later(old);
         }
     }
 
-    /// Take-overs refused as discontinuous so far, and the last refused schedule id.
+    /// Where each robot of `plan` is for releasing gates: its latest report, its command in
+    /// open loop, and nowhere (no release) while unknown.
+    fn positions_of(
+        &self,
+        plan: &ActivePlan,
+        governors: &[Governor],
+        reports: &[Option<Report>],
+    ) -> [f64; MAX_ROBOTS] {
+        let mut out = [f64::NEG_INFINITY; MAX_ROBOTS];
+        for (i, slot) in out.iter_mut().enumerate().take(plan.robots.len()) {
+            *slot = match (self.gating.open_loop, governors.get(i), reports[i]) {
+                (true, Some(g), _) if g.known => g.command.s,
+                (false, _, Some(r)) if r.s.is_finite() => r.s,
+                _ => f64::NEG_INFINITY,
+            };
+        }
+        out
+    }
+
+    /// Take-overs refused so far, and the last refused schedule id.
     pub fn refused_takeovers(&self) -> (u64, u64) {
         (self.refused_takeovers, self.last_refused)
     }
 
-    /// Whether the running plan has finished at `now_ns` and nothing is pending.
-    pub fn idle_after(&self, now_ns: u64) -> bool {
-        self.pending.is_empty() && self.current.as_ref().is_some_and(|p| p.finished(now_ns))
+    /// Pauses (every command brakes within its limits and holds) or resumes the fleet.
+    pub fn set_paused(&mut self, paused: bool) {
+        self.paused = paused;
     }
 
-    /// A status: running schedule, each robot's progress along its path at `now_ns`, loop
-    /// statistics (the loop adds its period, the sink its own counts). Allocation-free.
+    /// Whether the fleet is paused.
+    pub fn paused(&self) -> bool {
+        self.paused
+    }
+
+    /// Whether every robot of the running plan is commanded at rest at its goal and nothing
+    /// is pending.
+    pub fn idle_after(&self, _now_ns: u64) -> bool {
+        self.pending.is_empty()
+            && self.current.as_ref().is_some_and(|plan| {
+                plan.robots.iter().zip(&self.governors).all(|(r, g)| {
+                    g.known && g.command.v == 0.0 && g.command.s >= r.path.length() - 1e-9
+                })
+            })
+    }
+
+    /// Each robot's command and clock, in plan order.
+    pub fn governors(&self) -> &[Governor] {
+        &self.governors
+    }
+
+    /// A status: running schedule, each robot's commanded progress along its path, delay,
+    /// holds, held and lost robots, loop statistics (the loop adds its period, the sink its
+    /// own counts). Allocation-free.
     pub fn status(&self, now_ns: u64, stats: &LoopStats) -> ExecutorStatusMsg {
         let four = |p: Percentiles| [p.p50, p.p99, p.p999, p.max];
         let mut status = ExecutorStatusMsg {
@@ -208,14 +327,22 @@ impl Executor {
             unsent_setpoints: 0,
             refused_takeovers: self.refused_takeovers,
             last_refused_schedule: self.last_refused,
-            flags: 0,
+            flags: if self.paused { EXECUTOR_PAUSED } else { 0 },
+            delay: [0.0; MAX_ROBOTS],
+            holds: [0; MAX_ROBOTS],
+            held_mask: 0,
+            lost_mask: 0,
         };
         if let Some(plan) = &self.current {
             let t = plan.schedule_time(now_ns);
             status.schedule_id = plan.schedule_id;
             status.robot_count = plan.robots.len().min(MAX_ROBOTS) as u32;
-            for (slot, robot) in status.progress.iter_mut().zip(&plan.robots) {
-                *slot = (robot.profile.state_at(t).s / robot.path.length()) as f32;
+            for (i, (robot, g)) in plan.robots.iter().zip(&self.governors).enumerate() {
+                status.progress[i] = (g.command.s / robot.path.length()) as f32;
+                status.delay[i] = (t.max(0.0) - g.tau.max(0.0)).max(0.0) as f32;
+                status.holds[i] = g.holds;
+                status.held_mask |= u64::from(g.held) << i;
+                status.lost_mask |= u64::from(g.lost || !g.known) << i;
             }
         }
         status
@@ -226,44 +353,123 @@ impl Executor {
         self.current.as_ref()
     }
 
-    /// Computes the setpoints for `now_ns`, first swapping in a pending plan whose take-over
-    /// time has come (the plan it displaces waits for [`Executor::retire`]). Allocation-free.
-    pub fn tick(&mut self, now_ns: u64) -> TickOutcome<'_> {
+    /// Swaps in a pending plan whose take-over time has come; returns the plan that became
+    /// current at this instant, if any (its first setpoints come from the next
+    /// [`Executor::tick`]).
+    pub fn take_over(&mut self, now_ns: u64) -> Option<&Arc<ActivePlan>> {
         self.promote(now_ns);
+        let plan = self.current.as_ref()?;
+        let new = plan.schedule_id != self.announced;
+        self.announced = plan.schedule_id;
+        new.then_some(plan)
+    }
+
+    /// Computes the setpoints for `now_ns` from the robots' `reports` (in the running plan's
+    /// robot order; `None`: nothing new from that robot), after [`Executor::take_over`].
+    /// Only robots whose command is known get a setpoint. Allocation-free.
+    pub fn tick(&mut self, now_ns: u64, reports: &[Option<Report>]) -> &[SetpointMsg] {
         self.tick += 1;
         self.setpoints.clear();
-        let mut took_over = false;
-        if let Some(plan) = &self.current {
-            took_over = plan.schedule_id != self.announced;
-            self.announced = plan.schedule_id;
-            let t = plan.schedule_time(now_ns);
-            for robot in plan.robots.iter().take(MAX_ROBOTS) {
-                let state = robot.profile.state_at(t);
-                let pose = robot.path.pose_at(state.s);
-                // Capacity equals MAX_ROBOTS, the most robots a plan can hold.
-                let _ = self.setpoints.push(SetpointMsg {
-                    version: MESSAGE_VERSION,
-                    reserved: 0,
-                    schedule_id: plan.schedule_id,
-                    tick: self.tick,
-                    stamp_ns: now_ns,
-                    sent_ns: 0,
-                    t,
-                    s: state.s,
-                    v: state.v,
-                    a: state.a,
-                    pose: [pose.x, pose.y, pose.theta],
-                    curvature: robot.path.curvature_at(state.s),
-                    valid_until_ns: now_ns.saturating_add(self.horizon_ns),
-                    v_max: robot.limits.v_max,
-                    a_max: robot.limits.a_max,
-                    d_max: robot.limits.d_max,
-                });
+        let Some(plan) = self.current.clone() else {
+            return &self.setpoints;
+        };
+        let n = plan.robots.len().min(MAX_ROBOTS);
+        for (slot, new) in self.reports.iter_mut().zip(reports).take(n) {
+            if new.is_some() {
+                *slot = *new;
             }
         }
-        TickOutcome {
-            setpoints: &self.setpoints,
-            took_over: self.current.as_ref().filter(|_| took_over),
+        let t = plan.schedule_time(now_ns);
+        let dt = self.last_t.map_or(0.0, |last| (t - last).max(0.0));
+        self.last_t = Some(t);
+        self.know_robots(&plan, t);
+        let positions = self.positions_of(&plan, &self.governors, &self.reports);
+        self.book.release(&plan, &positions[..n], t);
+        for i in 0..n {
+            self.govern(&plan, i, now_ns, t, dt);
+        }
+        &self.setpoints
+    }
+
+    /// Sets the command of every robot not yet known: from its report (an executor that
+    /// starts while the fleet is mid-path continues from where the robots are), or from the
+    /// plan's start while the plan has not started (or in open loop).
+    fn know_robots(&mut self, plan: &ActivePlan, t: f64) {
+        for (i, g) in self.governors.iter_mut().enumerate() {
+            if g.known {
+                continue;
+            }
+            *g = match self.reports[i] {
+                Some(report) if !self.gating.open_loop => {
+                    Governor::from_report(&report, plan, i, t)
+                }
+                _ if t <= 0.0 || self.gating.open_loop => {
+                    Governor::at_schedule(plan.robots[i].profile.state_at(t), t)
+                }
+                _ => continue,
+            };
+        }
+        pass_behind(&mut self.book, plan, &self.governors);
+    }
+
+    /// Robot `i`'s command for fleet schedule time `t`, and its setpoint.
+    fn govern(&mut self, plan: &ActivePlan, i: usize, now_ns: u64, t: f64, dt: f64) {
+        let Some(mut g) = self.governors.get(i).copied().filter(|g| g.known) else {
+            return;
+        };
+        let robot = &plan.robots[i];
+        let report = self.reports[i];
+        let healthy =
+            self.gating.open_loop || report.is_some_and(|r| r.healthy(now_ns, &self.gating));
+        self.book.decide_obstacles(plan, i, &g, t);
+        let limit = self.book.next_stop(plan, i);
+        let speed = match report {
+            _ if self.paused || !healthy => 0.0,
+            Some(r) if !self.gating.open_loop => {
+                let age = (t - plan.schedule_time(r.stamp_ns)).max(0.0);
+                let lead = g.command.s - (r.s + r.v * age);
+                (r.v + LEAD_GAIN * (self.gating.lead_limit - lead)).max(0.0)
+            }
+            _ => robot.limits.v_max,
+        };
+        let bound = g.advance(plan, i, t, dt, Cap { limit, speed });
+        let held = bound && limit < robot.path.length();
+        g.holds += u32::from(held && !g.held);
+        g.held = held;
+        g.lost = !healthy;
+        self.governors[i] = g;
+        let pose = robot.path.pose_at(g.command.s);
+        // Capacity equals MAX_ROBOTS, the most robots a plan can hold.
+        let _ = self.setpoints.push(SetpointMsg {
+            version: MESSAGE_VERSION,
+            robot: i as u32,
+            schedule_id: plan.schedule_id,
+            tick: self.tick,
+            stamp_ns: now_ns,
+            sent_ns: 0,
+            t: g.tau,
+            s: g.command.s,
+            v: g.command.v,
+            a: g.command.a,
+            pose: [pose.x, pose.y, pose.theta],
+            curvature: robot.path.curvature_at(g.command.s),
+            valid_until_ns: now_ns.saturating_add(self.horizon_ns),
+            v_max: robot.limits.v_max,
+            a_max: robot.limits.a_max,
+            d_max: robot.limits.d_max,
+        });
+    }
+}
+
+/// Releases every gate whose robot's command is already past the zone's end (a zone behind
+/// a robot binds nothing).
+fn pass_behind(book: &mut GateBook, plan: &ActivePlan, governors: &[Governor]) {
+    for (g, gate) in plan.gates.iter().enumerate() {
+        if governors
+            .get(gate.robot)
+            .is_some_and(|gov| gov.known && gov.command.s >= gate.clear_s)
+        {
+            book.pass(g);
         }
     }
 }

@@ -9,6 +9,8 @@
 //!   the same way, so the loop never allocates or frees.
 //! - [`executor`]: the executor state and one tick: take over a pending plan at exactly its switch time, compute every
 //!   setpoint into a fixed buffer.
+//! - [`gating`]: closed-loop execution: gates on the robots' real progress, the braking
+//!   envelope and each robot's warped schedule clock.
 //! - [`stats`]: loop jitter and compute time in pre-allocated histograms.
 //! - [`run`]: the loop itself, generic over clock and setpoint sink.
 //! - [`receiver`]: the receiver thread that validates schedules into plans off the loop.
@@ -17,6 +19,7 @@
 
 pub mod clock;
 pub mod executor;
+pub mod gating;
 pub mod plan;
 pub mod receiver;
 pub mod run;

@@ -1,18 +1,24 @@
 //! `kinofleet-executor run`: receives schedules over iceoryx2 and publishes every robot's
-//! setpoint at a fixed rate.
+//! setpoint at a fixed rate, gated on the robots' reported states; `pause` and `resume`
+//! command a running executor.
 #![forbid(unsafe_code)]
 
 use clap::{Parser, Subcommand};
 use iceoryx2::prelude::*;
 use kinofleet_executor::clock::MonotonicClock;
 use kinofleet_executor::executor::{DEFAULT_SETPOINT_HORIZON_NS, Executor};
+use kinofleet_executor::gating::{DEFAULT_LEAD_LIMIT, DEFAULT_STATE_TIMEOUT_NS, GatingConfig};
 use kinofleet_executor::plan::ActivePlan;
 use kinofleet_executor::receiver::{ReceiverShared, receive};
 use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, run};
 use kinofleet_executor::sink::IceoryxSink;
 use kinofleet_executor::stats::{LoopStats, Percentiles};
 use kinofleet_shared::cli::positive;
-use kinofleet_shared::ipc::ServiceNames;
+use kinofleet_shared::ipc::services::executor_command_service;
+use kinofleet_shared::ipc::{
+    COMMAND_PAUSE, COMMAND_RESUME, EXECUTOR_PAUSED, ExecutorCommandMsg, MESSAGE_VERSION,
+    ServiceNames,
+};
 use std::io::Write as _;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -53,6 +59,30 @@ enum Command {
         /// SCHED_FIFO priority of the loop thread, 1 to 99 (0: keep the normal scheduler).
         #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u8).range(0..=99))]
         realtime_priority: u8,
+        /// A robot whose newest state is older than this, ms, is lost: its command brakes
+        /// and holds, and the robots ordered after it wait at their gates.
+        #[arg(long, default_value_t = DEFAULT_STATE_TIMEOUT_NS as f64 / 1e6, value_parser = positive)]
+        state_timeout_ms: f64,
+        /// Farthest a robot's command may run ahead of its measured position, m (keep it
+        /// below the planner's --tracking-margin).
+        #[arg(long, default_value_t = DEFAULT_LEAD_LIMIT, value_parser = positive)]
+        lead_limit: f64,
+        /// Run without robot states, taking every command as reached (benchmarks and latency
+        /// measurement without endpoints only; never on a real fleet).
+        #[arg(long)]
+        open_loop: bool,
+    },
+    /// Pauses the fleet: every robot brakes within its limits and holds.
+    Pause {
+        /// Service prefix of the fleet.
+        #[arg(long, default_value = "default")]
+        prefix: String,
+    },
+    /// Resumes a paused fleet on the same schedule, without a jump.
+    Resume {
+        /// Service prefix of the fleet.
+        #[arg(long, default_value = "default")]
+        prefix: String,
     },
 }
 
@@ -116,16 +146,113 @@ fn main() -> ExitCode {
     // iceoryx2 warns that it runs with its default configuration; keep that out of the
     // operator's log unless asked for (IOX2_LOG_LEVEL=Warn).
     set_log_level_from_env_or(LogLevel::Error);
-    let Command::Run {
+    match Cli::parse().command {
+        Command::Run {
+            rate,
+            prefix,
+            time_scale,
+            exit_when_done,
+            ticks,
+            setpoint_horizon_ms,
+            realtime_priority,
+            state_timeout_ms,
+            lead_limit,
+            open_loop,
+        } => {
+            let settings = RunSettings {
+                rate,
+                time_scale,
+                exit_when_done,
+                ticks,
+                horizon_ns: (setpoint_horizon_ms * 1e6).round() as u64,
+                realtime_priority,
+                gating: GatingConfig {
+                    state_timeout_ns: (state_timeout_ms * 1e6).round() as u64,
+                    lead_limit,
+                    open_loop,
+                },
+            };
+            run_executor(&prefix, &settings)
+        }
+        Command::Pause { prefix } => run_command(&prefix, COMMAND_PAUSE),
+        Command::Resume { prefix } => run_command(&prefix, COMMAND_RESUME),
+    }
+}
+
+/// How `run` was asked to run.
+struct RunSettings {
+    rate: f64,
+    time_scale: f64,
+    exit_when_done: bool,
+    ticks: Option<u64>,
+    horizon_ns: u64,
+    realtime_priority: u8,
+    gating: GatingConfig,
+}
+
+/// `pause` / `resume`: sends the command to the running executor and waits for its answer.
+fn run_command(prefix: &str, command: u32) -> ExitCode {
+    match send_command(prefix, command) {
+        Ok(flags) => {
+            let state = if flags & EXECUTOR_PAUSED != 0 {
+                "paused"
+            } else {
+                "running"
+            };
+            println!("fleet {prefix}: {state}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// How long `pause` / `resume` wait for the executor's answer.
+const COMMAND_TIMEOUT: Duration = Duration::from_secs(2);
+
+fn send_command(prefix: &str, command: u32) -> Result<u64, String> {
+    let names = ServiceNames::new(prefix).map_err(|e| e.to_string())?;
+    let node = kinofleet_shared::ipc::open_node().map_err(|e| e.to_string())?;
+    let service = executor_command_service(&node, &names).map_err(|e| e.to_string())?;
+    if service.dynamic_config().number_of_servers() == 0 {
+        return Err(format!("no executor is running under prefix {prefix:?}"));
+    }
+    let client = service
+        .client_builder()
+        .create()
+        .map_err(|e| format!("cannot create the command client: {e}"))?;
+    let pending = client
+        .send_copy(ExecutorCommandMsg {
+            version: MESSAGE_VERSION,
+            command,
+        })
+        .map_err(|e| format!("cannot send the command: {e}"))?;
+    let began = std::time::Instant::now();
+    while began.elapsed() < COMMAND_TIMEOUT {
+        if let Ok(Some(answer)) = pending.receive() {
+            return Ok(*answer);
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Err(format!(
+        "the executor under prefix {prefix:?} did not answer within {COMMAND_TIMEOUT:?}"
+    ))
+}
+
+/// `run`: the receiver thread, the loop, and the closing figures.
+fn run_executor(prefix: &str, settings: &RunSettings) -> ExitCode {
+    let &RunSettings {
         rate,
-        prefix,
         time_scale,
         exit_when_done,
         ticks,
-        setpoint_horizon_ms,
+        horizon_ns,
         realtime_priority,
-    } = Cli::parse().command;
-    let names = match ServiceNames::new(&prefix) {
+        gating,
+    } = settings;
+    let names = match ServiceNames::new(prefix) {
         Ok(n) => n,
         Err(e) => {
             eprintln!("error: {e}");
@@ -155,7 +282,7 @@ fn main() -> ExitCode {
         let _ = std::io::stdout().flush();
         let mut sink = IceoryxSink::new(&node, names.clone(), &flags.rejected);
         let mut stats = LoopStats::new();
-        let mut executor = Executor::with_horizon((setpoint_horizon_ms * 1e6).round() as u64);
+        let mut executor = Executor::with_config(horizon_ns, gating);
         let mut handover = Handover {
             incoming: rx,
             retired: retired_tx,

@@ -1,6 +1,7 @@
 //! Plans the loop executes, prepared off the loop path.
 
 use kinofleet_shared::dynamics::Limits;
+use kinofleet_shared::gating::Gate;
 use kinofleet_shared::ipc::{DecodeError, DecodedSchedule, ScheduleMsg, decode_schedule};
 use kinofleet_shared::path::Path;
 use kinofleet_shared::profile::Profile;
@@ -31,13 +32,23 @@ pub struct ActivePlan {
     pub takes_over_ns: u64,
     /// The robots.
     pub robots: Vec<RobotTrack>,
+    /// The crossing order as gates on the robots' real progress.
+    pub gates: Vec<Gate>,
+    /// Per robot, the indices of the gates that hold it.
+    pub robot_gates: Vec<Vec<usize>>,
 }
 
 impl ActivePlan {
     /// From a decoded schedule, run `time_scale` times faster than real time. A switch time
     /// of 0 means "from the start".
     pub fn new(schedule: DecodedSchedule, time_scale: f64) -> ActivePlan {
+        let mut robot_gates = vec![Vec::new(); schedule.robots.len()];
+        for (g, gate) in schedule.gates.iter().enumerate() {
+            robot_gates[gate.robot].push(g);
+        }
         ActivePlan {
+            gates: schedule.gates,
+            robot_gates,
             schedule_id: schedule.schedule_id,
             clock: ScheduleClock::new(schedule.start_ns, time_scale),
             takes_over_ns: if schedule.switch_ns == 0 {

@@ -3,27 +3,40 @@
 
 use crate::clock::Clock;
 use crate::executor::Executor;
+use crate::gating::Report;
 use crate::plan::ActivePlan;
 use crate::stats::LoopStats;
 use heapless::spsc::{Consumer, Producer};
-use kinofleet_shared::ipc::{EXECUTOR_FINAL, ExecutorStatusMsg, SetpointMsg};
+use kinofleet_shared::ipc::{EXECUTOR_FINAL, ExecutorStatusMsg, MAX_ROBOTS, SetpointMsg};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Capacity of the plan hand-over queues (a power of two; one slot stays free).
 pub const HANDOVER_SLOTS: usize = 8;
 
-/// Where setpoints go each tick (iceoryx2 publishers in production, a buffer in tests).
-pub trait SetpointSink {
-    /// Delivers one tick's setpoints, in plan robot order. Must not block.
+/// The executor's connection to the robots: where setpoints go each tick and where their
+/// states come from (iceoryx2 services in production, simulated robots in tests).
+pub trait RobotLink {
+    /// Delivers one tick's setpoints (each names its robot's index in the plan). Must not
+    /// block.
     fn deliver(&mut self, setpoints: &[SetpointMsg]);
 
+    /// Fills `into` (the running plan's robot order) with each robot's newest state since
+    /// the last call (`None`: nothing new). Must not block.
+    fn states(&mut self, into: &mut [Option<Report>]);
+
     /// Called when a new plan has become current, before its first setpoints: the place to
-    /// prepare per-robot outputs (may allocate; happens only at take-over, not every tick).
+    /// prepare per-robot ports (may allocate; happens only at take-over, not every tick).
     fn plan_changed(&mut self, _plan: &ActivePlan) {}
 
     /// Delivers a status (every [`LoopConfig::status_every`] ticks). Must not block.
     fn status(&mut self, _status: &ExecutorStatusMsg) {}
+
+    /// An operator's pause (`Some(true)`) or resume (`Some(false)`) since the last call.
+    /// Must not block.
+    fn command(&mut self) -> Option<bool> {
+        None
+    }
 }
 
 /// The loop's ends of the two plan queues.
@@ -47,13 +60,13 @@ pub struct LoopConfig {
     pub status_every: u64,
 }
 
-/// Runs the loop from the clock's next period boundary until `stop` is set (or `max_ticks`).
+/// Each tick: operator commands, take-over, robot states, setpoints. Runs the loop from the clock's next period boundary until `stop` is set (or `max_ticks`).
 ///
 /// Deadlines are absolute: tick `k` is due at `first + k * period`, so wake-up latency never
 /// accumulates. After an overrun the missed deadlines are skipped, not bunched. Plans arrive
 /// on `handover.incoming`; displaced plans leave on `handover.retired` (when that queue is
 /// full the executor keeps them until the next tick, never dropping them on the loop).
-pub fn run<C: Clock, S: SetpointSink>(
+pub fn run<C: Clock, S: RobotLink>(
     clock: &C,
     config: LoopConfig,
     executor: &mut Executor,
@@ -65,17 +78,24 @@ pub fn run<C: Clock, S: SetpointSink>(
     let period = config.period_ns.max(1);
     let mut deadline = clock.now_ns() / period * period + period;
     let mut ticks = 0u64;
+    let mut reports = [None; MAX_ROBOTS];
     while !stop.load(Ordering::Relaxed) && config.max_ticks.is_none_or(|m| ticks < m) {
         clock.sleep_until(deadline);
-        let woke = clock.now_ns();
+        let mut woke = clock.now_ns();
         while let Some(plan) = handover.incoming.dequeue() {
             executor.offer(plan);
         }
-        let tick = executor.tick(woke);
-        if let Some(plan) = tick.took_over {
-            sink.plan_changed(plan);
+        if let Some(paused) = sink.command() {
+            executor.set_paused(paused);
         }
-        sink.deliver(tick.setpoints);
+        if let Some(plan) = executor.take_over(woke) {
+            sink.plan_changed(plan);
+            // Preparing ports takes a while: the tick is for the instant the states are read.
+            woke = clock.now_ns();
+        }
+        reports.fill(None);
+        sink.states(&mut reports);
+        sink.deliver(executor.tick(woke, &reports));
         executor.retire(|old| handover.retired.enqueue(old));
         let done = clock.now_ns();
         stats.record(woke.saturating_sub(deadline), done.saturating_sub(woke));
@@ -113,9 +133,10 @@ fn status(
     config: &LoopConfig,
     flags: u64,
 ) -> ExecutorStatusMsg {
+    let status = executor.status(now_ns, stats);
     ExecutorStatusMsg {
         period_ns: config.period_ns,
-        flags,
-        ..executor.status(now_ns, stats)
+        flags: status.flags | flags,
+        ..status
     }
 }

@@ -4,10 +4,11 @@ mod support;
 
 use kinofleet_executor::clock::{Clock, SimClock};
 use kinofleet_executor::executor::Executor;
+use kinofleet_executor::gating::Report;
 use kinofleet_executor::plan::ActivePlan;
-use kinofleet_executor::run::SetpointSink;
+use kinofleet_executor::run::RobotLink;
 use kinofleet_shared::ipc::{ScheduleMsg, SetpointMsg};
-use support::{fastest_schedule, plan, run_simulated, scenario};
+use support::{fastest_schedule, open_loop, plan, run_simulated, scenario, step};
 
 const START: u64 = 1_000_000_000_000;
 
@@ -15,11 +16,11 @@ const START: u64 = 1_000_000_000_000;
 fn setpoints_follow_each_robots_profile_and_path() {
     let fleet = scenario("scc12");
     let doc = fastest_schedule(&fleet);
-    let mut ex = Executor::new();
+    let mut ex = open_loop();
     ex.offer(plan(&fleet, &doc, 1, START, 0));
     for k in 0..300u64 {
         let now = START + k * 100_000_000; // every 0.1 s
-        let setpoints = ex.tick(now).setpoints.to_vec();
+        let setpoints = step(&mut ex, now).1;
         assert_eq!(ex.retired_count(), 0);
         assert_eq!(setpoints.len(), 12);
         let t = k as f64 * 0.1;
@@ -53,9 +54,9 @@ fn setpoints_follow_each_robots_profile_and_path() {
 #[test]
 fn robots_rest_at_their_start_before_the_schedule_begins() {
     let fleet = scenario("cross5");
-    let mut ex = Executor::new();
+    let mut ex = open_loop();
     ex.offer(plan(&fleet, &fastest_schedule(&fleet), 1, START, 0));
-    let setpoints = ex.tick(START - 3_000_000_000).setpoints.to_vec();
+    let setpoints = step(&mut ex, START - 3_000_000_000).1;
     for (sp, robot) in setpoints.iter().zip(&fleet.robots) {
         assert_eq!((sp.s, sp.v, sp.a), (0.0, 0.0, 0.0));
         let start = robot.body.path.pose_at(0.0);
@@ -78,10 +79,10 @@ fn retired_ids(ex: &mut Executor) -> Vec<u64> {
 fn a_full_hand_off_queue_keeps_retired_plans_for_the_next_tick() {
     let fleet = scenario("cross5");
     let doc = fastest_schedule(&fleet);
-    let mut ex = Executor::new();
+    let mut ex = open_loop();
     ex.offer(plan(&fleet, &doc, 1, START, 0));
     ex.offer(plan(&fleet, &doc, 2, START, START + 10));
-    let _ = ex.tick(START + 10);
+    let _ = step(&mut ex, START + 10);
     // The queue refuses: the plan stays with the executor, nothing is dropped.
     ex.retire(Err);
     assert_eq!(ex.retired_count(), 1);
@@ -96,17 +97,17 @@ fn a_new_plan_takes_over_at_exactly_its_switch_tick() {
     // Both plans still hold every robot at its start at the switch (continuous), on time
     // bases a second apart.
     let switch = START + 5_000_000_000;
-    let mut ex = Executor::new();
+    let mut ex = open_loop();
     ex.offer(plan(&fleet, &doc, 1, START + 10_000_000_000, 0));
     ex.offer(plan(&fleet, &doc, 2, START + 11_000_000_000, switch));
     assert_eq!(retired_ids(&mut ex), Vec::<u64>::new());
-    let before = ex.tick(switch - 1);
-    assert!(before.setpoints.iter().all(|sp| sp.schedule_id == 1));
-    assert_eq!(before.took_over.map(|p| p.schedule_id), Some(1));
+    let before = step(&mut ex, switch - 1);
+    assert!(before.1.iter().all(|sp| sp.schedule_id == 1));
+    assert_eq!(before.0, Some(1));
     assert_eq!(retired_ids(&mut ex), Vec::<u64>::new());
-    let at = ex.tick(switch);
-    assert_eq!(at.took_over.map(|p| p.schedule_id), Some(2));
-    let at = at.setpoints.to_vec();
+    let at = step(&mut ex, switch);
+    assert_eq!(at.0, Some(2));
+    let at = at.1;
     assert!(at.iter().all(|sp| sp.schedule_id == 2));
     assert_eq!(
         retired_ids(&mut ex),
@@ -114,7 +115,7 @@ fn a_new_plan_takes_over_at_exactly_its_switch_tick() {
         "the old plan is handed back, not dropped"
     );
     assert!(
-        ex.tick(switch + 1).took_over.is_none(),
+        step(&mut ex, switch + 1).0.is_none(),
         "one take-over per plan"
     );
     // the new plan's time base: schedule time at the switch is -6 s
@@ -128,13 +129,13 @@ fn replans_in_a_row_take_over_in_turn_and_a_later_plan_supersedes_later_switches
     let fleet = scenario("cross5");
     let doc = fastest_schedule(&fleet);
     let second = 1_000_000_000;
-    let mut ex = Executor::new();
+    let mut ex = open_loop();
     ex.offer(plan(&fleet, &doc, 1, START, 0));
     ex.offer(plan(&fleet, &doc, 2, START, START + 2 * second));
     ex.offer(plan(&fleet, &doc, 3, START, START + 3 * second));
     assert_eq!(retired_ids(&mut ex), Vec::<u64>::new());
     let ids = |ex: &mut Executor, t: u64| {
-        let id = ex.tick(t).setpoints[0].schedule_id;
+        let id = step(ex, t).1[0].schedule_id;
         (id, retired_ids(ex).first().copied())
     };
     assert_eq!(ids(&mut ex, START + second), (1, None));
@@ -166,7 +167,9 @@ struct Recorder {
     seen: Vec<(u64, u64)>,
 }
 
-impl SetpointSink for Recorder {
+impl RobotLink for Recorder {
+    fn states(&mut self, _into: &mut [Option<Report>]) {}
+
     fn deliver(&mut self, setpoints: &[SetpointMsg]) {
         if let Some(sp) = setpoints.first()
             && self.seen.len() < self.seen.capacity()
@@ -238,7 +241,9 @@ struct ChangeCounter {
     delivered_before_first_change: usize,
 }
 
-impl SetpointSink for ChangeCounter {
+impl RobotLink for ChangeCounter {
+    fn states(&mut self, _into: &mut [Option<Report>]) {}
+
     fn deliver(&mut self, setpoints: &[SetpointMsg]) {
         if self.changes.is_empty() && !setpoints.is_empty() {
             self.delivered_before_first_change += 1;
@@ -278,7 +283,7 @@ fn a_plan_that_would_jump_the_robots_is_refused_at_its_take_over_tick() {
     let fleet = scenario("cross5");
     let doc = fastest_schedule(&fleet);
     let second = 1_000_000_000;
-    let mut ex = Executor::new();
+    let mut ex = open_loop();
     ex.offer(plan(&fleet, &doc, 1, START, 0));
     // Same motion, started 3 s later: at t = 5 s every moving robot would jump back.
     ex.offer(plan(
@@ -288,11 +293,11 @@ fn a_plan_that_would_jump_the_robots_is_refused_at_its_take_over_tick() {
         START + 3 * second,
         START + 5 * second,
     ));
-    let before = ex.tick(START + 5 * second - 1).setpoints.to_vec();
-    let at = ex.tick(START + 5 * second);
-    assert!(at.took_over.is_none(), "the jumping plan did not take over");
-    assert!(at.setpoints.iter().all(|sp| sp.schedule_id == 1));
-    for (a, b) in before.iter().zip(at.setpoints) {
+    let before = step(&mut ex, START + 5 * second - 1).1;
+    let at = step(&mut ex, START + 5 * second);
+    assert!(at.0.is_none(), "the jumping plan did not take over");
+    assert!(at.1.iter().all(|sp| sp.schedule_id == 1));
+    for (a, b) in before.iter().zip(&at.1) {
         assert!(
             (b.s - a.s).abs() < 0.01 && (b.v - a.v).abs() < 1e-3,
             "{a:?} -> {b:?}"
@@ -314,8 +319,5 @@ fn a_plan_that_would_jump_the_robots_is_refused_at_its_take_over_tick() {
     );
     // A continuous plan (same motion and time base) still takes over.
     ex.offer(plan(&fleet, &doc, 3, START, START + 6 * second));
-    assert_eq!(
-        ex.tick(START + 6 * second).took_over.map(|p| p.schedule_id),
-        Some(3)
-    );
+    assert_eq!(step(&mut ex, START + 6 * second).0, Some(3));
 }

@@ -5,9 +5,8 @@
 mod support;
 
 use kinofleet_executor::clock::SimClock;
-use kinofleet_executor::executor::Executor;
 use kinofleet_executor::plan::ActivePlan;
-use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, SetpointSink, run};
+use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, RobotLink, run};
 use kinofleet_executor::stats::LoopStats;
 use kinofleet_shared::ipc::SetpointMsg;
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -43,7 +42,9 @@ struct Sink {
     statuses: u64,
 }
 
-impl SetpointSink for Sink {
+impl RobotLink for Sink {
+    fn states(&mut self, _into: &mut [Option<kinofleet_executor::gating::Report>]) {}
+
     fn deliver(&mut self, setpoints: &[SetpointMsg]) {
         self.checksum += setpoints.iter().map(|s| s.s + s.pose[0]).sum::<f64>();
     }
@@ -72,7 +73,7 @@ fn ticks_neither_allocate_nor_free() {
     };
     assert!(tx.enqueue(first).is_ok() && tx.enqueue(second).is_ok());
     let mut stats = LoopStats::new();
-    let mut executor = Executor::new();
+    let mut executor = support::open_loop();
     let mut sink = Sink {
         checksum: 0.0,
         statuses: 0,

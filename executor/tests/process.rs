@@ -79,6 +79,9 @@ fn executor_process_drives_a_schedule_to_arrival() {
             "--time-scale",
             "4",
             "--exit-when-done",
+            // No endpoints here: the commands are taken as reached. Closed loop through the
+            // real processes is the end-to-end suites' part.
+            "--open-loop",
         ],
         Stdio::piped(),
     );

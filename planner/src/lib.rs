@@ -7,6 +7,7 @@
 //! - [`timing`]: traversal-time bounds, boundary-speed passes and profile synthesis.
 //! - [`coordination`]: the crossing-order problem and its solvers (precedence search, MILP,
 //!   heuristic, solver backends).
+//! - [`gates`]: a schedule's crossing order as gates on the robots' real progress.
 //! - [`schedule`]: planning end to end into a schedule document.
 //! - [`check`]: the independent schedule validator.
 //! - [`svg`], [`report`], [`bench`](mod@bench), [`synthetic`]: pictures, reports, benchmarks, test fleets.
@@ -15,6 +16,7 @@
 pub mod bench;
 pub mod check;
 pub mod coordination;
+pub mod gates;
 pub mod replan;
 pub mod report;
 pub mod schedule;

@@ -8,6 +8,7 @@
 //! being planned wait in the service and are merged into the next replan (answered alike);
 //! if a merged batch fails, each of its requests is retried alone.
 
+use crate::gates::gates;
 use crate::replan::{OrderBudget, PathChange, ReplanError, Replanned, RunningPlan, replan};
 use crate::schedule::{Plan, PlanConfig, PlanError};
 use iceoryx2::port::update_connections::UpdateConnections as _;
@@ -23,8 +24,8 @@ use kinofleet_shared::ipc::services::{
 use kinofleet_shared::ipc::zeroed::PublishError;
 use kinofleet_shared::ipc::zeroed::publish_in_place;
 use kinofleet_shared::ipc::{
-    EXECUTOR_FINAL, EncodeError, IpcSetupError, MESSAGE_VERSION, PlannerStatusMsg, ScheduleMsg,
-    ServiceNames, encode_schedule,
+    EXECUTOR_FINAL, EncodeError, ExecutorStatusMsg, IpcSetupError, MESSAGE_VERSION,
+    PlannerStatusMsg, ScheduleMsg, ServiceNames, encode_gates, encode_schedule,
 };
 use kinofleet_shared::time::{ScheduleClock, monotonic_now_ns};
 use std::time::{Duration, Instant};
@@ -90,6 +91,27 @@ fn refuse_if_fleet_moving(
     Ok(())
 }
 
+/// Writes the running plan's schedule and its gates (its crossing order, enforced by the
+/// executor on the robots' real progress) into a message.
+fn encode_running(
+    msg: &mut ScheduleMsg,
+    running: &RunningPlan,
+    schedule_id: u64,
+    start_ns: u64,
+    switch_ns: u64,
+) -> Result<(), EncodeError> {
+    let fleet = &running.fleet;
+    encode_schedule(
+        msg,
+        fleet,
+        &running.schedule,
+        schedule_id,
+        start_ns,
+        switch_ns,
+    )?;
+    encode_gates(msg, &gates(fleet, &running.zones, &running.schedule))
+}
+
 /// What `serve` published.
 #[derive(Debug, Clone, Copy)]
 pub struct Served {
@@ -143,9 +165,16 @@ enum AttemptError {
     Other(String),
 }
 
+/// Schedules `serve` remembers, newest last, to fall back on when the executor refuses one.
+const REMEMBERED_SCHEDULES: usize = 8;
+
 /// Serving state: the running plan and what replanning learned about its own speed.
 struct Server {
     running: RunningPlan,
+    /// The schedules published, oldest first (id and plan), the running one last.
+    published: std::collections::VecDeque<(u64, RunningPlan)>,
+    /// The last schedule the executor reported refusing at its take-over (0: none).
+    refused: u64,
     schedule_id: u64,
     start_ns: u64,
     last_switch_ns: u64,
@@ -155,6 +184,32 @@ struct Server {
 }
 
 impl Server {
+    /// Keeps the running plan as schedule `id` for a fall-back.
+    fn remember(&mut self, id: u64) {
+        self.published.push_back((id, self.running.clone()));
+        while self.published.len() > REMEMBERED_SCHEDULES {
+            self.published.pop_front();
+        }
+    }
+
+    /// Reads the executor's take-over refusals: a schedule it refused never ran, so the
+    /// planner falls back to the newest schedule published before it (what the executor kept
+    /// running) and plans the next change from that. Returns what it did, for the log.
+    fn follow_refusals(&mut self, status: &ExecutorStatusMsg) -> Option<String> {
+        let refused = status.last_refused_schedule;
+        if refused == 0 || refused == self.refused {
+            return None;
+        }
+        self.refused = refused;
+        let position = self.published.iter().position(|(id, _)| *id == refused)?;
+        let (kept, plan) = self.published.get(position.checked_sub(1)?)?.clone();
+        self.published.truncate(position);
+        self.running = plan;
+        Some(format!(
+            "the executor refused schedule {refused} at its take-over (the robots' commands were not continuous with it); replanning continues from schedule {kept}"
+        ))
+    }
+
     fn schedule_time(&self, ns: u64) -> f64 {
         ScheduleClock::new(self.start_ns, self.options.time_scale).schedule_time(ns)
     }
@@ -247,20 +302,14 @@ impl Server {
         let publish_started = Instant::now();
         let id = self.schedule_id + 1;
         publish_in_place(publisher, |msg| {
-            encode_schedule(
-                msg,
-                &done.running.fleet,
-                &done.running.schedule,
-                id,
-                self.start_ns,
-                switch_ns,
-            )
+            encode_running(msg, &done.running, id, self.start_ns, switch_ns)
         })
         .map_err(|e| AttemptError::Other(format!("cannot publish the new schedule: {e}")))?;
         let published = publish_started.elapsed();
         self.schedule_id = id;
         self.last_switch_ns = switch_ns;
         self.running = done.running;
+        self.remember(id);
         let mut stage_ns = [0u64; 8];
         let ns = |d: Duration| d.as_nanos() as u64;
         stage_ns[ReplanStage::Prepare as usize] = ns(done.times.prepare);
@@ -347,12 +396,20 @@ pub fn serve(
     // (ns), every replan adds one; a restarted planner starts later, above any id before.
     let first_id = monotonic_now_ns();
     let start_ns = monotonic_now_ns() + options.start_delay.as_nanos() as u64;
+    let running = RunningPlan::new(fleet.clone(), plan, config.clone());
     publish_in_place(&publisher, |msg| {
-        encode_schedule(msg, fleet, &plan.schedule, first_id, start_ns, 0)
+        encode_running(msg, &running, first_id, start_ns, 0)
     })?;
     let exit_after = options.exit_after;
+    let executor_status = executor_status_service(&node, names)
+        .map_err(IpcSetupError::from)?
+        .subscriber_builder()
+        .create()
+        .map_err(IpcSetupError::from)?;
     let mut server = Server {
-        running: RunningPlan::new(fleet.clone(), plan, config.clone()),
+        published: std::collections::VecDeque::from([(first_id, running.clone())]),
+        refused: 0,
+        running,
         schedule_id: first_id,
         start_ns,
         last_switch_ns: start_ns,
@@ -369,6 +426,11 @@ pub fn serve(
     let began = Instant::now();
     // `wait` returns an error on SIGINT/SIGTERM: the loop ends and every port is released.
     while node.wait(Duration::from_millis(2)).is_ok() {
+        while let Ok(Some(status)) = executor_status.receive() {
+            if let Some(what) = server.follow_refusals(&status) {
+                eprintln!("kinofleet-planner: {what}");
+            }
+        }
         // Connects subscribers that joined since the last round and hands them the history:
         // an executor started after the planner still gets the running schedule.
         if let Err(e) = publisher.update_connections() {

@@ -8,6 +8,7 @@
 //! - [`geometry`]: footprints, obstacles and overlap queries (the only parry2d user).
 //! - [`dynamics`]: constant double-integrator limits and the car-model reduction.
 //! - [`profile`]: validated phase lists and their evaluation.
+//! - [`gating`]: a schedule's crossing order as gates on the robots' real progress.
 //! - [`ipc`]: the iceoryx2 message types shared by planner, executor and robot endpoints.
 //! - [`time`]: monotonic instants and the schedule clock every process converts through.
 // Unsafe code is denied everywhere but `ipc::zeroed`, the one place that initialises
@@ -18,6 +19,7 @@ pub mod cli;
 pub mod document;
 pub mod dynamics;
 pub mod fleet;
+pub mod gating;
 pub mod geometry;
 pub mod ipc;
 pub mod path;

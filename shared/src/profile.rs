@@ -285,6 +285,19 @@ impl Profile {
 }
 
 impl Profile {
+    /// When the body rests at time `t` (before its first phase, or in a phase of zero speed
+    /// and acceleration that is not the last), the time that rest ends; `None` while it moves
+    /// or once it has arrived.
+    pub fn rest_until(&self, t: f64) -> Option<f64> {
+        let next = self.phases.partition_point(|p| p.t <= t);
+        let following = self.phases.get(next)?;
+        match next.checked_sub(1).map(|i| &self.phases[i]) {
+            None => Some(following.t),
+            Some(p) if p.v == 0.0 && p.a == 0.0 => Some(following.t),
+            Some(_) => None,
+        }
+    }
+
     /// The first time the body reaches arc length `s` or beyond (0 if it starts there;
     /// infinite if it never does). Arc length never decreases along a valid profile.
     pub fn time_reaching(&self, s: f64) -> f64 {

@@ -68,6 +68,23 @@ pub struct FleetRunConfig {
     /// Fault injection: SIGKILL the planner at this schedule time and start a new one with
     /// the same prefix while the fleet moves.
     pub restart_planner_at: Option<f64>,
+    /// Fault injection: SIGKILL the executor at this schedule time and start a new one at
+    /// once, while the fleet moves (it resumes from the robots' reported states).
+    pub restart_executor_at: Option<f64>,
+    /// Fault injection in the simulated robots: `kinofleet-sim` arguments such as
+    /// `--stall r03:18:5`, `--slow r02:0.5`, `--drop r00:10`.
+    pub sim_faults: Vec<String>,
+    /// Operator pause at this schedule time, resumed after this many schedule seconds
+    /// (`kinofleet-executor pause` / `resume`).
+    pub pause: Option<(f64, f64)>,
+    /// End the run at this schedule time whether or not every robot has arrived (a robot
+    /// that stopped reporting holds the robots ordered after it for good).
+    pub stop_at: Option<f64>,
+    /// End the run this many schedule seconds after the planned makespan, whether or not
+    /// every robot has arrived.
+    pub stop_after_plan: Option<f64>,
+    /// The executor's setpoint validity horizon, real ms (`None`: its default).
+    pub setpoint_horizon_ms: Option<f64>,
 }
 
 /// Real time the endpoints get to brake to a stop after the executor was killed.
@@ -120,6 +137,12 @@ impl FleetRunConfig {
             min_lead: None,
             kill_executor_at: None,
             restart_planner_at: None,
+            restart_executor_at: None,
+            sim_faults: Vec::new(),
+            pause: None,
+            stop_at: None,
+            stop_after_plan: None,
+            setpoint_horizon_ms: None,
         }
     }
 }
@@ -240,6 +263,109 @@ pub struct FleetRunSummary {
     /// How the planner started after a SIGKILL mid-run (fault injection) ended: its exit
     /// status and stderr (`None`: no restart, or it was still running at the end).
     pub planner_restart: Option<(std::process::ExitStatus, String)>,
+    /// Schedule time at which the executor was killed and restarted, s.
+    pub executor_restarted_at: Option<f64>,
+    /// What `kinofleet-executor pause` and `resume` printed, in order.
+    pub operator_answers: Vec<String>,
+    /// The executor's statuses, every one received (for holds, delays, pauses).
+    pub statuses: Vec<ExecutorStatusMsg>,
+}
+
+/// The run's fault injections and operator commands, fired at their schedule times.
+#[derive(Default)]
+struct Injector {
+    /// When the executor was killed for good (schedule s, and the instant).
+    killed: Option<(f64, Instant)>,
+    /// The planner restart: `Some(None)` while the new planner runs.
+    planner_restart: Option<Option<(std::process::ExitStatus, String)>>,
+    /// When the executor was restarted, schedule s.
+    executor_restarted: Option<f64>,
+    /// Pause and resume sent.
+    paused: bool,
+    resumed: bool,
+    answers: Vec<String>,
+}
+
+impl Injector {
+    /// Fires whatever is due at schedule time `now_t`.
+    fn fire(
+        &mut self,
+        config: &FleetRunConfig,
+        now_t: f64,
+        procs: &mut Processes,
+    ) -> Result<(), FleetRunError> {
+        if let Some(at) = config.kill_executor_at
+            && self.killed.is_none()
+            && now_t >= at
+        {
+            procs.executor.kill();
+            self.killed = Some((now_t, Instant::now()));
+        }
+        if let Some(at) = config.restart_executor_at
+            && self.executor_restarted.is_none()
+            && now_t >= at
+        {
+            procs.executor.kill();
+            procs.executor =
+                Proc::start("kinofleet-executor", &config.bin_dir, &procs.executor_args)?;
+            self.executor_restarted = Some(now_t);
+        }
+        if let Some(at) = config.restart_planner_at
+            && self.planner_restart.is_none()
+            && now_t >= at
+        {
+            // SIGKILL, then a new planner with the same prefix while the fleet moves.
+            procs.planner.kill();
+            procs.planner = Proc::start("kinofleet-planner", &config.bin_dir, &procs.planner_args)?;
+            self.planner_restart = Some(None);
+        }
+        if let Some(None) = self.planner_restart
+            && let Some(status) = procs.planner.exited()
+        {
+            let stderr = procs
+                .planner
+                .stderr
+                .lock()
+                .map(|s| s.clone())
+                .unwrap_or_default();
+            self.planner_restart = Some(Some((status, stderr)));
+        }
+        if let Some((at, seconds)) = config.pause {
+            if !self.paused && now_t >= at {
+                self.paused = true;
+                self.answers.push(operator(config, "pause"));
+            }
+            if self.paused && !self.resumed && now_t >= at + seconds {
+                self.resumed = true;
+                self.answers.push(operator(config, "resume"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Runs `kinofleet-executor pause|resume` and returns what it printed (or why it failed).
+fn operator(config: &FleetRunConfig, command: &str) -> String {
+    let out = Command::new(config.bin_dir.join("kinofleet-executor"))
+        .args([command, "--prefix", &config.prefix])
+        .output();
+    match out {
+        Ok(o) => format!(
+            "{command}: {}{}",
+            String::from_utf8_lossy(&o.stdout).trim(),
+            String::from_utf8_lossy(&o.stderr).trim()
+        ),
+        Err(e) => format!("{command}: cannot run: {e}"),
+    }
+}
+
+/// The fleet's processes and how to start them again.
+struct Processes {
+    executor: Proc,
+    executor_args: Vec<String>,
+    sim: Proc,
+    planner: Proc,
+    planner_args: Vec<String>,
 }
 
 /// A started process whose stdout lines arrive on a channel; killed if dropped while running.
@@ -508,6 +634,9 @@ fn executor_report(
 }
 
 /// Runs the fleet of `config.scenario` to completion and checks the recorded trace.
+///
+/// Stages: start the processes ([`start_processes`]), supervise the run with its fault
+/// injections ([`supervise`]), then wait for the executor's end and judge the trace.
 pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunError> {
     set_log_level_from_env_or(LogLevel::Error);
     let began = Instant::now();
@@ -516,34 +645,90 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
         Fleet::load(&config.scenario).map_err(|e| FleetRunError::Scenario(e.to_string()))?;
     let names =
         ServiceNames::new(&config.prefix).map_err(|e| FleetRunError::Scenario(e.to_string()))?;
-    let scenario = config.scenario.display().to_string();
-    let s = |x: f64| x.to_string();
-    let dir = &config.bin_dir;
     let _ = std::fs::remove_file(&config.trace);
+    let watch = Watch::open(&names)?;
+    let (mut procs, first_status, planner_status) = start_processes(config, &fleet, &watch, until)?;
+    let run = supervise(config, &fleet, &watch, &mut procs, planner_status, until)?;
+    let mut last_status = run.last_status.or(Some(first_status));
+    // The executor ends by itself once the schedule is done (or was stopped with the run).
+    while procs.executor.exited().is_none() {
+        if Instant::now() >= until {
+            return Err(FleetRunError::Timeout(config.timeout));
+        }
+        while let Ok(Some(status)) = watch.status.receive() {
+            last_status = Some(*status);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // Its final status comes last, after its loop ended.
+    while let Ok(Some(status)) = watch.status.receive() {
+        last_status = Some(*status);
+    }
+    procs.planner.terminate();
+    drop(watch);
+    let trace_error = |reason: String| FleetRunError::Trace {
+        path: config.trace.clone(),
+        reason,
+    };
+    let text = std::fs::read_to_string(&config.trace).map_err(|e| trace_error(e.to_string()))?;
+    let trace = TraceDoc::parse(&text).map_err(|e| trace_error(e.to_string()))?;
+    let check = check_trace(
+        &fleet,
+        &trace,
+        &TraceCheckConfig {
+            tracking_margin: Some(config.tracking_margin),
+            ..TraceCheckConfig::default()
+        },
+    );
+    let _ = std::io::stderr().flush();
+    let injector = run.injector;
+    Ok(FleetRunSummary {
+        replans: run.records,
+        executed_schedules: run.executed,
+        executor_killed_at: injector.killed.map(|(t, _)| t),
+        planner_restart: injector.planner_restart.flatten(),
+        executor_restarted_at: injector.executor_restarted,
+        operator_answers: injector.answers,
+        statuses: run.statuses,
+        planner: planner_status,
+        check,
+        executor: executor_report(Some(first_status), last_status),
+        trace,
+        wall: began.elapsed(),
+    })
+}
 
-    let mut executor_args = vec![
+/// The executor's command line for `config`.
+fn executor_args(config: &FleetRunConfig) -> Vec<String> {
+    let mut args: Vec<String> = vec![
         "run".into(),
         "--prefix".into(),
         config.prefix.clone(),
         "--rate".into(),
-        s(config.rate),
+        config.rate.to_string(),
         "--time-scale".into(),
-        s(config.time_scale),
+        config.time_scale.to_string(),
         "--realtime-priority".into(),
         config.realtime_priority.to_string(),
     ];
     match config.hold {
         Some(hold) => {
             let ticks = (hold.as_secs_f64() * config.rate).round() as u64;
-            executor_args.extend(["--ticks".into(), ticks.to_string()]);
+            args.extend(["--ticks".into(), ticks.to_string()]);
         }
-        None => executor_args.push("--exit-when-done".into()),
+        None => args.push("--exit-when-done".into()),
     }
-    let watch = Watch::open(&names)?;
-    let mut executor = Proc::start("kinofleet-executor", dir, &executor_args)?;
-    let first_status = watch.executor_ready(&mut executor, until)?;
-    let mut sim_args = vec![
-        scenario.clone(),
+    if let Some(ms) = config.setpoint_horizon_ms {
+        args.extend(["--setpoint-horizon-ms".into(), ms.to_string()]);
+    }
+    args
+}
+
+/// The simulated endpoints' command line.
+fn sim_args(config: &FleetRunConfig) -> Vec<String> {
+    let s = |x: f64| x.to_string();
+    let mut args = vec![
+        config.scenario.display().to_string(),
         "--prefix".into(),
         config.prefix.clone(),
         "--time-scale".into(),
@@ -562,16 +747,21 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
         config.trace.display().to_string(),
     ];
     if config.busy_poll {
-        sim_args.push("--busy-poll".into());
+        args.push("--busy-poll".into());
     }
-    if config.hold.is_none() {
-        sim_args.push("--exit-when-arrived".into());
+    if config.hold.is_none() && config.stop_at.is_none() && config.stop_after_plan.is_none() {
+        args.push("--exit-when-arrived".into());
     }
-    let mut sim = Proc::start("kinofleet-sim", dir, &sim_args)?;
-    watch.endpoints_ready(&fleet, &mut sim, until)?;
-    let planner_args: Vec<String> = vec![
+    args.extend(config.sim_faults.iter().cloned());
+    args
+}
+
+/// The planner's command line.
+fn planner_args(config: &FleetRunConfig) -> Vec<String> {
+    let s = |x: f64| x.to_string();
+    vec![
         "serve".into(),
-        scenario,
+        config.scenario.display().to_string(),
         "--prefix".into(),
         config.prefix.clone(),
         "--start-delay".into(),
@@ -584,7 +774,25 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
         s(config.time_scale),
         "--min-lead-ms".into(),
         s(config.min_lead.map_or(40.0, |d| d.as_secs_f64() * 1e3)),
-    ];
+    ]
+}
+
+/// Starts the executor, then the endpoints, then the planner, each once the one before is
+/// ready (over the typed services); returns them with the executor's first status and the
+/// planner's.
+fn start_processes(
+    config: &FleetRunConfig,
+    fleet: &Fleet,
+    watch: &Watch,
+    until: Instant,
+) -> Result<(Processes, ExecutorStatusMsg, PlannerStatusMsg), FleetRunError> {
+    let dir = &config.bin_dir;
+    let executor_args = executor_args(config);
+    let mut executor = Proc::start("kinofleet-executor", dir, &executor_args)?;
+    let first_status = watch.executor_ready(&mut executor, until)?;
+    let mut sim = Proc::start("kinofleet-sim", dir, &sim_args(config))?;
+    watch.endpoints_ready(fleet, &mut sim, until)?;
+    let planner_args = planner_args(config);
     let mut planner = Proc::start("kinofleet-planner", dir, &planner_args)?;
     if config.progress {
         eprint!("planning {} ...", fleet.name);
@@ -593,140 +801,187 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
     if config.progress {
         eprintln!(" published");
     }
+    let procs = Processes {
+        executor,
+        executor_args,
+        sim,
+        planner,
+        planner_args,
+    };
+    Ok((procs, first_status, planner_status))
+}
 
-    let node = &watch.node;
-    let status_sub = &watch.status;
-    let mut state_subs = Vec::new();
-    for robot in &fleet.robots {
-        state_subs.push(
-            state_service(node, &names, &robot.body.id)
+/// What supervising a run gathered.
+struct Supervised {
+    last_status: Option<ExecutorStatusMsg>,
+    statuses: Vec<ExecutorStatusMsg>,
+    executed: Vec<u64>,
+    records: Vec<ReplanRecord>,
+    injector: Injector,
+}
+
+/// The fleet as the supervisor last heard it.
+struct Observed {
+    state_subs: Vec<Subscriber<ipc::Service, kinofleet_shared::ipc::StateMsg, ()>>,
+    schedule_sub: Subscriber<ipc::Service, kinofleet_shared::ipc::ScheduleMsg, ()>,
+    paths: std::collections::HashMap<String, kinofleet_shared::path::Path>,
+    latest_state: Vec<Option<kinofleet_shared::ipc::StateMsg>>,
+    arrived: Vec<bool>,
+    worst_error: f64,
+}
+
+impl Observed {
+    fn open(fleet: &Fleet, watch: &Watch) -> Result<Observed, FleetRunError> {
+        let mut state_subs = Vec::new();
+        for robot in &fleet.robots {
+            state_subs.push(
+                state_service(&watch.node, &watch.names, &robot.body.id)
+                    .map_err(IpcSetupError::from)?
+                    .subscriber_builder()
+                    .create()
+                    .map_err(IpcSetupError::from)?,
+            );
+        }
+        let schedule_sub =
+            kinofleet_shared::ipc::services::schedule_service(&watch.node, &watch.names)
                 .map_err(IpcSetupError::from)?
                 .subscriber_builder()
                 .create()
-                .map_err(IpcSetupError::from)?,
-        );
+                .map_err(IpcSetupError::from)?;
+        Ok(Observed {
+            state_subs,
+            schedule_sub,
+            paths: std::collections::HashMap::new(),
+            latest_state: vec![None; fleet.robots.len()],
+            arrived: vec![false; fleet.robots.len()],
+            worst_error: 0.0,
+        })
     }
-    let schedule_sub = kinofleet_shared::ipc::services::schedule_service(node, &names)
-        .map_err(IpcSetupError::from)?
-        .subscriber_builder()
-        .create()
-        .map_err(IpcSetupError::from)?;
-    let mut paths: std::collections::HashMap<String, kinofleet_shared::path::Path> =
-        std::collections::HashMap::new();
-    let mut replans = config.replans.clone();
-    replans.sort_by(|a, b| a.at.total_cmp(&b.at));
-    let mut replans = std::collections::VecDeque::from(replans);
-    let mut records = Vec::new();
-    let mut executed: Vec<u64> = Vec::new();
-    let mut latest_state: Vec<Option<kinofleet_shared::ipc::StateMsg>> =
-        vec![None; fleet.robots.len()];
-    let first_status = Some(first_status);
-    let mut last_status: Option<ExecutorStatusMsg> = first_status;
-    let mut arrived = vec![false; fleet.robots.len()];
-    let mut worst_error = 0.0_f64;
-    let mut last_print = Instant::now();
-    let mut killed: Option<(f64, Instant)> = None;
-    let mut restarted: Option<Option<(std::process::ExitStatus, String)>> = None;
-    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let sim_status = loop {
-        while let Ok(Some(status)) = status_sub.receive() {
-            last_status = Some(*status);
-            if status.schedule_id != 0 && executed.last() != Some(&status.schedule_id) {
-                executed.push(status.schedule_id);
-            }
-        }
-        for (i, sub) in state_subs.iter().enumerate() {
+
+    /// Takes every new robot state and schedule.
+    fn update(&mut self) {
+        for (i, sub) in self.state_subs.iter().enumerate() {
             while let Ok(Some(state)) = sub.receive() {
-                arrived[i] = state.flags & STATE_ARRIVED != 0;
-                worst_error = worst_error.max(state.tracking_error);
-                latest_state[i] = Some(*state);
+                self.arrived[i] = state.flags & STATE_ARRIVED != 0;
+                self.worst_error = self.worst_error.max(state.tracking_error);
+                self.latest_state[i] = Some(*state);
             }
         }
-        while let Ok(Some(sample)) = schedule_sub.receive() {
+        while let Ok(Some(sample)) = self.schedule_sub.receive() {
             if let Ok(decoded) = kinofleet_shared::ipc::decode_schedule(&sample) {
                 for r in decoded.robots {
-                    paths.insert(r.id, r.path);
+                    self.paths.insert(r.id, r.path);
                 }
             }
         }
-        if replans.front().is_some_and(|r| {
-            ScheduleClock::new(planner_status.start_ns, config.time_scale)
-                .schedule_time(monotonic_now_ns())
-                >= r.at
-        }) && let Some(request) = replans.pop_front()
+    }
+
+    /// The live progress line.
+    fn progress_line(&self, t: f64, planned: f64, status: Option<&ExecutorStatusMsg>) -> String {
+        let jitter = status.map_or(0.0, |s| s.jitter_ns[1] as f64 / 1e3);
+        let held = status.map_or(0, |s| s.held_mask.count_ones());
+        format!(
+            "t {t:6.1} s of {planned:.1} s | arrived {:2}/{} | held {held} | worst tracking error {:5.1} mm | loop jitter p99 {jitter:.0} us",
+            self.arrived.iter().filter(|a| **a).count(),
+            self.arrived.len(),
+            self.worst_error * 1e3
+        )
+    }
+}
+
+/// Watches the run until the endpoints end: executor statuses, robot states, scheduled path
+/// changes, fault injections and operator commands, the progress line.
+fn supervise(
+    config: &FleetRunConfig,
+    fleet: &Fleet,
+    watch: &Watch,
+    procs: &mut Processes,
+    planner_status: PlannerStatusMsg,
+    until: Instant,
+) -> Result<Supervised, FleetRunError> {
+    let mut observed = Observed::open(fleet, watch)?;
+    let mut replans = config.replans.clone();
+    replans.sort_by(|a, b| a.at.total_cmp(&b.at));
+    let mut replans = std::collections::VecDeque::from(replans);
+    let mut out = Supervised {
+        last_status: None,
+        statuses: Vec::new(),
+        executed: Vec::new(),
+        records: Vec::new(),
+        injector: Injector::default(),
+    };
+    let clock = ScheduleClock::new(planner_status.start_ns, config.time_scale);
+    let stop_at = config.stop_at.or(config
+        .stop_after_plan
+        .map(|after| planner_status.makespan + after));
+    let mut last_print = Instant::now();
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let sim_status = loop {
+        while let Ok(Some(status)) = watch.status.receive() {
+            out.last_status = Some(*status);
+            out.statuses.push(*status);
+            if status.schedule_id != 0 && out.executed.last() != Some(&status.schedule_id) {
+                out.executed.push(status.schedule_id);
+            }
+        }
+        observed.update();
+        let now_t = clock.schedule_time(monotonic_now_ns());
+        if replans.front().is_some_and(|r| now_t >= r.at)
+            && let Some(request) = replans.pop_front()
         {
-            records.push(request_detours(
-                &fleet,
-                &names,
+            let (paths, states) = (&observed.paths, &observed.latest_state);
+            out.records.push(request_detours(
+                fleet,
+                &watch.names,
                 &request,
-                &paths,
-                &latest_state,
+                paths,
+                states,
             ));
         }
         if config.progress
             && last_print.elapsed() >= Duration::from_millis(if tty { 200 } else { 5000 })
         {
             last_print = Instant::now();
-            let t = ScheduleClock::new(planner_status.start_ns, config.time_scale)
-                .schedule_time(monotonic_now_ns());
-            let planned = planner_status.makespan;
-            let jitter = last_status.map_or(0.0, |s| s.jitter_ns[1] as f64 / 1e3);
-            let line = format!(
-                "t {t:6.1} s of {planned:.1} s | arrived {:2}/{} | worst tracking error {:5.1} mm | loop jitter p99 {jitter:.0} us",
-                arrived.iter().filter(|a| **a).count(),
-                arrived.len(),
-                worst_error * 1e3
-            );
+            let line =
+                observed.progress_line(now_t, planner_status.makespan, out.last_status.as_ref());
             if tty {
                 eprint!("\r{line}   ");
             } else {
                 eprintln!("{line}");
             }
         }
-        let now_t = ScheduleClock::new(planner_status.start_ns, config.time_scale)
-            .schedule_time(monotonic_now_ns());
-        if let Some(at) = config.kill_executor_at
-            && killed.is_none()
-            && now_t >= at
-        {
-            executor.kill();
-            killed = Some((now_t, Instant::now()));
+        out.injector.fire(config, now_t, procs)?;
+        let settled = out
+            .injector
+            .killed
+            .is_some_and(|(_, when)| when.elapsed() >= EXECUTOR_KILL_SETTLE);
+        if settled || stop_at.is_some_and(|at| now_t >= at) {
+            procs.sim.terminate();
+            procs.executor.terminate();
         }
-        if killed.is_some_and(|(_, when)| when.elapsed() >= EXECUTOR_KILL_SETTLE) {
-            sim.terminate();
-        }
-        if let Some(status) = sim.exited() {
+        if let Some(status) = procs.sim.exited() {
             break status;
         }
-        if let Some(status) = executor.exited().filter(|_| killed.is_none()) {
+        if let Some(status) = procs
+            .executor
+            .exited()
+            .filter(|_| out.injector.killed.is_none())
+        {
             if !status.success() {
-                return Err(executor.failure(format!("exited with {status}")));
+                return Err(procs.executor.failure(format!("exited with {status}")));
             }
             if config.hold.is_some() {
                 // The benchmark is over: the robots stop and write their trace.
-                sim.terminate();
-                if let Some(status) = sim.exited() {
+                procs.sim.terminate();
+                if let Some(status) = procs.sim.exited() {
                     break status;
                 }
             }
         }
-        if let Some(at) = config.restart_planner_at
-            && restarted.is_none()
-            && now_t >= at
-        {
-            // SIGKILL, then a new planner with the same prefix while the fleet moves.
-            planner.kill();
-            planner = Proc::start("kinofleet-planner", dir, &planner_args)?;
-            restarted = Some(None);
-        }
-        if let Some(None) = restarted
-            && let Some(status) = planner.exited()
-        {
-            let stderr = planner.stderr.lock().map(|s| s.clone()).unwrap_or_default();
-            restarted = Some(Some((status, stderr)));
-        }
-        if restarted.is_none() && planner.exited().is_some() {
-            return Err(planner.failure("ended while the fleet was running".into()));
+        if out.injector.planner_restart.is_none() && procs.planner.exited().is_some() {
+            return Err(procs
+                .planner
+                .failure("ended while the fleet was running".into()));
         }
         if Instant::now() >= until {
             return Err(FleetRunError::Timeout(config.timeout));
@@ -736,57 +991,16 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
     if config.progress {
         eprintln!();
     }
-    let sim_lines = sim.drain();
-    // After a fault the endpoints are stopped by hand, before every robot arrived.
-    if !sim_status.success() && killed.is_none() {
-        return Err(sim.failure(format!(
+    let sim_lines = procs.sim.drain();
+    // After a fault, or at the stated end, the endpoints are stopped by hand.
+    let stopped = out.injector.killed.is_some() || stop_at.is_some();
+    if !sim_status.success() && !stopped {
+        return Err(procs.sim.failure(format!(
             "exited with {sim_status}: {}",
             sim_lines.join(" | ")
         )));
     }
-    // The executor ends by itself once the schedule is done.
-    while executor.exited().is_none() {
-        if Instant::now() >= until {
-            return Err(FleetRunError::Timeout(config.timeout));
-        }
-        while let Ok(Some(status)) = status_sub.receive() {
-            last_status = Some(*status);
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    // Its final status comes last, after its loop ended.
-    while let Ok(Some(status)) = status_sub.receive() {
-        last_status = Some(*status);
-    }
-    planner.terminate();
-    drop((state_subs, schedule_sub, watch));
-    let report = executor_report(first_status, last_status);
-    let trace_error = |reason: String| FleetRunError::Trace {
-        path: config.trace.clone(),
-        reason,
-    };
-    let text = std::fs::read_to_string(&config.trace).map_err(|e| trace_error(e.to_string()))?;
-    let trace = TraceDoc::parse(&text).map_err(|e| trace_error(e.to_string()))?;
-    let check = check_trace(
-        &fleet,
-        &trace,
-        &TraceCheckConfig {
-            tracking_margin: Some(config.tracking_margin),
-            ..TraceCheckConfig::default()
-        },
-    );
-    let _ = std::io::stderr().flush();
-    Ok(FleetRunSummary {
-        replans: records,
-        executed_schedules: executed,
-        executor_killed_at: killed.map(|(t, _)| t),
-        planner_restart: restarted.flatten(),
-        planner: planner_status,
-        check,
-        executor: report,
-        trace,
-        wall: began.elapsed(),
-    })
+    Ok(out)
 }
 
 /// Builds each robot's detour from its latest reported state and asks the planner.

@@ -54,6 +54,131 @@ pub struct SimConfig {
     pub arrival_tolerance: f64,
     /// Where the trace is streamed as it is recorded (`None`: kept in memory only).
     pub trace: Option<std::path::PathBuf>,
+    /// Faults to inject.
+    pub faults: Vec<SimFault>,
+}
+
+/// A fault a simulated robot suffers (schedule times on the first schedule's clock).
+#[derive(Debug, Clone, PartialEq)]
+pub enum SimFault {
+    /// `--stall ID:AT:SECONDS`: the robot brakes with its braking limit at `at` and stands
+    /// for `seconds`, not following its setpoints.
+    Stall {
+        /// Robot id.
+        robot: String,
+        /// Start, schedule s.
+        at: f64,
+        /// Duration, s.
+        seconds: f64,
+    },
+    /// `--slow ID:FACTOR`: the robot cannot exceed `factor` times its `v_max`.
+    Slow {
+        /// Robot id.
+        robot: String,
+        /// Fraction of `v_max`, in (0, 1].
+        factor: f64,
+    },
+    /// `--drop ID:AT`: the robot stops publishing its state at `at` (it keeps driving).
+    Drop {
+        /// Robot id.
+        robot: String,
+        /// Schedule s.
+        at: f64,
+    },
+}
+
+impl SimFault {
+    /// The robot it hits.
+    pub fn robot(&self) -> &str {
+        match self {
+            SimFault::Stall { robot, .. }
+            | SimFault::Slow { robot, .. }
+            | SimFault::Drop { robot, .. } => robot,
+        }
+    }
+
+    /// Parses the value of `--stall`, `--slow` or `--drop` (`flag` names which).
+    pub fn parse(flag: &str, value: &str) -> Result<SimFault, String> {
+        let parts: Vec<&str> = value.split(':').collect();
+        let number = |i: usize, what: &str| -> Result<f64, String> {
+            parts
+                .get(i)
+                .and_then(|p| p.parse::<f64>().ok())
+                .filter(|x| x.is_finite() && *x >= 0.0)
+                .ok_or_else(|| format!("--{flag} {value}: {what} must be a non-negative number"))
+        };
+        let robot = parts
+            .first()
+            .filter(|id| !id.is_empty())
+            .ok_or_else(|| format!("--{flag} {value}: missing robot id"))?
+            .to_string();
+        let expected = if flag == "stall" { 3 } else { 2 };
+        if parts.len() != expected {
+            return Err(format!(
+                "--{flag} {value}: expected {}",
+                match flag {
+                    "stall" => "ID:AT:SECONDS",
+                    "slow" => "ID:FACTOR",
+                    _ => "ID:AT",
+                }
+            ));
+        }
+        match flag {
+            "stall" => Ok(SimFault::Stall {
+                robot,
+                at: number(1, "AT")?,
+                seconds: number(2, "SECONDS")?,
+            }),
+            "slow" => {
+                let factor = number(1, "FACTOR")?;
+                if !(factor > 0.0 && factor <= 1.0) {
+                    return Err(format!("--slow {value}: FACTOR must be in (0, 1]"));
+                }
+                Ok(SimFault::Slow { robot, factor })
+            }
+            _ => Ok(SimFault::Drop {
+                robot,
+                at: number(1, "AT")?,
+            }),
+        }
+    }
+}
+
+/// One robot's faults, resolved.
+#[derive(Debug, Clone, Default)]
+struct RobotFaults {
+    /// Stall windows `[from, to)`, schedule s.
+    stalls: Vec<(f64, f64)>,
+    /// Fraction of `v_max` it can reach.
+    slow: Option<f64>,
+    /// When it stops publishing its state, schedule s.
+    drop_at: Option<f64>,
+}
+
+impl RobotFaults {
+    fn of(robot: &str, faults: &[SimFault]) -> RobotFaults {
+        let mut out = RobotFaults::default();
+        for f in faults.iter().filter(|f| f.robot() == robot) {
+            match *f {
+                SimFault::Stall { at, seconds, .. } => out.stalls.push((at, at + seconds)),
+                SimFault::Slow { factor, .. } => {
+                    out.slow = Some(out.slow.map_or(factor, |s: f64| s.min(factor)));
+                }
+                SimFault::Drop { at, .. } => {
+                    out.drop_at = Some(out.drop_at.map_or(at, |d: f64| d.min(at)));
+                }
+            }
+        }
+        out
+    }
+
+    fn stalled(&self, t: Option<f64>) -> bool {
+        t.is_some_and(|t| self.stalls.iter().any(|(a, b)| t >= *a && t < *b))
+    }
+
+    fn dropped(&self, t: Option<f64>) -> bool {
+        matches!((t, self.drop_at), (Some(t), Some(at)) if t >= at)
+    }
 }
 
 /// Why a simulation run failed.
@@ -120,6 +245,8 @@ struct SimRobot<'f> {
     watchdog_stops: u64,
     /// Setpoints lost before they were received (gaps in the executor's tick count).
     lost: u64,
+    /// Its injected faults.
+    faults: RobotFaults,
 }
 
 /// What the robot does at one simulated instant, as published and recorded.
@@ -127,6 +254,8 @@ struct SimRobot<'f> {
 struct Observed {
     pose: Pose,
     error: f64,
+    /// The motion the vehicle follows: its reference, or itself while braking on its own.
+    following: Reference,
     setpoint_t: f64,
     setpoint_v: f64,
     schedule_id: u64,
@@ -157,7 +286,13 @@ impl SimRobot<'_> {
     /// Integrates `dt` schedule seconds ending at `at_ns`, tracking the last setpoint
     /// extrapolated to that instant; returns what the robot then shows (`None` before its
     /// first setpoint).
-    fn advance(&mut self, config: &SimConfig, at_ns: u64, dt: f64) -> Option<Observed> {
+    fn advance(
+        &mut self,
+        config: &SimConfig,
+        at_ns: u64,
+        dt: f64,
+        t: Option<f64>,
+    ) -> Option<Observed> {
         let (Some(sp), Some((schedule_id, path))) = (&self.last, &self.path) else {
             return None;
         };
@@ -170,18 +305,24 @@ impl SimRobot<'_> {
         self.blind = blind;
         // Blind: brake to a stop with the robot's braking limit, and hold. Tracking, the drive
         // has some acceleration headroom to correct its lag (never speed headroom).
-        let (target, drive) = if blind {
+        // A stalled vehicle (an injected fault) brakes the same way and ignores its setpoints.
+        let stopping = blind || self.faults.stalled(t);
+        let limits = Limits {
+            v_max: self.limits.v_max * self.faults.slow.unwrap_or(1.0),
+            ..self.limits
+        };
+        let (target, drive) = if stopping {
             let stop = Reference {
                 s: self.vehicle.s,
                 v: 0.0,
             };
-            (stop, self.limits)
+            (stop, limits)
         } else {
-            (r, with_accel_headroom(&self.limits))
+            (r, with_accel_headroom(&limits))
         };
-        // A blind vehicle that has come to rest holds on its brake: the disturbance (a slope,
-        // a push) does not make it creep.
-        if !(blind && self.vehicle.v == 0.0) {
+        // A stopping vehicle that has come to rest holds on its brake: the disturbance (a
+        // slope, a push) does not make it creep.
+        if !(stopping && self.vehicle.v == 0.0) {
             self.vehicle.step(&config.model, &drive, target, dt, length);
         }
         let pose = path.pose_at(self.vehicle.s);
@@ -192,10 +333,23 @@ impl SimRobot<'_> {
             && r.v <= ARRIVED_SLACK
             && (pose.x - goal.x).hypot(pose.y - goal.y) <= config.arrival_tolerance
             && self.vehicle.v <= config.arrival_tolerance;
+        let following = if stopping {
+            Reference {
+                s: self.vehicle.s,
+                v: self.vehicle.v,
+            }
+        } else {
+            r
+        };
         Some(Observed {
             pose,
+            following,
             error: tracking_error(self.footprint, path, self.vehicle.s, r.s),
-            setpoint_t: sp.t,
+            // The fleet's time of the setpoint's tick (its `t` is the robot's own, warped,
+            // clock, which stands still while the robot is held).
+            setpoint_t: t.map_or(sp.t, |t| {
+                t - (at_ns as f64 - sp.stamp_ns as f64) * config.time_scale * 1e-9
+            }),
             setpoint_v: sp.v,
             schedule_id: *schedule_id,
         })
@@ -234,6 +388,8 @@ impl SimRobot<'_> {
             v: self.vehicle.v,
             pose: [seen.pose.x, seen.pose.y, seen.pose.theta],
             tracking_error: seen.error,
+            following_s: seen.following.s,
+            following_v: seen.following.v,
         };
         let _ = self.publisher.send_copy(state);
     }
@@ -299,7 +455,7 @@ impl KnownPaths {
 /// The setpoint extrapolated to `now_ns` as the endpoint contract allows: with its own
 /// acceleration, the speed held within `[0, v_max]`, and never past `valid_until_ns` (beyond
 /// it the reference stays where the extrapolation ended; the watchdog brakes the vehicle).
-fn reference(sp: &SetpointMsg, now_ns: u64, time_scale: f64, length: f64) -> Reference {
+pub fn reference(sp: &SetpointMsg, now_ns: u64, time_scale: f64, length: f64) -> Reference {
     let until = now_ns.min(sp.valid_until_ns.max(sp.stamp_ns));
     let dt = ScheduleClock::new(sp.stamp_ns, time_scale)
         .schedule_time(until)
@@ -325,7 +481,8 @@ fn reference(sp: &SetpointMsg, now_ns: u64, time_scale: f64, length: f64) -> Ref
 /// during a ramp at the plan's `a_max` could never catch up). Its speed stays within `v_max`.
 pub const VEHICLE_ACCEL_HEADROOM: f64 = 1.25;
 
-fn with_accel_headroom(limits: &Limits) -> Limits {
+/// The plan's limits with the simulated drive's acceleration headroom.
+pub fn with_accel_headroom(limits: &Limits) -> Limits {
     Limits {
         v_max: limits.v_max,
         a_max: limits.a_max * VEHICLE_ACCEL_HEADROOM,
@@ -365,9 +522,14 @@ fn latency_histogram() -> hdrhistogram::Histogram<u64> {
 /// the run is cut short.
 pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError> {
     set_log_level_from_env_or(LogLevel::Error);
-    for id in &config.robots {
-        if !fleet.robots.iter().any(|r| &r.body.id == id) {
-            return Err(SimError::UnknownRobot(id.clone()));
+    for id in config
+        .robots
+        .iter()
+        .map(String::as_str)
+        .chain(config.faults.iter().map(SimFault::robot))
+    {
+        if !fleet.robots.iter().any(|r| r.body.id == id) {
+            return Err(SimError::UnknownRobot(id.to_string()));
         }
     }
     let node = kinofleet_shared::ipc::open_node()?;
@@ -407,6 +569,7 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
             blind: false,
             watchdog_stops: 0,
             lost: 0,
+            faults: RobotFaults::of(id, &config.faults),
         });
     }
     let mut writer = match &config.trace {
@@ -497,15 +660,18 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
                             }
                         }
                     }
-                    *seen = robot.advance(config, at, dt);
+                    *seen = robot.advance(config, at, dt, t);
                     if let (true, Some(t), Some(observed)) = (record, t, &*seen) {
                         let sample = robot.record(t, observed);
                         stream(&mut writer, &|w| w.sample(&robot.id, sample));
                     }
                 }
             }
+            let t_now = known.epoch.map(|c| c.schedule_time(now));
             for (robot, seen) in robots.iter().zip(&seen) {
-                if let Some(observed) = seen {
+                if let Some(observed) = seen
+                    && !robot.faults.dropped(t_now)
+                {
                     robot.publish(now, observed);
                 }
             }
@@ -602,7 +768,7 @@ mod tests {
     fn setpoint(v: f64, a: f64, valid_for_ns: u64) -> SetpointMsg {
         SetpointMsg {
             version: MESSAGE_VERSION,
-            reserved: 0,
+            robot: 0,
             schedule_id: 1,
             tick: 1,
             stamp_ns: 1_000_000_000,

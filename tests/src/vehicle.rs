@@ -51,6 +51,9 @@ pub struct Vehicle {
     rng: u64,
 }
 
+/// Fraction of its braking limit a vehicle plans its approach to a reference ahead with.
+const APPROACH_BRAKING: f64 = 0.7;
+
 /// Largest integration sub-step as a fraction of the lag (explicit Euler stays accurate).
 const SUBSTEPS_PER_LAG: f64 = 10.0;
 
@@ -101,8 +104,20 @@ impl Vehicle {
         let h = dt / substeps;
         let disturbance = model.noise * self.gaussian();
         for _ in 0..substeps as usize {
-            let command =
-                (reference.v + model.gain * (reference.s - self.s)).clamp(0.0, limits.v_max);
+            // Position feedback, but never faster than lets the vehicle stop at the reference
+            // (with some of its braking in reserve for its lag): catching up a reference far
+            // ahead, it arrives there instead of overshooting it.
+            let ahead = (reference.s - self.s).max(0.0);
+            let approach = reference.v + (2.0 * APPROACH_BRAKING * limits.d_max * ahead).sqrt();
+            let command = (reference.v + model.gain * (reference.s - self.s))
+                .min(approach)
+                .clamp(0.0, limits.v_max);
+            // Commanded to stand and standing: the brake holds. (Without this the disturbance
+            // ratchets a held vehicle forward, since it never reverses: found by the
+            // randomized closed-loop runs, a robot held at a stop line crept 10 cm past it.)
+            if command == 0.0 && self.v == 0.0 {
+                continue;
+            }
             let drive = if model.lag > 0.0 {
                 (command - self.v) / model.lag
             } else {
@@ -128,8 +143,15 @@ pub fn footprint_displacement(footprint: &Footprint, actual: &Pose, setpoint: &P
         .fold(0.0, f64::max)
 }
 
-/// Tracking error of a robot at arc length `s` whose setpoint is at `s_ref` on `path`.
+/// Tracking error of a robot at arc length `s` whose setpoint is at `s_ref` on `path`: how
+/// far its footprint is off the setpoint's when it is ahead of it. A robot trailing its
+/// setpoint along its path has none: under gating that is always safe (its stop lines bind
+/// its setpoint, and the robots it releases see where it really is), so what the tracking
+/// margin must cover is overshoot and, for a real vehicle, leaving the path sideways.
 pub fn tracking_error(footprint: &Footprint, path: &Path, s: f64, s_ref: f64) -> f64 {
+    if s <= s_ref {
+        return 0.0;
+    }
     footprint_displacement(footprint, &path.pose_at(s), &path.pose_at(s_ref))
 }
 
@@ -259,5 +281,17 @@ mod tests {
             robot.step(&model, &LIMITS, Reference { s: 20.0, v: 0.0 }, 0.001, 20.0);
             assert!(robot.v >= 0.0 && (0.0..=20.0).contains(&robot.s));
         }
+    }
+
+    /// Regression: a vehicle held past its reference crept forward under the disturbance
+    /// (it cannot reverse, so the noise ratcheted it on), 10 cm in a few seconds.
+    #[test]
+    fn a_vehicle_commanded_to_stand_does_not_creep() {
+        let model = VehicleModel::default();
+        let mut robot = Vehicle::at_rest(5.0, 11);
+        for _ in 0..100_000 {
+            robot.step(&model, &LIMITS, Reference { s: 4.99, v: 0.0 }, 0.001, 20.0);
+        }
+        assert_eq!(robot.s, 5.0);
     }
 }

@@ -44,9 +44,12 @@ fn run_and_assert(config: &FleetRunConfig) -> FleetRunSummary {
         "{name}: robot {who} tracked {worst} m off, beyond the {} m budget",
         config.tracking_margin
     );
+    // Gated execution brakes a robot for its stop line until the robot before it is measured
+    // out of the zone: a few percent slower than the plan where it has no slack
+    // (planner/METHOD.md, section 5).
     let achieved = summary.check.makespan().unwrap_or(f64::INFINITY);
     assert!(
-        achieved <= summary.planner.makespan + 1.0,
+        achieved <= summary.planner.makespan * 1.08 + 0.5,
         "{name}: achieved {achieved} s vs planned {} s",
         summary.planner.makespan
     );

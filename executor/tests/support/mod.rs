@@ -2,14 +2,15 @@
 #![allow(dead_code)]
 
 use kinofleet_executor::clock::SimClock;
-use kinofleet_executor::executor::Executor;
+use kinofleet_executor::executor::{DEFAULT_SETPOINT_HORIZON_NS, Executor};
+use kinofleet_executor::gating::GatingConfig;
 use kinofleet_executor::plan::ActivePlan;
-use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, SetpointSink, run};
+use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, RobotLink, run};
 use kinofleet_executor::stats::LoopStats;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::ScheduleDoc;
 use kinofleet_shared::ipc::zeroed::zeroed_in_place;
-use kinofleet_shared::ipc::{ScheduleMsg, encode_schedule};
+use kinofleet_shared::ipc::{ScheduleMsg, SetpointMsg, encode_schedule};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
@@ -47,7 +48,7 @@ pub fn run_simulated(
     period_ns: u64,
     ticks: u64,
     plans: Vec<Arc<ActivePlan>>,
-    sink: &mut impl SetpointSink,
+    sink: &mut impl RobotLink,
 ) -> LoopStats {
     let mut queue_in = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
     let mut queue_out = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
@@ -67,11 +68,29 @@ pub fn run_simulated(
     run(
         clock,
         config,
-        &mut Executor::new(),
+        &mut open_loop(),
         &mut handover,
         sink,
         &mut stats,
         &AtomicBool::new(false),
     );
     stats
+}
+
+/// An executor that takes its commands as the robots' states (these tests have no robots).
+pub fn open_loop() -> Executor {
+    Executor::with_config(
+        DEFAULT_SETPOINT_HORIZON_NS,
+        GatingConfig {
+            open_loop: true,
+            ..GatingConfig::default()
+        },
+    )
+}
+
+/// One tick as the loop runs it, without robot states: the schedule that took over at it
+/// (if any) and the setpoints.
+pub fn step(ex: &mut Executor, now: u64) -> (Option<u64>, Vec<SetpointMsg>) {
+    let took_over = ex.take_over(now).map(|p| p.schedule_id);
+    (took_over, ex.tick(now, &[]).to_vec())
 }

@@ -331,7 +331,8 @@ pub struct TraceSample {
     pub s: f64,
     /// Measured speed, m/s.
     pub v: f64,
-    /// Schedule time of the last setpoint received by `t`, s.
+    /// Schedule time (on the fleet's clock) of the executor tick of the last setpoint
+    /// received by `t`, s.
     pub setpoint_t: f64,
     /// Speed of that setpoint, m/s.
     pub setpoint_v: f64,

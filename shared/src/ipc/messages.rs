@@ -3,7 +3,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version carried in every message header; bump with any layout change (and the type names).
-pub const MESSAGE_VERSION: u32 = 2;
+pub const MESSAGE_VERSION: u32 = 3;
 /// Most robots in one schedule.
 pub const MAX_ROBOTS: usize = 64;
 /// Most phases per robot.
@@ -61,6 +61,35 @@ pub struct PieceMsg {
     pub dtheta: f64,
 }
 
+/// [`GateMsg::kind`] of a gate released by another robot's progress.
+pub const GATE_ROBOT: u32 = 1;
+/// [`GateMsg::kind`] of a gate released by a moving obstacle's timing.
+pub const GATE_OBSTACLE: u32 = 2;
+
+/// One gate of a schedule (`kinofleet_shared::gating::Gate`).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct GateMsg {
+    /// [`GATE_ROBOT`] or [`GATE_OBSTACLE`] (0 is invalid).
+    pub kind: u32,
+    /// The robot held (index in the schedule).
+    pub robot: u32,
+    /// The robot that releases it ([`GATE_ROBOT`]).
+    pub other: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Stop line on the held robot's path, m.
+    pub stop_s: f64,
+    /// The zone's end on the held robot's path, m.
+    pub clear_s: f64,
+    /// The zone's end on the releasing robot's path, m ([`GATE_ROBOT`]).
+    pub past_s: f64,
+    /// Schedule time the obstacle enters, s ([`GATE_OBSTACLE`]).
+    pub enters: f64,
+    /// Schedule time it has left, s ([`GATE_OBSTACLE`]).
+    pub leaves: f64,
+}
+
 /// One robot's part of a schedule.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
@@ -87,7 +116,7 @@ pub struct RobotPlanMsg {
 
 /// A schedule for the whole fleet, starting at `start_ns` on the shared monotonic clock.
 #[derive(Debug, ZeroCopySend)]
-#[type_name("kinofleet::ScheduleV2")]
+#[type_name("kinofleet::ScheduleV3")]
 #[repr(C)]
 pub struct ScheduleMsg {
     /// [`MESSAGE_VERSION`].
@@ -103,8 +132,14 @@ pub struct ScheduleMsg {
     pub switch_ns: u64,
     /// Largest arrival time, s.
     pub makespan: f64,
+    /// Used entries of `gates`.
+    pub gate_count: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
     /// The robots.
     pub robots: [RobotPlanMsg; MAX_ROBOTS],
+    /// The crossing order as gates on the robots' real progress.
+    pub gates: [GateMsg; crate::gating::MAX_GATES],
 }
 
 /// The setpoint of one robot at one executor tick.
@@ -115,13 +150,13 @@ pub struct ScheduleMsg {
 /// stop with at most `d_max` and holds. Catching up after a gap stays within `v_max` and
 /// `a_max`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::SetpointV3")]
+#[type_name("kinofleet::SetpointV4")]
 #[repr(C)]
 pub struct SetpointMsg {
     /// [`MESSAGE_VERSION`].
     pub version: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// The robot's index in its schedule.
+    pub robot: u32,
     /// Schedule the setpoint comes from.
     pub schedule_id: u64,
     /// Tick counter of the executor.
@@ -130,7 +165,8 @@ pub struct SetpointMsg {
     pub stamp_ns: u64,
     /// CLOCK_MONOTONIC time (ns) at which the executor published it (for latency measurement).
     pub sent_ns: u64,
-    /// Schedule time, s.
+    /// The robot's own schedule time, s: the schedule's state at `t` is what it follows (it
+    /// runs behind the fleet's clock while the robot is held or lags).
     pub t: f64,
     /// Arc length, m.
     pub s: f64,
@@ -155,7 +191,7 @@ pub struct SetpointMsg {
 
 /// The executor's status, published a few times per second.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::ExecutorStatusV3")]
+#[type_name("kinofleet::ExecutorStatusV4")]
 #[repr(C)]
 pub struct ExecutorStatusMsg {
     /// [`MESSAGE_VERSION`].
@@ -190,12 +226,22 @@ pub struct ExecutorStatusMsg {
     pub refused_takeovers: u64,
     /// The last schedule so refused (0: none).
     pub last_refused_schedule: u64,
-    /// [`EXECUTOR_FINAL`] and future flags.
+    /// [`EXECUTOR_FINAL`], [`EXECUTOR_PAUSED`].
     pub flags: u64,
+    /// Per robot: how far its own schedule clock is behind the fleet's, schedule s.
+    pub delay: [f32; MAX_ROBOTS],
+    /// Per robot: times a gate has held it (its command braked for an unreleased gate).
+    pub holds: [u32; MAX_ROBOTS],
+    /// Bit `i`: robot `i` is held at a gate now.
+    pub held_mask: u64,
+    /// Bit `i`: robot `i` is lost (no fresh state) or reports a fault.
+    pub lost_mask: u64,
 }
 
 /// [`ExecutorStatusMsg::flags`] bit: the loop has ended; this is its last status.
 pub const EXECUTOR_FINAL: u64 = 1;
+/// [`ExecutorStatusMsg::flags`] bit: the fleet is paused by an operator.
+pub const EXECUTOR_PAUSED: u64 = 2;
 
 /// The answer to a planner status request.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -238,15 +284,18 @@ impl PlannerStatusMsg {
 
 /// [`StateMsg::flags`] bit: the robot has reached its goal and stopped.
 pub const STATE_ARRIVED: u32 = 1;
+/// [`StateMsg::flags`] bit: the vehicle has stopped on its own (a safety field, an emergency
+/// stop, a drive fault) and does not follow its setpoints.
+pub const STATE_FAULT: u32 = 2;
 
 /// The state a robot endpoint reports.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::StateV2")]
+#[type_name("kinofleet::StateV3")]
 #[repr(C)]
 pub struct StateMsg {
     /// [`MESSAGE_VERSION`].
     pub version: u32,
-    /// Bit set of [`STATE_ARRIVED`].
+    /// Bit set of [`STATE_ARRIVED`], [`STATE_FAULT`].
     pub flags: u32,
     /// CLOCK_MONOTONIC time (ns) of the measurement.
     pub stamp_ns: u64,
@@ -259,6 +308,31 @@ pub struct StateMsg {
     /// Pose `[x, y, heading]`.
     pub pose: [f64; 3],
     /// Distance from the setpoint: the largest displacement of any footprint vertex between
-    /// the measured pose and the setpoint pose for the same instant, m.
+    /// the measured pose and the setpoint pose for the same instant, when the robot is ahead
+    /// of its setpoint or off its path (trailing along the path is no error under gating), m.
     pub tracking_error: f64,
+    /// Arc length of the motion the robot follows now (its last setpoint extrapolated to
+    /// `stamp_ns`; its own position while it brakes on its own), m: a restarted executor
+    /// continues from it, so its first setpoints do not jump.
+    pub following_s: f64,
+    /// Speed of that motion, m/s.
+    pub following_v: f64,
 }
+
+/// An operator command to the executor (request-response on
+/// `kinofleet/<prefix>/executor/command`); the answer is the executor's
+/// [`ExecutorStatusMsg::flags`] once the command is taken.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("kinofleet::ExecutorCommandV1")]
+#[repr(C)]
+pub struct ExecutorCommandMsg {
+    /// [`MESSAGE_VERSION`].
+    pub version: u32,
+    /// [`COMMAND_PAUSE`] or [`COMMAND_RESUME`].
+    pub command: u32,
+}
+
+/// [`ExecutorCommandMsg::command`]: every robot brakes within its limits and holds.
+pub const COMMAND_PAUSE: u32 = 1;
+/// [`ExecutorCommandMsg::command`]: the fleet continues the same schedule.
+pub const COMMAND_RESUME: u32 = 2;

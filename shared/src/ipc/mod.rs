@@ -42,14 +42,15 @@ pub mod zeroed;
 
 pub use error::{IpcSetupError, ServiceError, ServiceOpenCause};
 pub use messages::{
-    EXECUTOR_FINAL, ExecutorStatusMsg, MAX_PHASES, MAX_PIECES, MAX_ROBOTS, MESSAGE_VERSION,
-    PhaseMsg, PieceKind, PieceMsg, PlannerStatusMsg, RobotPlanMsg, STATE_ARRIVED, ScheduleMsg,
-    SetpointMsg, StateMsg,
+    COMMAND_PAUSE, COMMAND_RESUME, EXECUTOR_FINAL, EXECUTOR_PAUSED, ExecutorCommandMsg,
+    ExecutorStatusMsg, GATE_OBSTACLE, GATE_ROBOT, GateMsg, MAX_PHASES, MAX_PIECES, MAX_ROBOTS,
+    MESSAGE_VERSION, PhaseMsg, PieceKind, PieceMsg, PlannerStatusMsg, RobotPlanMsg, STATE_ARRIVED,
+    STATE_FAULT, ScheduleMsg, SetpointMsg, StateMsg,
 };
 pub use node::{CONFIG_ENV, iceoryx_config, open_node};
 pub use schedule_codec::{
     DecodeError, DecodedRobot, DecodedSchedule, EncodeError, RobotDecodeError, decode_schedule,
-    encode_schedule,
+    encode_gates, encode_schedule,
 };
 
 /// The iceoryx2 files this machine holds right now (in `/dev/shm` and `/tmp/iceoryx2`),
@@ -132,5 +133,10 @@ impl ServiceNames {
     /// The executor's status.
     pub fn status(&self) -> String {
         format!("kinofleet/{}/executor/status", self.prefix)
+    }
+
+    /// The executor's operator commands (pause, resume).
+    pub fn executor_command(&self) -> String {
+        format!("kinofleet/{}/executor/command", self.prefix)
     }
 }

@@ -1,12 +1,14 @@
 //! Writing a planned schedule into a [`ScheduleMsg`] and reading one back, validated.
 
 use super::messages::{
-    MAX_PHASES, MAX_PIECES, MAX_ROBOTS, MESSAGE_VERSION, PhaseMsg, PieceKind, PieceMsg, ScheduleMsg,
+    GATE_OBSTACLE, GATE_ROBOT, GateMsg, MAX_PHASES, MAX_PIECES, MAX_ROBOTS, MESSAGE_VERSION,
+    PhaseMsg, PieceKind, PieceMsg, ScheduleMsg,
 };
 use crate::Fleet;
 use crate::document::{Phase, ScheduleDoc};
 use crate::dynamics::Limits;
 use crate::fleet::MAX_ID_BYTES;
+use crate::gating::{Gate, GateError, MAX_GATES, Release};
 use crate::path::{Path, PathError, PieceSpec, Pose};
 use crate::profile::{Profile, ProfileError};
 
@@ -33,6 +35,12 @@ pub enum EncodeError {
         /// Robot id.
         robot: String,
         /// Its pieces.
+        count: usize,
+    },
+    /// More gates than [`MAX_GATES`].
+    #[error("{count} gates exceed the message capacity of {MAX_GATES}")]
+    TooManyGates {
+        /// Gates of the schedule.
         count: usize,
     },
     /// The schedule names a robot the fleet does not have.
@@ -103,6 +111,32 @@ pub fn encode_schedule(
         for (p, piece) in slot.pieces.iter_mut().zip(&pieces) {
             *p = piece_msg(piece);
         }
+    }
+    Ok(())
+}
+
+/// Writes `gates` into a message [`encode_schedule`] has filled.
+pub fn encode_gates(out: &mut ScheduleMsg, gates: &[Gate]) -> Result<(), EncodeError> {
+    if gates.len() > MAX_GATES {
+        return Err(EncodeError::TooManyGates { count: gates.len() });
+    }
+    out.gate_count = gates.len() as u32;
+    for (slot, gate) in out.gates.iter_mut().zip(gates) {
+        let (kind, other, past_s, enters, leaves) = match gate.release {
+            Release::Robot { robot, past_s } => (GATE_ROBOT, robot as u32, past_s, 0.0, 0.0),
+            Release::Obstacle { enters, leaves } => (GATE_OBSTACLE, 0, 0.0, enters, leaves),
+        };
+        *slot = GateMsg {
+            kind,
+            robot: gate.robot as u32,
+            other,
+            reserved: 0,
+            stop_s: gate.stop_s,
+            clear_s: gate.clear_s,
+            past_s,
+            enters,
+            leaves,
+        };
     }
     Ok(())
 }
@@ -227,6 +261,23 @@ pub enum DecodeError {
     /// `makespan` is not a finite non-negative number.
     #[error("makespan {0} is not a finite number >= 0")]
     BadMakespan(f64),
+    /// More gates than the message holds.
+    #[error("gate_count {count} exceeds the capacity of {MAX_GATES}")]
+    TooManyGates {
+        /// The stated count.
+        count: u32,
+    },
+    /// A gate of unknown kind.
+    #[error("gates[{index}].kind = {kind} is not a gate kind")]
+    BadGateKind {
+        /// Gate index.
+        index: usize,
+        /// The kind code.
+        kind: u32,
+    },
+    /// A gate does not fit its schedule.
+    #[error(transparent)]
+    Gate(#[from] GateError),
     /// Two robots share an id.
     #[error("robot id {0:?} appears twice")]
     DuplicateRobot(String),
@@ -266,6 +317,8 @@ pub struct DecodedSchedule {
     pub makespan: f64,
     /// The robots, in message order.
     pub robots: Vec<DecodedRobot>,
+    /// Its gates (robot indices into `robots`).
+    pub gates: Vec<Gate>,
 }
 
 /// Validates a received message completely: version, counts, ids, limits, path pieces,
@@ -290,13 +343,49 @@ pub fn decode_schedule(msg: &ScheduleMsg) -> Result<DecodedSchedule, DecodeError
         }
         robots.push(robot);
     }
+    let gates = decode_gates(msg, &robots)?;
     Ok(DecodedSchedule {
         schedule_id: msg.schedule_id,
         start_ns: msg.start_ns,
         switch_ns: msg.switch_ns,
         makespan: msg.makespan,
         robots,
+        gates,
     })
+}
+
+fn decode_gates(msg: &ScheduleMsg, robots: &[DecodedRobot]) -> Result<Vec<Gate>, DecodeError> {
+    if msg.gate_count as usize > MAX_GATES {
+        return Err(DecodeError::TooManyGates {
+            count: msg.gate_count,
+        });
+    }
+    let lengths: Vec<f64> = robots.iter().map(|r| r.path.length()).collect();
+    msg.gates[..msg.gate_count as usize]
+        .iter()
+        .enumerate()
+        .map(|(index, g)| {
+            let release = match g.kind {
+                GATE_ROBOT => Release::Robot {
+                    robot: g.other as usize,
+                    past_s: g.past_s,
+                },
+                GATE_OBSTACLE => Release::Obstacle {
+                    enters: g.enters,
+                    leaves: g.leaves,
+                },
+                kind => return Err(DecodeError::BadGateKind { index, kind }),
+            };
+            let gate = Gate {
+                robot: g.robot as usize,
+                stop_s: g.stop_s,
+                clear_s: g.clear_s,
+                release,
+            };
+            gate.validate(index, &lengths)?;
+            Ok(gate)
+        })
+        .collect()
 }
 
 fn decode_robot(r: &super::messages::RobotPlanMsg) -> Result<DecodedRobot, RobotDecodeError> {

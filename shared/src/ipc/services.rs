@@ -8,7 +8,9 @@
 
 use super::ServiceNames;
 use super::error::{ServiceError, ServiceOpenCause};
-use super::messages::{ExecutorStatusMsg, PlannerStatusMsg, ScheduleMsg, SetpointMsg, StateMsg};
+use super::messages::{
+    ExecutorCommandMsg, ExecutorStatusMsg, PlannerStatusMsg, ScheduleMsg, SetpointMsg, StateMsg,
+};
 use super::replan::{ReplanRequestMsg, ReplanResponseMsg};
 use iceoryx2::node::Node;
 use iceoryx2::prelude::*;
@@ -126,6 +128,24 @@ pub fn executor_status_service(
         .max_publishers(1)
         .history_size(1)
         .subscriber_max_buffer_size(4)
+        .open_or_create()
+        .map_err(opening(&service))
+}
+
+/// The executor's operator commands (request: [`ExecutorCommandMsg`]; response: the
+/// executor's status flags after the command). The executor is its one server.
+pub fn executor_command_service(
+    node: &Node<ipc::Service>,
+    names: &ServiceNames,
+) -> Result<
+    request_response::PortFactory<ipc::Service, ExecutorCommandMsg, (), u64, ()>,
+    ServiceError,
+> {
+    let service = names.executor_command();
+    node.service_builder(&name(&service)?)
+        .request_response::<ExecutorCommandMsg, u64>()
+        .max_servers(1)
+        .max_clients(8)
         .open_or_create()
         .map_err(opening(&service))
 }

@@ -4,7 +4,8 @@
 #![allow(unsafe_code)]
 
 use super::messages::{
-    ExecutorStatusMsg, PhaseMsg, PieceMsg, RobotPlanMsg, ScheduleMsg, SetpointMsg, StateMsg,
+    ExecutorStatusMsg, GateMsg, PhaseMsg, PieceMsg, RobotPlanMsg, ScheduleMsg, SetpointMsg,
+    StateMsg,
 };
 use super::replan::{PathChangeMsg, ReplanRequestMsg, ReplanResponseMsg};
 use core::mem::MaybeUninit;
@@ -88,6 +89,8 @@ pub enum PublishError<E> {
 unsafe impl Zeroable for PhaseMsg {}
 // SAFETY: as above.
 unsafe impl Zeroable for PieceMsg {}
+// SAFETY: as above.
+unsafe impl Zeroable for GateMsg {}
 // SAFETY: as above.
 unsafe impl Zeroable for RobotPlanMsg {}
 // SAFETY: as above.

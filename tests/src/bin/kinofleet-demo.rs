@@ -56,6 +56,71 @@ struct Cli {
     /// Service prefix (default: unique per run).
     #[arg(long)]
     prefix: Option<String>,
+    /// Fault: robot ID stops at schedule time AT for SECONDS (repeatable), e.g.
+    /// `--stall r03:18:5`.
+    #[arg(long, value_name = "ID:AT:SECONDS")]
+    stall: Vec<String>,
+    /// Fault: robot ID cannot exceed FACTOR times its v_max (repeatable).
+    #[arg(long, value_name = "ID:FACTOR")]
+    slow: Vec<String>,
+    /// Fault: robot ID stops reporting its state at schedule time AT (repeatable); the run
+    /// then ends at --stop-at (default: planned makespan + 20 s).
+    #[arg(long, value_name = "ID:AT")]
+    drop: Vec<String>,
+    /// Random faults from this seed: one to three stalls of random robots, 1 to 8 s each, in
+    /// the first 30 s.
+    #[arg(long, value_name = "SEED")]
+    random_faults: Option<u64>,
+    /// Operator pause at schedule time AT for SECONDS (`kinofleet-executor pause`/`resume`).
+    #[arg(long, value_name = "AT:SECONDS", value_parser = parse_pause)]
+    pause: Option<(f64, f64)>,
+    /// End the run at this schedule time even if not every robot has arrived.
+    #[arg(long)]
+    stop_at: Option<f64>,
+}
+
+fn parse_pause(text: &str) -> Result<(f64, f64), String> {
+    let bad = || format!("expected AT:SECONDS, got {text:?}");
+    let (at, seconds) = text.split_once(':').ok_or_else(bad)?;
+    Ok((
+        at.parse().map_err(|_| bad())?,
+        seconds.parse().map_err(|_| bad())?,
+    ))
+}
+
+/// `kinofleet-sim` fault arguments for the demo's fault flags; each is checked here so a
+/// typo is named before any process starts.
+fn sim_faults(cli: &Cli, fleet: &kinofleet_shared::Fleet) -> Result<Vec<String>, String> {
+    let mut args = Vec::new();
+    for (flag, values) in [
+        ("stall", &cli.stall),
+        ("slow", &cli.slow),
+        ("drop", &cli.drop),
+    ] {
+        for value in values {
+            let fault = kinofleet_tests::sim::SimFault::parse(flag, value)?;
+            if !fleet.robots.iter().any(|r| r.body.id == fault.robot()) {
+                return Err(format!(
+                    "--{flag} {value}: robot {:?} is not in the scenario",
+                    fault.robot()
+                ));
+            }
+            args.extend([format!("--{flag}"), value.clone()]);
+        }
+    }
+    if let Some(seed) = cli.random_faults {
+        let mut rng = kinofleet_tests::closed_loop::FaultRng::new(seed);
+        for _ in 0..1 + rng.below(3) {
+            let robot = &fleet.robots[rng.below(fleet.robots.len())].body.id;
+            let at = 30.0 * rng.next();
+            let seconds = 1.0 + 7.0 * rng.next();
+            args.extend([
+                "--stall".to_string(),
+                format!("{robot}:{at:.2}:{seconds:.2}"),
+            ]);
+        }
+    }
+    Ok(args)
 }
 
 fn parse_replan(text: &str) -> Result<ScheduledReplan, String> {
@@ -70,6 +135,56 @@ fn parse_replan(text: &str) -> Result<ScheduledReplan, String> {
         .map(|c| Ok((c[0].to_string(), c[1].parse::<f64>().map_err(|_| bad())?)))
         .collect::<Result<Vec<_>, String>>()?;
     Ok(ScheduledReplan { at, robots })
+}
+
+/// Holds, delays and lost robots from the executor's statuses.
+fn print_closed_loop(summary: &kinofleet_tests::fleet_run::FleetRunSummary) {
+    let ids: Vec<&str> = summary.trace.robots.iter().map(|r| r.id.as_str()).collect();
+    let Some(last) = summary.statuses.iter().rev().find(|s| s.robot_count > 0) else {
+        return;
+    };
+    let n = (last.robot_count as usize).min(ids.len());
+    let mut worst_delay = vec![0.0_f32; n];
+    for s in &summary.statuses {
+        for (w, d) in worst_delay.iter_mut().zip(&s.delay[..n]) {
+            *w = w.max(*d);
+        }
+    }
+    let holds: Vec<String> = (0..n)
+        .filter(|&i| last.holds[i] > 0)
+        .map(|i| format!("{} {}", ids[i], last.holds[i]))
+        .collect();
+    println!(
+        "  gates: {} holds{}",
+        last.holds[..n].iter().sum::<u32>(),
+        if holds.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", holds.join(", "))
+        }
+    );
+    let total: f32 = worst_delay.iter().sum();
+    let (who, most) = worst_delay
+        .iter()
+        .enumerate()
+        .fold((0, 0.0_f32), |b, (i, d)| if *d > b.1 { (i, *d) } else { b });
+    println!(
+        "  delay behind the schedule: total {total:.2} s over all robots, most {most:.2} s ({})",
+        ids.get(who).copied().unwrap_or("-")
+    );
+    let lost: Vec<&str> = (0..n)
+        .filter(|&i| last.lost_mask >> i & 1 == 1)
+        .map(|i| ids[i])
+        .collect();
+    if !lost.is_empty() {
+        println!("  lost at the end (no fresh state): {}", lost.join(", "));
+    }
+    if let Some(m) = summary.check.makespan() {
+        println!(
+            "  makespan against the undisturbed plan: {:+.3} s",
+            m - summary.planner.makespan
+        );
+    }
 }
 
 fn us(ns: u64) -> f64 {
@@ -94,9 +209,32 @@ fn main() -> ExitCode {
     config.progress = true;
     config.timeout = Duration::from_secs(900);
     config.hold = cli.hold_seconds.map(Duration::from_secs_f64);
-    config.replans = cli.replans;
-    if let Some(p) = cli.prefix {
-        config.prefix = p;
+    config.replans = cli.replans.clone();
+    if let Some(p) = &cli.prefix {
+        config.prefix = p.clone();
+    }
+    let fleet = match kinofleet_shared::Fleet::load(&cli.scenario) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    config.sim_faults = match sim_faults(&cli, &fleet) {
+        Ok(args) => args,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if !config.sim_faults.is_empty() {
+        eprintln!("faults: {}", config.sim_faults.join(" "));
+    }
+    config.pause = cli.pause;
+    // A robot that stops reporting holds the robots ordered after it for good: end the run.
+    config.stop_at = cli.stop_at;
+    if !cli.drop.is_empty() && cli.stop_at.is_none() {
+        config.stop_after_plan = Some(20.0);
     }
     let summary = match run_fleet(&config) {
         Ok(s) => s,
@@ -122,6 +260,7 @@ fn main() -> ExitCode {
         ),
         None => println!("  makespan achieved  - (a robot did not arrive)"),
     }
+    print_closed_loop(&summary);
     println!(
         "  worst tracking error {:.1} mm (robot {})",
         summary.check.worst_error.1 * 1e3,

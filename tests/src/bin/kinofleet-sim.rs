@@ -7,7 +7,7 @@ use clap::Parser;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::cli::{non_negative, positive};
 use kinofleet_shared::ipc::ServiceNames;
-use kinofleet_tests::sim::{SimConfig, run_sim};
+use kinofleet_tests::sim::{SimConfig, SimFault, run_sim};
 use kinofleet_tests::vehicle::VehicleModel;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -60,6 +60,17 @@ struct Cli {
     /// killed endpoint leaves a readable trace up to its death.
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Fault: robot ID brakes with its braking limit at schedule time AT and stands for
+    /// SECONDS, ignoring its setpoints (repeatable).
+    #[arg(long, value_name = "ID:AT:SECONDS", value_parser = |v: &str| SimFault::parse("stall", v))]
+    stall: Vec<SimFault>,
+    /// Fault: robot ID cannot exceed FACTOR times its v_max (repeatable).
+    #[arg(long, value_name = "ID:FACTOR", value_parser = |v: &str| SimFault::parse("slow", v))]
+    slow: Vec<SimFault>,
+    /// Fault: robot ID stops publishing its state at schedule time AT and keeps driving
+    /// (repeatable).
+    #[arg(long, value_name = "ID:AT", value_parser = |v: &str| SimFault::parse("drop", v))]
+    drop: Vec<SimFault>,
 }
 
 fn main() -> ExitCode {
@@ -93,6 +104,13 @@ fn main() -> ExitCode {
         timeout: cli.timeout.map(Duration::from_secs_f64),
         arrival_tolerance: 0.01,
         trace: cli.trace.clone(),
+        faults: cli
+            .stall
+            .iter()
+            .chain(&cli.slow)
+            .chain(&cli.drop)
+            .cloned()
+            .collect(),
     };
     println!("ready: {} robots", fleet.robots.len());
     let outcome = match run_sim(&fleet, &config) {

@@ -1,0 +1,359 @@
+//! Closed-loop execution: every robot's commanded motion is gated on the other robots' real
+//! progress and follows the schedule through its own, warped, schedule clock.
+//!
+//! - [`envelope`]: one tick of a commanded double integrator that can always stop before its
+//!   next unreleased stop line with its braking limit (the braking envelope).
+//! - [`GateBook`]: which of a plan's [`Gate`]s are released, from measured states (robots)
+//!   and the schedule clock (moving obstacles).
+//! - [`Governor`]: one robot's command. *Locked* it is the schedule's state at the robot's
+//!   own clock `tau`, exactly, and `tau` runs with the fleet's; when a stop line, a lagging
+//!   or lost robot, or a pause binds, it is *governed*: it brakes within the envelope, `tau`
+//!   slows (to a halt when the command trails the schedule by [`WARP_DISTANCE`]), and once
+//!   free it rejoins the schedule at up to its limits and locks again. A robot behind the
+//!   fleet's clock skips ahead through the schedule's planned waits (a rest can be shortened
+//!   without any change of motion).
+//!
+//! Invariant, whatever the timing: no command passes a stop line before its gate is released,
+//! and every command can stop before its next unreleased stop line with `d_max`
+//! (`planner/METHOD.md`, section 7, shows this cannot deadlock).
+//!
+//! All of it is allocation-free per tick; memory is sized when a plan is prepared.
+
+pub mod envelope;
+
+use crate::plan::ActivePlan;
+use envelope::{Command, stopping_point};
+use kinofleet_shared::gating::{MAX_GATES, Release};
+use kinofleet_shared::ipc::{STATE_FAULT, StateMsg};
+use kinofleet_shared::profile::MotionState;
+
+/// Default age after which a robot's state is stale and the robot is lost, ns.
+pub const DEFAULT_STATE_TIMEOUT_NS: u64 = 200_000_000;
+/// Default farthest a command may run ahead of the robot's measured (and extrapolated)
+/// position, m: well inside the planner's default 5 cm tracking margin.
+pub const DEFAULT_LEAD_LIMIT: f64 = 0.03;
+/// How fast the command may pull away from a robot that is behind it, 1/s: the speed cap is
+/// the robot's speed plus this times the lead still allowed.
+pub const LEAD_GAIN: f64 = 10.0;
+/// Trailing distance at which a governed robot's schedule clock stops, m: the clock's rate is
+/// `1 - gap / WARP_DISTANCE`.
+pub const WARP_DISTANCE: f64 = 0.3;
+/// Gain pulling a governed command onto its schedule, 1/s.
+pub const REJOIN_GAIN: f64 = 2.0;
+/// A governed command within this distance (m) and a tenth of it in speed (m/s) of its
+/// schedule locks onto it again.
+pub const LOCK_TOLERANCE: f64 = 1e-3;
+/// Rounding allowed on the envelope and speed checks of a locked command.
+const ROUNDING: f64 = 1e-9;
+
+/// Settings of closed-loop execution.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GatingConfig {
+    /// A robot whose latest state is older than this is lost: its command brakes and holds,
+    /// and it counts as standing where it last reported, ns.
+    pub state_timeout_ns: u64,
+    /// Farthest a command may run ahead of its robot, m.
+    pub lead_limit: f64,
+    /// Take the commands as the robots' states (no robot reports): for benchmarks and
+    /// latency measurement without endpoints only; a real fleet must run closed loop.
+    pub open_loop: bool,
+}
+
+impl Default for GatingConfig {
+    fn default() -> Self {
+        GatingConfig {
+            state_timeout_ns: DEFAULT_STATE_TIMEOUT_NS,
+            lead_limit: DEFAULT_LEAD_LIMIT,
+            open_loop: false,
+        }
+    }
+}
+
+/// A robot's latest reported state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Report {
+    /// Arc length along its path, m.
+    pub s: f64,
+    /// Speed, m/s.
+    pub v: f64,
+    /// The motion it follows now: arc length (m) and speed (m/s) of its last setpoint
+    /// extrapolated to the stamp ([`StateMsg::following_s`]).
+    pub following: (f64, f64),
+    /// CLOCK_MONOTONIC time of the measurement, ns.
+    pub stamp_ns: u64,
+    /// [`StateMsg::flags`].
+    pub flags: u32,
+}
+
+impl Report {
+    /// The report in a state message.
+    pub fn from_state(state: &StateMsg) -> Report {
+        Report {
+            s: state.s,
+            v: state.v,
+            following: (state.following_s, state.following_v),
+            stamp_ns: state.stamp_ns,
+            flags: state.flags,
+        }
+    }
+
+    /// Whether it is usable at `now_ns`: finite, fresh, and without a fault.
+    pub fn healthy(&self, now_ns: u64, config: &GatingConfig) -> bool {
+        self.s.is_finite()
+            && self.v.is_finite()
+            && self.following.0.is_finite()
+            && self.following.1.is_finite()
+            && now_ns.saturating_sub(self.stamp_ns) <= config.state_timeout_ns
+            && self.flags & STATE_FAULT == 0
+    }
+}
+
+/// Where each gate of a plan stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum GateState {
+    /// Not released.
+    Closed,
+    /// Against a moving obstacle: the robot could not clear the zone before the obstacle
+    /// enters, so it waits until the obstacle has left.
+    Yielding,
+    /// Released (or decided to cross before the obstacle): no longer binds.
+    Released,
+}
+
+/// Which gates of the running plan are released. Releases are latched: measured progress is
+/// monotone, and a gate once open stays open.
+#[derive(Debug, Default)]
+pub struct GateBook {
+    states: heapless::Vec<GateState, MAX_GATES>,
+}
+
+impl GateBook {
+    /// Closes every gate of `plan`. Allocation-free.
+    pub fn reset(&mut self, plan: &ActivePlan) {
+        self.states.clear();
+        for _ in plan.gates.iter().take(MAX_GATES) {
+            let _ = self.states.push(GateState::Closed);
+        }
+    }
+
+    /// Releases every robot gate whose first robot is measured (`positions`, in plan order)
+    /// past the zone, and every obstacle gate whose obstacle has left by schedule time `t`.
+    pub fn release(&mut self, plan: &ActivePlan, positions: &[f64], t: f64) {
+        for (gate, state) in plan.gates.iter().zip(self.states.iter_mut()) {
+            if *state == GateState::Released {
+                continue;
+            }
+            let open = match gate.release {
+                Release::Robot { robot, past_s } => {
+                    positions.get(robot).is_some_and(|s| *s >= past_s)
+                }
+                Release::Obstacle { leaves, .. } => t >= leaves,
+            };
+            if open {
+                *state = GateState::Released;
+            }
+        }
+    }
+
+    /// Releases gate `g` outright (its robot is already past the zone).
+    pub(crate) fn pass(&mut self, g: usize) {
+        if let Some(state) = self.states.get_mut(g) {
+            *state = GateState::Released;
+        }
+    }
+
+    /// Decides the closed obstacle gates of robot `i` whose stop line its command is about
+    /// to need: cross first if, following the schedule from `tau` at full rate, it leaves the
+    /// zone by the time the obstacle enters; else yield.
+    pub(crate) fn decide_obstacles(
+        &mut self,
+        plan: &ActivePlan,
+        i: usize,
+        governor: &Governor,
+        t: f64,
+    ) {
+        let track = &plan.robots[i];
+        for &g in &plan.robot_gates[i] {
+            let gate = &plan.gates[g];
+            let Release::Obstacle { enters, .. } = gate.release else {
+                continue;
+            };
+            if self.states[g] != GateState::Closed {
+                continue;
+            }
+            let approach = stopping_point(&governor.command, track.limits.d_max)
+                + governor.command.v * DECISION_LOOKAHEAD;
+            if approach < gate.stop_s {
+                continue;
+            }
+            let clears_at = t + (track.profile.time_leaving(gate.clear_s) - governor.tau);
+            let crosses = governor.locked && clears_at <= enters;
+            self.states[g] = if crosses {
+                GateState::Released
+            } else {
+                GateState::Yielding
+            };
+        }
+    }
+
+    /// The nearest stop line of robot `i` whose gate is not released (the path's end if
+    /// none).
+    pub fn next_stop(&self, plan: &ActivePlan, i: usize) -> f64 {
+        plan.robot_gates[i]
+            .iter()
+            .filter(|&&g| {
+                self.states
+                    .get(g)
+                    .is_some_and(|s| *s != GateState::Released)
+            })
+            .map(|&g| plan.gates[g].stop_s)
+            .fold(plan.robots[i].path.length(), f64::min)
+    }
+
+    /// Closed gates of the plan.
+    pub fn closed(&self) -> usize {
+        self.states
+            .iter()
+            .filter(|s| **s != GateState::Released)
+            .count()
+    }
+}
+
+/// Schedule time ahead (s) at which a closed obstacle gate is decided: a few ticks before
+/// the command would have to start braking for it.
+const DECISION_LOOKAHEAD: f64 = 0.1;
+
+/// One robot's command and schedule clock.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Governor {
+    /// The commanded state.
+    pub command: Command,
+    /// The robot's own schedule time, s: the schedule's state at `tau` is what it follows.
+    pub tau: f64,
+    /// Whether the command is exactly the schedule's state at `tau`.
+    pub locked: bool,
+    /// Whether the command has been set (from the plan's start or the robot's report).
+    pub known: bool,
+    /// Whether an unreleased gate binds the command now.
+    pub held: bool,
+    /// Times a gate has started to bind.
+    pub holds: u32,
+    /// Whether the robot is lost or faulty now.
+    pub lost: bool,
+}
+
+impl Governor {
+    /// A command at the schedule's state at `tau`, locked.
+    pub fn at_schedule(state: MotionState, tau: f64) -> Governor {
+        Governor {
+            command: Command {
+                s: state.s,
+                v: state.v,
+                a: state.a,
+            },
+            tau,
+            locked: true,
+            known: true,
+            ..Governor::default()
+        }
+    }
+
+    /// A command taken over from where the robot reports it is (an executor that starts
+    /// while the fleet is mid-path): its clock at the schedule's first time there, governed
+    /// until it meets the schedule.
+    pub fn from_report(report: &Report, plan: &ActivePlan, i: usize, t: f64) -> Governor {
+        let profile = &plan.robots[i].profile;
+        let length = plan.robots[i].path.length();
+        // Continue the motion the robot follows (what the executor before commanded), not its
+        // measured state: the setpoints then carry on without a jump, and the lead limit
+        // reins the command in if the robot is behind it.
+        let (s, v) = report.following;
+        let s = s.clamp(0.0, length);
+        let tau = profile.time_reaching(s).min(t).max(t.min(0.0));
+        Governor {
+            command: Command {
+                s,
+                v: v.max(0.0).min(plan.robots[i].limits.v_max),
+                a: 0.0,
+            },
+            tau,
+            locked: false,
+            known: true,
+            ..Governor::default()
+        }
+    }
+
+    /// One tick of `dt` schedule seconds ending at fleet schedule time `t`: the command never
+    /// passes what lets it stop at `limit`, nor exceeds `v_cap`. Returns what bound it.
+    pub fn advance(&mut self, plan: &ActivePlan, i: usize, t: f64, dt: f64, cap: Cap) -> bool {
+        let track = &plan.robots[i];
+        let d_max = track.limits.d_max;
+        if self.locked {
+            let tau = self.catch_up(plan, i, t, dt);
+            let next = track.profile.state_at(tau);
+            let fits = next.v <= cap.speed + ROUNDING
+                && next.s + next.v * next.v / (2.0 * d_max) <= cap.limit + ROUNDING;
+            if fits {
+                *self = Governor {
+                    command: Command {
+                        s: next.s,
+                        v: next.v,
+                        a: next.a,
+                    },
+                    tau,
+                    ..*self
+                };
+                return false;
+            }
+            self.locked = false;
+        }
+        let profile = &track.profile;
+        let gap = profile.state_at(self.tau).s - self.command.s;
+        let rate = (1.0 - gap / WARP_DISTANCE).clamp(0.0, 1.0);
+        let tau = (self.tau + rate * dt).min(t.max(self.tau));
+        let reference = profile.state_at(tau);
+        let target =
+            (reference.v * rate + REJOIN_GAIN * (reference.s - self.command.s)).min(cap.speed);
+        let from_v = self.command.v;
+        let (next, bound) = envelope::step(&self.command, target, cap.limit, &track.limits, dt);
+        self.command = next;
+        self.tau = tau;
+        // Locking moves the command onto the schedule: only forwards, never back.
+        let close = (0.0..=LOCK_TOLERANCE).contains(&(reference.s - next.s))
+            && (reference.v - next.v).abs() <= LOCK_TOLERANCE / 10.0;
+        let change = (reference.v - from_v) / dt;
+        let admissible = reference.v <= cap.speed
+            && change <= track.limits.a_max
+            && change >= -track.limits.d_max
+            && reference.s + reference.v * reference.v / (2.0 * d_max) <= cap.limit;
+        if !bound && close && admissible {
+            self.command = Command {
+                s: reference.s,
+                v: reference.v,
+                a: reference.a,
+            };
+            self.locked = true;
+        }
+        bound
+    }
+
+    /// The locked clock's next value: `dt` on, and further, up to the fleet's time `t`,
+    /// through a planned rest (a robot behind the fleet shortens its waits).
+    fn catch_up(&self, plan: &ActivePlan, i: usize, t: f64, dt: f64) -> f64 {
+        let profile = &plan.robots[i].profile;
+        let tau = self.tau + dt;
+        match profile.rest_until(tau) {
+            Some(end) if tau < t => tau.max(end.min(t)),
+            _ => tau,
+        }
+    }
+}
+
+/// What bounds a command this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cap {
+    /// The point it must be able to stop at, m.
+    pub limit: f64,
+    /// Its largest speed, m/s.
+    pub speed: f64,
+}

@@ -1,0 +1,229 @@
+//! Closed-loop execution in simulated time: gating on the robots' real progress keeps the
+//! fleet apart whatever the robots do, and it cannot deadlock. Every run is judged by the
+//! independent checks of `kinofleet_tests::closed_loop` (overlap sweep of the real
+//! footprints, setpoint limits and stop lines, arrival).
+//!
+//! `KINOFLEET_FAULT_RUNS` sets the number of randomized fault runs (default 1000).
+
+use kinofleet_shared::Fleet;
+use kinofleet_tests::closed_loop::{
+    Fault, FaultRng, Outcome, Prepared, RunConfig, prepare, random_faults, run,
+};
+use std::sync::OnceLock;
+
+/// The tracking margin of every plan here, m (the planner's default for live fleets).
+const MARGIN: f64 = 0.05;
+
+fn load(name: &str) -> Fleet {
+    Fleet::load(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.json")),
+    )
+    .expect("bundled scenario")
+}
+
+/// Scenarios of the randomized runs: crossings, bottlenecks, car-like robots, pose and
+/// waypoint paths, moving obstacles.
+const SCENARIOS: [&str; 9] = [
+    "cross5",
+    "cross8",
+    "cross12",
+    "radial8",
+    "radial12",
+    "scc12",
+    "poses4",
+    "waypoints6",
+    "obstacles4",
+];
+
+fn prepared() -> &'static [Prepared] {
+    static PLANS: OnceLock<Vec<Prepared>> = OnceLock::new();
+    PLANS.get_or_init(|| {
+        SCENARIOS
+            .iter()
+            .map(|name| prepare(&load(name), MARGIN).unwrap_or_else(|e| panic!("{name}: {e}")))
+            .collect()
+    })
+}
+
+fn scenario(name: &str) -> &'static Prepared {
+    let i = SCENARIOS.iter().position(|s| *s == name).expect("listed");
+    &prepared()[i]
+}
+
+fn robot(p: &Prepared, id: &str) -> usize {
+    p.plan
+        .robots
+        .iter()
+        .position(|r| r.id == id)
+        .expect("robot")
+}
+
+fn assert_clean(what: &str, outcome: &Outcome) {
+    assert!(
+        outcome.clean(),
+        "{what}: contacts {:?}, breaches {:?}, stranded {:?}",
+        outcome.contacts,
+        &outcome.breaches[..outcome.breaches.len().min(5)],
+        outcome.stranded
+    );
+}
+
+#[test]
+fn an_undisturbed_run_arrives_clean_and_close_to_the_plan() {
+    for name in ["cross12", "radial12", "scc12", "obstacles4"] {
+        let p = scenario(name);
+        let outcome = run(p, &RunConfig::default());
+        assert_clean(name, &outcome);
+        let makespan = outcome.makespan().expect("all arrive");
+        println!(
+            "{name}: planned {:.3} s, achieved {makespan:.3} s, worst overshoot {:.4} m",
+            p.makespan, outcome.worst_overshoot
+        );
+        // Gating costs a little even on time: a robot ordered after another brakes for its
+        // stop line until the other is *measured* out of the zone.
+        assert!(
+            makespan <= p.makespan * 1.08,
+            "{name}: {makespan} vs {}",
+            p.makespan
+        );
+    }
+}
+
+/// The fault of the issue: cross12 with r03 stopped for 5 s mid-crossing. Gated, the others
+/// wait for it where the order says so, and everybody arrives.
+#[test]
+fn a_robot_stalled_mid_crossing_holds_the_others_and_nobody_touches() {
+    let p = scenario("cross12");
+    let r03 = robot(p, "r03");
+    let mid = p.plan.robots[r03]
+        .profile
+        .time_reaching(p.plan.robots[r03].path.length() / 2.0);
+    let config = RunConfig {
+        faults: vec![Fault::Stall {
+            robot: r03,
+            at: mid,
+            seconds: 5.0,
+        }],
+        ..RunConfig::default()
+    };
+    let outcome = run(p, &config);
+    assert_clean("cross12 stall", &outcome);
+    let makespan = outcome.makespan().expect("all arrive");
+    println!(
+        "cross12, r03 stalled 5 s at {mid:.2} s: makespan {makespan:.3} s (planned {:.3})",
+        p.makespan
+    );
+    assert!(outcome.holds.iter().sum::<u32>() > 0, "somebody was held");
+}
+
+/// Regression of the open-loop executor: without gates the same stall ends in a collision,
+/// and the judge sees it.
+#[test]
+fn without_gates_the_same_stall_collides_and_the_judge_reports_it() {
+    let p = scenario("cross12");
+    let mut plan = (*p.plan).clone();
+    plan.gates.clear();
+    plan.robot_gates.iter_mut().for_each(Vec::clear);
+    let ungated = Prepared {
+        plan: std::sync::Arc::new(plan),
+        ..p.clone()
+    };
+    let r03 = robot(p, "r03");
+    let mid = p.plan.robots[r03]
+        .profile
+        .time_reaching(p.plan.robots[r03].path.length() / 2.0);
+    let config = RunConfig {
+        faults: vec![Fault::Stall {
+            robot: r03,
+            at: mid,
+            seconds: 5.0,
+        }],
+        ..RunConfig::default()
+    };
+    let outcome = run(&ungated, &config);
+    assert!(
+        !outcome.contacts.is_empty(),
+        "the stall must cause a contact without gates"
+    );
+}
+
+#[test]
+fn a_robot_that_stops_reporting_holds_only_the_robots_ordered_after_it() {
+    let p = scenario("radial12");
+    let config = RunConfig {
+        faults: vec![Fault::Drop {
+            robot: 0,
+            at: p.makespan / 3.0,
+        }],
+        ..RunConfig::default()
+    };
+    let outcome = run(p, &config);
+    assert_clean("radial12 drop", &outcome);
+    let arrived = outcome.arrivals.iter().filter(|a| a.is_some()).count();
+    println!(
+        "radial12, robot 0 dropped at {:.2} s: {arrived} of 12 arrived",
+        p.makespan / 3.0
+    );
+    assert!(outcome.arrivals[0].is_none());
+}
+
+#[test]
+fn a_paused_fleet_brakes_holds_and_resumes_on_the_same_schedule() {
+    let p = scenario("cross12");
+    let config = RunConfig {
+        faults: vec![Fault::Pause {
+            at: p.makespan / 2.0,
+            seconds: 5.0,
+        }],
+        ..RunConfig::default()
+    };
+    let outcome = run(p, &config);
+    assert_clean("cross12 pause", &outcome);
+    let makespan = outcome.makespan().expect("all arrive");
+    println!(
+        "cross12 paused 5 s: makespan {makespan:.3} s (planned {:.3})",
+        p.makespan
+    );
+    assert!(
+        makespan >= p.makespan + 4.0,
+        "the pause held the fleet: {makespan}"
+    );
+}
+
+#[test]
+fn randomized_faults_never_collide_nor_deadlock() {
+    let runs: u64 = std::env::var("KINOFLEET_FAULT_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1000);
+    let seed0: u64 = std::env::var("KINOFLEET_FAULT_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0x9E37_79B9);
+    let plans = prepared();
+    let mut unavoidable = 0;
+    for k in 0..runs {
+        let seed = seed0.wrapping_add(k).wrapping_mul(0x2545_F491_4F6C_DD1D) | 1;
+        let mut rng = FaultRng::new(seed);
+        let p = &plans[rng.below(plans.len())];
+        let faults = random_faults(&mut rng, p);
+        let mut config = RunConfig {
+            faults: faults.clone(),
+            ..RunConfig::default()
+        };
+        config.model.seed = seed;
+        let outcome = run(p, &config);
+        assert!(
+            outcome.clean(),
+            "run {k} (KINOFLEET_FAULT_SEED={seed0}, {}) with {faults:?}: contacts {:?}, breaches {:?}, stranded {:?}",
+            p.fleet.name,
+            outcome.contacts,
+            &outcome.breaches[..outcome.breaches.len().min(3)],
+            outcome.stranded
+        );
+        unavoidable += outcome.unavoidable.len();
+    }
+    println!(
+        "{runs} randomized fault runs clean; {unavoidable} contacts with moving obstacles after a fault hit a robot inside the obstacle's zone (unavoidable: obstacles do not wait)"
+    );
+}

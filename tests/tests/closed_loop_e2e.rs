@@ -1,0 +1,157 @@
+//! Closed-loop execution through the real processes: robots that stall, stop reporting, a
+//! fleet paused by its operator and an executor restarted mid-run. Every trace is judged by
+//! `check_trace`; the executor's statuses say who was held and who was lost.
+
+use kinofleet_planner::check::trace::TraceViolation;
+use kinofleet_shared::ipc::{EXECUTOR_PAUSED, iceoryx_resources};
+use kinofleet_tests::fleet_run::{FleetRunConfig, FleetRunSummary, run_fleet};
+
+/// The processes of one test share two cores; runs must not overlap.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Runs `config`, asserts nothing is left in /dev/shm, and returns the summary.
+fn run(config: &FleetRunConfig) -> FleetRunSummary {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let before = iceoryx_resources();
+    let summary = run_fleet(config).unwrap_or_else(|e| panic!("fleet run failed: {e}"));
+    let _ = std::fs::remove_file(&config.trace);
+    if config.restart_executor_at.is_none() {
+        let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();
+        assert!(leftovers.is_empty(), "left behind {leftovers:?}");
+    }
+    summary
+}
+
+fn assert_valid_and_arrived(what: &str, summary: &FleetRunSummary) {
+    assert!(
+        summary.check.is_valid(),
+        "{what}: {:#?}",
+        summary.check.violations
+    );
+    assert!(
+        summary.check.arrivals.iter().all(|(_, a)| a.is_some()),
+        "{what}: {:?}",
+        summary.check.arrivals
+    );
+}
+
+/// Total holds over the run (from the last status that names the schedule).
+fn holds(summary: &FleetRunSummary) -> u32 {
+    summary
+        .statuses
+        .iter()
+        .rev()
+        .find(|s| s.robot_count > 0)
+        .map_or(0, |s| s.holds[..s.robot_count as usize].iter().sum())
+}
+
+/// The fault: in cross12, r03 stops for 5 s mid-crossing (at 18 s of its plan). The
+/// robots ordered after it wait at their stop lines; nobody touches, everybody arrives.
+#[test]
+fn cross12_with_r03_stalled_five_seconds_mid_crossing_stays_apart_and_arrives() {
+    let mut c = FleetRunConfig::for_test("cross12", "closed-stall");
+    c.sim_faults = vec!["--stall".into(), "r03:18:5".into()];
+    let summary = run(&c);
+    assert_valid_and_arrived("cross12 stall", &summary);
+    let achieved = summary.check.makespan().unwrap_or(f64::INFINITY);
+    eprintln!(
+        "cross12, r03 stalled 5 s: planned {:.2} s, achieved {achieved:.2} s, {} holds",
+        summary.planner.makespan,
+        holds(&summary)
+    );
+    assert!(holds(&summary) > 0, "the stall held somebody");
+}
+
+/// radial12 with r00 no longer reporting from 10 s on: its command brakes and holds, the
+/// robots ordered after it wait for good, every other robot arrives, and nobody touches.
+#[test]
+fn radial12_with_a_robot_that_stops_reporting_holds_only_the_robots_ordered_after_it() {
+    let mut c = FleetRunConfig::for_test("radial12", "closed-drop");
+    c.sim_faults = vec!["--drop".into(), "r00:10".into()];
+    c.stop_at = Some(50.0);
+    let summary = run(&c);
+    let last = summary
+        .statuses
+        .iter()
+        .rev()
+        .find(|s| s.robot_count > 0)
+        .copied()
+        .expect("statuses");
+    let ids: Vec<&String> = summary.trace.robots.iter().map(|r| &r.id).collect();
+    let bit = |id: &str, mask: u64| {
+        let i = ids.iter().position(|r| *r == id).expect("robot");
+        mask >> i & 1 == 1
+    };
+    assert!(bit("r00", last.lost_mask), "r00 is lost");
+    for v in &summary.check.violations {
+        match v {
+            TraceViolation::NotArrived { id, .. } => assert!(
+                bit(id, last.held_mask) || bit(id, last.lost_mask),
+                "{id} did not arrive though nothing holds it: {v}"
+            ),
+            other => panic!("radial12 drop: {other}"),
+        }
+    }
+    let arrived = summary
+        .check
+        .arrivals
+        .iter()
+        .filter(|(_, a)| a.is_some())
+        .count();
+    eprintln!("radial12, r00 dropped at 10 s: {arrived} of 12 arrived");
+    assert!(arrived > 0);
+}
+
+#[test]
+fn a_paused_fleet_brakes_holds_and_resumes_without_a_jump() {
+    let mut c = FleetRunConfig::for_test("cross12", "closed-pause");
+    c.pause = Some((10.0, 4.0));
+    let summary = run(&c);
+    assert_valid_and_arrived("cross12 pause", &summary);
+    assert_eq!(
+        summary.operator_answers.len(),
+        2,
+        "{:?}",
+        summary.operator_answers
+    );
+    assert!(
+        summary.operator_answers[0].contains("paused"),
+        "{:?}",
+        summary.operator_answers
+    );
+    assert!(
+        summary.operator_answers[1].contains("running"),
+        "{:?}",
+        summary.operator_answers
+    );
+    assert!(
+        summary
+            .statuses
+            .iter()
+            .any(|s| s.flags & EXECUTOR_PAUSED != 0)
+    );
+    let achieved = summary.check.makespan().unwrap_or(0.0);
+    eprintln!(
+        "cross12 paused 4 s at 10 s: planned {:.2} s, achieved {achieved:.2} s",
+        summary.planner.makespan
+    );
+    assert!(
+        achieved >= summary.planner.makespan + 3.0,
+        "the pause held the fleet"
+    );
+}
+
+/// An executor SIGKILLed at 12.5 s and started again at once resumes from the motion the
+/// robots report they follow: no setpoint jumps (check_trace judges continuity), everybody
+/// arrives. The endpoints extrapolate for 400 ms meanwhile (a debug build's executor takes
+/// 100-150 ms to start); a restart slower than the horizon leaves them braking blind, as the
+/// endpoint contract says, and the new executor continues from where they then are.
+#[test]
+fn a_restarted_executor_resumes_from_the_robots_states_without_a_jump() {
+    let mut c = FleetRunConfig::for_test("cross12", "closed-restart");
+    c.restart_executor_at = Some(12.5);
+    c.setpoint_horizon_ms = Some(400.0);
+    let summary = run(&c);
+    assert!(summary.executor_restarted_at.is_some());
+    assert_valid_and_arrived("cross12 executor restart", &summary);
+}
