@@ -730,7 +730,7 @@ impl FaultRng {
     }
 
     /// Uniform in [0, 1).
-    pub fn next(&mut self) -> f64 {
+    pub fn uniform(&mut self) -> f64 {
         self.0 ^= self.0 << 13;
         self.0 ^= self.0 >> 7;
         self.0 ^= self.0 << 17;
@@ -739,7 +739,7 @@ impl FaultRng {
 
     /// Uniform in 0..n (n > 0).
     pub fn below(&mut self, n: usize) -> usize {
-        ((self.next() * n as f64) as usize).min(n.saturating_sub(1))
+        ((self.uniform() * n as f64) as usize).min(n.saturating_sub(1))
     }
 }
 
@@ -753,26 +753,26 @@ pub fn random_faults(rng: &mut FaultRng, prepared: &Prepared) -> Vec<Fault> {
     for _ in 0..rng.below(4) {
         faults.push(Fault::Stall {
             robot: rng.below(n),
-            at: rng.next() * span,
-            seconds: 0.2 + 8.0 * rng.next(),
+            at: rng.uniform() * span,
+            seconds: 0.2 + 8.0 * rng.uniform(),
         });
     }
-    if rng.next() < 0.3 {
+    if rng.uniform() < 0.3 {
         faults.push(Fault::Slow {
             robot: rng.below(n),
-            factor: 0.3 + 0.6 * rng.next(),
+            factor: 0.3 + 0.6 * rng.uniform(),
         });
     }
-    if rng.next() < 0.15 {
+    if rng.uniform() < 0.15 {
         faults.push(Fault::Drop {
             robot: rng.below(n),
-            at: rng.next() * span,
+            at: rng.uniform() * span,
         });
     }
-    if rng.next() < 0.2 {
+    if rng.uniform() < 0.2 {
         faults.push(Fault::Pause {
-            at: rng.next() * span,
-            seconds: 0.5 + 4.0 * rng.next(),
+            at: rng.uniform() * span,
+            seconds: 0.5 + 4.0 * rng.uniform(),
         });
     }
     faults

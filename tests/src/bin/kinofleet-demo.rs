@@ -112,8 +112,8 @@ fn sim_faults(cli: &Cli, fleet: &kinofleet_shared::Fleet) -> Result<Vec<String>,
         let mut rng = kinofleet_tests::closed_loop::FaultRng::new(seed);
         for _ in 0..1 + rng.below(3) {
             let robot = &fleet.robots[rng.below(fleet.robots.len())].body.id;
-            let at = 30.0 * rng.next();
-            let seconds = 1.0 + 7.0 * rng.next();
+            let at = 30.0 * rng.uniform();
+            let seconds = 1.0 + 7.0 * rng.uniform();
             args.extend([
                 "--stall".to_string(),
                 format!("{robot}:{at:.2}:{seconds:.2}"),
