@@ -61,6 +61,7 @@ fn gated(plan: &ActivePlan) -> std::sync::Arc<ActivePlan> {
                 },
             };
             plan.robot_gates[j].push(plan.gates.len());
+            plan.gate_slack.push(0.0);
             plan.gates.push(gate);
         }
     }

@@ -5,6 +5,7 @@ use crate::gating::envelope::stopping_point;
 use crate::gating::{Cap, GateBook, GatingConfig, Governor, LEAD_GAIN, LOCK_TOLERANCE, Report};
 use crate::plan::ActivePlan;
 use crate::stats::{LoopStats, Percentiles};
+use kinofleet_shared::gating::Release;
 use kinofleet_shared::ipc::{
     EXECUTOR_PAUSED, ExecutorStatusMsg, MAX_ROBOTS, MESSAGE_VERSION, SetpointMsg,
 };
@@ -57,10 +58,17 @@ pub const TAKEOVER_POSITION_TOLERANCE: f64 = 0.025;
 /// Largest speed difference there, m/s.
 pub const TAKEOVER_SPEED_TOLERANCE: f64 = 0.05;
 
+/// Farthest a governed robot's command may trail the new plan at the robot's clock when the
+/// plan takes over, m: it rejoins from behind within its limits, its clock slowed meanwhile.
+pub const TAKEOVER_TRAIL: f64 = 0.5;
+
 /// Whether `next` cannot take over from the running commands (`carried`, in `next`'s robot
-/// order and on its time base): a robot's commanded pose or speed off the new plan at the
-/// robot's clock beyond the take-over tolerances, or a command that could not stop before a
-/// stop line of the new plan whose gate is not released (`book`).
+/// order and on its time base). A robot whose command is locked onto its schedule takes the
+/// new plan's state at once, so it must be within the take-over tolerances of it; a governed
+/// one (braking, held, rejoining) never jumps, so its command must only be on the new path
+/// (within the position tolerance) and at most [`TAKEOVER_TRAIL`] behind the new plan, never
+/// ahead of it. Every command must be able to stop before each stop line of the new plan
+/// whose gate is not released (`book`).
 fn takeover_conflict(
     next: &ActivePlan,
     carried: &[Governor],
@@ -77,12 +85,19 @@ fn takeover_conflict(
             }
             let planned = robot.profile.state_at(g.tau);
             let commanded = old.robots.iter().find(|r| r.id == robot.id);
-            let off = commanded.is_none_or(|r| {
-                let (pa, pb) = (r.path.pose_at(g.command.s), robot.path.pose_at(planned.s));
+            let off_path = commanded.is_none_or(|r| {
+                let (pa, pb) = (r.path.pose_at(g.command.s), robot.path.pose_at(g.command.s));
                 (pa.x - pb.x).hypot(pa.y - pb.y) > TAKEOVER_POSITION_TOLERANCE
-                    || (g.command.v - planned.v).abs() > TAKEOVER_SPEED_TOLERANCE
             });
-            off || stopping_point(&g.command, robot.limits.d_max) > book.next_stop(next, i) + 1e-9
+            let trail = planned.s - g.command.s;
+            let off = if g.locked {
+                trail.abs() > TAKEOVER_POSITION_TOLERANCE
+                    || (g.command.v - planned.v).abs() > TAKEOVER_SPEED_TOLERANCE
+            } else {
+                !(-TAKEOVER_POSITION_TOLERANCE..=TAKEOVER_TRAIL).contains(&trail)
+            };
+            let stop = book.next_stop(next, i);
+            off_path || off || stopping_point(&g.command, robot.limits.d_max) > stop + 1e-9
         })
 }
 
@@ -228,7 +243,12 @@ impl Executor {
         let t = next.schedule_time(now_ns);
         let rebase = t - current.schedule_time(now_ns);
         for g in carried.iter_mut() {
-            g.tau += rebase;
+            // A schedule planned from the robots' delays starts every clock anew.
+            g.tau = if next.resets_clocks {
+                t
+            } else {
+                g.tau + rebase
+            };
         }
         let mut book = GateBook::default();
         book.reset(&next);
@@ -432,7 +452,18 @@ impl Executor {
             }
             _ => robot.limits.v_max,
         };
-        let bound = g.advance(plan, i, t, dt, Cap { limit, speed });
+        let behind = self.delay_needed(plan, i, t) - (t - g.tau);
+        let bound = g.advance(
+            plan,
+            i,
+            t,
+            dt,
+            Cap {
+                limit,
+                speed,
+                behind,
+            },
+        );
         let held = bound && limit < robot.path.length();
         g.holds += u32::from(held && !g.held);
         g.held = held;
@@ -458,6 +489,48 @@ impl Executor {
             a_max: robot.limits.a_max,
             d_max: robot.limits.d_max,
         });
+    }
+}
+
+impl Executor {
+    /// The delay robot `i` needs at fleet time `t`: the largest delay of a robot ordered
+    /// before it at a gate not yet released, beyond the schedule's slack there (delays so
+    /// propagate along the order, and a robot slows early instead of braking at the line).
+    fn delay_needed(&self, plan: &ActivePlan, i: usize, t: f64) -> f64 {
+        // A robot crossing an obstacle's zone (or about to) must not slow down: the obstacle
+        // does not wait.
+        if self.crossing_before_obstacle(plan, i) {
+            return 0.0;
+        }
+        plan.robot_gates[i]
+            .iter()
+            .filter(|&&g| self.book.is_closed(g))
+            .filter_map(|&g| match plan.gates[g].release {
+                Release::Robot { robot, .. } => {
+                    let first = self.governors.get(robot).filter(|f| f.known)?;
+                    let slack = plan.gate_slack.get(g).copied().unwrap_or(0.0);
+                    Some((t - first.tau).max(0.0) - slack)
+                }
+                Release::Obstacle { .. } => None,
+            })
+            .fold(0.0, f64::max)
+    }
+}
+
+impl Executor {
+    /// Whether robot `i` has decided to cross a moving obstacle's zone before the obstacle
+    /// and has not cleared it yet.
+    fn crossing_before_obstacle(&self, plan: &ActivePlan, i: usize) -> bool {
+        let Some(g) = self.governors.get(i) else {
+            return false;
+        };
+        plan.robot_gates[i].iter().any(|&k| {
+            let gate = &plan.gates[k];
+            matches!(gate.release, Release::Obstacle { .. })
+                && !self.book.is_closed(k)
+                && g.command.s < gate.clear_s
+                && stopping_point(&g.command, plan.robots[i].limits.d_max) >= gate.stop_s
+        })
     }
 }
 

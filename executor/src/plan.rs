@@ -1,7 +1,7 @@
 //! Plans the loop executes, prepared off the loop path.
 
 use kinofleet_shared::dynamics::Limits;
-use kinofleet_shared::gating::Gate;
+use kinofleet_shared::gating::{Gate, Release};
 use kinofleet_shared::ipc::{DecodeError, DecodedSchedule, ScheduleMsg, decode_schedule};
 use kinofleet_shared::path::Path;
 use kinofleet_shared::profile::Profile;
@@ -36,6 +36,13 @@ pub struct ActivePlan {
     pub gates: Vec<Gate>,
     /// Per robot, the indices of the gates that hold it.
     pub robot_gates: Vec<Vec<usize>>,
+    /// Per gate, the schedule's slack there: how long after the first robot leaves the zone
+    /// the held robot reaches its stop line, s (0 for obstacle gates). A held robot need
+    /// only take on the first robot's delay beyond it.
+    pub gate_slack: Vec<f64>,
+    /// Whether every robot's clock restarts at the fleet's when it takes over (it was planned
+    /// from the robots' measured delays).
+    pub resets_clocks: bool,
 }
 
 impl ActivePlan {
@@ -46,7 +53,21 @@ impl ActivePlan {
         for (g, gate) in schedule.gates.iter().enumerate() {
             robot_gates[gate.robot].push(g);
         }
+        let gate_slack = schedule
+            .gates
+            .iter()
+            .map(|g| match g.release {
+                Release::Robot { robot, past_s } => {
+                    let arrives = schedule.robots[g.robot].profile.time_reaching(g.stop_s);
+                    let leaves = schedule.robots[robot].profile.time_leaving(past_s);
+                    (arrives - leaves).max(0.0)
+                }
+                Release::Obstacle { .. } => 0.0,
+            })
+            .collect();
         ActivePlan {
+            gate_slack,
+            resets_clocks: schedule.resets_clocks,
             gates: schedule.gates,
             robot_gates,
             schedule_id: schedule.schedule_id,

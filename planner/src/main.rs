@@ -132,6 +132,11 @@ enum Command {
         /// when no step helps; 0: keep the running order where it applies).
         #[arg(long, default_value_t = DEFAULT_IMPROVE_MS, value_parser = non_negative)]
         improve_ms: f64,
+        /// Replan the remainder from the robots' real states (the executor's status) when a
+        /// robot that is neither held nor lost runs this many schedule seconds behind its
+        /// schedule (0: never).
+        #[arg(long, default_value_t = kinofleet_planner::serve::DEFAULT_REPLAN_DELAY, value_parser = non_negative)]
+        replan_delay: f64,
     },
     /// Changes robots' paths while the fleet moves: sends a path change request to a running
     /// `serve` and prints its answer. Exit status: 0 accepted, 1 refused, 2 unusable input or
@@ -316,6 +321,7 @@ fn run(command: Command) -> Result<ExitCode, CliError> {
             time_scale,
             min_lead_ms,
             improve_ms,
+            replan_delay,
         } => {
             let mut config = PlanConfig::default();
             config.solver.time_limit = Duration::from_secs_f64(time_limit);
@@ -326,6 +332,7 @@ fn run(command: Command) -> Result<ExitCode, CliError> {
                 time_scale,
                 min_lead: milliseconds(min_lead_ms),
                 improve: milliseconds(improve_ms),
+                replan_delay: (replan_delay > 0.0).then_some(replan_delay),
             };
             run_serve(&scenario, &prefix, &config, options)
         }

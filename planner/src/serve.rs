@@ -9,7 +9,9 @@
 //! if a merged batch fails, each of its requests is retried alone.
 
 use crate::gates::gates;
-use crate::replan::{OrderBudget, PathChange, ReplanError, Replanned, RunningPlan, replan};
+use crate::replan::{
+    Measured, OrderBudget, PathChange, ReplanError, Replanned, RunningPlan, replan_measured,
+};
 use crate::schedule::{Plan, PlanConfig, PlanError};
 use iceoryx2::port::update_connections::UpdateConnections as _;
 use iceoryx2::prelude::*;
@@ -25,7 +27,8 @@ use kinofleet_shared::ipc::zeroed::PublishError;
 use kinofleet_shared::ipc::zeroed::publish_in_place;
 use kinofleet_shared::ipc::{
     EXECUTOR_FINAL, EncodeError, ExecutorStatusMsg, IpcSetupError, MESSAGE_VERSION,
-    PlannerStatusMsg, ScheduleMsg, ServiceNames, encode_gates, encode_schedule,
+    PlannerStatusMsg, SCHEDULE_RESETS_CLOCKS, ScheduleMsg, ServiceNames, encode_gates,
+    encode_schedule,
 };
 use kinofleet_shared::time::{ScheduleClock, monotonic_now_ns};
 use std::time::{Duration, Instant};
@@ -99,6 +102,7 @@ fn encode_running(
     schedule_id: u64,
     start_ns: u64,
     switch_ns: u64,
+    resets_clocks: bool,
 ) -> Result<(), EncodeError> {
     let fleet = &running.fleet;
     encode_schedule(
@@ -109,6 +113,9 @@ fn encode_running(
         start_ns,
         switch_ns,
     )?;
+    if resets_clocks {
+        msg.flags |= SCHEDULE_RESETS_CLOCKS;
+    }
     encode_gates(msg, &gates(fleet, &running.zones, &running.schedule))
 }
 
@@ -136,6 +143,9 @@ pub struct ServeOptions {
     /// Longest local search improving a replan's crossing order (also at most a quarter of
     /// the lead).
     pub improve: Duration,
+    /// Replan the remainder from the robots' real states when one of them (neither held nor
+    /// lost) is this many schedule seconds behind (`None`: never).
+    pub replan_delay: Option<f64>,
 }
 
 impl Default for ServeOptions {
@@ -146,9 +156,13 @@ impl Default for ServeOptions {
             time_scale: 1.0,
             min_lead: Duration::from_millis(40),
             improve: Duration::from_millis(10),
+            replan_delay: Some(DEFAULT_REPLAN_DELAY),
         }
     }
 }
+
+/// Default delay (schedule s) of a robot that starts a replan from the robots' real states.
+pub const DEFAULT_REPLAN_DELAY: f64 = 2.0;
 
 /// Margin between the end of planning and the switch, for publication and delivery.
 const DELIVERY_MARGIN: Duration = Duration::from_millis(5);
@@ -165,6 +179,13 @@ enum AttemptError {
     Other(String),
 }
 
+/// An executor status older than this is not used to predict the robots, ns.
+const STATUS_FRESH_NS: u64 = 500_000_000;
+/// A delay below this (schedule s) counts as on time.
+const MEASURED_DELAY: f64 = 1e-3;
+/// Shortest schedule time between two replans started by accumulated delay, s.
+const DELAY_REPLAN_GAP: f64 = 10.0;
+
 /// Schedules `serve` remembers, newest last, to fall back on when the executor refuses one.
 const REMEMBERED_SCHEDULES: usize = 8;
 
@@ -175,6 +196,10 @@ struct Server {
     published: std::collections::VecDeque<(u64, RunningPlan)>,
     /// The last schedule the executor reported refusing at its take-over (0: none).
     refused: u64,
+    /// The executor's latest status (the robots' delays, who is held or lost).
+    executor: Option<ExecutorStatusMsg>,
+    /// Schedule time of the last replan started by accumulated delay.
+    last_delay_replan: f64,
     schedule_id: u64,
     start_ns: u64,
     last_switch_ns: u64,
@@ -210,6 +235,60 @@ impl Server {
         ))
     }
 
+    /// Where the executor's latest status puts each robot, when it is fresh and names this
+    /// fleet: behind its schedule by its delay, or standing where it is held or lost (its
+    /// clock then stands still until the switch). Empty without such a status (the running
+    /// schedule predicts).
+    fn measured(&self) -> Vec<Option<Measured>> {
+        let Some(status) = self.executor.filter(|s| {
+            s.robot_count as usize == self.running.fleet.robots.len()
+                && monotonic_now_ns().saturating_sub(s.stamp_ns) < STATUS_FRESH_NS
+                && s.flags & EXECUTOR_FINAL == 0
+        }) else {
+            return Vec::new();
+        };
+        self.running
+            .fleet
+            .robots
+            .iter()
+            .enumerate()
+            .map(|(i, robot)| {
+                let standing = (status.held_mask | status.lost_mask) >> i & 1 == 1;
+                let delay = f64::from(status.delay[i]);
+                if standing {
+                    let s = f64::from(status.progress[i]) * robot.body.path.length();
+                    Some(Measured::Standing { s })
+                } else if delay > MEASURED_DELAY {
+                    Some(Measured::Behind { lag: delay })
+                } else {
+                    None
+                }
+            })
+            .collect()
+    }
+
+    /// Whether the robots have fallen so far behind that the remainder should be replanned
+    /// from where they are: a robot that is neither held nor lost more than
+    /// `ServeOptions::replan_delay` behind, the fleet still moving, and no such replan in the
+    /// last [`DELAY_REPLAN_GAP`] schedule seconds. Returns the largest such delay.
+    fn delay_replan_due(&self) -> Option<f32> {
+        let limit = self.options.replan_delay?;
+        let status = self.executor?;
+        let now = self.schedule_time(monotonic_now_ns());
+        let n = (status.robot_count as usize).min(status.delay.len());
+        let moving = status.progress[..n].iter().any(|p| *p < 1.0);
+        let standing = status.held_mask | status.lost_mask;
+        let worst = (0..n)
+            .filter(|i| standing >> i & 1 == 0)
+            .map(|i| status.delay[i])
+            .fold(0.0_f32, f32::max);
+        let due = moving
+            && f64::from(worst) > limit
+            && now - self.last_delay_replan > DELAY_REPLAN_GAP
+            && status.flags & EXECUTOR_FINAL == 0;
+        due.then_some(worst)
+    }
+
     fn schedule_time(&self, ns: u64) -> f64 {
         ScheduleClock::new(self.start_ns, self.options.time_scale).schedule_time(ns)
     }
@@ -222,6 +301,26 @@ impl Server {
             self.running.schedule.makespan,
             lower_bound,
         )
+    }
+
+    /// Replans the remainder, paths unchanged, from where the robots are (a robot is `worst`
+    /// schedule seconds behind), and logs the outcome.
+    fn replan_for_delay(
+        &mut self,
+        worst: f32,
+        publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, ScheduleMsg, ()>,
+    ) {
+        self.last_delay_replan = self.schedule_time(monotonic_now_ns());
+        let before = self.running.schedule.makespan;
+        match self.attempt(&[], publisher, Instant::now()) {
+            Ok(answer) => eprintln!(
+                "kinofleet-planner: a robot is {worst:.2} s behind its schedule: replanned the remainder from the robots' states (schedule {}, makespan {before:.2} -> {:.2} s)",
+                answer.schedule_id, answer.makespan
+            ),
+            Err(reason) => eprintln!(
+                "kinofleet-planner: a robot is {worst:.2} s behind its schedule; replanning from the robots' states failed, the running schedule continues: {reason}"
+            ),
+        }
     }
 
     /// Plans `changes` with a switch far enough ahead and publishes on success. When the
@@ -267,12 +366,14 @@ impl Server {
         // A replan that panics (a bug) must not take the fleet's planner down: the request is
         // refused with the panic's message and the running schedule continues.
         let running = &self.running;
+        let measured = self.measured();
+        let resets = measured.iter().any(Option::is_some);
         let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             let budget = OrderBudget {
                 search: lead / 2,
                 improve: self.options.improve.min(lead / 4),
             };
-            replan(running, changes, t_switch, budget)
+            replan_measured(running, changes, t_switch, budget, &measured)
         }))
         .map_err(|panic| {
             let what = panic
@@ -302,7 +403,7 @@ impl Server {
         let publish_started = Instant::now();
         let id = self.schedule_id + 1;
         publish_in_place(publisher, |msg| {
-            encode_running(msg, &done.running, id, self.start_ns, switch_ns)
+            encode_running(msg, &done.running, id, self.start_ns, switch_ns, resets)
         })
         .map_err(|e| AttemptError::Other(format!("cannot publish the new schedule: {e}")))?;
         let published = publish_started.elapsed();
@@ -398,7 +499,7 @@ pub fn serve(
     let start_ns = monotonic_now_ns() + options.start_delay.as_nanos() as u64;
     let running = RunningPlan::new(fleet.clone(), plan, config.clone());
     publish_in_place(&publisher, |msg| {
-        encode_running(msg, &running, first_id, start_ns, 0)
+        encode_running(msg, &running, first_id, start_ns, 0, false)
     })?;
     let exit_after = options.exit_after;
     let executor_status = executor_status_service(&node, names)
@@ -409,6 +510,8 @@ pub fn serve(
     let mut server = Server {
         published: std::collections::VecDeque::from([(first_id, running.clone())]),
         refused: 0,
+        executor: None,
+        last_delay_replan: f64::NEG_INFINITY,
         running,
         schedule_id: first_id,
         start_ns,
@@ -430,6 +533,7 @@ pub fn serve(
             if let Some(what) = server.follow_refusals(&status) {
                 eprintln!("kinofleet-planner: {what}");
             }
+            server.executor = Some(*status);
         }
         // Connects subscribers that joined since the last round and hands them the history:
         // an executor started after the planner still gets the running schedule.
@@ -447,6 +551,9 @@ pub fn serve(
             batch.push(request);
         }
         if batch.is_empty() {
+            if let Some(worst) = server.delay_replan_due() {
+                server.replan_for_delay(worst, &publisher);
+            }
             if exit_after.is_some_and(|d| began.elapsed() >= d) {
                 break;
             }

@@ -427,14 +427,18 @@ struct Judge {
     releasing: Vec<(usize, u64)>,
     /// Measured release latencies, ticks.
     release_latency: Vec<u64>,
+    /// Per robot, when its command last entered a moving obstacle's zone, schedule s.
+    entered_obstacle_zone: Vec<Option<f64>>,
 }
 
-/// Whether fault `f` affected robot `i` before schedule time `t`.
-fn hits(f: &Fault, i: usize, t: f64) -> bool {
+/// Whether fault `f` affected robot `i` between schedule times `from` and `to`.
+fn hits(f: &Fault, i: usize, from: f64, to: f64) -> bool {
+    let overlaps = |at: f64, until: f64| at <= to && until >= from;
     match *f {
-        Fault::Stall { robot, at, .. } | Fault::Drop { robot, at } => robot == i && at <= t,
+        Fault::Stall { robot, at, seconds } => robot == i && overlaps(at, at + seconds),
+        Fault::Drop { robot, at } => robot == i && at <= to,
         Fault::Slow { robot, .. } => robot == i,
-        Fault::Pause { at, .. } => at <= t,
+        Fault::Pause { at, seconds } => overlaps(at, at + seconds),
     }
 }
 
@@ -456,6 +460,7 @@ impl Judge {
             tick: 0,
             releasing: Vec::new(),
             release_latency: Vec::new(),
+            entered_obstacle_zone: vec![None; n],
         }
     }
 
@@ -503,6 +508,16 @@ impl Judge {
                     self.breaches
                         .push(format!("{id}: arc length or clock backwards at t = {t:.3}"));
                 }
+            }
+            let before = self.previous[i].map_or(0.0, |(_, s, _)| s);
+            let enters = self.gates.iter().any(|g| {
+                g.robot == i
+                    && matches!(g.release, Release::Obstacle { .. })
+                    && before < g.stop_s
+                    && sp.s >= g.stop_s
+            });
+            if enters {
+                self.entered_obstacle_zone[i] = Some(t);
             }
             self.previous[i] = Some((sp.v, sp.s, sp.t));
             for (g, gate) in self.gates.iter().enumerate() {
@@ -598,6 +613,7 @@ impl Judge {
                 let first = !self
                     .contacts
                     .iter()
+                    .chain(&self.unavoidable)
                     .any(|c| c.a == bodies[a].0 && c.b == bodies[b].0);
                 if gap <= allowance && first {
                     self.contacts.push(Contact {
@@ -633,7 +649,9 @@ impl Judge {
                             && g.stop_s <= s + ARRIVED
                             && s <= g.clear_s
                     });
-                    inside && faults.iter().any(|f| hits(f, i, c.t))
+                    // ... and a fault hit it after its command entered that zone.
+                    let entered = self.entered_obstacle_zone[i].unwrap_or(f64::INFINITY);
+                    inside && faults.iter().any(|f| hits(f, i, entered, c.t))
                 });
             if unavoidable {
                 let c = self.contacts.remove(k);

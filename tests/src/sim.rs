@@ -56,6 +56,30 @@ pub struct SimConfig {
     pub trace: Option<std::path::PathBuf>,
     /// Faults to inject.
     pub faults: Vec<SimFault>,
+    /// A restarted endpoint: where each of its robots was when the endpoint before it died
+    /// (id, arc length, speed), from that endpoint's streamed trace ([`resume_points`]).
+    pub resume: Vec<(String, f64, f64)>,
+}
+
+/// Where each robot of a dead endpoint's `trace` is now: its last recorded arc length, plus
+/// the distance it needed to brake to a stop from its last recorded speed with `d_max` (a
+/// vehicle whose driver dies stops on its own), at rest.
+pub fn resume_points(trace: &TraceDoc, fleet: &Fleet) -> Vec<(String, f64, f64)> {
+    trace
+        .robots
+        .iter()
+        .filter_map(|r| {
+            let last = r.samples.last()?;
+            let d_max = fleet
+                .robots
+                .iter()
+                .find(|f| f.body.id == r.id)?
+                .dynamics
+                .limits
+                .d_max;
+            Some((r.id.clone(), last.s + last.v * last.v / (2.0 * d_max), 0.0))
+        })
+        .collect()
 }
 
 /// A fault a simulated robot suffers (schedule times on the first schedule's clock).
@@ -559,7 +583,14 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
             footprint: &robot.body.footprint,
             subscriber,
             publisher,
-            vehicle: Vehicle::at_rest(0.0, config.model.seed ^ robots.len() as u64),
+            vehicle: Vehicle::at_rest(
+                config
+                    .resume
+                    .iter()
+                    .find(|(r, _, _)| r == id)
+                    .map_or(0.0, |(_, s, _)| s.clamp(0.0, robot.body.path.length())),
+                config.model.seed ^ robots.len() as u64,
+            ),
             limits: robot.dynamics.limits,
             path: None,
             last: None,

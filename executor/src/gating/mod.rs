@@ -210,6 +210,13 @@ impl GateBook {
             .fold(plan.robots[i].path.length(), f64::min)
     }
 
+    /// Whether gate `g` is not released.
+    pub fn is_closed(&self, g: usize) -> bool {
+        self.states
+            .get(g)
+            .is_some_and(|s| *s != GateState::Released)
+    }
+
     /// Closed gates of the plan.
     pub fn closed(&self) -> usize {
         self.states
@@ -288,6 +295,8 @@ impl Governor {
     pub fn advance(&mut self, plan: &ActivePlan, i: usize, t: f64, dt: f64, cap: Cap) -> bool {
         let track = &plan.robots[i];
         let d_max = track.limits.d_max;
+        // A robot that must take on delay leaves its schedule (and rejoins it later).
+        self.locked &= cap.behind <= ANTICIPATION_SLACK;
         if self.locked {
             let tau = self.catch_up(plan, i, t, dt);
             let next = track.profile.state_at(tau);
@@ -309,7 +318,13 @@ impl Governor {
         }
         let profile = &track.profile;
         let gap = profile.state_at(self.tau).s - self.command.s;
-        let rate = (1.0 - gap / WARP_DISTANCE).clamp(0.0, 1.0);
+        // Never slower than ANTICIPATION_FLOOR: a robot stops only at stop lines, where it
+        // blocks nobody (slowed to a halt it could stand inside a zone it holds).
+        let anticipation =
+            (1.0 - cap.behind.max(0.0) / ANTICIPATION_TIME).max(ANTICIPATION_FLOOR);
+        let rate = (1.0 - gap / WARP_DISTANCE)
+            .min(anticipation)
+            .clamp(0.0, 1.0);
         let tau = (self.tau + rate * dt).min(t.max(self.tau));
         let reference = profile.state_at(tau);
         let target =
@@ -326,7 +341,7 @@ impl Governor {
             && change <= track.limits.a_max
             && change >= -track.limits.d_max
             && reference.s + reference.v * reference.v / (2.0 * d_max) <= cap.limit;
-        if !bound && close && admissible {
+        if !bound && close && admissible && cap.behind <= ANTICIPATION_SLACK {
             self.command = Command {
                 s: reference.s,
                 v: reference.v,
@@ -356,4 +371,16 @@ pub struct Cap {
     pub limit: f64,
     /// Its largest speed, m/s.
     pub speed: f64,
+    /// Delay the robot should still take on, s: robots ordered before it at a gate ahead
+    /// are later than the schedule's slack there, so it slows now instead of braking at the
+    /// stop line (0: none).
+    pub behind: f64,
 }
+
+/// Delay (s) a robot may lack before it slows for the robots ahead of it in the order.
+pub const ANTICIPATION_SLACK: f64 = 0.05;
+/// Time over which a robot takes on the delay it lacks, s: its clock runs at
+/// `1 - behind / ANTICIPATION_TIME`.
+pub const ANTICIPATION_TIME: f64 = 2.0;
+/// Slowest clock rate anticipation sets.
+pub const ANTICIPATION_FLOOR: f64 = 0.5;

@@ -3,10 +3,12 @@
 //! the joined schedule from the switch on.
 
 use super::remainder::Remainder;
-use super::{ReplanError, RunningPlan};
+use super::{Measured, ReplanError, RunningPlan};
 use crate::check::{DEFAULT_TIME_STEP, check_from};
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::{Phase, RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
+use kinofleet_shared::dynamics::Limits;
+use kinofleet_shared::profile::Profile;
 
 /// The full schedule: each remainder robot's past phases before `t_s`, then its remainder
 /// phases shifted to `t_s` and its cut arc length; robots that had arrived keep theirs.
@@ -15,6 +17,7 @@ pub(super) fn join_schedule(
     remainder: &Remainder,
     planned: &ScheduleDoc,
     t_s: f64,
+    measured: &[Option<Measured>],
 ) -> ScheduleDoc {
     let fleet = &running.fleet;
     let mut robots_doc = Vec::new();
@@ -24,7 +27,8 @@ pub(super) fn join_schedule(
         let mut phases: Vec<Phase> = match remainder.robot(i) {
             Some(r) => {
                 let past = old_entry.map_or(Vec::new(), |e| {
-                    e.phases.iter().filter(|p| p.t < t_s).cloned().collect()
+                    let m = measured.get(i).and_then(Option::as_ref);
+                    past_phases(&e.phases, m, &robot.dynamics.limits, t_s)
                 });
                 let ahead = planned.robots[r].phases.iter().map(|p| Phase {
                     t: p.t + t_s,
@@ -100,4 +104,42 @@ fn check_step(fleet: &Fleet, margin: f64) -> f64 {
         .fold(1e-9, f64::max);
     // Relative motion of two bodies: twice the fastest point.
     (margin / (4.0 * 2.0 * fastest_point)).clamp(DEFAULT_TIME_STEP / 2.0, 5.0 * DEFAULT_TIME_STEP)
+}
+
+/// A robot's motion before the switch as it really went: its phases before `t_s`, shifted
+/// later by its lag (a rest at the start in front), or, for a robot standing at `s`, the
+/// fastest motion from its start to rest at `s` ending at `t_s`. Either ends at the state the
+/// remainder starts from.
+fn past_phases(
+    phases: &[Phase],
+    measured: Option<&Measured>,
+    limits: &Limits,
+    t_s: f64,
+) -> Vec<Phase> {
+    let (shifted, lag): (Vec<Phase>, f64) = match measured {
+        None => return phases.iter().filter(|p| p.t < t_s).cloned().collect(),
+        Some(Measured::Behind { lag }) => (phases.to_vec(), lag.max(0.0)),
+        Some(Measured::Standing { s }) => {
+            let approach = Profile::fastest_alone(*s, limits);
+            let lag = (t_s - approach.arrival_time()).max(0.0);
+            (approach.phases().to_vec(), lag)
+        }
+    };
+    let rest = Phase {
+        t: 0.0,
+        s: 0.0,
+        v: 0.0,
+        a: 0.0,
+    };
+    let mut out: Vec<Phase> = Vec::new();
+    if lag > 0.0 {
+        out.push(rest);
+    }
+    out.extend(
+        shifted
+            .into_iter()
+            .map(|p| Phase { t: p.t + lag, ..p })
+            .filter(|p| p.t < t_s),
+    );
+    out
 }

@@ -266,6 +266,43 @@ pub struct Replanned {
     pub order_search: Option<OrderSearch>,
 }
 
+/// Where a robot will be at the switch, from the executor's status (its commanded progress),
+/// when that differs from the running schedule's prediction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Measured {
+    /// Following its schedule with its own clock `lag` seconds behind the fleet's (it was
+    /// held or lagged before): at the switch it is where the schedule is `lag` earlier.
+    Behind {
+        /// Schedule seconds.
+        lag: f64,
+    },
+    /// Held, lost or paused: commanded at rest at arc length `s`.
+    Standing {
+        /// Arc length, m.
+        s: f64,
+    },
+}
+
+impl Measured {
+    /// Robot `i`'s state at schedule time `t_s` given this measurement (`None`: on time).
+    pub(crate) fn state(
+        measured: Option<&Measured>,
+        running: &RunningPlan,
+        i: usize,
+        t_s: f64,
+    ) -> MotionState {
+        match measured {
+            None => running.state_at(i, t_s),
+            Some(Measured::Behind { lag }) => running.state_at(i, t_s - lag.max(0.0)),
+            Some(Measured::Standing { s }) => MotionState {
+                s: *s,
+                v: 0.0,
+                a: 0.0,
+            },
+        }
+    }
+}
+
 /// Replans the fleet of `running` with `changes` from schedule time `switch_time` on.
 ///
 /// The crossing order starts from the running one: zones between unchanged bodies keep their
@@ -279,11 +316,28 @@ pub fn replan(
     switch_time: f64,
     budget: OrderBudget,
 ) -> Result<Replanned, ReplanError> {
+    replan_measured(running, changes, switch_time, budget, &[])
+}
+
+/// Like [`replan`], predicting each robot's state at the switch from `measured` (per robot of
+/// the running fleet; missing or `None`: from the running schedule). The joined schedule's
+/// past is then each robot's motion as it really went (its schedule shifted by its lag, or a
+/// motion to where it stands), so the executor restarts every clock on it at the switch.
+///
+/// When to use: `serve`, with what the executor's status says of the robots (their delays,
+/// who is held); [`replan`] where the fleet runs on time (benchmarks, tests).
+pub fn replan_measured(
+    running: &RunningPlan,
+    changes: &[PathChange],
+    switch_time: f64,
+    budget: OrderBudget,
+    measured: &[Option<Measured>],
+) -> Result<Replanned, ReplanError> {
     let mut times = ReplanTimes::default();
     let t_s = switch_time.max(0.0);
     let started = Instant::now();
     let changed = validate::validate_changes(&running.fleet, changes)?;
-    let remainder = remainder::cut_at_switch(running, &changed, t_s)?;
+    let remainder = remainder::cut_at_switch(running, &changed, t_s, measured)?;
     times.prepare = started.elapsed();
 
     let started = Instant::now();
@@ -306,7 +360,7 @@ pub fn replan(
     times.synthesis = plan.times.synthesis;
 
     let started = Instant::now();
-    let schedule = join::join_schedule(running, &remainder, &plan.schedule, t_s);
+    let schedule = join::join_schedule(running, &remainder, &plan.schedule, t_s, measured);
     let margin = running.config.tracking_margin;
     join::check_joined(
         &padded_full,

@@ -1,12 +1,13 @@
 //! Stage 2 of a replan: the fleet cut at the switch. Every robot's and moving obstacle's state
-//! there is predicted from the running schedule; what is left of each path becomes the
+//! there is predicted from the running schedule (for robots, shifted by what the executor
+//! measured when given); what is left of each path becomes the
 //! remainder fleet (moving starts, remaining obstacle motion), bodies that have stopped for
 //! good become static obstacles, and a changed robot's new path is joined at the point nearest
 //! its predicted pose.
 
 use super::{
-    ARRIVED, CAR_CURVATURE_JUMP, HEADING_TOLERANCE, JOIN_TOLERANCE, PathChange, ReplanError,
-    RunningPlan,
+    ARRIVED, CAR_CURVATURE_JUMP, HEADING_TOLERANCE, JOIN_TOLERANCE, Measured, PathChange,
+    ReplanError, RunningPlan,
 };
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::Phase;
@@ -52,10 +53,11 @@ pub(super) fn cut_at_switch(
     running: &RunningPlan,
     changed: &HashMap<&str, &PathChange>,
     t_s: f64,
+    measured: &[Option<Measured>],
 ) -> Result<Remainder, ReplanError> {
     let fleet = &running.fleet;
     let states: Vec<MotionState> = (0..fleet.robots.len())
-        .map(|i| running.state_at(i, t_s))
+        .map(|i| Measured::state(measured.get(i).and_then(Option::as_ref), running, i, t_s))
         .collect();
     // Static obstacles of the remainder: the scenario's, plus robots and moving obstacles
     // that have stopped for good.

@@ -140,6 +140,31 @@ pub enum TraceReadError {
 }
 
 impl TraceDoc {
+    /// This trace with `other`'s recordings added: endpoints of one fleet that recorded
+    /// separately (one process per robot group, or a restarted endpoint continuing a killed
+    /// one's robot). A robot's samples are joined in time order; the result is complete only
+    /// if `other` is, and counts are summed. `other`'s end figures (latency, take-overs)
+    /// are kept only where this trace has none.
+    pub fn merged_with(mut self, other: TraceDoc) -> TraceDoc {
+        for robot in other.robots {
+            match self.robots.iter_mut().find(|r| r.id == robot.id) {
+                Some(mine) => {
+                    mine.samples.extend(robot.samples);
+                    mine.samples.sort_by(|a, b| a.t.total_cmp(&b.t));
+                    mine.goal = robot.goal;
+                }
+                None => self.robots.push(robot),
+            }
+        }
+        self.complete &= other.complete;
+        self.torn_lines += other.torn_lines;
+        self.lost_setpoints += other.lost_setpoints;
+        self.watchdog_stops += other.watchdog_stops;
+        self.setpoint_latency_ns = self.setpoint_latency_ns.or(other.setpoint_latency_ns);
+        self.planned_makespan = self.planned_makespan.or(other.planned_makespan);
+        self
+    }
+
     /// Reads a trace: the streamed format line by line (a torn last line is dropped and
     /// counted; a missing `end` line leaves `complete` false), or a version-1 document.
     pub fn parse(text: &str) -> Result<TraceDoc, TraceReadError> {

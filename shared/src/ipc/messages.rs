@@ -90,6 +90,11 @@ pub struct GateMsg {
     pub leaves: f64,
 }
 
+/// [`ScheduleMsg::flags`] bit: the schedule was planned from where the robots really are (their
+/// delays measured by the executor), its past is their motion as it went, and at its take-over
+/// every robot's own clock restarts at the fleet's.
+pub const SCHEDULE_RESETS_CLOCKS: u32 = 1;
+
 /// One robot's part of a schedule.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
@@ -134,8 +139,8 @@ pub struct ScheduleMsg {
     pub makespan: f64,
     /// Used entries of `gates`.
     pub gate_count: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// [`SCHEDULE_RESETS_CLOCKS`].
+    pub flags: u32,
     /// The robots.
     pub robots: [RobotPlanMsg; MAX_ROBOTS],
     /// The crossing order as gates on the robots' real progress.

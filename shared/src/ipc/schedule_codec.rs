@@ -2,7 +2,7 @@
 
 use super::messages::{
     GATE_OBSTACLE, GATE_ROBOT, GateMsg, MAX_PHASES, MAX_PIECES, MAX_ROBOTS, MESSAGE_VERSION,
-    PhaseMsg, PieceKind, PieceMsg, ScheduleMsg,
+    PhaseMsg, PieceKind, PieceMsg, SCHEDULE_RESETS_CLOCKS, ScheduleMsg,
 };
 use crate::Fleet;
 use crate::document::{Phase, ScheduleDoc};
@@ -319,6 +319,9 @@ pub struct DecodedSchedule {
     pub robots: Vec<DecodedRobot>,
     /// Its gates (robot indices into `robots`).
     pub gates: Vec<Gate>,
+    /// Whether every robot's clock restarts at the fleet's at its take-over
+    /// ([`SCHEDULE_RESETS_CLOCKS`]).
+    pub resets_clocks: bool,
 }
 
 /// Validates a received message completely: version, counts, ids, limits, path pieces,
@@ -351,6 +354,7 @@ pub fn decode_schedule(msg: &ScheduleMsg) -> Result<DecodedSchedule, DecodeError
         makespan: msg.makespan,
         robots,
         gates,
+        resets_clocks: msg.flags & SCHEDULE_RESETS_CLOCKS != 0,
     })
 }
 

@@ -7,7 +7,8 @@ use clap::Parser;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::cli::{non_negative, positive};
 use kinofleet_shared::ipc::ServiceNames;
-use kinofleet_tests::sim::{SimConfig, SimFault, run_sim};
+use kinofleet_shared::document::TraceDoc;
+use kinofleet_tests::sim::{SimConfig, SimFault, resume_points, run_sim};
 use kinofleet_tests::vehicle::VehicleModel;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -71,6 +72,10 @@ struct Cli {
     /// (repeatable).
     #[arg(long, value_name = "ID:AT", value_parser = |v: &str| SimFault::parse("drop", v))]
     drop: Vec<SimFault>,
+    /// Restart of a killed endpoint: start each robot where the trace the dead endpoint
+    /// streamed last saw it (plus its braking distance), not at its path's start.
+    #[arg(long, value_name = "TRACE")]
+    resume_from: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -87,7 +92,18 @@ fn main() -> ExitCode {
         Ok(f) => f,
         Err(e) => return fail(&e),
     };
+    let resume = match &cli.resume_from {
+        Some(path) => match std::fs::read_to_string(path)
+            .map_err(|e| e.to_string())
+            .and_then(|text| TraceDoc::parse(&text).map_err(|e| e.to_string()))
+        {
+            Ok(trace) => resume_points(&trace, &fleet),
+            Err(e) => return fail(&format!("--resume-from {}: {e}", path.display())),
+        },
+        None => Vec::new(),
+    };
     let config = SimConfig {
+        resume,
         names,
         robots: cli.robots,
         time_scale: cli.time_scale,
