@@ -85,6 +85,20 @@ pub struct FleetRunConfig {
     pub stop_after_plan: Option<f64>,
     /// The executor's setpoint validity horizon, real ms (`None`: its default).
     pub setpoint_horizon_ms: Option<f64>,
+    /// Fault injection: one robot's endpoint runs as its own process and is SIGKILLed.
+    pub kill_endpoint: Option<EndpointKill>,
+}
+
+/// An endpoint killed mid-run (and perhaps started again).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EndpointKill {
+    /// The robot whose endpoint dies.
+    pub robot: String,
+    /// Schedule time of the SIGKILL, s.
+    pub at: f64,
+    /// Start a new endpoint this many schedule seconds later, continuing from where the
+    /// dead one's trace last saw the robot (`None`: it stays dead).
+    pub restart_after: Option<f64>,
 }
 
 /// Real time the endpoints get to brake to a stop after the executor was killed.
@@ -143,6 +157,7 @@ impl FleetRunConfig {
             stop_at: None,
             stop_after_plan: None,
             setpoint_horizon_ms: None,
+            kill_endpoint: None,
         }
     }
 }
@@ -269,6 +284,13 @@ pub struct FleetRunSummary {
     pub operator_answers: Vec<String>,
     /// The executor's statuses, every one received (for holds, delays, pauses).
     pub statuses: Vec<ExecutorStatusMsg>,
+    /// The robots' ids in schedule order (the order of the executor status's per-robot
+    /// fields and bit masks).
+    pub robot_ids: Vec<String>,
+    /// Schedule time at which the separate endpoint was killed, s.
+    pub endpoint_killed_at: Option<f64>,
+    /// Schedule time at which the killed endpoint was started again, s.
+    pub endpoint_restarted_at: Option<f64>,
 }
 
 /// The run's fault injections and operator commands, fired at their schedule times.
@@ -280,6 +302,9 @@ struct Injector {
     planner_restart: Option<Option<(std::process::ExitStatus, String)>>,
     /// When the executor was restarted, schedule s.
     executor_restarted: Option<f64>,
+    /// When the separate endpoint was killed and restarted, schedule s.
+    endpoint_killed: Option<f64>,
+    endpoint_restarted: Option<f64>,
     /// Pause and resume sent.
     paused: bool,
     resumed: bool,
@@ -330,6 +355,27 @@ impl Injector {
                 .unwrap_or_default();
             self.planner_restart = Some(Some((status, stderr)));
         }
+        if let Some(kill) = &config.kill_endpoint {
+            if self.endpoint_killed.is_none() && now_t >= kill.at {
+                if let Some(solo) = procs.solo.as_mut() {
+                    solo.kill();
+                }
+                self.endpoint_killed = Some(now_t);
+            }
+            if let (Some(killed), Some(after)) = (self.endpoint_killed, kill.restart_after)
+                && self.endpoint_restarted.is_none()
+                && now_t >= killed + after
+            {
+                let args = sim_args(
+                    config,
+                    Some(std::slice::from_ref(&kill.robot)),
+                    &solo_trace(config, 1),
+                    Some(&solo_trace(config, 0)),
+                );
+                procs.solo = Some(Proc::start("kinofleet-sim", &config.bin_dir, &args)?);
+                self.endpoint_restarted = Some(now_t);
+            }
+        }
         if let Some((at, seconds)) = config.pause {
             if !self.paused && now_t >= at {
                 self.paused = true;
@@ -364,6 +410,8 @@ struct Processes {
     executor: Proc,
     executor_args: Vec<String>,
     sim: Proc,
+    /// The endpoint of [`FleetRunConfig::kill_endpoint`]'s robot, as its own process.
+    solo: Option<Proc>,
     planner: Proc,
     planner_args: Vec<String>,
 }
@@ -671,7 +719,27 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
         reason,
     };
     let text = std::fs::read_to_string(&config.trace).map_err(|e| trace_error(e.to_string()))?;
-    let trace = TraceDoc::parse(&text).map_err(|e| trace_error(e.to_string()))?;
+    let mut trace = TraceDoc::parse(&text).map_err(|e| trace_error(e.to_string()))?;
+    // A separate endpoint's lives, the killed one's trace up to its death included, over
+    // the run the main endpoints recorded (the separate one is stopped after them).
+    let run_end = trace
+        .robots
+        .iter()
+        .filter_map(|r| r.samples.last().map(|s| s.t))
+        .fold(f64::NEG_INFINITY, f64::max);
+    for k in 0..2 {
+        let path = solo_trace(config, k);
+        if let Ok(text) = std::fs::read_to_string(&path) {
+            let mut life = TraceDoc::parse(&text)
+                .map_err(|e| trace_error(format!("{}: {e}", path.display())))?;
+            for robot in &mut life.robots {
+                robot.samples.retain(|s| s.t <= run_end);
+            }
+            // The killed endpoint's recording ends without its end line: the judge says so.
+            trace = trace.merged_with(life);
+            let _ = std::fs::remove_file(&path);
+        }
+    }
     let check = check_trace(
         &fleet,
         &trace,
@@ -688,6 +756,9 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
         executor_killed_at: injector.killed.map(|(t, _)| t),
         planner_restart: injector.planner_restart.flatten(),
         executor_restarted_at: injector.executor_restarted,
+        robot_ids: fleet.robots.iter().map(|r| r.body.id.clone()).collect(),
+        endpoint_killed_at: injector.endpoint_killed,
+        endpoint_restarted_at: injector.endpoint_restarted,
         operator_answers: injector.answers,
         statuses: run.statuses,
         planner: planner_status,
@@ -724,8 +795,21 @@ fn executor_args(config: &FleetRunConfig) -> Vec<String> {
     args
 }
 
-/// The simulated endpoints' command line.
-fn sim_args(config: &FleetRunConfig) -> Vec<String> {
+/// Trace file of the separate endpoint's `k`-th life.
+fn solo_trace(config: &FleetRunConfig, k: usize) -> PathBuf {
+    let mut name = config.trace.clone().into_os_string();
+    name.push(format!(".endpoint{k}"));
+    PathBuf::from(name)
+}
+
+/// The simulated endpoints' command line: for `robots` (all of the scenario's if `None`),
+/// recording to `trace`, continuing a dead endpoint's robots from `resume`.
+fn sim_args(
+    config: &FleetRunConfig,
+    robots: Option<&[String]>,
+    trace: &Path,
+    resume: Option<&Path>,
+) -> Vec<String> {
     let s = |x: f64| x.to_string();
     let mut args = vec![
         config.scenario.display().to_string(),
@@ -744,12 +828,27 @@ fn sim_args(config: &FleetRunConfig) -> Vec<String> {
         "--timeout".into(),
         s(config.timeout.as_secs_f64()),
         "--trace".into(),
-        config.trace.display().to_string(),
+        trace.display().to_string(),
     ];
+    if let Some(robots) = robots {
+        args.extend(["--robots".into(), robots.join(",")]);
+    }
+    if let Some(from) = resume {
+        args.extend(["--resume-from".into(), from.display().to_string()]);
+    }
     if config.busy_poll {
         args.push("--busy-poll".into());
     }
-    if config.hold.is_none() && config.stop_at.is_none() && config.stop_after_plan.is_none() {
+    // The separate endpoint of a killed-endpoint run is ended with the others instead.
+    let separate = config
+        .kill_endpoint
+        .as_ref()
+        .is_some_and(|k| robots == Some(std::slice::from_ref(&k.robot)));
+    if config.hold.is_none()
+        && config.stop_at.is_none()
+        && config.stop_after_plan.is_none()
+        && !separate
+    {
         args.push("--exit-when-arrived".into());
     }
     args.extend(config.sim_faults.iter().cloned());
@@ -790,7 +889,32 @@ fn start_processes(
     let executor_args = executor_args(config);
     let mut executor = Proc::start("kinofleet-executor", dir, &executor_args)?;
     let first_status = watch.executor_ready(&mut executor, until)?;
-    let mut sim = Proc::start("kinofleet-sim", dir, &sim_args(config))?;
+    // With an endpoint to kill, that robot's endpoint runs as a process of its own.
+    let others: Option<Vec<String>> = config.kill_endpoint.as_ref().map(|kill| {
+        fleet
+            .robots
+            .iter()
+            .map(|r| r.body.id.clone())
+            .filter(|id| *id != kill.robot)
+            .collect()
+    });
+    let mut sim = Proc::start(
+        "kinofleet-sim",
+        dir,
+        &sim_args(config, others.as_deref(), &config.trace, None),
+    )?;
+    let solo = match &config.kill_endpoint {
+        Some(kill) => {
+            let args = sim_args(
+                config,
+                Some(std::slice::from_ref(&kill.robot)),
+                &solo_trace(config, 0),
+                None,
+            );
+            Some(Proc::start("kinofleet-sim", dir, &args)?)
+        }
+        None => None,
+    };
     watch.endpoints_ready(fleet, &mut sim, until)?;
     let planner_args = planner_args(config);
     let mut planner = Proc::start("kinofleet-planner", dir, &planner_args)?;
@@ -805,6 +929,7 @@ fn start_processes(
         executor,
         executor_args,
         sim,
+        solo,
         planner,
         planner_args,
     };
@@ -957,9 +1082,22 @@ fn supervise(
             .is_some_and(|(_, when)| when.elapsed() >= EXECUTOR_KILL_SETTLE);
         if settled || stop_at.is_some_and(|at| now_t >= at) {
             procs.sim.terminate();
+            if let Some(solo) = procs.solo.as_mut() {
+                solo.terminate();
+            }
             procs.executor.terminate();
         }
-        if let Some(status) = procs.sim.exited() {
+        // The separate endpoint (if any) must be done too, and restarted first if it is to be.
+        let restart_pending = config.kill_endpoint.as_ref().is_some_and(|k| {
+            k.restart_after.is_some() && out.injector.endpoint_restarted.is_none()
+        });
+        if let Some(status) = procs.sim.exited()
+            && !restart_pending
+        {
+            // The separate endpoint records until the others end, then ends its trace.
+            if let Some(solo) = procs.solo.as_mut() {
+                solo.terminate();
+            }
             break status;
         }
         if let Some(status) = procs

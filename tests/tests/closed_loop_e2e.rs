@@ -4,7 +4,7 @@
 
 use kinofleet_planner::check::trace::TraceViolation;
 use kinofleet_shared::ipc::{EXECUTOR_PAUSED, iceoryx_resources};
-use kinofleet_tests::fleet_run::{FleetRunConfig, FleetRunSummary, run_fleet};
+use kinofleet_tests::fleet_run::{EndpointKill, FleetRunConfig, FleetRunSummary, run_fleet};
 
 /// The processes of one test share two cores; runs must not overlap.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -77,11 +77,7 @@ fn radial12_with_a_robot_that_stops_reporting_holds_only_the_robots_ordered_afte
         .find(|s| s.robot_count > 0)
         .copied()
         .expect("statuses");
-    let ids: Vec<&String> = summary.trace.robots.iter().map(|r| &r.id).collect();
-    let bit = |id: &str, mask: u64| {
-        let i = ids.iter().position(|r| *r == id).expect("robot");
-        mask >> i & 1 == 1
-    };
+    let bit = |id: &str, mask: u64| in_mask(&summary, mask, id);
     assert!(bit("r00", last.lost_mask), "r00 is lost");
     for v in &summary.check.violations {
         match v {
@@ -154,4 +150,86 @@ fn a_restarted_executor_resumes_from_the_robots_states_without_a_jump() {
     let summary = run(&c);
     assert!(summary.executor_restarted_at.is_some());
     assert_valid_and_arrived("cross12 executor restart", &summary);
+}
+
+/// The robots' bits of a status mask by id.
+fn in_mask(summary: &FleetRunSummary, mask: u64, id: &str) -> bool {
+    summary
+        .robot_ids
+        .iter()
+        .position(|r| r == id)
+        .is_some_and(|i| mask >> i & 1 == 1)
+}
+
+/// Issue 11's fault: r05's endpoint SIGKILLed mid-run (nobody noticed on main). The executor
+/// sees its state go stale: r05 is lost, its command brakes and holds, the robots ordered
+/// after it wait at their stop lines, all others arrive, nobody touches. What check_trace
+/// must report is exactly the dead recorder: r05's recording ends early and the trace has a
+/// recorder that did not end it.
+#[test]
+fn an_endpoint_killed_mid_run_is_lost_and_only_the_robots_ordered_after_it_wait() {
+    let mut c = FleetRunConfig::for_test("cross12", "closed-endpoint-kill");
+    c.kill_endpoint = Some(EndpointKill {
+        robot: "r05".into(),
+        at: 12.0,
+        restart_after: None,
+    });
+    c.stop_after_plan = Some(10.0);
+    let summary = run(&c);
+    assert!(summary.endpoint_killed_at.is_some());
+    let last = summary
+        .statuses
+        .iter()
+        .rev()
+        .find(|s| s.robot_count > 0)
+        .copied()
+        .expect("statuses");
+    assert!(in_mask(&summary, last.lost_mask, "r05"), "r05 is lost");
+    for v in &summary.check.violations {
+        match v {
+            TraceViolation::Incomplete { .. } => {}
+            TraceViolation::Uncovered { id, .. } | TraceViolation::NotArrived { id, .. }
+                if id == "r05" => {}
+            TraceViolation::NotArrived { id, .. } => assert!(
+                in_mask(&summary, last.held_mask, id),
+                "{id} did not arrive though nothing holds it: {v}"
+            ),
+            other => panic!("endpoint killed: {other}"),
+        }
+    }
+    let arrived = summary
+        .check
+        .arrivals
+        .iter()
+        .filter(|(_, a)| a.is_some())
+        .count();
+    eprintln!("cross12, r05's endpoint killed at 12 s: {arrived} of 12 arrived");
+}
+
+/// The same endpoint started again 2 s later continues from where its robot stopped (not
+/// from the path's start, nor from the current setpoint): the robot drives on and everybody
+/// arrives. check_trace reports only the recording gap of the dead endpoint.
+#[test]
+fn a_restarted_endpoint_continues_from_where_its_robot_stopped() {
+    let mut c = FleetRunConfig::for_test("cross12", "closed-endpoint-restart");
+    c.kill_endpoint = Some(EndpointKill {
+        robot: "r05".into(),
+        at: 12.0,
+        restart_after: Some(2.0),
+    });
+    let summary = run(&c);
+    assert!(summary.endpoint_restarted_at.is_some());
+    for v in &summary.check.violations {
+        match v {
+            // The dead endpoint neither ended its recording nor recorded while dead.
+            TraceViolation::Incomplete { .. } => {}
+            TraceViolation::Gap { id, .. } if id == "r05" => {}
+            other => panic!("endpoint restarted: {other}"),
+        }
+    }
+    assert!(
+        summary.check.arrivals.iter().all(|(_, a)| a.is_some()),
+        "{:?}",
+        summary.check.arrivals
+    );
 }

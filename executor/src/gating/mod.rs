@@ -320,8 +320,7 @@ impl Governor {
         let gap = profile.state_at(self.tau).s - self.command.s;
         // Never slower than ANTICIPATION_FLOOR: a robot stops only at stop lines, where it
         // blocks nobody (slowed to a halt it could stand inside a zone it holds).
-        let anticipation =
-            (1.0 - cap.behind.max(0.0) / ANTICIPATION_TIME).max(ANTICIPATION_FLOOR);
+        let anticipation = (1.0 - cap.behind.max(0.0) / ANTICIPATION_TIME).max(ANTICIPATION_FLOOR);
         let rate = (1.0 - gap / WARP_DISTANCE)
             .min(anticipation)
             .clamp(0.0, 1.0);

@@ -139,7 +139,7 @@ fn parse_replan(text: &str) -> Result<ScheduledReplan, String> {
 
 /// Holds, delays and lost robots from the executor's statuses.
 fn print_closed_loop(summary: &kinofleet_tests::fleet_run::FleetRunSummary) {
-    let ids: Vec<&str> = summary.trace.robots.iter().map(|r| r.id.as_str()).collect();
+    let ids: Vec<&str> = summary.robot_ids.iter().map(String::as_str).collect();
     let Some(last) = summary.statuses.iter().rev().find(|s| s.robot_count > 0) else {
         return;
     };

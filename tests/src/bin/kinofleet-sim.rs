@@ -6,8 +6,8 @@
 use clap::Parser;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::cli::{non_negative, positive};
-use kinofleet_shared::ipc::ServiceNames;
 use kinofleet_shared::document::TraceDoc;
+use kinofleet_shared::ipc::ServiceNames;
 use kinofleet_tests::sim::{SimConfig, SimFault, resume_points, run_sim};
 use kinofleet_tests::vehicle::VehicleModel;
 use std::path::PathBuf;
