@@ -108,6 +108,31 @@ pub fn prepare(fleet: &Fleet, margin: f64) -> Result<Prepared, String> {
     })
 }
 
+/// The tracking margin of the bundled scenarios' plans here, m (`serve`'s default).
+pub const BUNDLED_MARGIN: f64 = 0.05;
+
+/// Bundled scenarios (`tests/scenarios/`) of the randomized runs: crossings, bottlenecks,
+/// car-like robots, pose and waypoint paths, moving obstacles.
+pub const FAULT_SCENARIOS: [&str; 9] = [
+    "cross5",
+    "cross8",
+    "cross12",
+    "radial8",
+    "radial12",
+    "scc12",
+    "poses4",
+    "waypoints6",
+    "obstacles4",
+];
+
+/// The bundled scenario `name`, planned with [`BUNDLED_MARGIN`].
+pub fn prepare_bundled(name: &str) -> Result<Prepared, String> {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.json"));
+    let fleet = Fleet::load(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    prepare(&fleet, BUNDLED_MARGIN).map_err(|e| format!("{name}: {e}"))
+}
+
 /// Settings of one run.
 #[derive(Debug, Clone)]
 pub struct RunConfig {
@@ -794,4 +819,32 @@ pub fn random_faults(rng: &mut FaultRng, prepared: &Prepared) -> Vec<Fault> {
         });
     }
     faults
+}
+
+/// Run `k` of a randomized series from `seed0`: a scenario of `plans` and random faults drawn
+/// from the run's own seed, run and judged. Returns the scenario, the faults and the outcome.
+pub fn randomized_run(plans: &[Prepared], seed0: u64, k: u64) -> (&Prepared, Vec<Fault>, Outcome) {
+    let seed = seed0.wrapping_add(k).wrapping_mul(0x2545_F491_4F6C_DD1D) | 1;
+    let mut rng = FaultRng::new(seed);
+    let p = &plans[rng.below(plans.len())];
+    let faults = random_faults(&mut rng, p);
+    let mut config = RunConfig {
+        faults: faults.clone(),
+        ..RunConfig::default()
+    };
+    config.model.seed = seed;
+    let outcome = run(p, &config);
+    (p, faults, outcome)
+}
+
+impl Outcome {
+    /// What the judges found, for a failure message.
+    pub fn findings(&self) -> String {
+        format!(
+            "contacts {:?}, breaches {:?}, stranded {:?}",
+            self.contacts,
+            &self.breaches[..self.breaches.len().min(3)],
+            self.stranded
+        )
+    }
 }

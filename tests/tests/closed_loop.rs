@@ -5,48 +5,26 @@
 //!
 //! `KINOFLEET_FAULT_RUNS` sets the number of randomized fault runs (default 1000).
 
-use kinofleet_shared::Fleet;
 use kinofleet_tests::closed_loop::{
-    Fault, FaultRng, Outcome, Prepared, RunConfig, prepare, random_faults, run,
+    FAULT_SCENARIOS, Fault, Outcome, Prepared, RunConfig, prepare_bundled, randomized_run, run,
 };
 use std::sync::OnceLock;
-
-/// The tracking margin of every plan here, m (the planner's default for live fleets).
-const MARGIN: f64 = 0.05;
-
-fn load(name: &str) -> Fleet {
-    Fleet::load(
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.json")),
-    )
-    .expect("bundled scenario")
-}
-
-/// Scenarios of the randomized runs: crossings, bottlenecks, car-like robots, pose and
-/// waypoint paths, moving obstacles.
-const SCENARIOS: [&str; 9] = [
-    "cross5",
-    "cross8",
-    "cross12",
-    "radial8",
-    "radial12",
-    "scc12",
-    "poses4",
-    "waypoints6",
-    "obstacles4",
-];
 
 fn prepared() -> &'static [Prepared] {
     static PLANS: OnceLock<Vec<Prepared>> = OnceLock::new();
     PLANS.get_or_init(|| {
-        SCENARIOS
+        FAULT_SCENARIOS
             .iter()
-            .map(|name| prepare(&load(name), MARGIN).unwrap_or_else(|e| panic!("{name}: {e}")))
+            .map(|name| prepare_bundled(name).unwrap_or_else(|e| panic!("{e}")))
             .collect()
     })
 }
 
 fn scenario(name: &str) -> &'static Prepared {
-    let i = SCENARIOS.iter().position(|s| *s == name).expect("listed");
+    let i = FAULT_SCENARIOS
+        .iter()
+        .position(|s| *s == name)
+        .expect("listed");
     &prepared()[i]
 }
 
@@ -89,15 +67,11 @@ fn an_undisturbed_run_arrives_clean_and_close_to_the_plan() {
     }
 }
 
-/// The fault of the issue: cross12 with r03 stopped for 5 s mid-crossing. Gated, the others
-/// wait for it where the order says so, and everybody arrives.
-#[test]
-fn a_robot_stalled_mid_crossing_holds_the_others_and_nobody_touches() {
-    let p = scenario("cross12");
+/// r03 stopped for 5 s halfway along its path; returns the run and when the stall starts.
+fn r03_stalled_mid_path(p: &Prepared) -> (RunConfig, f64) {
     let r03 = robot(p, "r03");
-    let mid = p.plan.robots[r03]
-        .profile
-        .time_reaching(p.plan.robots[r03].path.length() / 2.0);
+    let track = &p.plan.robots[r03];
+    let mid = track.profile.time_reaching(track.path.length() / 2.0);
     let config = RunConfig {
         faults: vec![Fault::Stall {
             robot: r03,
@@ -106,6 +80,15 @@ fn a_robot_stalled_mid_crossing_holds_the_others_and_nobody_touches() {
         }],
         ..RunConfig::default()
     };
+    (config, mid)
+}
+
+/// The fault of the issue: cross12 with r03 stopped for 5 s mid-crossing. Gated, the others
+/// wait for it where the order says so, and everybody arrives.
+#[test]
+fn a_robot_stalled_mid_crossing_holds_the_others_and_nobody_touches() {
+    let p = scenario("cross12");
+    let (config, mid) = r03_stalled_mid_path(p);
     let outcome = run(p, &config);
     assert_clean("cross12 stall", &outcome);
     let makespan = outcome.makespan().expect("all arrive");
@@ -128,18 +111,7 @@ fn without_gates_the_same_stall_collides_and_the_judge_reports_it() {
         plan: std::sync::Arc::new(plan),
         ..p.clone()
     };
-    let r03 = robot(p, "r03");
-    let mid = p.plan.robots[r03]
-        .profile
-        .time_reaching(p.plan.robots[r03].path.length() / 2.0);
-    let config = RunConfig {
-        faults: vec![Fault::Stall {
-            robot: r03,
-            at: mid,
-            seconds: 5.0,
-        }],
-        ..RunConfig::default()
-    };
+    let (config, _) = r03_stalled_mid_path(p);
     let outcome = run(&ungated, &config);
     assert!(
         !outcome.contacts.is_empty(),
@@ -203,23 +175,12 @@ fn randomized_faults_never_collide_nor_deadlock() {
     let plans = prepared();
     let mut unavoidable = 0;
     for k in 0..runs {
-        let seed = seed0.wrapping_add(k).wrapping_mul(0x2545_F491_4F6C_DD1D) | 1;
-        let mut rng = FaultRng::new(seed);
-        let p = &plans[rng.below(plans.len())];
-        let faults = random_faults(&mut rng, p);
-        let mut config = RunConfig {
-            faults: faults.clone(),
-            ..RunConfig::default()
-        };
-        config.model.seed = seed;
-        let outcome = run(p, &config);
+        let (p, faults, outcome) = randomized_run(plans, seed0, k);
         assert!(
             outcome.clean(),
-            "run {k} (KINOFLEET_FAULT_SEED={seed0}, {}) with {faults:?}: contacts {:?}, breaches {:?}, stranded {:?}",
+            "run {k} (KINOFLEET_FAULT_SEED={seed0}, {}) with {faults:?}: {}",
             p.fleet.name,
-            outcome.contacts,
-            &outcome.breaches[..outcome.breaches.len().min(3)],
-            outcome.stranded
+            outcome.findings()
         );
         unavoidable += outcome.unavoidable.len();
     }

@@ -35,6 +35,27 @@ fn assert_valid_and_arrived(what: &str, summary: &FleetRunSummary) {
     );
 }
 
+/// Robots that arrived.
+fn arrived(summary: &FleetRunSummary) -> usize {
+    summary
+        .check
+        .arrivals
+        .iter()
+        .filter(|(_, a)| a.is_some())
+        .count()
+}
+
+/// The executor's last status that names its schedule.
+fn last_status(summary: &FleetRunSummary) -> kinofleet_shared::ipc::ExecutorStatusMsg {
+    summary
+        .statuses
+        .iter()
+        .rev()
+        .find(|s| s.robot_count > 0)
+        .copied()
+        .expect("the executor published statuses")
+}
+
 /// Total holds over the run (from the last status that names the schedule).
 fn holds(summary: &FleetRunSummary) -> u32 {
     summary
@@ -70,13 +91,7 @@ fn radial12_with_a_robot_that_stops_reporting_holds_only_the_robots_ordered_afte
     c.sim_faults = vec!["--drop".into(), "r00:10".into()];
     c.stop_at = Some(50.0);
     let summary = run(&c);
-    let last = summary
-        .statuses
-        .iter()
-        .rev()
-        .find(|s| s.robot_count > 0)
-        .copied()
-        .expect("statuses");
+    let last = last_status(&summary);
     let bit = |id: &str, mask: u64| in_mask(&summary, mask, id);
     assert!(bit("r00", last.lost_mask), "r00 is lost");
     for v in &summary.check.violations {
@@ -88,12 +103,7 @@ fn radial12_with_a_robot_that_stops_reporting_holds_only_the_robots_ordered_afte
             other => panic!("radial12 drop: {other}"),
         }
     }
-    let arrived = summary
-        .check
-        .arrivals
-        .iter()
-        .filter(|(_, a)| a.is_some())
-        .count();
+    let arrived = arrived(&summary);
     eprintln!("radial12, r00 dropped at 10 s: {arrived} of 12 arrived");
     assert!(arrived > 0);
 }
@@ -177,13 +187,7 @@ fn an_endpoint_killed_mid_run_is_lost_and_only_the_robots_ordered_after_it_wait(
     c.stop_after_plan = Some(10.0);
     let summary = run(&c);
     assert!(summary.endpoint_killed_at.is_some());
-    let last = summary
-        .statuses
-        .iter()
-        .rev()
-        .find(|s| s.robot_count > 0)
-        .copied()
-        .expect("statuses");
+    let last = last_status(&summary);
     assert!(in_mask(&summary, last.lost_mask, "r05"), "r05 is lost");
     for v in &summary.check.violations {
         match v {
@@ -197,12 +201,7 @@ fn an_endpoint_killed_mid_run_is_lost_and_only_the_robots_ordered_after_it_wait(
             other => panic!("endpoint killed: {other}"),
         }
     }
-    let arrived = summary
-        .check
-        .arrivals
-        .iter()
-        .filter(|(_, a)| a.is_some())
-        .count();
+    let arrived = arrived(&summary);
     eprintln!("cross12, r05's endpoint killed at 12 s: {arrived} of 12 arrived");
 }
 

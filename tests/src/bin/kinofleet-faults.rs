@@ -9,9 +9,8 @@
 #![forbid(unsafe_code)]
 
 use clap::{Parser, Subcommand};
-use kinofleet_shared::Fleet;
 use kinofleet_tests::closed_loop::{
-    Fault, FaultRng, Outcome, Prepared, RunConfig, prepare, random_faults, run,
+    FAULT_SCENARIOS, Fault, Outcome, RunConfig, prepare_bundled, randomized_run, run,
 };
 use std::process::ExitCode;
 use std::time::Instant;
@@ -39,29 +38,6 @@ enum Command {
     },
 }
 
-/// The tracking margin of every plan, m (the planner's default for live fleets).
-const MARGIN: f64 = 0.05;
-
-/// Scenarios of the randomized runs (as the test suite's).
-const SCENARIOS: [&str; 9] = [
-    "cross5",
-    "cross8",
-    "cross12",
-    "radial8",
-    "radial12",
-    "scc12",
-    "poses4",
-    "waypoints6",
-    "obstacles4",
-];
-
-fn prepared(name: &str) -> Result<Prepared, String> {
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.json"));
-    let fleet = Fleet::load(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    prepare(&fleet, MARGIN).map_err(|e| format!("{name}: {e}"))
-}
-
 fn makespan(outcome: &Outcome) -> Result<f64, String> {
     if !outcome.clean() {
         return Err(format!(
@@ -81,7 +57,7 @@ fn figures() -> Result<(), String> {
         "scenario  | plan s | gated s | stall 5 s gated s (lost) | stall + fleet stopped 5 s s (lost) | releases | release to moving, ticks max"
     );
     for (name, robot) in [("cross12", "r03"), ("radial12", "r03")] {
-        let p = prepared(name)?;
+        let p = prepare_bundled(name)?;
         let i = p
             .plan
             .robots
@@ -129,30 +105,19 @@ fn figures() -> Result<(), String> {
 }
 
 fn random(runs: u64, seed0: u64) -> Result<(), String> {
-    let plans = SCENARIOS
+    let plans = FAULT_SCENARIOS
         .iter()
-        .map(|n| prepared(n))
+        .map(|n| prepare_bundled(n))
         .collect::<Result<Vec<_>, _>>()?;
     let began = Instant::now();
     let mut unavoidable = 0;
     for k in 0..runs {
-        let seed = seed0.wrapping_add(k).wrapping_mul(0x2545_F491_4F6C_DD1D) | 1;
-        let mut rng = FaultRng::new(seed);
-        let p = &plans[rng.below(plans.len())];
-        let faults = random_faults(&mut rng, p);
-        let mut config = RunConfig {
-            faults: faults.clone(),
-            ..RunConfig::default()
-        };
-        config.model.seed = seed;
-        let outcome = run(p, &config);
+        let (p, faults, outcome) = randomized_run(&plans, seed0, k);
         if !outcome.clean() {
             return Err(format!(
-                "run {k} (--seed {seed0}, {}) with {faults:?}: contacts {:?}, breaches {:?}, stranded {:?}",
+                "run {k} (--seed {seed0}, {}) with {faults:?}: {}",
                 p.fleet.name,
-                outcome.contacts,
-                outcome.breaches.first(),
-                outcome.stranded
+                outcome.findings()
             ));
         }
         unavoidable += outcome.unavoidable.len();
