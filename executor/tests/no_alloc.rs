@@ -1,14 +1,18 @@
 //! The executor's loop path never allocates or frees: a counting global allocator watches
-//! thousands of ticks, including a plan take-over. (Its own test binary, so no other test's
+//! thousands of closed-loop ticks (robot states in, gates holding and releasing, a pause and
+//! a resume), including a plan take-over. (Its own test binary, so no other test's
 //! allocations are counted.)
 
 mod support;
 
 use kinofleet_executor::clock::SimClock;
+use kinofleet_executor::executor::Executor;
+use kinofleet_executor::gating::Report;
 use kinofleet_executor::plan::ActivePlan;
 use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, RobotLink, run};
 use kinofleet_executor::stats::LoopStats;
-use kinofleet_shared::ipc::SetpointMsg;
+use kinofleet_shared::gating::{Gate, Release};
+use kinofleet_shared::ipc::{MAX_ROBOTS, SetpointMsg};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -37,16 +41,40 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// Perfect robots: each reports where its last setpoint put it. Also pauses the fleet for a
+/// while, so the braking and resuming paths run inside the watched ticks too.
 struct Sink {
     checksum: f64,
     statuses: u64,
+    reports: [Option<Report>; MAX_ROBOTS],
+    delivered: u64,
 }
 
 impl RobotLink for Sink {
-    fn states(&mut self, _into: &mut [Option<kinofleet_executor::gating::Report>]) {}
+    fn states(&mut self, into: &mut [Option<Report>]) {
+        into.copy_from_slice(&self.reports[..into.len()]);
+    }
 
     fn deliver(&mut self, setpoints: &[SetpointMsg]) {
+        self.delivered += 1;
         self.checksum += setpoints.iter().map(|s| s.s + s.pose[0]).sum::<f64>();
+        for sp in setpoints {
+            self.reports[sp.robot as usize] = Some(Report {
+                s: sp.s,
+                v: sp.v,
+                following: (sp.s, sp.v),
+                stamp_ns: sp.stamp_ns,
+                flags: 0,
+            });
+        }
+    }
+
+    fn command(&mut self) -> Option<bool> {
+        match self.delivered {
+            3_000 => Some(true),
+            4_000 => Some(false),
+            _ => None,
+        }
     }
 
     fn status(&mut self, status: &kinofleet_shared::ipc::ExecutorStatusMsg) {
@@ -55,14 +83,40 @@ impl RobotLink for Sink {
     }
 }
 
+/// `plan` with a gate on every robot for each earlier robot: it waits a fifth along its path
+/// until the earlier one is a third along its own.
+fn gated(plan: Arc<ActivePlan>) -> Arc<ActivePlan> {
+    let mut plan = (*plan).clone();
+    for j in 0..plan.robots.len() {
+        for i in 0..j {
+            plan.robot_gates[j].push(plan.gates.len());
+            plan.gate_slack.push(0.0);
+            plan.gates.push(Gate {
+                robot: j,
+                stop_s: plan.robots[j].path.length() / 5.0,
+                clear_s: plan.robots[j].path.length() / 4.0,
+                release: Release::Robot {
+                    robot: i,
+                    past_s: plan.robots[i].path.length() / 3.0,
+                },
+            });
+        }
+    }
+    Arc::new(plan)
+}
+
 #[test]
 fn ticks_neither_allocate_nor_free() {
     let fleet = support::scenario("scc12");
     let doc = support::fastest_schedule(&fleet);
     let start = 1_000_000_000_000u64;
-    let first = support::plan(&fleet, &doc, 1, start, 0);
-    let second = support::plan(&fleet, &doc, 2, start, start + 2_000_000_000);
-    let clock = SimClock::new(start);
+    // Closed loop: robot states in, gates held and released, a pause and a resume, and a
+    // take-over, all inside the watched ticks.
+    let first = gated(support::plan(&fleet, &doc, 1, start, 0));
+    let second = gated(support::plan(&fleet, &doc, 2, start, start + 2_000_000_000));
+    // The loop starts a second before the schedule, so every robot is known from its start
+    // (in closed loop a robot is known once it reports, or from the plan before the start).
+    let clock = SimClock::new(start - 1_000_000_000);
     let mut queue_in = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
     let mut queue_out = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
     let (mut tx, rx) = queue_in.split();
@@ -73,10 +127,12 @@ fn ticks_neither_allocate_nor_free() {
     };
     assert!(tx.enqueue(first).is_ok() && tx.enqueue(second).is_ok());
     let mut stats = LoopStats::new();
-    let mut executor = support::open_loop();
+    let mut executor = Executor::new();
     let mut sink = Sink {
         checksum: 0.0,
         statuses: 0,
+        reports: [None; MAX_ROBOTS],
+        delivered: 0,
     };
     let stop = AtomicBool::new(false);
     let (a0, f0) = (
@@ -103,6 +159,8 @@ fn ticks_neither_allocate_nor_free() {
     );
     assert_eq!((a1 - a0, f1 - f0), (0, 0), "the loop allocated or freed");
     assert!(sink.checksum > 0.0);
+    let holds: u32 = executor.governors().iter().map(|g| g.holds).sum();
+    assert!(holds > 0, "gates held robots inside the watched ticks");
     assert_eq!(
         sink.statuses, 101,
         "a status every 100 of the 10,000 ticks, and the final one"
