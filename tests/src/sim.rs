@@ -249,6 +249,8 @@ pub struct SimOutcome {
 struct SimRobot<'f> {
     id: String,
     footprint: &'f Footprint,
+    /// Its path in the scenario (where it stands before any schedule names its path).
+    scenario_path: &'f Path,
     subscriber: Subscriber<ipc::Service, SetpointMsg, ()>,
     publisher: Publisher<ipc::Service, StateMsg, ()>,
     vehicle: Vehicle,
@@ -400,6 +402,22 @@ impl SimRobot<'_> {
             let g = p.pose_at(p.length());
             [g.x, g.y, g.theta]
         })
+    }
+
+    /// What a robot that has no setpoint yet shows: at rest where it stands.
+    fn standing(&self) -> Observed {
+        let path = self.path.as_ref().map_or(self.scenario_path, |(_, p)| p);
+        Observed {
+            pose: path.pose_at(self.vehicle.s),
+            following: Reference {
+                s: self.vehicle.s,
+                v: 0.0,
+            },
+            error: 0.0,
+            setpoint_t: 0.0,
+            setpoint_v: 0.0,
+            schedule_id: 0,
+        }
     }
 
     fn publish(&self, now_ns: u64, seen: &Observed) {
@@ -581,6 +599,7 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
         robots.push(SimRobot {
             id: id.clone(),
             footprint: &robot.body.footprint,
+            scenario_path: &robot.body.path,
             subscriber,
             publisher,
             vehicle: Vehicle::at_rest(
@@ -700,10 +719,14 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
             }
             let t_now = known.epoch.map(|c| c.schedule_time(now));
             for (robot, seen) in robots.iter().zip(&seen) {
-                if let Some(observed) = seen
-                    && !robot.faults.dropped(t_now)
-                {
-                    robot.publish(now, observed);
+                if robot.faults.dropped(t_now) {
+                    continue;
+                }
+                match seen {
+                    Some(observed) => robot.publish(now, observed),
+                    // Before its first setpoint it still reports where it stands, so an
+                    // executor started late knows it.
+                    None => robot.publish(now, &robot.standing()),
                 }
             }
             stream(&mut writer, &|w| w.flush());
