@@ -132,9 +132,9 @@ enum Command {
         /// when no step helps; 0: keep the running order where it applies).
         #[arg(long, default_value_t = DEFAULT_IMPROVE_MS, value_parser = non_negative)]
         improve_ms: f64,
-        /// Replan the remainder from the robots' real states (the executor's status) when a
-        /// robot that is neither held nor lost runs this many schedule seconds behind its
-        /// schedule (0: never).
+        /// Replan the remainder from the robots' real states (the executor's status) when the
+        /// delays of the robots under way (neither held nor lost) spread over this many
+        /// schedule seconds (0: never; a delay all share, as after a pause, changes nothing).
         #[arg(long, default_value_t = kinofleet_planner::serve::DEFAULT_REPLAN_DELAY, value_parser = non_negative)]
         replan_delay: f64,
     },

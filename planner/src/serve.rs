@@ -26,9 +26,9 @@ use kinofleet_shared::ipc::services::{
 use kinofleet_shared::ipc::zeroed::PublishError;
 use kinofleet_shared::ipc::zeroed::publish_in_place;
 use kinofleet_shared::ipc::{
-    EXECUTOR_FINAL, EncodeError, ExecutorStatusMsg, IpcSetupError, MESSAGE_VERSION,
-    PlannerStatusMsg, SCHEDULE_RESETS_CLOCKS, ScheduleMsg, ServiceNames, encode_gates,
-    encode_schedule,
+    EXECUTOR_FINAL, EXECUTOR_PAUSED, EncodeError, ExecutorStatusMsg, IpcSetupError,
+    MESSAGE_VERSION, PlannerStatusMsg, SCHEDULE_RESETS_CLOCKS, ScheduleMsg, ServiceNames,
+    encode_gates, encode_schedule,
 };
 use kinofleet_shared::time::{ScheduleClock, monotonic_now_ns};
 use std::time::{Duration, Instant};
@@ -143,8 +143,8 @@ pub struct ServeOptions {
     /// Longest local search improving a replan's crossing order (also at most a quarter of
     /// the lead).
     pub improve: Duration,
-    /// Replan the remainder from the robots' real states when one of them (neither held nor
-    /// lost) is this many schedule seconds behind (`None`: never).
+    /// Replan the remainder from the robots' real states when the delays of the robots under
+    /// way (neither held nor lost) spread over this many schedule seconds (`None`: never).
     pub replan_delay: Option<f64>,
 }
 
@@ -267,26 +267,29 @@ impl Server {
             .collect()
     }
 
-    /// Whether the robots have fallen so far behind that the remainder should be replanned
-    /// from where they are: a robot that is neither held nor lost more than
-    /// `ServeOptions::replan_delay` behind, the fleet still moving, and no such replan in the
-    /// last [`DELAY_REPLAN_GAP`] schedule seconds. Returns the largest such delay.
+    /// Whether the robots have fallen so far out of step that the remainder should be
+    /// replanned from where they are: the delays of the robots still under way (neither held
+    /// nor lost) spread over more than `ServeOptions::replan_delay` (a delay all share, as
+    /// after a pause, leaves the schedule's order and timing intact), the fleet not paused, and
+    /// no such replan in the last [`DELAY_REPLAN_GAP`] schedule seconds. Returns the spread.
     fn delay_replan_due(&self) -> Option<f32> {
         let limit = self.options.replan_delay?;
         let status = self.executor?;
         let now = self.schedule_time(monotonic_now_ns());
         let n = (status.robot_count as usize).min(status.delay.len());
-        let moving = status.progress[..n].iter().any(|p| *p < 1.0);
         let standing = status.held_mask | status.lost_mask;
-        let worst = (0..n)
-            .filter(|i| standing >> i & 1 == 0)
+        let under_way: Vec<f32> = (0..n)
+            .filter(|&i| standing >> i & 1 == 0 && status.progress[i] < 1.0)
             .map(|i| status.delay[i])
-            .fold(0.0_f32, f32::max);
-        let due = moving
-            && f64::from(worst) > limit
+            .collect();
+        let most = under_way.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let least = under_way.iter().copied().fold(f32::INFINITY, f32::min);
+        let spread = most - least;
+        let due = under_way.len() > 1
+            && f64::from(spread) > limit
             && now - self.last_delay_replan > DELAY_REPLAN_GAP
-            && status.flags & EXECUTOR_FINAL == 0;
-        due.then_some(worst)
+            && status.flags & (EXECUTOR_FINAL | EXECUTOR_PAUSED) == 0;
+        due.then_some(spread)
     }
 
     fn schedule_time(&self, ns: u64) -> f64 {
@@ -303,8 +306,8 @@ impl Server {
         )
     }
 
-    /// Replans the remainder, paths unchanged, from where the robots are (a robot is `worst`
-    /// schedule seconds behind), and logs the outcome.
+    /// Replans the remainder, paths unchanged, from where the robots are (their delays spread
+    /// over `worst` schedule seconds), and logs the outcome.
     fn replan_for_delay(
         &mut self,
         worst: f32,
@@ -314,11 +317,11 @@ impl Server {
         let before = self.running.schedule.makespan;
         match self.attempt(&[], publisher, Instant::now()) {
             Ok(answer) => eprintln!(
-                "kinofleet-planner: a robot is {worst:.2} s behind its schedule: replanned the remainder from the robots' states (schedule {}, makespan {before:.2} -> {:.2} s)",
+                "kinofleet-planner: the robots' delays spread over {worst:.2} s: replanned the remainder from their states (schedule {}, makespan {before:.2} -> {:.2} s)",
                 answer.schedule_id, answer.makespan
             ),
             Err(reason) => eprintln!(
-                "kinofleet-planner: a robot is {worst:.2} s behind its schedule; replanning from the robots' states failed, the running schedule continues: {reason}"
+                "kinofleet-planner: the robots' delays spread over {worst:.2} s; replanning from their states failed, the running schedule continues: {reason}"
             ),
         }
     }
