@@ -324,6 +324,8 @@ pub fn replan(
 /// past is then each robot's motion as it really went (its schedule shifted by its lag, or a
 /// motion to where it stands), so the executor restarts every clock on it at the switch.
 ///
+/// With no `changes`, the remainder is re-timed from the measured states (the paths stay).
+///
 /// When to use: `serve`, with what the executor's status says of the robots (their delays,
 /// who is held); [`replan`] where the fleet runs on time (benchmarks, tests).
 pub fn replan_measured(
@@ -336,7 +338,12 @@ pub fn replan_measured(
     let mut times = ReplanTimes::default();
     let t_s = switch_time.max(0.0);
     let started = Instant::now();
-    let changed = validate::validate_changes(&running.fleet, changes)?;
+    // No change but measurements: the remainder re-timed from where the robots really are.
+    let changed = if changes.is_empty() && measured.iter().any(Option::is_some) {
+        std::collections::HashMap::new()
+    } else {
+        validate::validate_changes(&running.fleet, changes)?
+    };
     let remainder = remainder::cut_at_switch(running, &changed, t_s, measured)?;
     times.prepare = started.elapsed();
 
