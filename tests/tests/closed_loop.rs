@@ -188,3 +188,24 @@ fn randomized_faults_never_collide_nor_deadlock() {
         "{runs} randomized fault runs clean; {unavoidable} contacts with moving obstacles after a fault hit a robot inside the obstacle's zone (unavoidable: obstacles do not wait)"
     );
 }
+
+/// Known defect, found by 50,000 randomized runs after this session's last change: after a
+/// stall, a simulated vehicle catching up with its command while the command brakes for a stop
+/// line overshoots the command by 8 cm (beyond the 5 cm tracking margin) and touches a moving
+/// obstacle that the gate let pass. The executor kept its invariant (the command stopped at the
+/// line); the vehicle model's catch-up does not. Un-ignore once the model approaches a
+/// decelerating reference without overshoot.
+#[test]
+#[ignore = "known defect: simulated vehicle overshoots its stop line after a stall"]
+fn a_vehicle_catching_up_after_a_stall_stays_behind_its_stop_line() {
+    let plans = prepared();
+    for (seed0, k) in [(2_000_000, 103), (1_000_000, 17_656)] {
+        let (p, faults, outcome) = randomized_run(plans, seed0, k);
+        assert!(
+            outcome.clean(),
+            "{} {faults:?}: {}",
+            p.fleet.name,
+            outcome.findings()
+        );
+    }
+}
