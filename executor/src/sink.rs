@@ -92,10 +92,14 @@ impl<'n> IceoryxSink<'n> {
             .ok()
     }
 
+    /// A robot's state subscriber. It buffers one sample: the loop wants only the newest
+    /// state, and endpoints publish far more often than the loop ticks (each tick would
+    /// otherwise drain a dozen samples per robot).
     fn subscriber(&self, robot: &str) -> Option<StateSubscriber> {
         state_service(self.node, &self.names, robot)
             .ok()?
             .subscriber_builder()
+            .buffer_size(1)
             .create()
             .ok()
     }
