@@ -108,9 +108,19 @@ impl Vehicle {
             // (with some of its braking in reserve for its lag): catching up a reference far
             // ahead, it arrives there instead of overshooting it.
             let ahead = (reference.s - self.s).max(0.0);
-            let approach = reference.v + (2.0 * APPROACH_BRAKING * limits.d_max * ahead).sqrt();
+            let reserve = 2.0 * APPROACH_BRAKING * limits.d_max * ahead;
+            let approach = reference.v + reserve.sqrt();
+            // Faster than the reference, close behind it: never faster than lets it come down
+            // to the reference's speed by the time it reaches it (a reference braking for a
+            // stop line is met there, not overshot).
+            let merging = if self.v > reference.v {
+                (reference.v * reference.v + reserve).sqrt()
+            } else {
+                f64::INFINITY
+            };
             let command = (reference.v + model.gain * (reference.s - self.s))
                 .min(approach)
+                .min(merging)
                 .clamp(0.0, limits.v_max);
             // Commanded to stand and standing: the brake holds. (Without this the disturbance
             // ratchets a held vehicle forward, since it never reverses: found by the

@@ -189,23 +189,34 @@ fn randomized_faults_never_collide_nor_deadlock() {
     );
 }
 
-/// Known defect, found by 50,000 randomized runs after this session's last change: after a
-/// stall, a simulated vehicle catching up with its command while the command brakes for a stop
-/// line overshoots the command by 8 cm (beyond the 5 cm tracking margin) and touches a moving
-/// obstacle that the gate let pass. The executor kept its invariant (the command stopped at the
-/// line); the vehicle model's catch-up does not. Un-ignore once the model approaches a
-/// decelerating reference without overshoot.
+/// Regression (randomized run 103 of seed 2000000): after a stall, a simulated vehicle
+/// catching up with its command while the command braked for a stop line overshot it by
+/// 8 cm and touched a moving obstacle the gate had let pass. The vehicle now merges into a
+/// slower reference instead of overshooting it.
 #[test]
-#[ignore = "known defect: simulated vehicle overshoots its stop line after a stall"]
 fn a_vehicle_catching_up_after_a_stall_stays_behind_its_stop_line() {
-    let plans = prepared();
-    for (seed0, k) in [(2_000_000, 103), (1_000_000, 17_656)] {
-        let (p, faults, outcome) = randomized_run(plans, seed0, k);
-        assert!(
-            outcome.clean(),
-            "{} {faults:?}: {}",
-            p.fleet.name,
-            outcome.findings()
-        );
-    }
+    let (p, faults, outcome) = randomized_run(prepared(), 2_000_000, 103);
+    assert!(
+        outcome.clean(),
+        "{} {faults:?}: {}",
+        p.fleet.name,
+        outcome.findings()
+    );
+}
+
+/// Known defect (randomized run 17656 of seed 1000000): r01, stalled 6.6 s inside a moving
+/// obstacle's zone, is touched by the obstacle 1.8 s after the stall ended, when the judge no
+/// longer counts it as inside the zone. Not analysed yet: either the contact is the stall's
+/// (and the judge's rule for unavoidable contacts is too narrow) or the robot left the zone
+/// too slowly.
+#[test]
+#[ignore = "known defect under analysis: obstacle contact after a long stall inside its zone"]
+fn a_robot_stalled_inside_an_obstacle_zone_is_not_touched_after_the_stall() {
+    let (p, faults, outcome) = randomized_run(prepared(), 1_000_000, 17_656);
+    assert!(
+        outcome.clean(),
+        "{} {faults:?}: {}",
+        p.fleet.name,
+        outcome.findings()
+    );
 }
