@@ -527,7 +527,7 @@ impl Executor {
         plan.robot_gates[i].iter().any(|&k| {
             let gate = &plan.gates[k];
             matches!(gate.release, Release::Obstacle { .. })
-                && !self.book.is_closed(k)
+                && self.book.is_crossing(k)
                 && g.command.s < gate.clear_s
                 && stopping_point(&g.command, plan.robots[i].limits.d_max) >= gate.stop_s
         })

@@ -204,14 +204,12 @@ fn a_vehicle_catching_up_after_a_stall_stays_behind_its_stop_line() {
     );
 }
 
-/// Known defect (randomized run 17656 of seed 1000000): r01, stalled 6.6 s inside a moving
-/// obstacle's zone, is touched by the obstacle 1.8 s after the stall ended, when the judge no
-/// longer counts it as inside the zone. Not analysed yet: either the contact is the stall's
-/// (and the judge's rule for unavoidable contacts is too narrow) or the robot left the zone
-/// too slowly.
+/// Regression (randomized run 17656 of seed 1000000): r01 had decided to cross a moving
+/// obstacle's zone first, then stalled 6.6 s just before the zone; the decision stayed, and
+/// after the stall it drove into the zone while the obstacle was in it. A decision to cross
+/// first is now taken back while the command can still stop before the line.
 #[test]
-#[ignore = "known defect under analysis: obstacle contact after a long stall inside its zone"]
-fn a_robot_stalled_inside_an_obstacle_zone_is_not_touched_after_the_stall() {
+fn a_robot_stalled_before_an_obstacle_zone_yields_after_the_stall() {
     let (p, faults, outcome) = randomized_run(prepared(), 1_000_000, 17_656);
     assert!(
         outcome.clean(),

@@ -116,8 +116,19 @@ enum GateState {
     /// Against a moving obstacle: the robot could not clear the zone before the obstacle
     /// enters, so it waits until the obstacle has left.
     Yielding,
-    /// Released (or decided to cross before the obstacle): no longer binds.
+    /// Against a moving obstacle: the robot crosses before it. Does not bind; while the
+    /// command is still before the stop line the decision is checked again every tick (a
+    /// robot that stops short, say for a person, then yields after all).
+    Crossing,
+    /// Released: no longer binds.
     Released,
+}
+
+impl GateState {
+    /// Whether the gate holds its robot at its stop line.
+    fn binds(self) -> bool {
+        matches!(self, GateState::Closed | GateState::Yielding)
+    }
 }
 
 /// Which gates of the running plan are released. Releases are latched: measured progress is
@@ -162,9 +173,10 @@ impl GateBook {
         }
     }
 
-    /// Decides the closed obstacle gates of robot `i` whose stop line its command is about
-    /// to need: cross first if, following the schedule from `tau` at full rate, it leaves the
-    /// zone by the time the obstacle enters; else yield.
+    /// Decides the open obstacle gates of robot `i` whose stop line its command is about to
+    /// need: cross first if, following the schedule from `tau` at full rate, it leaves the
+    /// zone by the time the obstacle enters; else yield. A decision to cross is taken back
+    /// while the command can still stop before the line.
     pub(crate) fn decide_obstacles(
         &mut self,
         plan: &ActivePlan,
@@ -178,18 +190,18 @@ impl GateBook {
             let Release::Obstacle { enters, .. } = gate.release else {
                 continue;
             };
-            if self.states[g] != GateState::Closed {
-                continue;
-            }
-            let approach = stopping_point(&governor.command, track.limits.d_max)
-                + governor.command.v * DECISION_LOOKAHEAD;
-            if approach < gate.stop_s {
+            let state = self.states[g];
+            let stops_short = stopping_point(&governor.command, track.limits.d_max);
+            let undecided = state == GateState::Closed
+                && stops_short + governor.command.v * DECISION_LOOKAHEAD >= gate.stop_s;
+            let reconsider = state == GateState::Crossing && stops_short <= gate.stop_s;
+            if !(undecided || reconsider) {
                 continue;
             }
             let clears_at = t + (track.profile.time_leaving(gate.clear_s) - governor.tau);
             let crosses = governor.locked && clears_at <= enters;
             self.states[g] = if crosses {
-                GateState::Released
+                GateState::Crossing
             } else {
                 GateState::Yielding
             };
@@ -201,28 +213,24 @@ impl GateBook {
     pub fn next_stop(&self, plan: &ActivePlan, i: usize) -> f64 {
         plan.robot_gates[i]
             .iter()
-            .filter(|&&g| {
-                self.states
-                    .get(g)
-                    .is_some_and(|s| *s != GateState::Released)
-            })
+            .filter(|&&g| self.states.get(g).is_some_and(|s| s.binds()))
             .map(|&g| plan.gates[g].stop_s)
             .fold(plan.robots[i].path.length(), f64::min)
     }
 
-    /// Whether gate `g` is not released.
+    /// Whether gate `g` holds its robot at its stop line.
     pub fn is_closed(&self, g: usize) -> bool {
-        self.states
-            .get(g)
-            .is_some_and(|s| *s != GateState::Released)
+        self.states.get(g).is_some_and(|s| s.binds())
     }
 
-    /// Closed gates of the plan.
+    /// Whether obstacle gate `g` has its robot crossing before the obstacle.
+    pub fn is_crossing(&self, g: usize) -> bool {
+        self.states.get(g) == Some(&GateState::Crossing)
+    }
+
+    /// Gates of the plan that hold their robots.
     pub fn closed(&self) -> usize {
-        self.states
-            .iter()
-            .filter(|s| **s != GateState::Released)
-            .count()
+        self.states.iter().filter(|s| s.binds()).count()
     }
 }
 
