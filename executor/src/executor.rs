@@ -305,11 +305,6 @@ impl Executor {
         self.paused = paused;
     }
 
-    /// Whether the fleet is paused.
-    pub fn paused(&self) -> bool {
-        self.paused
-    }
-
     /// Whether every robot of the running plan is commanded at rest at its goal and nothing
     /// is pending.
     pub fn idle_after(&self, _now_ns: u64) -> bool {

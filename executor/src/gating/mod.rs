@@ -227,11 +227,6 @@ impl GateBook {
     pub fn is_crossing(&self, g: usize) -> bool {
         self.states.get(g) == Some(&GateState::Crossing)
     }
-
-    /// Gates of the plan that hold their robots.
-    pub fn closed(&self) -> usize {
-        self.states.iter().filter(|s| s.binds()).count()
-    }
 }
 
 /// Schedule time ahead (s) at which a closed obstacle gate is decided: a few ticks before
