@@ -7,10 +7,13 @@
 
 mod common;
 
-use kinofleet_planner::check::check;
-use kinofleet_planner::replan::{OrderBudget, PathChange, ReplanError, RunningPlan, replan};
+use kinofleet_planner::check::{check, check_from};
+use kinofleet_planner::replan::{
+    Measured, OrderBudget, PathChange, ReplanError, RunningPlan, replan, replan_measured,
+};
 use kinofleet_planner::schedule::{PlanConfig, plan};
 use kinofleet_planner::synthetic::{DetourShape, detour_path};
+use kinofleet_shared::gating::Release;
 use kinofleet_shared::profile::Profile;
 use std::time::Duration;
 
@@ -277,4 +280,102 @@ fn the_local_search_never_lengthens_a_replan_and_its_makespan_is_the_schedules()
         compared += 1;
     }
     assert!(compared >= 3, "only {compared} detours were accepted");
+}
+
+/// What the executor would report at `t_s` with robot `stalled` standing at `s_stalled` since
+/// before: every robot whose schedule would by now have passed the stop line of a gate whose
+/// releasing robot stands short of its release is held at that line (transitively); the others
+/// are on time.
+fn measured_with_stall(
+    run: &RunningPlan,
+    stalled: usize,
+    s_stalled: f64,
+    t_s: f64,
+) -> Vec<Option<Measured>> {
+    let gates = kinofleet_planner::gates::gates(&run.fleet, &run.zones, &run.schedule);
+    let mut measured = vec![None; run.fleet.robots.len()];
+    measured[stalled] = Some(Measured::Standing { s: s_stalled });
+    loop {
+        let at = |m: &[Option<Measured>], i: usize| match m[i] {
+            Some(Measured::Standing { s }) => s,
+            _ => run.state_at(i, t_s).s,
+        };
+        let mut changed = false;
+        for g in &gates {
+            let Release::Robot { robot, past_s } = g.release else {
+                continue;
+            };
+            let blocked = matches!(measured[robot], Some(Measured::Standing { .. }))
+                && at(&measured, robot) < past_s;
+            if blocked && at(&measured, g.robot) > g.stop_s {
+                measured[g.robot] = Some(Measured::Standing { s: g.stop_s });
+                changed = true;
+            }
+        }
+        if !changed {
+            return measured;
+        }
+    }
+}
+
+/// The delay replan of `serve`: r03 stood still since t = 18 s (held, say, by a person in
+/// its way), the robots ordered after it wait at their stop lines, r09 (if not held) runs
+/// 1.5 s late; at t = 22 s the remainder is re-timed from where they all are.
+#[test]
+fn a_stalled_robot_and_the_robots_it_holds_are_replanned_from_their_measured_states() {
+    let run = running("cross12");
+    let (stalled, late, t_s) = (3, 9, 22.0);
+    let s_stalled = run.state_at(stalled, 18.0).s;
+    let mut measured = measured_with_stall(&run, stalled, s_stalled, t_s);
+    let held = measured.iter().filter(|m| m.is_some()).count() - 1;
+    assert!(held > 0, "the stall holds nobody: pick another instant");
+    if measured[late].is_none() {
+        measured[late] = Some(Measured::Behind { lag: 1.5 });
+    }
+    let done = replan_measured(&run, &[], t_s, budget(), &measured).expect("replans");
+    let new = &done.running;
+    for (i, m) in measured.iter().enumerate() {
+        let expected = match m {
+            Some(Measured::Standing { s }) => (*s, 0.0),
+            Some(Measured::Behind { lag }) => {
+                let st = run.state_at(i, t_s - lag);
+                (st.s, st.v)
+            }
+            None => {
+                let st = run.state_at(i, t_s);
+                (st.s, st.v)
+            }
+        };
+        let at = profile(new, i).state_at(t_s + 1e-9);
+        assert!(
+            (at.s - expected.0).abs() < 0.021 && (at.v - expected.1).abs() < 1e-3,
+            "robot {i}: the remainder starts at s = {} m, v = {} m/s, not at the measured s = {} m, v = {} m/s",
+            at.s,
+            at.v,
+            expected.0,
+            expected.1
+        );
+        let (old_len, new_len) = (
+            run.fleet.robots[i].body.path.length(),
+            new.fleet.robots[i].body.path.length(),
+        );
+        assert!((old_len - new_len).abs() < 1e-9, "robot {i}: path changed");
+    }
+    let report = check_from(&new.fleet, &new.schedule, 1e-3, t_s);
+    assert!(report.is_valid(), "{}", report.first_violations(3));
+    // The stalled robot cannot be faster than driving its rest alone from a standstill.
+    let alone = Profile::fastest_alone(
+        run.fleet.robots[stalled].body.path.length() - s_stalled,
+        &run.fleet.robots[stalled].dynamics.limits,
+    );
+    let arrival = profile(new, stalled).arrival_time();
+    assert!(arrival >= t_s + alone.arrival_time() - 1e-6);
+    assert!(
+        new.schedule.makespan > run.schedule.makespan,
+        "four seconds lost by r03 and the robots it holds cannot vanish"
+    );
+    eprintln!(
+        "held {held}, makespan {:.3} -> {:.3} s",
+        run.schedule.makespan, new.schedule.makespan
+    );
 }

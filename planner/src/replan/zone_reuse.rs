@@ -157,7 +157,22 @@ fn order_in(z: &Zone, mine: &Profile, other: &Profile) -> Option<bool> {
     }
 }
 
+/// How far past a zone's start a body may stand and still count as waiting before it: the
+/// executor holds a robot with its command at the stop line, and its reported progress is
+/// rounded (f32), so a held robot is found up to a rounding error either side of the line.
+pub(super) const AT_STOP_LINE: f64 = 1e-3;
+
+/// Interval `i` of a full path as an interval of the remainder cut at `cut`. A body standing
+/// at the interval's start (within [`AT_STOP_LINE`]) has not entered it: the cut interval then
+/// starts [`AT_STOP_LINE`] ahead, not at 0, where it would count as holding the body's start
+/// pose (and two robots held at each other's lines would look contradictory).
 fn cut_interval(i: &Interval, cut: f64, length: f64) -> Option<Interval> {
-    let (start, end) = ((i.start - cut).max(0.0), (i.end - cut).min(length));
+    let waiting_before = i.start > cut - AT_STOP_LINE;
+    let start = if waiting_before {
+        (i.start - cut).max(AT_STOP_LINE)
+    } else {
+        0.0
+    };
+    let end = (i.end - cut).min(length);
     (end > ARRIVED && start <= end).then_some(Interval { start, end })
 }
