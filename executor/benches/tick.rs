@@ -1,6 +1,8 @@
 //! Executor compute per tick (criterion, release): every robot's setpoint for one instant, for
 //! 12, 64 (the message capacity) robots on SCC paths (clothoids are the costly pieces), open
-//! loop and closed loop (robot states in, about 60 gates per 12 robots, as scc12's zones).
+//! loop and closed loop (robot states in, about 60 gates per 12 robots, as scc12's zones; and
+//! 64 robots each following the previous one through a staircase of 60 gates, 3780 in all,
+//! as the lanes of warehouse60 give).
 //!
 //! Run: `cargo bench -p kinofleet-executor --bench tick`.
 
@@ -60,26 +62,64 @@ fn gated(plan: &ActivePlan) -> std::sync::Arc<ActivePlan> {
                     past_s: plan.robots[i].path.length() / 5.0,
                 },
             };
-            plan.robot_gates[j].push(plan.gates.len());
             plan.gate_slack.push(0.0);
             plan.gates.push(gate);
         }
     }
+    plan.index_gates();
+    std::sync::Arc::new(plan)
+}
+
+/// `plan` with a staircase of `per_robot` gates on every robot but the first, as lanes cut
+/// into pieces give (warehouse60: 3731 gates for 60 robots): robot `j` follows robot `j - 1`,
+/// its k-th stop line at k / per_robot of its path, released when the leader is a piece
+/// further along.
+fn followers(plan: &ActivePlan, per_robot: usize) -> std::sync::Arc<ActivePlan> {
+    let mut plan = plan.clone();
+    for j in 1..plan.robots.len() {
+        let (mine, leader) = (
+            plan.robots[j].path.length(),
+            plan.robots[j - 1].path.length(),
+        );
+        for k in 0..per_robot {
+            let at = |len: f64, k: usize| len * k as f64 / per_robot as f64;
+            let gate = Gate {
+                robot: j,
+                stop_s: at(mine, k),
+                clear_s: at(mine, k + 1),
+                release: Release::Robot {
+                    robot: j - 1,
+                    past_s: at(leader, k + 1),
+                },
+            };
+            plan.gate_slack.push(0.0);
+            plan.gates.push(gate);
+        }
+    }
+    plan.index_gates();
     std::sync::Arc::new(plan)
 }
 
 /// Closed loop: each tick gets the robots' states (here: where the last tick commanded them).
 fn tick_gated(c: &mut Criterion) {
     let mut group = c.benchmark_group("executor_tick_gated");
-    for n in [12, 64] {
+    let cases = [
+        ("12", 12, None),
+        ("64", 64, None),
+        ("64_staircases_3780_gates", 64, Some(60)),
+    ];
+    for (name, n, staircase) in cases {
         let fleet = fleet_of(n);
-        let plan = gated(&plan_for(&fleet));
+        let plan = match staircase {
+            None => gated(&plan_for(&fleet)),
+            Some(per_robot) => followers(&plan_for(&fleet), per_robot),
+        };
         let mut now = 0u64;
         let mut executor =
             Executor::with_config(DEFAULT_SETPOINT_HORIZON_NS, GatingConfig::default());
         executor.offer(plan.clone());
         let mut reports = vec![None; n];
-        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+        group.bench_with_input(BenchmarkId::from_parameter(name), &n, |b, _| {
             b.iter(|| {
                 if now > 40_000_000_000 {
                     // Start over: a fresh executor on the same plan.

@@ -487,6 +487,9 @@ impl Executor {
     }
 }
 
+/// How many of a robot's nearest closed gates its anticipated delay is taken from.
+const DELAY_LOOKAHEAD_GATES: usize = 8;
+
 impl Executor {
     /// The delay robot `i` needs at fleet time `t`: the largest delay of a robot ordered
     /// before it at a gate not yet released, beyond the schedule's slack there (delays so
@@ -497,9 +500,13 @@ impl Executor {
         if self.crossing_before_obstacle(plan, i) {
             return 0.0;
         }
-        plan.robot_gates[i]
+        // The nearest closed gates only: they are the ones a robot slows early for (and the
+        // braking envelope guards every gate whatever this says).
+        self.book
+            .ahead(plan, i)
             .iter()
             .filter(|&&g| self.book.is_closed(g))
+            .take(DELAY_LOOKAHEAD_GATES)
             .filter_map(|&g| match plan.gates[g].release {
                 Release::Robot { robot, .. } => {
                     let first = self.governors.get(robot).filter(|f| f.known)?;
@@ -519,10 +526,9 @@ impl Executor {
         let Some(g) = self.governors.get(i) else {
             return false;
         };
-        plan.robot_gates[i].iter().any(|&k| {
+        plan.robot_obstacle_gates[i].iter().any(|&k| {
             let gate = &plan.gates[k];
-            matches!(gate.release, Release::Obstacle { .. })
-                && self.book.is_crossing(k)
+            self.book.is_crossing(k)
                 && g.command.s < gate.clear_s
                 && stopping_point(&g.command, plan.robots[i].limits.d_max) >= gate.stop_s
         })
@@ -532,12 +538,9 @@ impl Executor {
 /// Releases every gate whose robot's command is already past the zone's end (a zone behind
 /// a robot binds nothing).
 fn pass_behind(book: &mut GateBook, plan: &ActivePlan, governors: &[Governor]) {
-    for (g, gate) in plan.gates.iter().enumerate() {
-        if governors
-            .get(gate.robot)
-            .is_some_and(|gov| gov.known && gov.command.s >= gate.clear_s)
-        {
-            book.pass(g);
+    for (i, gov) in governors.iter().enumerate().take(plan.robots.len()) {
+        if gov.known {
+            book.pass_behind(plan, i, gov.command.s);
         }
     }
 }

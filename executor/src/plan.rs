@@ -34,8 +34,15 @@ pub struct ActivePlan {
     pub robots: Vec<RobotTrack>,
     /// The crossing order as gates on the robots' real progress.
     pub gates: Vec<Gate>,
-    /// Per robot, the indices of the gates that hold it.
+    /// Per robot, the indices of the gates that hold it, by stop line (nearest first).
     pub robot_gates: Vec<Vec<usize>>,
+    /// Per robot, the indices of the robot gates it releases, by release point (first
+    /// first): the loop releases them with a cursor, in the order its progress reaches them.
+    pub released_by: Vec<Vec<usize>>,
+    /// The obstacle gates, by the time their obstacle has left (first first).
+    pub obstacle_gates: Vec<usize>,
+    /// Per robot, the indices of its obstacle gates, by stop line.
+    pub robot_obstacle_gates: Vec<Vec<usize>>,
     /// Per gate, the schedule's slack there: how long after the first robot leaves the zone
     /// the held robot reaches its stop line, s (0 for obstacle gates). A held robot need
     /// only take on the first robot's delay beyond it.
@@ -49,10 +56,6 @@ impl ActivePlan {
     /// From a decoded schedule, run `time_scale` times faster than real time. A switch time
     /// of 0 means "from the start".
     pub fn new(schedule: DecodedSchedule, time_scale: f64) -> ActivePlan {
-        let mut robot_gates = vec![Vec::new(); schedule.robots.len()];
-        for (g, gate) in schedule.gates.iter().enumerate() {
-            robot_gates[gate.robot].push(g);
-        }
         let gate_slack = schedule
             .gates
             .iter()
@@ -65,11 +68,14 @@ impl ActivePlan {
                 Release::Obstacle { .. } => 0.0,
             })
             .collect();
-        ActivePlan {
+        let mut plan = ActivePlan {
             gate_slack,
             resets_clocks: schedule.resets_clocks,
             gates: schedule.gates,
-            robot_gates,
+            robot_gates: Vec::new(),
+            released_by: Vec::new(),
+            obstacle_gates: Vec::new(),
+            robot_obstacle_gates: Vec::new(),
             schedule_id: schedule.schedule_id,
             clock: ScheduleClock::new(schedule.start_ns, time_scale),
             takes_over_ns: if schedule.switch_ns == 0 {
@@ -87,7 +93,58 @@ impl ActivePlan {
                     limits: r.limits,
                 })
                 .collect(),
+        };
+        plan.index_gates();
+        plan
+    }
+
+    /// Builds the gate indices ([`ActivePlan::robot_gates`], [`ActivePlan::released_by`],
+    /// [`ActivePlan::obstacle_gates`]) from [`ActivePlan::gates`]. Allocates: off the loop.
+    ///
+    /// When to use: after changing `gates` (tests, benchmarks); [`ActivePlan::new`] calls it.
+    pub fn index_gates(&mut self) {
+        let n = self.robots.len();
+        let gates = &self.gates;
+        let by = |key: fn(&Gate) -> f64| {
+            move |x: &usize, y: &usize| key(&gates[*x]).total_cmp(&key(&gates[*y]))
+        };
+        self.robot_gates = vec![Vec::new(); n];
+        self.released_by = vec![Vec::new(); n];
+        self.obstacle_gates = Vec::new();
+        for (g, gate) in gates.iter().enumerate() {
+            if let Some(list) = self.robot_gates.get_mut(gate.robot) {
+                list.push(g);
+            }
+            match gate.release {
+                Release::Robot { robot, .. } => {
+                    if let Some(list) = self.released_by.get_mut(robot) {
+                        list.push(g);
+                    }
+                }
+                Release::Obstacle { .. } => self.obstacle_gates.push(g),
+            }
         }
+        for list in &mut self.robot_gates {
+            list.sort_by(by(|g| g.stop_s));
+        }
+        self.robot_obstacle_gates = self
+            .robot_gates
+            .iter()
+            .map(|list| {
+                list.iter()
+                    .copied()
+                    .filter(|&g| matches!(gates[g].release, Release::Obstacle { .. }))
+                    .collect()
+            })
+            .collect();
+        let past = |g: &Gate| match g.release {
+            Release::Robot { past_s, .. } => past_s,
+            Release::Obstacle { leaves, .. } => leaves,
+        };
+        for list in &mut self.released_by {
+            list.sort_by(by(past));
+        }
+        self.obstacle_gates.sort_by(by(past));
     }
 
     /// Validates a received message into a shareable plan (allocates: call off the loop).

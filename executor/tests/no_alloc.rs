@@ -89,7 +89,6 @@ fn gated(plan: Arc<ActivePlan>) -> Arc<ActivePlan> {
     let mut plan = (*plan).clone();
     for j in 0..plan.robots.len() {
         for i in 0..j {
-            plan.robot_gates[j].push(plan.gates.len());
             plan.gate_slack.push(0.0);
             plan.gates.push(Gate {
                 robot: j,
@@ -102,6 +101,7 @@ fn gated(plan: Arc<ActivePlan>) -> Arc<ActivePlan> {
             });
         }
     }
+    plan.index_gates();
     Arc::new(plan)
 }
 

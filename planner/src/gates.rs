@@ -5,7 +5,9 @@
 //!
 //! The order is read off the synthesised profiles, not the solver's variables: whichever side
 //! leaves the zone before the other enters in the schedule is first. So the gates state
-//! exactly the order the published motion realises.
+//! exactly the order the published motion realises. Every piece of a region (a staircase,
+//! `zones::pieces`) is a gate of its own, all in the region's one order: a follower's stop
+//! line moves forward piece by piece as its leader advances.
 //!
 //! When to use: [`gates`] on the fleet, the zones the schedule was planned on (footprints grown
 //! by the tracking margin) and the schedule, before publishing it.
@@ -34,6 +36,23 @@ pub fn gates(fleet: &Fleet, zones: &ZoneSet, schedule: &ScheduleDoc) -> Vec<Gate
         .map(|e| Profile::new(e.phases.clone(), e.length, None).ok())
         .collect();
     let profile = |i: usize| index[i].and_then(|q| profiles[q].as_ref().map(|p| (q, p)));
+    // The order of each region, decided on its first piece the schedule clearly orders (the
+    // pieces of a region overlap, so a valid schedule passes them all on one side).
+    let mut region_order: std::collections::HashMap<(usize, Other, u32), bool> =
+        std::collections::HashMap::new();
+    for zone in &zones.zones {
+        let (Other::Robot(j), Some((_, pa))) = (zone.other, profile(zone.robot)) else {
+            continue;
+        };
+        let Some((_, pb)) = profile(j) else { continue };
+        let (za, zb) = (zone.on_robot, zone.on_other);
+        let a_first = pa.time_leaving(za.end) <= pb.time_reaching(zb.start) + ORDER_SLACK;
+        let b_first = pb.time_leaving(zb.end) <= pa.time_reaching(za.start) + ORDER_SLACK;
+        let key = (zone.robot, zone.other, zone.region);
+        if a_first != b_first {
+            region_order.entry(key).or_insert(a_first);
+        }
+    }
     let mut out = Vec::new();
     for zone in &zones.zones {
         let Some((a, pa)) = profile(zone.robot) else {
@@ -43,12 +62,12 @@ pub fn gates(fleet: &Fleet, zones: &ZoneSet, schedule: &ScheduleDoc) -> Vec<Gate
         match zone.other {
             Other::Robot(j) => {
                 let Some((b, pb)) = profile(j) else { continue };
-                let a_first = pa.time_leaving(za.end) <= pb.time_reaching(zb.start) + ORDER_SLACK;
-                let b_first = pb.time_leaving(zb.end) <= pa.time_reaching(za.start) + ORDER_SLACK;
-                // A valid schedule realises one of the two; should it (within its tolerance)
-                // realise neither, the robot that enters first is taken as first.
-                let a_first = a_first
-                    || (!b_first && pa.time_reaching(za.start) <= pb.time_reaching(zb.start));
+                // A valid schedule realises one of the two orders; should it (within its
+                // tolerance) realise neither on every piece, the robot that enters the first
+                // piece first is taken as first.
+                let a_first = *region_order
+                    .entry((zone.robot, zone.other, zone.region))
+                    .or_insert_with(|| pa.time_reaching(za.start) <= pb.time_reaching(zb.start));
                 let (held, hz, first, fz) = if a_first {
                     (b, zb, a, za)
                 } else {

@@ -92,6 +92,10 @@ enum Command {
         /// Largest zone sampling step along each path, metres.
         #[arg(long, default_value_t = kinofleet_planner::zones::DEFAULT_STEP, value_parser = positive)]
         step: f64,
+        /// Cut a collision region into a staircase of pieces when their area is at most this
+        /// fraction of its bounding box (lanes, aisles); 0: one box per region.
+        #[arg(long, default_value_t = kinofleet_planner::zones::pieces::SPLIT_FILL, value_parser = non_negative)]
+        split_fill: f64,
         /// Tracking-error budget, metres: footprints are grown by this much for planning.
         #[arg(long, default_value_t = 0.0, value_parser = non_negative)]
         tracking_margin: f64,
@@ -294,11 +298,12 @@ fn run(command: Command) -> Result<ExitCode, CliError> {
             mip_gap,
             solver,
             step,
+            split_fill,
             tracking_margin,
             svg,
         } => {
             let config = PlanConfig {
-                zones: ZoneConfig { step },
+                zones: ZoneConfig { step, split_fill },
                 model: model.into(),
                 bound: bound.into(),
                 solver: SolveSettings {

@@ -37,7 +37,13 @@ pub fn zones_report(scenario: &Path, step: f64) -> Result<ZonesReport, ZonesRepo
         return Err(ZonesReportError::BadStep(step));
     }
     let fleet = Fleet::load(scenario)?;
-    let zones = compute_zones(&fleet, &ZoneConfig { step });
+    let zones = compute_zones(
+        &fleet,
+        &ZoneConfig {
+            step,
+            ..ZoneConfig::default()
+        },
+    );
     let segments = Segmentation::new(&fleet, &zones);
     Ok(ZonesReport {
         fleet,

@@ -438,10 +438,13 @@ fn prove_bound(
         BoundModel::StructuralOnly => TimingModel::Instantaneous,
     };
     let problem = CoordinationProblem::new(fleet, segments, bound_model)?;
-    let bound = (config.bound != BoundModel::StructuralOnly)
+    let structural = problem.structural_bound();
+    // A schedule as short as the structural bound needs no program to prove it.
+    let bound = (config.bound != BoundModel::StructuralOnly
+        && timed.makespan() > structural + 1e-9)
         .then(|| solve_exactly(&problem, timed.makespan(), Some(timed), &config.solver).ok())
         .flatten();
-    Ok((bound, problem.structural_bound()))
+    Ok((bound, structural))
 }
 
 /// Stage check: the independent validator on the finished schedule (unless the caller checks
@@ -537,6 +540,21 @@ fn solve_order(
     if let Some((keep, improve)) = keep.filter(|_| config.model == OrderModel::Setpoint) {
         return search_order(fleet, setpoint, keep, improve, config)
             .map(|(solution, report)| (solution, Some(report)));
+    }
+    // A heuristic schedule as short as the structural bound (the slowest robot alone, the
+    // busiest shared core) is optimal: nothing for the MILP to find.
+    if let Some(h) = heuristic.filter(|h| h.makespan() <= setpoint.structural_bound() + 1e-9) {
+        return Ok((
+            CoordinationSolution {
+                makespan: h.makespan(),
+                assignment: h.clone(),
+                status: SolveStatus::Optimal,
+                best_bound: Some(h.makespan()),
+                elapsed: Duration::ZERO,
+                binaries: setpoint.free_zone_count(),
+            },
+            None,
+        ));
     }
     let setpoint_milp = || {
         solve_exactly(setpoint, horizon, heuristic, &config.solver)

@@ -147,13 +147,40 @@ impl Segmentation {
                 }
             })
             .collect();
-        Segmentation { robots, spans }
+        Segmentation {
+            robots,
+            spans: with_region_orders(spans),
+        }
     }
 
     /// Total segment count over all robots.
     pub fn segment_count(&self) -> usize {
         self.robots.iter().map(PathSegments::count).sum()
     }
+}
+
+/// The pieces of one region are passed in one order, so a rule forcing one piece forces the
+/// whole region (and rules forcing opposite orders on two pieces contradict each other).
+fn with_region_orders(mut spans: Vec<ZoneSpan>) -> Vec<ZoneSpan> {
+    let mut by_region: std::collections::HashMap<(usize, Other, u32), ForcedOrder> =
+        std::collections::HashMap::new();
+    for span in &spans {
+        let z = &span.zone;
+        let order = by_region
+            .entry((z.robot, z.other, z.region))
+            .or_insert(ForcedOrder::Free);
+        *order = match (*order, span.order) {
+            (o, ForcedOrder::Free) => o,
+            (ForcedOrder::Free, o) => o,
+            (a, b) if a == b => a,
+            _ => ForcedOrder::Contradictory,
+        };
+    }
+    for span in &mut spans {
+        let z = &span.zone;
+        span.order = by_region[&(z.robot, z.other, z.region)];
+    }
+    spans
 }
 
 /// `planner/METHOD.md`: a body waits at s = 0 before it departs and stays at L after it arrives. A zone
@@ -207,6 +234,7 @@ mod tests {
                 start: b.0,
                 end: b.1,
             },
+            region: 0,
         };
         assert_eq!(
             forced_order(&zone((0.0, 1.0), (4.0, 5.0)), 10.0, 10.0),

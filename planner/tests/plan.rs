@@ -249,10 +249,12 @@ fn right_angle_crossing_reaches_its_known_optimum() {
     assert!(check(&fleet, &p.schedule, DEFAULT_TIME_STEP).is_valid());
 }
 
+/// Regression (lane4, issue 13): the box of a same-lane region covered the whole lane for both
+/// robots, so the follower waited until its leader had left the lane (22 s instead of 12 s).
+/// The region's staircase lets it drive right behind, a footprint plus a piece back.
 #[test]
-fn follower_on_the_same_line_waits_for_the_leader_to_clear_the_zone() {
-    // leader drives x = 0..10, follower x = -2..8 behind it: one zone, holding the leader's
-    // start (leader first) and the follower's goal (follower last).
+fn follower_on_the_same_line_drives_right_behind_its_leader() {
+    // leader drives x = 0..10, follower x = -2..8 behind it, 1 m of floor between them.
     let fleet = fleet_of(
         vec![
             robot("leader", [0.0, 0.0, 0.0], 10.0),
@@ -261,20 +263,34 @@ fn follower_on_the_same_line_waits_for_the_leader_to_clear_the_zone() {
         vec![],
     );
     let p = plan_ok(&fleet, &config());
-    let z = only_zone(&p);
-    assert_eq!(z.on_robot.start, 0.0);
-    assert_eq!(z.on_other.end, 10.0);
-    // The follower may approach up to the zone, reaching it at its full boundary speed
-    // sqrt(2 a s) (< 1 there) exactly when the leader leaves.
-    let a1 = z.on_other.start;
-    assert!(a1 < 1.0, "zone starts at {a1}");
-    let expected = reach_time(z.on_robot.end, 10.0) + rest_time(a1, (2.0 * 0.5 * a1).sqrt(), 10.0);
+    let zones = &p.zones.zones;
     assert!(
-        (p.schedule.makespan - expected).abs() < 1e-6,
-        "makespan {} expected {expected}",
+        zones.len() > 10,
+        "a staircase of pieces, not one box: {zones:?}"
+    );
+    assert!(zones.iter().all(|z| z.same_region(&zones[0])));
+    // The staircase hugs the diagonal: far less area than the region's bounding box.
+    let area: f64 = zones
+        .iter()
+        .map(|z| (z.on_robot.end - z.on_robot.start) * (z.on_other.end - z.on_other.start))
+        .sum();
+    assert!(area < 0.3 * 10.0 * 10.0, "pieces cover {area} m^2");
+    // Both drive their fastest profile at once: the makespan of either alone.
+    let alone = rest_time(0.0, 0.0, 10.0);
+    assert!(
+        (p.schedule.makespan - alone).abs() < 1e-6,
+        "makespan {} expected {alone}",
         p.schedule.makespan
     );
+    assert!((p.lower_bound - alone).abs() < 1e-6);
     assert!(check(&fleet, &p.schedule, DEFAULT_TIME_STEP).is_valid());
+    // Every piece is a gate on the follower, released by the leader's progress.
+    let gates = kinofleet_planner::gates::gates(&fleet, &p.zones, &p.schedule);
+    assert_eq!(gates.len(), zones.len());
+    assert!(gates.iter().all(|g| g.robot == 1));
+    let mut stops: Vec<f64> = gates.iter().map(|g| g.stop_s).collect();
+    stops.sort_by(f64::total_cmp);
+    assert!(stops.windows(2).all(|w| w[1] - w[0] < 0.6), "{stops:?}");
 }
 
 #[test]

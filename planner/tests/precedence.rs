@@ -244,6 +244,7 @@ fn crossing(first_segment_max: Option<f64>) -> CoordinationProblem {
             b: 1,
             on_b: SegmentRange { first: 1, last: 1 },
             order: ForcedOrder::Free,
+            lead: 0,
         }],
         obstacles: vec![],
         cliques: vec![],
@@ -299,11 +300,20 @@ fn random_problem(rng: &mut Rng) -> CoordinationProblem {
     for zone in 0..1 + pick(rng, 7) {
         let a = pick(rng, n - 1);
         let b = a + 1 + pick(rng, n - 1 - a);
-        let order = match pick(rng, 8) {
+        let mut order = match pick(rng, 8) {
             0 => ForcedOrder::RobotFirst,
             1 => ForcedOrder::OtherFirst,
             _ => ForcedOrder::Free,
         };
+        // Sometimes another piece of an earlier region of the same pair: one decision for
+        // both, and the region's start/goal rule.
+        let mut lead = zone;
+        if pick(rng, 3) == 0
+            && let Some(earlier) = pairs.iter().find(|p: &&PairZone| (p.a, p.b) == (a, b))
+        {
+            lead = earlier.lead;
+            order = earlier.order;
+        }
         pairs.push(PairZone {
             zone,
             a,
@@ -311,6 +321,7 @@ fn random_problem(rng: &mut Rng) -> CoordinationProblem {
             b,
             on_b: range(rng, &robots[b]),
             order,
+            lead,
         });
     }
     let obstacles = if pick(rng, 3) == 0 {
@@ -324,6 +335,7 @@ fn random_problem(rng: &mut Rng) -> CoordinationProblem {
             enters,
             leaves: enters + rng.uniform(0.5, 3.0),
             order: ForcedOrder::Free,
+            lead: 0,
         }]
     } else {
         Vec::new()

@@ -173,14 +173,60 @@ fn dense_grid_around_zones_finds_no_overlap_outside() {
     }
 }
 
+/// How steeply the staircase `set` climbs at its piece `z`: the largest change of a piece end
+/// between `z` and a neighbouring piece per metre between their starts, on the axis the
+/// staircase is cut along (the one where consecutive pieces start at different places).
+fn local_slope(z: &Zone, set: &[Zone]) -> f64 {
+    set.iter()
+        .filter(|y| *y != z)
+        .map(|y| {
+            let d_robot = (y.on_robot.start - z.on_robot.start).abs();
+            let d_other = (y.on_other.start - z.on_other.start).abs();
+            let d_ends = (y.on_robot.end - z.on_robot.end)
+                .abs()
+                .max((y.on_other.end - z.on_other.end).abs())
+                .max(d_robot.min(d_other));
+            let along = d_robot.max(d_other);
+            (along, d_ends / along.max(1e-9))
+        })
+        .filter(|(along, _)| *along < 1.5 * kinofleet_planner::zones::pieces::PIECE_LENGTH)
+        .map(|(_, slope)| slope)
+        .fold(1.0, f64::max)
+}
+
+/// Whether every corner of `z` lies within `delta` (in both arc lengths) of a zone of `set`.
+fn within_of_union(z: &Zone, set: &[Zone], delta: f64) -> bool {
+    let corners = [
+        (z.on_robot.start, z.on_other.start),
+        (z.on_robot.start, z.on_other.end),
+        (z.on_robot.end, z.on_other.start),
+        (z.on_robot.end, z.on_other.end),
+    ];
+    corners.iter().all(|&(x, y)| {
+        set.iter().any(|p| {
+            p.on_robot.start - delta <= x
+                && x <= p.on_robot.end + delta
+                && p.on_other.start - delta <= y
+                && y <= p.on_other.end + delta
+        })
+    })
+}
+
 /// The same zones at steps h and h/2, every interval end moving by at most about one step, and
 /// converging: every end of the h/2 zones is about as close to the h/4 zones as the h ends are.
 #[test]
 fn zones_are_stable_under_a_halved_step() {
     let mut moves: Vec<f64> = Vec::new();
     for (name, fleet) in all_scenarios() {
-        let [coarse, fine, finest] =
-            [0.05, 0.025, 0.0125].map(|step| compute_zones(&fleet, &ZoneConfig { step }));
+        let [coarse, fine, finest] = [0.05, 0.025, 0.0125].map(|step| {
+            compute_zones(
+                &fleet,
+                &ZoneConfig {
+                    step,
+                    ..ZoneConfig::default()
+                },
+            )
+        });
         assert_eq!(
             coarse.zones.len(),
             fine.zones.len(),
@@ -191,9 +237,27 @@ fn zones_are_stable_under_a_halved_step() {
             finest.zones.len(),
             "{name}: zone count changes with the step"
         );
+        let piece_of_staircase =
+            |z: &Zone| coarse.zones.iter().filter(|y| y.same_region(z)).count() > 1;
         for ((c, f), g) in coarse.zones.iter().zip(&fine.zones).zip(&finest.zones) {
             assert_eq!((c.robot, c.other), (f.robot, f.other), "{name}");
             let step = coarse.robot_steps[c.robot];
+            if piece_of_staircase(c) {
+                // A staircase is stable as the set it covers: every corner of either lies
+                // within a step of the other, plus what its steps rise over the half cell a
+                // cut can move along (the band's slope there, from the neighbouring pieces).
+                let region = |set: &[Zone], z: &Zone| -> Vec<Zone> {
+                    set.iter().filter(|y| y.same_region(z)).copied().collect()
+                };
+                let (cs, fs) = (region(&coarse.zones, c), region(&fine.zones, f));
+                let slope = local_slope(c, &cs);
+                let delta = (1.1 + 0.5 * slope) * step;
+                assert!(
+                    within_of_union(f, &cs, delta) && within_of_union(c, &fs, delta),
+                    "{name}: staircase piece {c:?} -> {f:?} moves more than {delta} m"
+                );
+                continue;
+            }
             let ends = |z: &Zone| {
                 [
                     z.on_robot.start,

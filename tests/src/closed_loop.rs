@@ -112,8 +112,26 @@ pub fn prepare(fleet: &Fleet, margin: f64) -> Result<Prepared, String> {
 pub const BUNDLED_MARGIN: f64 = 0.05;
 
 /// Bundled scenarios (`tests/scenarios/`) of the randomized runs: crossings, bottlenecks,
-/// car-like robots, pose and waypoint paths, moving obstacles.
-pub const FAULT_SCENARIOS: [&str; 9] = [
+/// car-like robots, pose and waypoint paths, moving obstacles, a lane of followers (gated
+/// piece by piece along their staircases) and an aisle-grid warehouse.
+pub const FAULT_SCENARIOS: [&str; 11] = [
+    "cross5",
+    "cross8",
+    "cross12",
+    "radial8",
+    "radial12",
+    "scc12",
+    "poses4",
+    "waypoints6",
+    "obstacles4",
+    "lane4",
+    "warehouse24",
+];
+
+/// The scenarios of the first randomized series (before lane4 and warehouse24 joined): the
+/// series the regression runs pinned by seed come from. A run is drawn from the list it was
+/// found in, so these stay as they were.
+pub const FIRST_SERIES_SCENARIOS: [&str; 9] = [
     "cross5",
     "cross8",
     "cross12",
@@ -452,8 +470,9 @@ struct Judge {
     releasing: Vec<(usize, u64)>,
     /// Measured release latencies, ticks.
     release_latency: Vec<u64>,
-    /// Per robot, when its command last entered a moving obstacle's zone, schedule s.
-    entered_obstacle_zone: Vec<Option<f64>>,
+    /// Per robot, when its command last committed to a moving obstacle's zone (could no
+    /// longer stop before its line), schedule s.
+    committed_to_obstacle_zone: Vec<Option<f64>>,
 }
 
 /// Whether fault `f` affected robot `i` between schedule times `from` and `to`.
@@ -485,7 +504,7 @@ impl Judge {
             tick: 0,
             releasing: Vec::new(),
             release_latency: Vec::new(),
-            entered_obstacle_zone: vec![None; n],
+            committed_to_obstacle_zone: vec![None; n],
         }
     }
 
@@ -534,15 +553,18 @@ impl Judge {
                         .push(format!("{id}: arc length or clock backwards at t = {t:.3}"));
                 }
             }
-            let before = self.previous[i].map_or(0.0, |(_, s, _)| s);
-            let enters = self.gates.iter().any(|g| {
+            // Committed to an obstacle's zone: the command can no longer stop before its
+            // line (it enters, or would, braking at its limit).
+            let stopping = |v: f64, s: f64| s + v * v / (2.0 * sp.d_max);
+            let before = self.previous[i].map_or(0.0, |(v, s, _)| stopping(v, s));
+            let commits = self.gates.iter().any(|g| {
                 g.robot == i
                     && matches!(g.release, Release::Obstacle { .. })
                     && before < g.stop_s
-                    && sp.s >= g.stop_s
+                    && stopping(sp.v, sp.s) >= g.stop_s
             });
-            if enters {
-                self.entered_obstacle_zone[i] = Some(t);
+            if commits {
+                self.committed_to_obstacle_zone[i] = Some(t);
             }
             self.previous[i] = Some((sp.v, sp.s, sp.t));
             for (g, gate) in self.gates.iter().enumerate() {
@@ -653,7 +675,8 @@ impl Judge {
     }
 
     /// Moves this tick's new contacts with moving obstacles to the unavoidable ones when the
-    /// robot stands inside an obstacle gate's zone and a fault hit it after it entered.
+    /// robot stands inside an obstacle gate's zone and a fault hit it after its command
+    /// committed to that zone (could no longer stop before the line).
     fn excuse_obstacle_contacts(&mut self, prepared: &Prepared, sims: &[Sim], faults: &[Fault]) {
         let obstacles: Vec<&str> = prepared
             .fleet
@@ -674,9 +697,10 @@ impl Judge {
                             && g.stop_s <= s + ARRIVED
                             && s <= g.clear_s
                     });
-                    // ... and a fault hit it after its command entered that zone.
-                    let entered = self.entered_obstacle_zone[i].unwrap_or(f64::INFINITY);
-                    inside && faults.iter().any(|f| hits(f, i, entered, c.t))
+                    // ... and a fault hit it after its command committed to that zone (a
+                    // vehicle that stalls once it can no longer stop short ends up inside).
+                    let committed = self.committed_to_obstacle_zone[i].unwrap_or(f64::INFINITY);
+                    inside && faults.iter().any(|f| hits(f, i, committed, c.t))
                 });
             if unavoidable {
                 let c = self.contacts.remove(k);

@@ -6,7 +6,8 @@
 //! `KINOFLEET_FAULT_RUNS` sets the number of randomized fault runs (default 1000).
 
 use kinofleet_tests::closed_loop::{
-    FAULT_SCENARIOS, Fault, Outcome, Prepared, RunConfig, prepare_bundled, randomized_run, run,
+    FAULT_SCENARIOS, FIRST_SERIES_SCENARIOS, Fault, Outcome, Prepared, RunConfig, prepare_bundled,
+    randomized_run, run,
 };
 use std::sync::OnceLock;
 
@@ -18,6 +19,14 @@ fn prepared() -> &'static [Prepared] {
             .map(|name| prepare_bundled(name).unwrap_or_else(|e| panic!("{e}")))
             .collect()
     })
+}
+
+/// The plans of [`FIRST_SERIES_SCENARIOS`], in their order (the regression runs' series).
+fn first_series() -> Vec<Prepared> {
+    FIRST_SERIES_SCENARIOS
+        .iter()
+        .map(|name| scenario(name).clone())
+        .collect()
 }
 
 fn scenario(name: &str) -> &'static Prepared {
@@ -106,7 +115,8 @@ fn without_gates_the_same_stall_collides_and_the_judge_reports_it() {
     let p = scenario("cross12");
     let mut plan = (*p.plan).clone();
     plan.gates.clear();
-    plan.robot_gates.iter_mut().for_each(Vec::clear);
+    plan.gate_slack.clear();
+    plan.index_gates();
     let ungated = Prepared {
         plan: std::sync::Arc::new(plan),
         ..p.clone()
@@ -195,7 +205,9 @@ fn randomized_faults_never_collide_nor_deadlock() {
 /// slower reference instead of overshooting it.
 #[test]
 fn a_vehicle_catching_up_after_a_stall_stays_behind_its_stop_line() {
-    let (p, faults, outcome) = randomized_run(prepared(), 2_000_000, 103);
+    let series = first_series();
+    let (p, faults, outcome) = randomized_run(&series, 2_000_000, 103);
+    assert_eq!(p.fleet.name, "obstacles4", "the run the regression pins");
     assert!(
         outcome.clean(),
         "{} {faults:?}: {}",
@@ -210,11 +222,41 @@ fn a_vehicle_catching_up_after_a_stall_stays_behind_its_stop_line() {
 /// first is now taken back while the command can still stop before the line.
 #[test]
 fn a_robot_stalled_before_an_obstacle_zone_yields_after_the_stall() {
-    let (p, faults, outcome) = randomized_run(prepared(), 1_000_000, 17_656);
+    let series = first_series();
+    let (p, faults, outcome) = randomized_run(&series, 1_000_000, 17_656);
+    assert_eq!(p.fleet.name, "obstacles4", "the run the regression pins");
     assert!(
         outcome.clean(),
         "{} {faults:?}: {}",
         p.fleet.name,
         outcome.findings()
+    );
+}
+
+/// Regression of the judge (randomized run 75569 of seed 5000000, obstacles4): r01 had
+/// committed to cross a moving obstacle's zone first (its command could no longer stop
+/// before the line) when it stalled 4.6 s; braking at its limit it stopped 4.5 cm inside the
+/// zone, and the obstacle, which does not wait, touched it. The judge excused such contacts
+/// only once the command had passed the line, and reported this unavoidable one as a
+/// collision; it now excuses them from the commitment on. The contact itself must still be
+/// found (it is real), and excused.
+#[test]
+fn a_robot_committed_to_an_obstacle_zone_that_stalls_short_of_it_is_excused_not_missed() {
+    let series = first_series();
+    let (p, faults, outcome) = randomized_run(&series, 5_000_000, 75_569);
+    assert_eq!(p.fleet.name, "obstacles4");
+    assert!(
+        outcome.clean(),
+        "{} {faults:?}: {}",
+        p.fleet.name,
+        outcome.findings()
+    );
+    assert!(
+        outcome
+            .unavoidable
+            .iter()
+            .any(|c| c.a == "r01" && c.b == "obstacle0"),
+        "the contact is real and must be seen: {:?}",
+        outcome.unavoidable
     );
 }

@@ -24,6 +24,7 @@ pub mod envelope;
 use crate::plan::ActivePlan;
 use envelope::{Command, stopping_point};
 use kinofleet_shared::gating::{MAX_GATES, Release};
+use kinofleet_shared::ipc::MAX_ROBOTS;
 use kinofleet_shared::ipc::{STATE_FAULT, StateMsg};
 use kinofleet_shared::profile::MotionState;
 
@@ -133,9 +134,22 @@ impl GateState {
 
 /// Which gates of the running plan are released. Releases are latched: measured progress is
 /// monotone, and a gate once open stays open.
+///
+/// Each tick costs what changes, not the number of gates: gates are released through a
+/// cursor per releasing robot over the gates it releases (by release point), and each
+/// robot's gates are scanned from the first one not yet released (by stop line). Lanes cut
+/// into staircases give thousands of gates (warehouse60: 3731).
 #[derive(Debug, Default)]
 pub struct GateBook {
     states: heapless::Vec<GateState, MAX_GATES>,
+    /// Per releasing robot: how many of its [`ActivePlan::released_by`] gates its progress
+    /// has released.
+    release_cursor: heapless::Vec<usize, MAX_ROBOTS>,
+    /// How many of [`ActivePlan::obstacle_gates`] their obstacles have released.
+    obstacle_cursor: usize,
+    /// Per robot: how many gates at the front of its [`ActivePlan::robot_gates`] are
+    /// released.
+    front: heapless::Vec<usize, MAX_ROBOTS>,
 }
 
 impl GateBook {
@@ -145,32 +159,84 @@ impl GateBook {
         for _ in plan.gates.iter().take(MAX_GATES) {
             let _ = self.states.push(GateState::Closed);
         }
+        self.release_cursor.clear();
+        self.front.clear();
+        for _ in plan.robots.iter().take(MAX_ROBOTS) {
+            let _ = self.release_cursor.push(0);
+            let _ = self.front.push(0);
+        }
+        self.obstacle_cursor = 0;
     }
 
     /// Releases every robot gate whose first robot is measured (`positions`, in plan order)
     /// past the zone, and every obstacle gate whose obstacle has left by schedule time `t`.
     pub fn release(&mut self, plan: &ActivePlan, positions: &[f64], t: f64) {
-        for (gate, state) in plan.gates.iter().zip(self.states.iter_mut()) {
-            if *state == GateState::Released {
-                continue;
-            }
-            let open = match gate.release {
-                Release::Robot { robot, past_s } => {
-                    positions.get(robot).is_some_and(|s| *s >= past_s)
+        for ((list, cursor), s) in plan
+            .released_by
+            .iter()
+            .zip(self.release_cursor.iter_mut())
+            .zip(positions)
+        {
+            while let Some(&g) = list.get(*cursor) {
+                match plan.gates[g].release {
+                    Release::Robot { past_s, .. } if *s >= past_s => {
+                        if let Some(state) = self.states.get_mut(g) {
+                            *state = GateState::Released;
+                        }
+                        *cursor += 1;
+                    }
+                    _ => break,
                 }
-                Release::Obstacle { leaves, .. } => t >= leaves,
-            };
-            if open {
-                *state = GateState::Released;
+            }
+        }
+        while let Some(&g) = plan.obstacle_gates.get(self.obstacle_cursor) {
+            match plan.gates[g].release {
+                Release::Obstacle { leaves, .. } if t >= leaves => {
+                    if let Some(state) = self.states.get_mut(g) {
+                        *state = GateState::Released;
+                    }
+                    self.obstacle_cursor += 1;
+                }
+                _ => break,
+            }
+        }
+        self.settle_fronts(plan);
+    }
+
+    /// Moves every robot's front past the gates released at the front of its list.
+    fn settle_fronts(&mut self, plan: &ActivePlan) {
+        for (list, front) in plan.robot_gates.iter().zip(self.front.iter_mut()) {
+            while list
+                .get(*front)
+                .is_some_and(|&g| self.states.get(g) == Some(&GateState::Released))
+            {
+                *front += 1;
             }
         }
     }
 
-    /// Releases gate `g` outright (its robot is already past the zone).
-    pub(crate) fn pass(&mut self, g: usize) {
-        if let Some(state) = self.states.get_mut(g) {
-            *state = GateState::Released;
+    /// Robot `i`'s gates not known to be released, nearest stop line first.
+    pub fn ahead<'p>(&self, plan: &'p ActivePlan, i: usize) -> &'p [usize] {
+        let list = plan.robot_gates.get(i).map_or(&[][..], Vec::as_slice);
+        let front = self.front.get(i).copied().unwrap_or(0).min(list.len());
+        &list[front..]
+    }
+
+    /// Releases every gate of robot `i` whose zone ends at or behind arc length `s` (a zone
+    /// behind a robot binds nothing).
+    pub(crate) fn pass_behind(&mut self, plan: &ActivePlan, i: usize, s: f64) {
+        for &g in self.ahead(plan, i) {
+            let gate = &plan.gates[g];
+            if gate.stop_s > s {
+                break;
+            }
+            if gate.clear_s <= s
+                && let Some(state) = self.states.get_mut(g)
+            {
+                *state = GateState::Released;
+            }
         }
+        self.settle_fronts(plan);
     }
 
     /// Decides the open obstacle gates of robot `i` whose stop line its command is about to
@@ -185,7 +251,7 @@ impl GateBook {
         t: f64,
     ) {
         let track = &plan.robots[i];
-        for &g in &plan.robot_gates[i] {
+        for &g in &plan.robot_obstacle_gates[i] {
             let gate = &plan.gates[g];
             let Release::Obstacle { enters, .. } = gate.release else {
                 continue;
@@ -211,11 +277,13 @@ impl GateBook {
     /// The nearest stop line of robot `i` whose gate is not released (the path's end if
     /// none).
     pub fn next_stop(&self, plan: &ActivePlan, i: usize) -> f64 {
-        plan.robot_gates[i]
+        // By stop line: the first gate that binds is the nearest.
+        self.ahead(plan, i)
             .iter()
-            .filter(|&&g| self.states.get(g).is_some_and(|s| s.binds()))
-            .map(|&g| plan.gates[g].stop_s)
-            .fold(plan.robots[i].path.length(), f64::min)
+            .find(|&&g| self.states.get(g).is_some_and(|s| s.binds()))
+            .map_or(plan.robots[i].path.length(), |&g| {
+                plan.gates[g].stop_s.min(plan.robots[i].path.length())
+            })
     }
 
     /// Whether gate `g` holds its robot at its stop line.

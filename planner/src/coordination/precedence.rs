@@ -218,6 +218,23 @@ impl<'a> Graph<'a> {
         )
     }
 
+    /// The constraints of one decision on every piece of its region (what a branch adds).
+    fn region_edges(&self, d: ZoneRef) -> impl Iterator<Item = Edge> + '_ {
+        let pieces: Vec<ZoneRef> = match d {
+            ZoneRef::Pair(z, first) => self
+                .problem
+                .pair_pieces(z)
+                .map(|y| ZoneRef::Pair(y, first))
+                .collect(),
+            ZoneRef::Obstacle(z, first) => self
+                .problem
+                .obstacle_pieces(z)
+                .map(|y| ZoneRef::Obstacle(y, first))
+                .collect(),
+        };
+        pieces.into_iter().map(|piece| self.edge(piece))
+    }
+
     /// Entry and exit times of both parties of a pair zone.
     fn pair_windows(&self, z: usize, times: &[f64]) -> ((f64, f64), (f64, f64)) {
         let pz = &self.problem.pairs[z];
@@ -247,10 +264,23 @@ impl<'a> Graph<'a> {
                 best = Some((at, try_first, other));
             }
         };
+        let a_passes_first = |z: usize| {
+            let ((_, a_out), (b_in, _)) = self.pair_windows(z, times);
+            a_out <= b_in + TIME_TOLERANCE
+        };
         for &z in open_pairs {
             let ((a_in, a_out), (b_in, b_out)) = self.pair_windows(z, times);
             if a_out > b_in + TIME_TOLERANCE && b_out > a_in + TIME_TOLERANCE {
                 let a_first = a_in <= b_in;
+                consider(
+                    a_in.min(b_in),
+                    ZoneRef::Pair(z, a_first),
+                    ZoneRef::Pair(z, !a_first),
+                );
+            } else if a_passes_first(z) != a_passes_first(self.problem.pairs[z].lead) {
+                // Clear of both, but on the other side than its region's lead: one decision
+                // per region, so this is a conflict too.
+                let a_first = a_passes_first(self.problem.pairs[z].lead);
                 consider(
                     a_in.min(b_in),
                     ZoneRef::Pair(z, a_first),
@@ -264,8 +294,17 @@ impl<'a> Graph<'a> {
                 times[self.node(oz.robot, oz.on_robot.first)],
                 times[self.node(oz.robot, oz.on_robot.last + 1)],
             );
-            if r_out > oz.enters + TIME_TOLERANCE && oz.leaves > r_in + TIME_TOLERANCE {
-                let robot_first = r_in <= oz.enters;
+            let robot_passes_first = |y: usize| {
+                let o = &self.problem.obstacles[y];
+                times[self.node(o.robot, o.on_robot.last + 1)] <= o.enters + TIME_TOLERANCE
+            };
+            let clear = !(r_out > oz.enters + TIME_TOLERANCE && oz.leaves > r_in + TIME_TOLERANCE);
+            if !clear || robot_passes_first(z) != robot_passes_first(oz.lead) {
+                let robot_first = if clear {
+                    robot_passes_first(oz.lead)
+                } else {
+                    r_in <= oz.enters
+                };
                 consider(
                     r_in.min(oz.enters),
                     ZoneRef::Obstacle(z, robot_first),
@@ -279,12 +318,14 @@ impl<'a> Graph<'a> {
     /// The assignment of a conflict-free `times`: fixed zones as fixed, open ones as timed.
     fn assignment(&self, fixed: &PartialOrder, times: &[f64]) -> Assignment {
         let p = self.problem;
+        // An open region is passed the way its lead piece is: conflict-free times pass every
+        // piece of a region on the same side (its pieces overlap, `zones::pieces`).
         let a_first = (0..p.pairs.len())
             .map(|z| {
                 self.problem
                     .pair_decided(z, Some(fixed))
                     .unwrap_or_else(|| {
-                        let ((_, a_out), (b_in, _)) = self.pair_windows(z, times);
+                        let ((_, a_out), (b_in, _)) = self.pair_windows(p.pairs[z].lead, times);
                         a_out <= b_in + TIME_TOLERANCE
                     })
             })
@@ -294,7 +335,7 @@ impl<'a> Graph<'a> {
                 self.problem
                     .obstacle_decided(z, Some(fixed))
                     .unwrap_or_else(|| {
-                        let oz = &p.obstacles[z];
+                        let oz = &p.obstacles[p.obstacles[z].lead];
                         times[self.node(oz.robot, oz.on_robot.last + 1)]
                             <= oz.enters + TIME_TOLERANCE
                     })
@@ -404,7 +445,7 @@ fn search(
         // Pushed last, explored first.
         for decision in [alternative, try_first] {
             let mut child_decisions = decisions.clone();
-            child_decisions.push(graph.edge(decision));
+            child_decisions.extend(graph.region_edges(decision));
             let mut child = times.clone();
             if graph.relax(&child_decisions, &mut child, cap) {
                 stack.push((child_decisions, child));

@@ -17,6 +17,7 @@ use crate::timing::{
 };
 use crate::zones::Other;
 use kinofleet_shared::Fleet;
+use std::collections::HashMap;
 
 /// Traversal-time model of the segments.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -94,8 +95,11 @@ pub struct PairZone {
     pub b: usize,
     /// Its segments inside the zone.
     pub on_b: SegmentRange,
-    /// Start/goal rule.
+    /// Start/goal rule (of the whole region).
     pub order: ForcedOrder,
+    /// The pair zone whose decision this one shares: the first piece of its region (itself
+    /// for a region of one box).
+    pub lead: usize,
 }
 
 impl PairZone {
@@ -127,8 +131,10 @@ pub struct ObstacleZone {
     pub enters: f64,
     /// When it leaves it, s (infinite if it ends inside).
     pub leaves: f64,
-    /// Start/goal rule (the obstacle counts as the zone's other party).
+    /// Start/goal rule (the obstacle counts as the zone's other party; of the whole region).
     pub order: ForcedOrder,
+    /// The obstacle zone whose decision this one shares (see [`PairZone::lead`]).
+    pub lead: usize,
 }
 
 impl ObstacleZone {
@@ -396,6 +402,8 @@ impl CoordinationProblem {
         let id = |i: usize| fleet.robots[i].body.id.clone();
         let mut pairs = Vec::new();
         let mut obstacles = Vec::new();
+        // The first pair (obstacle) zone of each region, by (robot, other, region).
+        let mut leads: HashMap<(usize, Other, u32), usize> = HashMap::new();
         for (zone, span) in segments.spans.iter().enumerate() {
             let z = &span.zone;
             if span.order == ForcedOrder::Contradictory {
@@ -409,6 +417,11 @@ impl CoordinationProblem {
                     reason: "rest poses of both (a start or goal each) that each force the other to wait",
                 });
             }
+            let next = match z.other {
+                Other::Robot(_) => pairs.len(),
+                Other::Obstacle(_) => obstacles.len(),
+            };
+            let lead = *leads.entry((z.robot, z.other, z.region)).or_insert(next);
             match (z.other, span.on_other) {
                 (Other::Robot(b), Some(on_b)) => pairs.push(PairZone {
                     zone,
@@ -417,6 +430,7 @@ impl CoordinationProblem {
                     b,
                     on_b,
                     order: span.order,
+                    lead,
                 }),
                 (Other::Obstacle(k), _) => {
                     let profile = &fleet.moving_obstacles[k].profile;
@@ -439,6 +453,7 @@ impl CoordinationProblem {
                         enters,
                         leaves,
                         order: span.order,
+                        lead,
                     });
                 }
                 (Other::Robot(_), None) => unreachable!("robot zones always have segment ranges"),
@@ -524,24 +539,41 @@ impl CoordinationProblem {
         None
     }
 
-    /// Number of zones that need a binary (not fixed by a start/goal rule).
+    /// Number of decisions that need a binary (regions not fixed by a start/goal rule).
     pub fn free_zone_count(&self) -> usize {
-        let pairs = (0..self.pairs.len()).filter(|&z| self.pair_decided(z, None).is_none());
-        let obstacles =
-            (0..self.obstacles.len()).filter(|&z| self.obstacle_decided(z, None).is_none());
+        let pairs = (0..self.pairs.len())
+            .filter(|&z| self.pairs[z].lead == z && self.pair_decided(z, None).is_none());
+        let obstacles = (0..self.obstacles.len())
+            .filter(|&z| self.obstacles[z].lead == z && self.obstacle_decided(z, None).is_none());
         pairs.count() + obstacles.count()
     }
 
     /// Whether robot `a` passes pair zone `z` first, when that is decided by its start/goal
     /// rule or by `kept` ([`PairZone::decided`]).
+    ///
+    /// The pieces of one region share their lead's kept order.
     pub fn pair_decided(&self, z: usize, kept: Option<&PartialOrder>) -> Option<bool> {
-        self.pairs[z].decided(kept.and_then(|o| o.pair(z)))
+        let pz = &self.pairs[z];
+        pz.decided(kept.and_then(|o| o.pair(pz.lead)))
     }
 
     /// Whether the robot passes obstacle zone `z` first, when that is decided
     /// ([`ObstacleZone::decided`]).
     pub fn obstacle_decided(&self, z: usize, kept: Option<&PartialOrder>) -> Option<bool> {
-        self.obstacles[z].decided(kept.and_then(|o| o.obstacle(z)))
+        let oz = &self.obstacles[z];
+        oz.decided(kept.and_then(|o| o.obstacle(oz.lead)))
+    }
+
+    /// The pair zones that share pair zone `z`'s decision (its region's pieces, `z` among them).
+    pub fn pair_pieces(&self, z: usize) -> impl Iterator<Item = usize> + '_ {
+        let lead = self.pairs[z].lead;
+        (lead..self.pairs.len()).filter(move |&y| self.pairs[y].lead == lead)
+    }
+
+    /// The obstacle zones that share obstacle zone `z`'s decision.
+    pub fn obstacle_pieces(&self, z: usize) -> impl Iterator<Item = usize> + '_ {
+        let lead = self.obstacles[z].lead;
+        (lead..self.obstacles.len()).filter(move |&y| self.obstacles[y].lead == lead)
     }
 
     /// Re-times a fixed crossing order so every boundary is reached as early as possible with

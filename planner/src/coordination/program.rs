@@ -118,7 +118,11 @@ impl CoordinationProblem {
                 Some(true) => p.at_least(&[(b_in, 1.0), (a_out, -1.0)], 0.0),
                 Some(false) => p.at_least(&[(a_in, 1.0), (b_out, -1.0)], 0.0),
                 None => {
-                    let d = p.binary();
+                    // The pieces of one region share their lead's binary.
+                    let d = match pair_binaries.get(pz.lead).copied().flatten() {
+                        Some(d) if pz.lead < z => d,
+                        _ => p.binary(),
+                    };
                     p.at_least(&[(b_in, 1.0), (a_out, -1.0), (d, -m1)], -m1);
                     p.at_least(&[(a_in, 1.0), (b_out, -1.0), (d, m2)], 0.0);
                     pair_binaries.push(Some(d));
@@ -138,7 +142,10 @@ impl CoordinationProblem {
                 Some(true) => p.at_most(&[(r_out, 1.0)], oz.enters),
                 Some(false) => p.at_least(&[(r_in, 1.0)], oz.leaves.min(f64::MAX)),
                 None => {
-                    let d = p.binary();
+                    let d = match obstacle_binaries.get(oz.lead).copied().flatten() {
+                        Some(d) if oz.lead < z => d,
+                        _ => p.binary(),
+                    };
                     let m1 = (horizon - r.tail(oz.on_robot.last + 1) - oz.enters).max(0.0) + slack;
                     let m2 = (oz.leaves - r.head(oz.on_robot.first)).max(0.0) + slack;
                     p.at_most(&[(r_out, 1.0), (d, m1)], oz.enters + m1);

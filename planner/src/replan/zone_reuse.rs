@@ -133,6 +133,7 @@ fn cut_zone(z: &Zone, remainder: &Remainder) -> Option<Zone> {
         other,
         on_robot: cut_interval(&z.on_robot, remainder.robot_cut[r], length)?,
         on_other: cut_interval(&z.on_other, other_cut, other_length)?,
+        region: z.region,
     })
 }
 

@@ -9,12 +9,13 @@
 //! When to use: [`compute_zones`] on a validated [`Fleet`]; [`crate::segments`] then cuts paths
 //! at the zone ends.
 
+pub mod pieces;
 pub mod regions;
 pub mod sampling;
 
 use kinofleet_shared::Fleet;
 use kinofleet_shared::geometry::sat_separation;
-use regions::{Region, connected_regions};
+use regions::{CellRect, Region, RegionCells, connected_region_cells, connected_regions};
 use sampling::{RangeMotion, SampledBody, aabbs_intersect};
 use std::time::{Duration, Instant};
 
@@ -26,11 +27,17 @@ pub const DEFAULT_STEP: f64 = 0.05;
 pub struct ZoneConfig {
     /// Largest arc-length step between samples, metres.
     pub step: f64,
+    /// A region is cut into a staircase of pieces only when their area is at most this
+    /// fraction of its bounding box ([`pieces::staircase`]); 0 keeps every region one box.
+    pub split_fill: f64,
 }
 
 impl Default for ZoneConfig {
     fn default() -> Self {
-        ZoneConfig { step: DEFAULT_STEP }
+        ZoneConfig {
+            step: DEFAULT_STEP,
+            split_fill: pieces::SPLIT_FILL,
+        }
     }
 }
 
@@ -60,7 +67,8 @@ impl Interval {
 }
 
 /// A collision zone: while the robot is inside `on_robot`, the other may not be inside
-/// `on_other` (and the other way round).
+/// `on_other` (and the other way round). One box of a region's [`pieces::staircase`]: the
+/// zones of one pair with the same `region` are passed in one order (one decision).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Zone {
     /// Robot index.
@@ -71,6 +79,15 @@ pub struct Zone {
     pub on_robot: Interval,
     /// Interval on the other's path.
     pub on_other: Interval,
+    /// Which connected collision region of the pair (robot, other) this zone is a piece of.
+    pub region: u32,
+}
+
+impl Zone {
+    /// Whether `other` is a piece of the same region (decided together).
+    pub fn same_region(&self, other: &Zone) -> bool {
+        (self.robot, self.other, self.region) == (other.robot, other.other, other.region)
+    }
 }
 
 /// All zones of a fleet, with what it took to find them.
@@ -152,18 +169,22 @@ pub fn compute_zones_reusing(
         let (Some(a), Some(b)) = (robots[i].as_ref(), b) else {
             continue;
         };
-        let (regions, tests) = pair_regions(a, b);
+        let (regions, tests) = pair_region_cells(a, b);
         narrow_tests += tests;
-        zones.extend(regions.into_iter().map(|r| {
-            let (sa, ea) = a.cell_span(r.a.0, r.a.1);
-            let (sb, eb) = b.cell_span(r.b.0, r.b.1);
-            Zone {
-                robot: i,
-                other,
-                on_robot: Interval { start: sa, end: ea },
-                on_other: Interval { start: sb, end: eb },
-            }
-        }));
+        for (region, cells) in regions.iter().enumerate() {
+            let pieces = pieces::staircase(cells, a.step, b.step, config.split_fill);
+            zones.extend(pieces.into_iter().map(|r| {
+                let (sa, ea) = a.cell_span(r.a.0, r.a.1);
+                let (sb, eb) = b.cell_span(r.b.0, r.b.1);
+                Zone {
+                    robot: i,
+                    other,
+                    on_robot: Interval { start: sa, end: ea },
+                    on_other: Interval { start: sb, end: eb },
+                    region: region as u32,
+                }
+            }));
+        }
     }
     // A stable order (robot, other, position) whatever was reused.
     zones.sort_by(|x, y| {
@@ -238,6 +259,19 @@ fn node_verdict(
 /// contact, or the node is split on both sides. An undecided single cell gets parry's exact
 /// distance. Every proof is exact, so the result equals testing every cell.
 pub fn pair_regions(a: &SampledBody<'_>, b: &SampledBody<'_>) -> (Vec<Region>, u64) {
+    let (colliding, tests) = colliding_cells(a, b);
+    (connected_regions(colliding), tests)
+}
+
+/// Like [`pair_regions`], keeping each region's colliding rectangles.
+pub fn pair_region_cells(a: &SampledBody<'_>, b: &SampledBody<'_>) -> (Vec<RegionCells>, u64) {
+    let (colliding, tests) = colliding_cells(a, b);
+    (connected_region_cells(colliding), tests)
+}
+
+/// Every colliding cell of two sampled bodies as disjoint rectangles, and the quadtree nodes
+/// it tested (see [`pair_regions`]).
+fn colliding_cells(a: &SampledBody<'_>, b: &SampledBody<'_>) -> (Vec<CellRect>, u64) {
     if !aabbs_intersect(&a.aabb, &b.aabb) {
         return (Vec::new(), 0);
     }
@@ -276,5 +310,5 @@ pub fn pair_regions(a: &SampledBody<'_>, b: &SampledBody<'_>) -> (Vec<Region>, u
             }
         }
     }
-    (connected_regions(colliding), tests)
+    (colliding, tests)
 }

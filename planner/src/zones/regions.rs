@@ -29,7 +29,25 @@ fn adjacent(p: &CellRect, q: &CellRect) -> bool {
 /// Connected components (8-connectivity) of a set of colliding cell rectangles, each bounded;
 /// sorted by first index. A sweep over the first index keeps only rectangles that can still
 /// touch the current one, so the cost follows the regions' boundaries, not their areas.
-pub fn connected_regions(mut rects: Vec<CellRect>) -> Vec<Region> {
+pub fn connected_regions(rects: Vec<CellRect>) -> Vec<Region> {
+    connected_region_cells(rects)
+        .into_iter()
+        .map(|r| r.bounds)
+        .collect()
+}
+
+/// A connected region of colliding cells: its bounds and the rectangles it is made of.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RegionCells {
+    /// Bounding index ranges.
+    pub bounds: Region,
+    /// The colliding rectangles of the region (disjoint, together every colliding cell).
+    pub rects: Vec<CellRect>,
+}
+
+/// Like [`connected_regions`], keeping each region's rectangles (what
+/// [`super::pieces::staircase`] covers more tightly than the bounds).
+pub fn connected_region_cells(mut rects: Vec<CellRect>) -> Vec<RegionCells> {
     rects.sort_unstable_by_key(|r| (r.a.0, r.b.0));
     let mut parent: Vec<usize> = (0..rects.len()).collect();
     let mut active: Vec<usize> = Vec::new();
@@ -46,15 +64,19 @@ pub fn connected_regions(mut rects: Vec<CellRect>) -> Vec<Region> {
         }
         active.push(i);
     }
-    let mut regions: Vec<Option<Region>> = vec![None; rects.len()];
+    let mut regions: Vec<Option<RegionCells>> = vec![None; rects.len()];
     for (i, r) in rects.iter().enumerate() {
         let root = find(&mut parent, i);
-        let g = regions[root].get_or_insert(*r);
-        g.a = (g.a.0.min(r.a.0), g.a.1.max(r.a.1));
-        g.b = (g.b.0.min(r.b.0), g.b.1.max(r.b.1));
+        let g = regions[root].get_or_insert_with(|| RegionCells {
+            bounds: *r,
+            rects: Vec::new(),
+        });
+        g.bounds.a = (g.bounds.a.0.min(r.a.0), g.bounds.a.1.max(r.a.1));
+        g.bounds.b = (g.bounds.b.0.min(r.b.0), g.bounds.b.1.max(r.b.1));
+        g.rects.push(*r);
     }
-    let mut out: Vec<Region> = regions.into_iter().flatten().collect();
-    out.sort_by_key(|r| (r.a.0, r.b.0));
+    let mut out: Vec<RegionCells> = regions.into_iter().flatten().collect();
+    out.sort_by_key(|r| (r.bounds.a.0, r.bounds.b.0));
     out
 }
 
