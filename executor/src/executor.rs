@@ -347,6 +347,7 @@ impl Executor {
             holds: [0; MAX_ROBOTS],
             held_mask: 0,
             lost_mask: 0,
+            rest_s: [0.0; MAX_ROBOTS],
         };
         if let Some(plan) = &self.current {
             let t = plan.schedule_time(now_ns);
@@ -358,6 +359,8 @@ impl Executor {
                 status.holds[i] = g.holds;
                 status.held_mask |= u64::from(g.held) << i;
                 status.lost_mask |= u64::from(g.lost || !g.known) << i;
+                status.rest_s[i] = stopping_point(&g.command, robot.limits.d_max)
+                    .min(self.book.next_stop(plan, i)) as f32;
             }
         }
         status

@@ -321,3 +321,78 @@ fn a_plan_that_would_jump_the_robots_is_refused_at_its_take_over_tick() {
     ex.offer(plan(&fleet, &doc, 3, START, START + 6 * second));
     assert_eq!(step(&mut ex, START + 6 * second).0, Some(3));
 }
+
+/// What a replan from the robots' states starts a held robot from: the status names where its
+/// command comes to rest (its stop line while it still brakes for it), never behind it.
+#[test]
+fn a_held_robots_status_says_where_its_command_comes_to_rest() {
+    use kinofleet_executor::executor::DEFAULT_SETPOINT_HORIZON_NS;
+    use kinofleet_executor::gating::GatingConfig;
+    use kinofleet_executor::stats::LoopStats;
+    use kinofleet_shared::gating::{Gate, Release};
+    let fleet = scenario("cross5");
+    let mut gated = (*plan(&fleet, &fastest_schedule(&fleet), 1, START, 0)).clone();
+    let stop_s = gated.robots[1].path.length() / 3.0;
+    gated.gates.push(Gate {
+        robot: 1,
+        stop_s,
+        clear_s: stop_s + 1.0,
+        release: Release::Robot {
+            robot: 0,
+            past_s: gated.robots[0].path.length() / 2.0,
+        },
+    });
+    gated.gate_slack.push(0.0);
+    gated.index_gates();
+    let gated = std::sync::Arc::new(gated);
+    let mut ex = Executor::with_config(DEFAULT_SETPOINT_HORIZON_NS, GatingConfig::default());
+    ex.offer(gated.clone());
+    let n = gated.robots.len();
+    // Robot 0 never moves (it stalled at its start); the others do what they are told.
+    let mut reports: Vec<Option<Report>> = vec![None; n];
+    let period = 10_000_000;
+    let (mut braking_seen, mut standing_seen) = (false, false);
+    for k in 0..4000u64 {
+        let now = START + k * period;
+        let _ = ex.take_over(now);
+        // Fresh stamps: every robot reports where it is now.
+        for r in reports.iter_mut() {
+            let (s, v) = r.map_or((0.0, 0.0), |r| (r.s, r.v));
+            *r = Some(Report {
+                s,
+                v,
+                following: (s, v),
+                stamp_ns: now,
+                flags: 0,
+            });
+        }
+        let setpoints = ex.tick(now, &reports).to_vec();
+        for sp in setpoints.iter().filter(|sp| sp.robot != 0) {
+            reports[sp.robot as usize] = Some(Report {
+                s: sp.s,
+                v: sp.v,
+                following: (sp.s, sp.v),
+                stamp_ns: now,
+                flags: 0,
+            });
+        }
+        let status = ex.status(now, &LoopStats::default());
+        let g = ex.governors()[1];
+        let rest = f64::from(status.rest_s[1]);
+        assert!(
+            rest >= g.command.s - 1e-4,
+            "tick {k}: rest {rest} m behind the command at {} m",
+            g.command.s
+        );
+        assert!(g.command.s <= stop_s + 1e-9, "tick {k}: past the stop line");
+        if status.held_mask & 0b10 != 0 {
+            assert!(
+                (rest - stop_s).abs() < 1e-4,
+                "tick {k}: held, rest {rest} m"
+            );
+            braking_seen |= g.command.v > 0.1;
+            standing_seen |= g.command.v == 0.0;
+        }
+    }
+    assert!(braking_seen && standing_seen, "the gate never held robot 1");
+}

@@ -392,6 +392,29 @@ fn choose_order(
 
     progress(Stage::Order);
     let started = Instant::now();
+    // A heuristic schedule as short as the structural bound (the slowest robot alone, the
+    // busiest shared core) is optimal: nothing for the MILP to find. Its own timing is kept:
+    // each robot waits at its start, then drives its fastest, where the earliest re-timing of
+    // its order would have followers brake and speed up again at every piece of a lane.
+    if let Some(h) = heuristic
+        .as_ref()
+        .filter(|h| h.makespan() <= setpoint.structural_bound() + 1e-9)
+    {
+        times.order = started.elapsed();
+        return Ok(ChosenOrder {
+            solution: CoordinationSolution {
+                makespan: h.makespan(),
+                assignment: h.clone(),
+                status: SolveStatus::Optimal,
+                best_bound: Some(h.makespan()),
+                elapsed: times.order,
+                binaries: setpoint.free_zone_count(),
+            },
+            timed: h.clone(),
+            heuristic_makespan: Some(h.makespan()),
+            search: None,
+        });
+    }
     let (solution, search) = solve_order(
         fleet,
         segments,
@@ -540,21 +563,6 @@ fn solve_order(
     if let Some((keep, improve)) = keep.filter(|_| config.model == OrderModel::Setpoint) {
         return search_order(fleet, setpoint, keep, improve, config)
             .map(|(solution, report)| (solution, Some(report)));
-    }
-    // A heuristic schedule as short as the structural bound (the slowest robot alone, the
-    // busiest shared core) is optimal: nothing for the MILP to find.
-    if let Some(h) = heuristic.filter(|h| h.makespan() <= setpoint.structural_bound() + 1e-9) {
-        return Ok((
-            CoordinationSolution {
-                makespan: h.makespan(),
-                assignment: h.clone(),
-                status: SolveStatus::Optimal,
-                best_bound: Some(h.makespan()),
-                elapsed: Duration::ZERO,
-                binaries: setpoint.free_zone_count(),
-            },
-            None,
-        ));
     }
     let setpoint_milp = || {
         solve_exactly(setpoint, horizon, heuristic, &config.solver)

@@ -1,7 +1,7 @@
 //! A picture of a plan a person can read (`plan --svg`): the floor with every path, its
 //! collision zones highlighted and footprints at start (outline) and goal (filled); every
-//! robot's velocity over time; and the coordination diagram (s_i against s_j, zones as boxes,
-//! the schedule's curve) of the pair with the most zone area.
+//! robot's velocity over time; and the coordination diagram (s_i against s_j, zones as boxes, a
+//! lane's staircase as its pieces, the schedule's curve) of the pair with the most zone area.
 
 use crate::schedule::Plan;
 use crate::zones::Other;

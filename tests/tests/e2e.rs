@@ -100,6 +100,20 @@ fn robots_clear_moving_obstacles_in_real_motion() {
     run_and_assert(&config("obstacles4", 4.0, 100.0));
 }
 
+/// lane4: four robots in a row on one lane, two crossing it. The staircase zones let the
+/// followers start together and drive a footprint plus a piece apart; the executor gates each
+/// follower piece by piece on its leader's real progress.
+#[test]
+fn a_lane_of_followers_drives_together_gated_piece_by_piece() {
+    let summary = run_and_assert(&config("lane4", 4.0, 100.0));
+    let slowest_alone = 26.0;
+    assert!(
+        summary.planner.makespan <= slowest_alone * 1.1,
+        "planned {} s, the followers alone need {slowest_alone} s",
+        summary.planner.makespan
+    );
+}
+
 #[test]
 fn radial_bottleneck_fleet_arrives_collision_free() {
     run_and_assert(&config("radial12", 4.0, 100.0));

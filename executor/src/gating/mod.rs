@@ -205,13 +205,21 @@ impl GateBook {
 
     /// Moves every robot's front past the gates released at the front of its list.
     fn settle_fronts(&mut self, plan: &ActivePlan) {
-        for (list, front) in plan.robot_gates.iter().zip(self.front.iter_mut()) {
-            while list
-                .get(*front)
-                .is_some_and(|&g| self.states.get(g) == Some(&GateState::Released))
-            {
-                *front += 1;
-            }
+        for i in 0..plan.robot_gates.len() {
+            self.settle_front(plan, i);
+        }
+    }
+
+    /// Moves robot `i`'s front past the gates released at the front of its list.
+    fn settle_front(&mut self, plan: &ActivePlan, i: usize) {
+        let (Some(list), Some(front)) = (plan.robot_gates.get(i), self.front.get_mut(i)) else {
+            return;
+        };
+        while list
+            .get(*front)
+            .is_some_and(|&g| self.states.get(g) == Some(&GateState::Released))
+        {
+            *front += 1;
         }
     }
 
@@ -236,7 +244,7 @@ impl GateBook {
                 *state = GateState::Released;
             }
         }
-        self.settle_fronts(plan);
+        self.settle_front(plan, i);
     }
 
     /// Decides the open obstacle gates of robot `i` whose stop line its command is about to

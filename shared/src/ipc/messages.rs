@@ -196,7 +196,7 @@ pub struct SetpointMsg {
 
 /// The executor's status, published a few times per second.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::ExecutorStatusV4")]
+#[type_name("kinofleet::ExecutorStatusV5")]
 #[repr(C)]
 pub struct ExecutorStatusMsg {
     /// [`MESSAGE_VERSION`].
@@ -241,6 +241,10 @@ pub struct ExecutorStatusMsg {
     pub held_mask: u64,
     /// Bit `i`: robot `i` is lost (no fresh state) or reports a fault.
     pub lost_mask: u64,
+    /// Per robot: where its command comes to rest if no gate releases, m: its stopping point
+    /// at its braking limit, at most its nearest unreleased stop line (a held robot's rest,
+    /// what a replan from the robots' states starts a standing robot from).
+    pub rest_s: [f32; MAX_ROBOTS],
 }
 
 /// [`ExecutorStatusMsg::flags`] bit: the loop has ended; this is its last status.
