@@ -38,6 +38,15 @@ enum ModelArg {
     Instantaneous,
 }
 
+/// Families of synthetic scenarios (`planner/src/synthetic.rs`).
+#[derive(Clone, Copy, ValueEnum)]
+enum SyntheticKind {
+    /// AGVs on an aisle grid, L-routes from two edges to the other two (as warehouse24/60).
+    Warehouse,
+    /// Robots crossing a disc along chords at many angles.
+    Crossing,
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum BoundArg {
     /// Single-robot speed ceiling (tighter).
@@ -56,6 +65,21 @@ enum SolverArg {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Writes a synthetic scenario (`shared/FORMATS.md`) of any size, deterministic for a seed.
+    Synthetic {
+        /// The family.
+        #[arg(value_enum)]
+        kind: SyntheticKind,
+        /// Number of robots.
+        #[arg(long)]
+        robots: usize,
+        /// Seed of the family's random choices.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Where to write the scenario.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
     /// Computes the collision zones of a scenario and the segments they cut paths into.
     Zones {
         /// Scenario file (`shared/FORMATS.md`).
@@ -284,6 +308,12 @@ fn main() -> ExitCode {
 
 fn run(command: Command) -> Result<ExitCode, CliError> {
     match command {
+        Command::Synthetic {
+            kind,
+            robots,
+            seed,
+            output,
+        } => run_synthetic(kind, robots, seed, &output),
         Command::Zones {
             scenario,
             step,
@@ -458,6 +488,31 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<
 fn write_file(path: &Path, text: &str) -> Result<(), CliError> {
     std::fs::write(path, text)
         .map_err(|e| CliError::bad_input(format!("cannot write {}: {e}", path.display())))
+}
+
+fn run_synthetic(
+    kind: SyntheticKind,
+    robots: usize,
+    seed: u64,
+    output: &Path,
+) -> Result<ExitCode, CliError> {
+    if robots == 0 {
+        return Err(CliError::bad_input("--robots must be at least 1"));
+    }
+    let doc = match kind {
+        SyntheticKind::Warehouse => kinofleet_planner::synthetic::warehouse_fleet(robots, seed),
+        SyntheticKind::Crossing => kinofleet_planner::synthetic::crossing_fleet(robots, seed),
+    };
+    let text = serde_json::to_string_pretty(&doc)
+        .map_err(|e| CliError::Failed(format!("cannot serialise the scenario: {e}")))?;
+    std::fs::write(output, text + "\n")
+        .map_err(|e| CliError::bad_input(format!("cannot write {}: {e}", output.display())))?;
+    println!(
+        "{} robots written to {}",
+        doc.robots.len(),
+        output.display()
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn run_zones(scenario: &Path, step: f64, json: bool) -> Result<ExitCode, CliError> {

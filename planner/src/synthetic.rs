@@ -14,13 +14,8 @@ use std::f64::consts::{PI, TAU};
 /// rest poses overlap. The disc grows with `n` to keep rim spacing at 1.5 m or more.
 pub fn crossing_fleet(n: usize, seed: u64) -> ScenarioDoc {
     let radius = (1.5 * 2.0 * n as f64 / TAU).max(12.0);
-    let mut state = seed;
-    let mut next = move || {
-        state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut rng = Lcg(seed);
+    let mut next = move || rng.next();
     // Goal slots sit half-way between start slots. Start from "straight across" and swap the
     // goals of random robots less than a quarter turn apart: still one goal per robot, each
     // within a quarter turn of the opposite side.
@@ -63,6 +58,89 @@ pub fn crossing_fleet(n: usize, seed: u64) -> ScenarioDoc {
         robots,
         moving_obstacles: Vec::new(),
         static_obstacles: Vec::new(),
+    }
+}
+
+/// Aisle spacing of [`warehouse_fleet`]'s grid, m.
+pub const AISLE_SPACING: f64 = 2.5;
+
+/// `n` AGVs on an aisle grid, the pattern of the bundled warehouse24 and warehouse60: aisles
+/// every [`AISLE_SPACING`] both ways; each robot starts on the bottom or the left edge at the
+/// end of an aisle, drives it to a crossing aisle, turns (an SCC turn: curvature at most 0.6,
+/// its rate at most 0.3) and leaves on the right or the top edge. Every start and every goal
+/// is a different aisle end, so no two rest poses collide. The grid grows with `n` so there is
+/// an aisle end per robot on each side.
+///
+/// When to use: scaling the planner past the bundled warehouses (`kinofleet-planner
+/// synthetic warehouse`); deterministic for a seed.
+pub fn warehouse_fleet(n: usize, seed: u64) -> ScenarioDoc {
+    // Aisles at k * spacing for |k| <= half; 2 half + 1 aisles per direction, two edges.
+    let half = n.div_ceil(4).max(2) as i64;
+    let edge = half as f64 * AISLE_SPACING + 4.0;
+    let mut rng = Lcg(seed);
+    let aisles: Vec<f64> = (-half..=half).map(|k| k as f64 * AISLE_SPACING).collect();
+    let shuffled = |rng: &mut Lcg| {
+        let mut v = aisles.clone();
+        for i in (1..v.len()).rev() {
+            v.swap(i, rng.below(i + 1));
+        }
+        v
+    };
+    // Robots from the bottom take vertical aisles and leave on the right along horizontal
+    // ones; robots from the left the other way round.
+    let (from_bottom, to_right) = (shuffled(&mut rng), shuffled(&mut rng));
+    let (from_left, to_top) = (shuffled(&mut rng), shuffled(&mut rng));
+    let robots = (0..n)
+        .map(|i| {
+            let k = i / 2;
+            let waypoints = if i % 2 == 0 {
+                let (x, y) = (from_bottom[k], to_right[k]);
+                vec![[x, -edge], [x, y], [edge, y]]
+            } else {
+                let (y, x) = (from_left[k], to_top[k]);
+                vec![[-edge, y], [x, y], [x, edge]]
+            };
+            RobotSpec {
+                id: format!("agv{i:03}"),
+                footprint: vec![[-0.2, -0.3], [0.8, -0.3], [0.8, 0.3], [-0.2, 0.3]],
+                limits: Some(LimitsSpec {
+                    v_max: 1.0,
+                    a_max: 0.5,
+                    d_max: None,
+                }),
+                car: None,
+                path: PathSpec {
+                    waypoints: Some(waypoints),
+                    kappa_max: Some(0.6),
+                    sigma_max: Some(0.3),
+                    ..PathSpec::default()
+                },
+            }
+        })
+        .collect();
+    ScenarioDoc {
+        format: SCENARIO_FORMAT.to_string(),
+        name: format!("warehouse{n}"),
+        robots,
+        moving_obstacles: Vec::new(),
+        static_obstacles: Vec::new(),
+    }
+}
+
+/// A small deterministic generator (64-bit LCG, top bits).
+struct Lcg(u64);
+
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    fn below(&mut self, n: usize) -> usize {
+        ((self.next() * n as f64) as usize).min(n - 1)
     }
 }
 
@@ -214,6 +292,46 @@ fn primitive_path(start: kinofleet_shared::path::Pose, segments: Vec<PathPrimiti
 mod tests {
     use super::*;
     use kinofleet_shared::Fleet;
+
+    #[test]
+    fn warehouse_fleets_are_valid_l_routes_between_distinct_aisle_ends() {
+        for n in [1, 7, 24, 100, 250] {
+            let doc = warehouse_fleet(n, 3);
+            assert_eq!(doc.robots.len(), n);
+            let fleet = Fleet::from_scenario(&doc).unwrap_or_else(|e| panic!("{n}: {e}"));
+            let ends = |at_end: bool| -> Vec<(i64, i64)> {
+                fleet
+                    .robots
+                    .iter()
+                    .map(|r| {
+                        let p = &r.body.path;
+                        let pose = p.pose_at(if at_end { p.length() } else { 0.0 });
+                        (
+                            (pose.x * 100.0).round() as i64,
+                            (pose.y * 100.0).round() as i64,
+                        )
+                    })
+                    .collect()
+            };
+            for at_end in [false, true] {
+                let mut e = ends(at_end);
+                e.sort_unstable();
+                e.dedup();
+                assert_eq!(e.len(), n, "{n} robots: shared rest poses");
+            }
+        }
+    }
+
+    /// The bundled warehouse100 is this generator's output (`kinofleet-planner synthetic
+    /// warehouse --robots 100 --seed 1`), so anyone can make larger ones the same way.
+    #[test]
+    fn the_bundled_warehouse100_is_the_generators() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../tests/scenarios/warehouse100.json");
+        let bundled: ScenarioDoc =
+            serde_json::from_str(&std::fs::read_to_string(path).expect("bundled")).expect("json");
+        assert_eq!(bundled, warehouse_fleet(100, 1));
+    }
 
     #[test]
     fn detours_rejoin_the_path_and_scc_detours_are_curvature_continuous() {

@@ -64,6 +64,40 @@ fn times_for(problem: &CoordinationProblem, i: usize, tau: f64) -> Vec<f64> {
 /// Schedules robots in `priority` order; `None` if some robot finds no admissible delay.
 /// `priority` must list every robot once and respect the forced precedences.
 pub fn release_in_order(problem: &CoordinationProblem, priority: &[usize]) -> Option<Assignment> {
+    release_indexed(problem, &ZonesByRobot::new(problem), priority)
+}
+
+/// Each robot's pair and obstacle zones (indices into the problem's lists).
+struct ZonesByRobot {
+    pairs: Vec<Vec<usize>>,
+    obstacles: Vec<Vec<usize>>,
+}
+
+impl ZonesByRobot {
+    fn new(problem: &CoordinationProblem) -> ZonesByRobot {
+        let n = problem.robots.len();
+        let mut by = ZonesByRobot {
+            pairs: vec![Vec::new(); n],
+            obstacles: vec![Vec::new(); n],
+        };
+        for (z, pz) in problem.pairs.iter().enumerate() {
+            by.pairs[pz.a].push(z);
+            by.pairs[pz.b].push(z);
+        }
+        for (z, oz) in problem.obstacles.iter().enumerate() {
+            by.obstacles[oz.robot].push(z);
+        }
+        by
+    }
+}
+
+/// [`release_in_order`] with the zones of each robot at hand: each robot looks only at its
+/// own zones, so a release costs the zones, not robots times zones.
+fn release_indexed(
+    problem: &CoordinationProblem,
+    zones: &ZonesByRobot,
+    priority: &[usize],
+) -> Option<Assignment> {
     let n = problem.robots.len();
     let mut times: Vec<Option<Vec<f64>>> = vec![None; n];
     for &j in priority {
@@ -73,7 +107,7 @@ pub fn release_in_order(problem: &CoordinationProblem, priority: &[usize]) -> Op
             leave: (last + 1 < rj.boundaries() - 1).then(|| rj.head(last + 1)),
         };
         let mut intervals = Vec::new();
-        for pz in &problem.pairs {
+        for pz in zones.pairs[j].iter().map(|&z| &problem.pairs[z]) {
             let (me, my_range, other, other_range) = if pz.a == j {
                 (pz.a, pz.on_a, pz.b, pz.on_b)
             } else if pz.b == j {
@@ -102,7 +136,7 @@ pub fn release_in_order(problem: &CoordinationProblem, priority: &[usize]) -> Op
                 until,
             ));
         }
-        for oz in problem.obstacles.iter().filter(|o| o.robot == j) {
+        for oz in zones.obstacles[j].iter().map(|&z| &problem.obstacles[z]) {
             let from = if oz.enters <= 0.0 {
                 f64::NEG_INFINITY
             } else {
@@ -178,8 +212,13 @@ fn topological(
 /// starting at rest can wait before it departs for as long as it needs; one that starts moving
 /// (replanning) only as long as its first segment's longest traversal allows, so for moving
 /// fleets this often finds nothing and replanning starts from the running order instead.
+///
+/// Stops as soon as a schedule is as short as the problem's structural bound (nothing can be
+/// shorter): large aisle grids often reach it with the first order tried.
 pub fn greedy_schedule(problem: &CoordinationProblem) -> Option<Assignment> {
     let n = problem.robots.len();
+    let zones = ZonesByRobot::new(problem);
+    let target = problem.structural_bound() + 1e-9;
     let precedences = problem.forced_precedences();
     let solo: Vec<f64> = problem.robots.iter().map(|r| r.tail(0)).collect();
     let mut state = 0x9E37_79B9_7F4A_7C15u64;
@@ -201,12 +240,35 @@ pub fn greedy_schedule(problem: &CoordinationProblem) -> Option<Assignment> {
     for _ in 0..5 {
         keys.push(random_keys());
     }
-    let best = keys
-        .iter()
-        .filter_map(|k| topological(n, &precedences, &|i| k[i]))
-        .filter_map(|order| release_in_order(problem, &order).map(|a| (order, a)))
-        .min_by(|a, b| a.1.makespan().total_cmp(&b.1.makespan()))?;
-    Some(improve_by_insertion(problem, &precedences, best))
+    let mut best: Option<(Vec<usize>, Assignment)> = None;
+    for k in &keys {
+        let Some(order) = topological(n, &precedences, &|i| k[i]) else {
+            continue;
+        };
+        let Some(a) = release_indexed(problem, &zones, &order) else {
+            continue;
+        };
+        if best
+            .as_ref()
+            .is_none_or(|(_, b)| a.makespan() < b.makespan())
+        {
+            best = Some((order, a));
+        }
+        if best.as_ref().is_some_and(|(_, b)| b.makespan() <= target) {
+            break;
+        }
+    }
+    let best = best?;
+    if best.1.makespan() <= target {
+        return Some(best.1);
+    }
+    Some(improve_by_insertion(
+        problem,
+        &zones,
+        &precedences,
+        target,
+        best,
+    ))
 }
 
 /// Whether `order` lists every forced `(before, after)` pair in that order.
@@ -219,17 +281,19 @@ fn respects(order: &[usize], precedences: &[(usize, usize)]) -> bool {
 }
 
 /// Local search: move one robot to another place in the release order while that shortens
-/// the makespan (first improvement, a bounded number of evaluations).
+/// the makespan (first improvement, a bounded number of evaluations), until `target`.
 fn improve_by_insertion(
     problem: &CoordinationProblem,
+    zones: &ZonesByRobot,
     precedences: &[(usize, usize)],
+    target: f64,
     (mut order, mut best): (Vec<usize>, Assignment),
 ) -> Assignment {
     const MAX_EVALUATIONS: usize = 4000;
     let n = order.len();
     let mut evaluations = 0;
     let mut improved = true;
-    while improved && evaluations < MAX_EVALUATIONS {
+    while improved && evaluations < MAX_EVALUATIONS && best.makespan() > target {
         improved = false;
         'search: for from in 0..n {
             for to in 0..n {
@@ -243,7 +307,7 @@ fn improve_by_insertion(
                     continue;
                 }
                 evaluations += 1;
-                if let Some(a) = release_in_order(problem, &candidate)
+                if let Some(a) = release_indexed(problem, zones, &candidate)
                     && a.makespan() < best.makespan() - 1e-9
                 {
                     order = candidate;
