@@ -35,21 +35,14 @@ pub fn crossing_fleet(n: usize, seed: u64) -> ScenarioDoc {
             let (x1, y1) = (radius * to.cos(), radius * to.sin());
             let heading = (y1 - y0).atan2(x1 - x0);
             let length = (x1 - x0).hypot(y1 - y0);
-            RobotSpec {
-                id: format!("s{i:03}"),
-                footprint: vec![[-0.2, -0.3], [0.8, -0.3], [0.8, 0.3], [-0.2, 0.3]],
-                limits: Some(LimitsSpec {
-                    v_max: 1.0,
-                    a_max: 0.5,
-                    d_max: None,
-                }),
-                car: None,
-                path: PathSpec {
+            agv(
+                format!("s{i:03}"),
+                PathSpec {
                     start: Some([x0, y0, heading]),
                     segments: Some(vec![PathPrimitive::Line(length.max(PI))]),
                     ..PathSpec::default()
                 },
-            }
+            )
         })
         .collect();
     ScenarioDoc {
@@ -58,6 +51,22 @@ pub fn crossing_fleet(n: usize, seed: u64) -> ScenarioDoc {
         robots,
         moving_obstacles: Vec::new(),
         static_obstacles: Vec::new(),
+    }
+}
+
+/// The synthetic fleets' robot: the bundled scenarios' 1.0 x 0.6 m footprint (the reference
+/// point 0.2 m from its back), 1 m/s, 0.5 m/s^2.
+fn agv(id: String, path: PathSpec) -> RobotSpec {
+    RobotSpec {
+        id,
+        footprint: vec![[-0.2, -0.3], [0.8, -0.3], [0.8, 0.3], [-0.2, 0.3]],
+        limits: Some(LimitsSpec {
+            v_max: 1.0,
+            a_max: 0.5,
+            d_max: None,
+        }),
+        car: None,
+        path,
     }
 }
 
@@ -100,22 +109,15 @@ pub fn warehouse_fleet(n: usize, seed: u64) -> ScenarioDoc {
                 let (y, x) = (from_left[k], to_top[k]);
                 vec![[-edge, y], [x, y], [x, edge]]
             };
-            RobotSpec {
-                id: format!("agv{i:03}"),
-                footprint: vec![[-0.2, -0.3], [0.8, -0.3], [0.8, 0.3], [-0.2, 0.3]],
-                limits: Some(LimitsSpec {
-                    v_max: 1.0,
-                    a_max: 0.5,
-                    d_max: None,
-                }),
-                car: None,
-                path: PathSpec {
+            agv(
+                format!("agv{i:03}"),
+                PathSpec {
                     waypoints: Some(waypoints),
                     kappa_max: Some(0.6),
                     sigma_max: Some(0.3),
                     ..PathSpec::default()
                 },
-            }
+            )
         })
         .collect();
     ScenarioDoc {

@@ -130,18 +130,8 @@ pub const FAULT_SCENARIOS: [&str; 11] = [
 
 /// The scenarios of the first randomized series (before lane4 and warehouse24 joined): the
 /// series the regression runs pinned by seed come from. A run is drawn from the list it was
-/// found in, so these stay as they were.
-pub const FIRST_SERIES_SCENARIOS: [&str; 9] = [
-    "cross5",
-    "cross8",
-    "cross12",
-    "radial8",
-    "radial12",
-    "scc12",
-    "poses4",
-    "waypoints6",
-    "obstacles4",
-];
+/// found in, so these stay as they were: the first nine of [`FAULT_SCENARIOS`].
+pub const FIRST_SERIES_SCENARIOS: &[&str] = FAULT_SCENARIOS.as_slice().split_at(9).0;
 
 /// The bundled scenario `name`, planned with [`BUNDLED_MARGIN`].
 pub fn prepare_bundled(name: &str) -> Result<Prepared, String> {

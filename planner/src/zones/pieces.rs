@@ -45,8 +45,8 @@ enum Axis {
 }
 
 /// The pieces covering `region`, cell index ranges on both bodies (`step_a`, `step_b`: the
-/// bodies' sample steps): its staircase along the path where it is smaller, or its bounding
-/// box when no climbing staircase is at most `split_fill` of it.
+/// bodies' sample steps): its staircase along its longer side, or its bounding box unless
+/// that staircase climbs and is at most `split_fill` of it.
 pub fn staircase(region: &RegionCells, step_a: f64, step_b: f64, split_fill: f64) -> Vec<Region> {
     let bounds = region.bounds;
     let length = |(first, last): (usize, usize), step: f64| (last - first + 1) as f64 * step;
@@ -55,29 +55,24 @@ pub fn staircase(region: &RegionCells, step_a: f64, step_b: f64, split_fill: f64
     // of 1 both are about as small: the robot's own path is preferred unless the other's
     // side is clearly longer, so the choice does not flip with the sample step.
     let (a_len, b_len) = (length(bounds.a, step_a), length(bounds.b, step_b));
-    let best = Some(if b_len > AXIS_PREFERENCE * a_len {
+    let pieces = if b_len > AXIS_PREFERENCE * a_len {
         strips(region, Axis::B, step_b)
     } else {
         strips(region, Axis::A, step_a)
-    });
-    match best {
-        Some(pieces)
-            if pieces.len() > 1
-                && rising(&pieces)
-                && (pieces.iter().map(area).sum::<usize>() as f64)
-                    <= split_fill * area(&bounds) as f64 =>
-        {
-            pieces
-        }
-        _ => vec![bounds],
+    };
+    let small = pieces.iter().map(area).sum::<usize>() as f64 <= split_fill * area(&bounds) as f64;
+    if pieces.len() > 1 && rising(&pieces) && small {
+        pieces
+    } else {
+        vec![bounds]
     }
 }
 
 /// Whether the staircase climbs from its first piece to its last: both parties advance
-/// together through the region (one follows the other). A falling staircase (a head-on corridor: one advances while the other
-/// comes back) constrains exactly what its bounding box does, since the first party to pass
-/// must clear its last piece before the other enters that piece's low end, the box's corner;
-/// it would only add segments and constraints.
+/// together through the region (one follows the other). A falling staircase (a head-on
+/// corridor: one advances while the other comes back) constrains exactly what its bounding
+/// box does, since the first party to pass must clear its last piece before the other enters
+/// that piece's low end, the box's corner; it would only add segments and constraints.
 fn rising(pieces: &[Region]) -> bool {
     match (pieces.first(), pieces.last()) {
         (Some(p), Some(q)) => q.a.0 > p.a.0 && q.b.0 > p.b.0 && q.a.1 > p.a.1 && q.b.1 > p.b.1,
@@ -143,16 +138,31 @@ mod tests {
     use super::*;
     use crate::zones::regions::connected_region_cells;
 
-    fn band(len: usize, half_width: usize) -> RegionCells {
+    /// The region of the cells `(k, l)` for `k` in `0..len` and `l` in `column(k)`.
+    fn region_of(
+        len: usize,
+        column: impl Fn(usize) -> std::ops::RangeInclusive<usize>,
+    ) -> RegionCells {
         let cells = (0..len)
             .flat_map(|k| {
-                (k.saturating_sub(half_width)..=k + half_width).map(move |l| Region {
+                column(k).map(move |l| Region {
                     a: (k, k),
                     b: (l, l),
                 })
             })
             .collect();
         connected_region_cells(cells).remove(0)
+    }
+
+    fn band(len: usize, half_width: usize) -> RegionCells {
+        region_of(len, |k| k.saturating_sub(half_width)..=k + half_width)
+    }
+
+    fn keeps_its_box(region: &RegionCells) {
+        assert_eq!(
+            staircase(region, 0.05, 0.05, SPLIT_FILL),
+            vec![region.bounds]
+        );
     }
 
     fn covers(pieces: &[Region], region: &RegionCells) -> bool {
@@ -185,36 +195,14 @@ mod tests {
 
     #[test]
     fn a_compact_crossing_region_keeps_its_box() {
-        let cells = (0..30)
-            .flat_map(|k| {
-                (0..25).map(move |l| Region {
-                    a: (k, k),
-                    b: (l + k / 3, l + k / 3),
-                })
-            })
-            .collect();
-        let region = connected_region_cells(cells).remove(0);
-        assert_eq!(
-            staircase(&region, 0.05, 0.05, SPLIT_FILL),
-            vec![region.bounds]
-        );
+        keeps_its_box(&region_of(30, |k| k / 3..=24 + k / 3));
     }
 
     #[test]
     fn a_head_on_corridor_keeps_its_box() {
-        let cells = (0..200)
-            .flat_map(|k| {
-                (199usize.saturating_sub(k + 10)..=(209 - k).min(199)).map(move |l| Region {
-                    a: (k, k),
-                    b: (l, l),
-                })
-            })
-            .collect();
-        let region = connected_region_cells(cells).remove(0);
-        assert_eq!(
-            staircase(&region, 0.05, 0.05, SPLIT_FILL),
-            vec![region.bounds]
-        );
+        keeps_its_box(&region_of(200, |k| {
+            199usize.saturating_sub(k + 10)..=(209 - k).min(199)
+        }));
     }
 
     #[test]
