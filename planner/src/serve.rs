@@ -236,8 +236,9 @@ impl Server {
     }
 
     /// Where the executor's latest status puts each robot, when it is fresh and names this
-    /// fleet: behind its schedule by its delay, or standing where a held or lost robot's
-    /// command comes to rest (its clock then stands still until the switch). Empty without such a status (the running
+    /// fleet: behind its schedule by its delay, standing where a held robot's command is, or
+    /// where a lost robot's command comes to rest (its clock then stands still until the
+    /// switch). Empty without such a status (the running
     /// schedule predicts).
     fn measured(&self) -> Vec<Option<Measured>> {
         let Some(status) = self.executor.filter(|s| {
@@ -256,10 +257,17 @@ impl Server {
                 let standing = (status.held_mask | status.lost_mask) >> i & 1 == 1;
                 let delay = f64::from(status.delay[i]);
                 if standing {
-                    // Where its command comes to rest: a held robot may still be braking
-                    // for its stop line, and the new plan must not start behind it.
-                    let s = f64::from(status.rest_s[i]).min(robot.body.path.length());
-                    Some(Measured::Standing { s })
+                    // A lost robot's command brakes to its rest (`rest_s`: its stopping
+                    // point); a held one stands where its command is.
+                    let lost = status.lost_mask >> i & 1 == 1;
+                    let s = if lost {
+                        f64::from(status.rest_s[i])
+                    } else {
+                        f64::from(status.progress[i]) * robot.body.path.length()
+                    };
+                    Some(Measured::Standing {
+                        s: s.min(robot.body.path.length()),
+                    })
                 } else if delay > MEASURED_DELAY {
                     Some(Measured::Behind { lag: delay })
                 } else {
