@@ -164,9 +164,17 @@ impl FleetRunConfig {
 
 impl FleetRunConfig {
     /// Settings for an end-to-end test of the bundled scenario `name` (`tests/scenarios/`):
-    /// a service prefix and trace file unique to `tag` and this process, the executor under
-    /// the normal scheduler, a 5 s planning limit, four times real time at 100 Hz, and a 240 s
-    /// watchdog (not a performance assertion).
+    /// a service prefix and trace file unique to `tag` and this process, the executor's loop
+    /// under SCHED_FIFO 50 as in production (where the machine permits it; the executor says
+    /// so), a 5 s planning limit, four times real time at 100 Hz, and a 240 s watchdog (not a
+    /// performance assertion).
+    ///
+    /// Why SCHED_FIFO (regression, `a_planner_restarted_while_the_fleet_moves_...` failing 3
+    /// of 60 runs): under the normal scheduler, a heavy job beside the fleet (linking test
+    /// binaries) delayed the loop's wake-ups by up to 295 ms; at four times real time that
+    /// outlasts the endpoints' 100 ms setpoint horizon, every robot braked and `check-trace`
+    /// rightly saw them fall beyond the tracking margin. Under SCHED_FIFO the same load left
+    /// the loop's p99 wake-up delay at 0.2 ms (4 ms before) and its worst at 57 ms.
     pub fn for_test(name: &str, tag: &str) -> FleetRunConfig {
         let scenario =
             PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.json"));
@@ -176,7 +184,7 @@ impl FleetRunConfig {
         c.trace = std::env::temp_dir().join(format!("kinofleet-{id}.json"));
         c.time_scale = 4.0;
         c.rate = 100.0;
-        c.realtime_priority = 0;
+        c.realtime_priority = 50;
         c.time_limit = 5.0;
         c.timeout = Duration::from_secs(240);
         c
@@ -347,12 +355,7 @@ impl Injector {
         if let Some(None) = self.planner_restart
             && let Some(status) = procs.planner.exited()
         {
-            let stderr = procs
-                .planner
-                .stderr
-                .lock()
-                .map(|s| s.clone())
-                .unwrap_or_default();
+            let stderr = procs.planner.stderr_to_the_end();
             self.planner_restart = Some(Some((status, stderr)));
         }
         if let Some(kill) = &config.kill_endpoint {
@@ -405,6 +408,16 @@ fn operator(config: &FleetRunConfig, command: &str) -> String {
     }
 }
 
+/// `KINOFLEET_LOG_DIR/<name>.<stream>.log`, opened for appending (`None`: no log directory).
+fn log_file(name: &str, stream: &str) -> Option<std::fs::File> {
+    let dir = std::env::var_os("KINOFLEET_LOG_DIR")?;
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(Path::new(&dir).join(format!("{name}.{stream}.log")))
+        .ok()
+}
+
 /// The fleet's processes and how to start them again.
 struct Processes {
     executor: Proc,
@@ -422,6 +435,8 @@ struct Proc {
     child: Child,
     lines: mpsc::Receiver<String>,
     stderr: std::sync::Arc<std::sync::Mutex<String>>,
+    /// The thread collecting stderr; it ends when the process closes its stderr.
+    stderr_reader: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Proc {
@@ -433,18 +448,15 @@ impl Proc {
                 dir: dir.to_path_buf(),
             });
         }
-        // KINOFLEET_LOG_DIR keeps each process's stderr in DIR/<name>.stderr.log instead.
-        let log = std::env::var_os("KINOFLEET_LOG_DIR").and_then(|dir| {
-            std::fs::File::create(Path::new(&dir).join(format!("{name}.stderr.log"))).ok()
-        });
-        let stderr_to = match log {
-            Some(file) => Stdio::from(file),
-            None => Stdio::piped(),
-        };
+        // KINOFLEET_LOG_DIR also appends each process's stdout and stderr to
+        // DIR/<name>.std{out,err}.log (a restarted process adds to its predecessor's log); the
+        // run reads the same lines either way.
+        let mut log = log_file(name, "stderr");
+        let mut out_log = log_file(name, "stdout");
         let mut child = Command::new(&exe)
             .args(args)
             .stdout(Stdio::piped())
-            .stderr(stderr_to)
+            .stderr(Stdio::piped())
             .spawn()
             .map_err(|e| FleetRunError::Process {
                 name,
@@ -454,6 +466,9 @@ impl Proc {
         if let Some(out) = child.stdout.take() {
             std::thread::spawn(move || {
                 for line in BufReader::new(out).lines().map_while(Result::ok) {
+                    if let Some(file) = out_log.as_mut() {
+                        let _ = writeln!(file, "{line}");
+                    }
                     if tx.send(line).is_err() {
                         break;
                     }
@@ -461,27 +476,42 @@ impl Proc {
             });
         }
         let stderr = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
-        if let Some(err) = child.stderr.take() {
+        let stderr_reader = child.stderr.take().map(|err| {
             let keep = stderr.clone();
             std::thread::spawn(move || {
                 for line in BufReader::new(err).lines().map_while(Result::ok) {
+                    if let Some(file) = log.as_mut() {
+                        let _ = writeln!(file, "{line}");
+                    }
                     if let Ok(mut s) = keep.lock() {
                         s.push_str(&line);
                         s.push('\n');
                     }
                 }
-            });
-        }
+            })
+        });
         Ok(Proc {
             name,
             child,
             lines,
             stderr,
+            stderr_reader,
         })
     }
 
-    fn failure(&self, what: String) -> FleetRunError {
-        let stderr = self.stderr.lock().map(|s| s.clone()).unwrap_or_default();
+    /// What the process wrote to stderr: all of it once it has exited (the reader is joined,
+    /// so the last lines are never missed), else what has arrived so far.
+    fn stderr_to_the_end(&mut self) -> String {
+        if self.exited().is_some()
+            && let Some(reader) = self.stderr_reader.take()
+        {
+            let _ = reader.join();
+        }
+        self.stderr.lock().map(|s| s.clone()).unwrap_or_default()
+    }
+
+    fn failure(&mut self, what: String) -> FleetRunError {
+        let stderr = self.stderr_to_the_end();
         // A panic's message first (its backtrace would crowd it out), else the last lines.
         let lines: Vec<&str> = stderr.lines().collect();
         let tail: Vec<&str> = match lines.iter().position(|l| l.contains("panicked")) {
