@@ -131,13 +131,7 @@ fn tick_gated(c: &mut Criterion) {
                 let _ = executor.take_over(now);
                 let setpoints = executor.tick(black_box(now), &reports);
                 for sp in setpoints {
-                    reports[sp.robot as usize] = Some(Report {
-                        s: sp.s,
-                        v: sp.v,
-                        following: (sp.s, sp.v),
-                        stamp_ns: now,
-                        flags: 0,
-                    });
+                    reports[sp.robot as usize] = Some(Report::on_track(sp.s, sp.v, now));
                 }
                 now += 10_000_000;
                 black_box(setpoints.len())

@@ -358,23 +358,11 @@ fn a_held_robots_status_says_where_its_command_comes_to_rest() {
         // Fresh stamps: every robot reports where it is now.
         for r in reports.iter_mut() {
             let (s, v) = r.map_or((0.0, 0.0), |r| (r.s, r.v));
-            *r = Some(Report {
-                s,
-                v,
-                following: (s, v),
-                stamp_ns: now,
-                flags: 0,
-            });
+            *r = Some(Report::on_track(s, v, now));
         }
         let setpoints = ex.tick(now, &reports).to_vec();
         for sp in setpoints.iter().filter(|sp| sp.robot != 0) {
-            reports[sp.robot as usize] = Some(Report {
-                s: sp.s,
-                v: sp.v,
-                following: (sp.s, sp.v),
-                stamp_ns: now,
-                flags: 0,
-            });
+            reports[sp.robot as usize] = Some(Report::on_track(sp.s, sp.v, now));
         }
         let status = ex.status(now, &LoopStats::default());
         let g = ex.governors()[1];

@@ -59,13 +59,7 @@ impl RobotLink for Sink {
         self.delivered += 1;
         self.checksum += setpoints.iter().map(|s| s.s + s.pose[0]).sum::<f64>();
         for sp in setpoints {
-            self.reports[sp.robot as usize] = Some(Report {
-                s: sp.s,
-                v: sp.v,
-                following: (sp.s, sp.v),
-                stamp_ns: sp.stamp_ns,
-                flags: 0,
-            });
+            self.reports[sp.robot as usize] = Some(Report::on_track(sp.s, sp.v, sp.stamp_ns));
         }
     }
 

@@ -199,21 +199,28 @@ fn randomized_faults_never_collide_nor_deadlock() {
     );
 }
 
-/// Regression (randomized run 103 of seed 2000000): after a stall, a simulated vehicle
-/// catching up with its command while the command braked for a stop line overshot it by
-/// 8 cm and touched a moving obstacle the gate had let pass. The vehicle now merges into a
-/// slower reference instead of overshooting it.
-#[test]
-fn a_vehicle_catching_up_after_a_stall_stays_behind_its_stop_line() {
+/// Replays randomized run `run` of `seed` on the first series, checks it is the run on
+/// `scenario` the regression pins and that it ends clean; returns its outcome.
+fn replay_clean(seed: u64, run: u64, scenario: &str) -> Outcome {
     let series = first_series();
-    let (p, faults, outcome) = randomized_run(&series, 2_000_000, 103);
-    assert_eq!(p.fleet.name, "obstacles4", "the run the regression pins");
+    let (p, faults, outcome) = randomized_run(&series, seed, run);
+    assert_eq!(p.fleet.name, scenario, "the run the regression pins");
     assert!(
         outcome.clean(),
         "{} {faults:?}: {}",
         p.fleet.name,
         outcome.findings()
     );
+    outcome
+}
+
+/// Regression (randomized run 103 of seed 2000000): after a stall, a simulated vehicle
+/// catching up with its command while the command braked for a stop line overshot it by
+/// 8 cm and touched a moving obstacle the gate had let pass. The vehicle now merges into a
+/// slower reference instead of overshooting it.
+#[test]
+fn a_vehicle_catching_up_after_a_stall_stays_behind_its_stop_line() {
+    replay_clean(2_000_000, 103, "obstacles4");
 }
 
 /// Regression (randomized run 17656 of seed 1000000): r01 had decided to cross a moving
@@ -222,15 +229,7 @@ fn a_vehicle_catching_up_after_a_stall_stays_behind_its_stop_line() {
 /// first is now taken back while the command can still stop before the line.
 #[test]
 fn a_robot_stalled_before_an_obstacle_zone_yields_after_the_stall() {
-    let series = first_series();
-    let (p, faults, outcome) = randomized_run(&series, 1_000_000, 17_656);
-    assert_eq!(p.fleet.name, "obstacles4", "the run the regression pins");
-    assert!(
-        outcome.clean(),
-        "{} {faults:?}: {}",
-        p.fleet.name,
-        outcome.findings()
-    );
+    replay_clean(1_000_000, 17_656, "obstacles4");
 }
 
 /// Regression of the judge (randomized run 75569 of seed 5000000, obstacles4): r01 had
@@ -242,15 +241,7 @@ fn a_robot_stalled_before_an_obstacle_zone_yields_after_the_stall() {
 /// found (it is real), and excused.
 #[test]
 fn a_robot_committed_to_an_obstacle_zone_that_stalls_short_of_it_is_excused_not_missed() {
-    let series = first_series();
-    let (p, faults, outcome) = randomized_run(&series, 5_000_000, 75_569);
-    assert_eq!(p.fleet.name, "obstacles4");
-    assert!(
-        outcome.clean(),
-        "{} {faults:?}: {}",
-        p.fleet.name,
-        outcome.findings()
-    );
+    let outcome = replay_clean(5_000_000, 75_569, "obstacles4");
     assert!(
         outcome
             .unavoidable

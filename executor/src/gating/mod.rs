@@ -98,6 +98,19 @@ impl Report {
         }
     }
 
+    /// A robot exactly on its command: at `s` with speed `v`, following that same motion, no
+    /// fault, measured at `stamp_ns`. When to use: simulated robots that track perfectly
+    /// (tests, benchmarks).
+    pub fn on_track(s: f64, v: f64, stamp_ns: u64) -> Report {
+        Report {
+            s,
+            v,
+            following: (s, v),
+            stamp_ns,
+            flags: 0,
+        }
+    }
+
     /// Whether it is usable at `now_ns`: finite, fresh, and without a fault.
     pub fn healthy(&self, now_ns: u64, config: &GatingConfig) -> bool {
         self.s.is_finite()
