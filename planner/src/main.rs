@@ -7,7 +7,7 @@ use kinofleet_planner::check::{DEFAULT_TIME_STEP, check};
 use kinofleet_planner::coordination::lp::{Backend, SolveSettings};
 use kinofleet_planner::replan::{self, OrderBudget};
 use kinofleet_planner::schedule::{
-    BoundModel, OrderModel, Plan, PlanConfig, PlanError, Stage, plan,
+    BoundModel, OrderModel, Plan, PlanConfig, PlanError, Stage, plan, prove_order_bound,
 };
 use kinofleet_planner::serve::{self, ServeOptions};
 use kinofleet_planner::zones::ZoneConfig;
@@ -126,6 +126,10 @@ enum Command {
         /// Also draw paths, zones, velocities and a coordination diagram to this SVG file.
         #[arg(long)]
         svg: Option<PathBuf>,
+        /// Also prove how close the schedule is to the best motion keeping its crossing order
+        /// (free boundary speeds: the kinodynamic bound, section 3.1 of METHOD.md).
+        #[arg(long)]
+        order_bound: bool,
     },
     /// Plans a scenario, publishes the schedule over iceoryx2 and answers status requests
     /// until interrupted.
@@ -331,6 +335,7 @@ fn run(command: Command) -> Result<ExitCode, CliError> {
             split_fill,
             tracking_margin,
             svg,
+            order_bound,
         } => {
             let config = PlanConfig {
                 zones: ZoneConfig { step, split_fill },
@@ -344,7 +349,13 @@ fn run(command: Command) -> Result<ExitCode, CliError> {
                 tracking_margin,
                 self_check: true,
             };
-            run_plan(&scenario, output.as_deref(), svg.as_deref(), &config)
+            run_plan(
+                &scenario,
+                output.as_deref(),
+                svg.as_deref(),
+                order_bound,
+                &config,
+            )
         }
         Command::Serve {
             scenario,
@@ -570,10 +581,14 @@ fn run_plan(
     scenario: &Path,
     output: Option<&Path>,
     svg: Option<&Path>,
+    order_bound: bool,
     config: &PlanConfig,
 ) -> Result<ExitCode, CliError> {
     let fleet = load_fleet(scenario)?;
-    let plan = plan_with_progress(&fleet, config).map_err(|e| plan_failure(scenario, e))?;
+    let mut plan = plan_with_progress(&fleet, config).map_err(|e| plan_failure(scenario, e))?;
+    if order_bound {
+        prove_order_bound(&fleet, &mut plan, config).map_err(|e| plan_failure(scenario, e))?;
+    }
     print!("{}", report::plan_summary(&fleet, &plan));
     if let Some(path) = output {
         let text = serde_json::to_string_pretty(&plan.schedule).map_err(CliError::bad_input)?;

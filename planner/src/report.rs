@@ -215,6 +215,20 @@ pub fn plan_summary(fleet: &Fleet, plan: &crate::schedule::Plan) -> String {
         }
     );
     let _ = writeln!(out, "gap          {:9.2} %", 100.0 * plan.gap);
+    if let Some(b) = &plan.order_bound {
+        let _ = writeln!(
+            out,
+            "order bound  {:9.3} s   (any motion keeping this crossing order; the schedule is {:.3} % above it{})",
+            b.bound,
+            // A bound a hair above the makespan is the solver's tolerance (1e-9 relative).
+            (100.0 * (plan.schedule.makespan / b.bound.max(1e-9) - 1.0)).max(0.0),
+            if b.converged {
+                ""
+            } else {
+                "; cuts not converged, the bound is still valid"
+            }
+        );
+    }
     let _ = writeln!(
         out,
         "time         zones {:.1} ms, heuristic {:.1} ms, order {:.1} ms, lower bound {:.1} ms, profiles {:.1} ms, check {:.1} ms",

@@ -6,6 +6,7 @@
 
 use crate::check::{self, DEFAULT_TIME_STEP};
 use crate::coordination::heuristic::greedy_schedule;
+use crate::coordination::kinodynamic::{self, KinodynamicBound, KinodynamicConfig, Orders};
 use crate::coordination::lp::{Backend, SolveError, SolveSettings, SolveStatus};
 use crate::coordination::precedence::{improve_critical_path, search_free_zones};
 use crate::coordination::strategy::solve_exactly;
@@ -167,6 +168,9 @@ pub enum PlanError {
     /// The schedule failed the independent check (a bug: please report).
     #[error("internal error: the planned schedule fails its own check: {0}")]
     FailedOwnCheck(String),
+    /// The order bound's program gave no bound.
+    #[error("order bound: {0}")]
+    OrderBound(String),
 }
 
 /// Wall time of each stage.
@@ -211,6 +215,9 @@ pub struct Plan {
     pub times: StageTimes,
     /// With a [`WarmStart`]: how the order search went (`None` without one: the MILP chose).
     pub order_search: Option<OrderSearch>,
+    /// After [`prove_order_bound`]: the lower bound on any motion keeping this schedule's
+    /// crossing order (how much free boundary speeds could still win).
+    pub order_bound: Option<KinodynamicBound>,
 }
 
 /// What replanning hands the planner besides the fleet: the zones, already computed, and the
@@ -327,10 +334,53 @@ pub fn plan_with_zones(
         gap,
         times,
         order_search: chosen.search,
+        order_bound: None,
     };
     check_own_schedule(fleet, &mut plan, config)?;
     plan.schedule.stats = Some(stats_json(&plan, config));
     Ok(plan)
+}
+
+/// Proves how close `plan`'s motion is to the best any motion with its crossing order could
+/// do: the kinodynamic bound with that order fixed
+/// ([`crate::coordination::kinodynamic`]), within the solver's time limit; it goes into
+/// `plan.order_bound` and the schedule's stats.
+pub fn prove_order_bound(
+    fleet: &Fleet,
+    plan: &mut Plan,
+    config: &PlanConfig,
+) -> Result<(), PlanError> {
+    let fleet = &planning_fleet(fleet, config)?;
+    let profiles = fleet
+        .robots
+        .iter()
+        .zip(&plan.schedule.robots)
+        .map(|(robot, doc)| {
+            Profile::starting_at_speed(
+                doc.phases.clone(),
+                robot.body.path.length(),
+                Some(&robot.dynamics.limits),
+                robot.start_speed,
+            )
+            .map_err(|e| PlanError::FailedOwnCheck(format!("robot {:?}: {e}", robot.body.id)))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let settings = KinodynamicConfig {
+        sample_step: kinodynamic::DEFAULT_SAMPLE_STEP,
+        rounds: kinodynamic::DEFAULT_ROUNDS,
+        solve: config.solver.clone(),
+    };
+    let bound = kinodynamic::lower_bound(
+        fleet,
+        &plan.zones.zones,
+        &profiles,
+        &Orders::OfStart,
+        &settings,
+    )
+    .map_err(|e| PlanError::OrderBound(e.to_string()))?;
+    plan.order_bound = Some(bound);
+    plan.schedule.stats = Some(stats_json(plan, config));
+    Ok(())
 }
 
 /// The fleet as planned: footprints grown by the tracking margin (the fleet itself at 0).
@@ -705,6 +755,14 @@ fn stats_json(plan: &Plan, config: &PlanConfig) -> serde_json::Value {
         "proven_optimal": plan.order.status == SolveStatus::Optimal,
         "heuristic_makespan": plan.heuristic_makespan,
         "gap": plan.gap,
+        "order_bound": plan.order_bound.as_ref().map(|b| serde_json::json!({
+            "bound": b.bound,
+            "gap": plan.schedule.makespan / b.bound.max(1e-9) - 1.0,
+            "converged": b.converged,
+            "rounds": b.rounds,
+            "samples": b.samples,
+            "time_s": secs(b.elapsed),
+        })),
         "time_s": {
             "zones": secs(plan.times.zones),
             "heuristic": secs(plan.times.heuristic),

@@ -75,6 +75,15 @@ impl Program {
         });
     }
 
+    /// Adds `lo <= sum(terms) <= hi` (an equality when `lo == hi`).
+    pub fn between(&mut self, terms: &[(Var, f64)], lo: f64, hi: f64) {
+        self.rows.push(Row {
+            terms: terms.to_vec(),
+            lo,
+            hi,
+        });
+    }
+
     /// Sets the objective `minimise sum(terms)`.
     pub fn minimise(&mut self, terms: Vec<(Var, f64)>) {
         self.objective = terms;
@@ -258,6 +267,10 @@ fn to_good_lp(
     let mut constraints = Vec::with_capacity(p.rows.len());
     for row in &p.rows {
         let e = expr(&row.terms);
+        if row.lo == row.hi {
+            constraints.push(e.eq(row.lo));
+            continue;
+        }
         if row.lo.is_finite() {
             constraints.push(e.clone().geq(row.lo));
         }

@@ -10,6 +10,8 @@
 //! - [`program`]: the same problem as a MILP (one binary per undecided zone, big-Ms from a
 //!   feasible horizon, machine cuts), the fallback when the search is not exhausted.
 //! - [`cliques`]: core cliques, their structural lower bound and machine cuts.
+//! - [`kinodynamic`]: the lower bound in the space domain, where a waiting robot must also slow
+//!   down and speed up within its limits.
 //! - [`heuristic`]: a feasible schedule fast (robots released one by one in priority orders):
 //!   the MILP's horizon and start.
 //! - [`strategy`]: which method runs first and for how long ([`strategy::solve_exactly`]).
@@ -17,6 +19,7 @@
 
 pub mod cliques;
 pub mod heuristic;
+pub mod kinodynamic;
 pub mod lp;
 pub mod precedence;
 pub mod problem;
