@@ -40,18 +40,27 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
     );
     let _ = writeln!(
         out,
-        "| scenario | robots | zones | binaries | zones ms | lower-bound solve s | setpoint solve s | makespan s | lower bound s | gap % | setpoint status |"
+        "| scenario | robots | zones | binaries | zones ms | first schedule s | lower-bound solve s | setpoint solve s | plan wall s | makespan s | first makespan s | lower bound s | gap % | setpoint status |"
     );
-    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(
+        out,
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    );
     for path in scenarios {
         let fleet = Fleet::load(path).map_err(|e| e.to_string())?;
         let mut zones = Vec::new();
         let mut bound = Vec::new();
         let mut order = Vec::new();
+        let mut first = Vec::new();
+        let mut wall = Vec::new();
         let mut last = None;
         for _ in 0..repeat.max(1) {
+            let started = Instant::now();
             let p =
                 plan(&fleet, config, &|_| {}).map_err(|e| format!("{}: {e}", path.display()))?;
+            wall.push(started.elapsed());
+            // The heuristic's schedule is the first valid one (a feasible setpoint timing).
+            first.push(p.times.zones + p.times.heuristic);
             zones.push(p.times.zones);
             bound.push(p.times.bound);
             order.push(p.times.order);
@@ -60,19 +69,27 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
         let Some(p) = last else { continue };
         let ((zm, zx), (bm, bx), (om, ox)) =
             (median_max(zones), median_max(bound), median_max(order));
+        let ((fm, fx), (wm, wx)) = (median_max(first), median_max(wall));
+        let first_makespan = p
+            .heuristic_makespan
+            .map_or_else(|| "-".to_string(), |h| format!("{h:.3}"));
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {:.1} / {:.1} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} | {:.3} | {:.2} | {} |",
+            "| {} | {} | {} | {} | {:.1} / {:.1} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} | {first_makespan} | {:.3} | {:.2} | {} |",
             fleet.name,
             fleet.robots.len(),
             p.zones.zones.len(),
             p.order.binaries,
             zm.as_secs_f64() * 1e3,
             zx.as_secs_f64() * 1e3,
+            fm.as_secs_f64(),
+            fx.as_secs_f64(),
             bm.as_secs_f64(),
             bx.as_secs_f64(),
             om.as_secs_f64(),
             ox.as_secs_f64(),
+            wm.as_secs_f64(),
+            wx.as_secs_f64(),
             p.schedule.makespan,
             p.lower_bound,
             100.0 * p.gap,

@@ -341,6 +341,28 @@ pub fn plan_with_zones(
     Ok(plan)
 }
 
+/// Each robot's phases in `robots` (fleet order) as a validated profile of its path, limits
+/// and start speed; the first that is not valid, by robot id.
+pub fn robot_profiles(
+    fleet: &Fleet,
+    robots: &[RobotScheduleDoc],
+) -> Result<Vec<Profile>, (String, ProfileError)> {
+    fleet
+        .robots
+        .iter()
+        .zip(robots)
+        .map(|(robot, doc)| {
+            Profile::starting_at_speed(
+                doc.phases.clone(),
+                robot.body.path.length(),
+                Some(&robot.dynamics.limits),
+                robot.start_speed,
+            )
+            .map_err(|e| (robot.body.id.clone(), e))
+        })
+        .collect()
+}
+
 /// Proves how close `plan`'s motion is to the best any motion with its crossing order could
 /// do: the kinodynamic bound with that order fixed
 /// ([`crate::coordination::kinodynamic`]), within the solver's time limit; it goes into
@@ -351,20 +373,8 @@ pub fn prove_order_bound(
     config: &PlanConfig,
 ) -> Result<(), PlanError> {
     let fleet = &planning_fleet(fleet, config)?;
-    let profiles = fleet
-        .robots
-        .iter()
-        .zip(&plan.schedule.robots)
-        .map(|(robot, doc)| {
-            Profile::starting_at_speed(
-                doc.phases.clone(),
-                robot.body.path.length(),
-                Some(&robot.dynamics.limits),
-                robot.start_speed,
-            )
-            .map_err(|e| PlanError::FailedOwnCheck(format!("robot {:?}: {e}", robot.body.id)))
-        })
-        .collect::<Result<Vec<_>, _>>()?;
+    let profiles = robot_profiles(fleet, &plan.schedule.robots)
+        .map_err(|(id, e)| PlanError::FailedOwnCheck(format!("robot {id:?}: {e}")))?;
     let settings = KinodynamicConfig {
         sample_step: kinodynamic::DEFAULT_SAMPLE_STEP,
         rounds: kinodynamic::DEFAULT_ROUNDS,

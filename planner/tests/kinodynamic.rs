@@ -6,8 +6,9 @@ mod common;
 use common::scenario;
 use kinofleet_planner::coordination::kinodynamic::{KinodynamicConfig, Orders, lower_bound};
 use kinofleet_planner::coordination::lp::{Backend, SolveSettings};
-use kinofleet_planner::schedule::{PlanConfig, plan, planning_fleet, prove_order_bound};
-use kinofleet_shared::Fleet;
+use kinofleet_planner::schedule::{
+    PlanConfig, plan, planning_fleet, prove_order_bound, robot_profiles,
+};
 use kinofleet_shared::profile::Profile;
 use std::time::Duration;
 
@@ -21,23 +22,6 @@ fn settings() -> KinodynamicConfig {
             mip_gap: 0.0,
         },
     }
-}
-
-fn profiles(fleet: &Fleet, docs: &[kinofleet_shared::document::RobotScheduleDoc]) -> Vec<Profile> {
-    fleet
-        .robots
-        .iter()
-        .zip(docs)
-        .map(|(r, d)| {
-            Profile::starting_at_speed(
-                d.phases.clone(),
-                r.body.path.length(),
-                Some(&r.dynamics.limits),
-                r.start_speed,
-            )
-            .expect("a planned profile is valid")
-        })
-        .collect()
 }
 
 /// A robot with no zone: the bound is its fastest motion alone (the closed form of
@@ -86,7 +70,7 @@ fn the_planned_motion_is_within_a_tenth_of_a_percent_of_the_best_for_its_order()
         let stats = p.schedule.stats.as_ref().expect("stats");
         assert!(stats["order_bound"]["bound"].as_f64().is_some(), "{stats}");
         let grown = planning_fleet(&fleet, &config).expect("fleet");
-        let start = profiles(&grown, &p.schedule.robots);
+        let start = robot_profiles(&grown, &p.schedule.robots).expect("valid profiles");
         let every = lower_bound(&grown, &p.zones.zones, &start, &Orders::Every, &settings())
             .expect("a bound");
         assert!(

@@ -14,9 +14,21 @@ use kinofleet_tests::fleet_run::{FleetRunConfig, FleetRunSummary, run_fleet};
 /// The processes of one test share two cores; runs must not overlap.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn config(name: &str, time_scale: f64, rate: f64) -> FleetRunConfig {
+/// Schedule seconds per real second of these runs.
+///
+/// Why twice, not four times, real time (regression,
+/// `cross12_fleet_arrives_collision_free_at_200_hz_with_busy_polling_robots` failing in one of
+/// two rounds): no setpoint left the loop for 78 ms of wall time, with nothing else running
+/// and the loop under SCHED_FIFO (most likely the VM's vCPU was away: this guest accounts
+/// steal time); r05 kept extrapolating its last setpoint while its schedule slowed, and came
+/// 5.02 cm off it against a 5 cm margin. A stall of wall time `T` at time scale `k` is `k T`
+/// of schedule time, and the deviation it causes grows with its square: at four times real
+/// time an 80 ms hiccup looked like a third of a second of blindness.
+const TIME_SCALE: f64 = 2.0;
+
+fn config(name: &str, rate: f64) -> FleetRunConfig {
     let mut c = FleetRunConfig::for_test(name, "e2e");
-    c.time_scale = time_scale;
+    c.time_scale = TIME_SCALE;
     c.rate = rate;
     c
 }
@@ -85,19 +97,19 @@ fn run_and_assert(config: &FleetRunConfig) -> FleetRunSummary {
 
 #[test]
 fn cross12_fleet_arrives_collision_free_at_200_hz_with_busy_polling_robots() {
-    let mut c = config("cross12", 4.0, 200.0);
+    let mut c = config("cross12", 200.0);
     c.busy_poll = true;
     run_and_assert(&c);
 }
 
 #[test]
 fn car_like_robots_on_scc_paths_arrive_collision_free() {
-    run_and_assert(&config("scc12", 4.0, 100.0));
+    run_and_assert(&config("scc12", 100.0));
 }
 
 #[test]
 fn robots_clear_moving_obstacles_in_real_motion() {
-    run_and_assert(&config("obstacles4", 4.0, 100.0));
+    run_and_assert(&config("obstacles4", 100.0));
 }
 
 /// lane4: four robots in a row on one lane, two crossing it. The staircase zones let the
@@ -105,7 +117,7 @@ fn robots_clear_moving_obstacles_in_real_motion() {
 /// follower piece by piece on its leader's real progress.
 #[test]
 fn a_lane_of_followers_drives_together_gated_piece_by_piece() {
-    let summary = run_and_assert(&config("lane4", 4.0, 100.0));
+    let summary = run_and_assert(&config("lane4", 100.0));
     let slowest_alone = 26.0;
     assert!(
         summary.planner.makespan <= slowest_alone * 1.1,
@@ -116,20 +128,20 @@ fn a_lane_of_followers_drives_together_gated_piece_by_piece() {
 
 #[test]
 fn radial_bottleneck_fleet_arrives_collision_free() {
-    run_and_assert(&config("radial12", 4.0, 100.0));
+    run_and_assert(&config("radial12", 100.0));
 }
 
 #[test]
 fn waypoint_and_pose_paths_arrive_collision_free() {
-    run_and_assert(&config("waypoints6", 4.0, 100.0));
-    run_and_assert(&config("poses4", 4.0, 100.0));
+    run_and_assert(&config("waypoints6", 100.0));
+    run_and_assert(&config("poses4", 100.0));
 }
 
 #[test]
 fn executor_at_1_khz_drives_a_fleet_under_sched_fifo_when_permitted() {
     // At 1 kHz on a shared 2-core machine the loop needs the real-time scheduler, as in a
     // deployment; without the permission the executor falls back and logs it.
-    let mut c = config("cross5", 4.0, 1000.0);
+    let mut c = config("cross5", 1000.0);
     c.realtime_priority = 50;
     let summary = run_and_assert(&c);
     let status = summary.executor.status.expect("status");
@@ -140,7 +152,7 @@ fn executor_at_1_khz_drives_a_fleet_under_sched_fifo_when_permitted() {
 fn sluggish_robots_beyond_the_budget_are_reported_not_hidden() {
     // A robot that lags a lot leaves the tracking budget: the run must say so (the budget
     // assertion above is not vacuous), while the trace itself stays checkable.
-    let mut c = config("cross5", 4.0, 100.0);
+    let mut c = config("cross5", 100.0);
     c.model.lag = 0.6;
     c.model.gain = 0.5;
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
