@@ -9,17 +9,43 @@ use kinofleet_tests::fleet_run::{EndpointKill, FleetRunConfig, FleetRunSummary, 
 /// The processes of one test share two cores; runs must not overlap.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// A finished run: its summary, and its trace file, removed when the test passes (kept for
+/// `check-trace` when it fails).
+struct Run {
+    summary: FleetRunSummary,
+    trace: std::path::PathBuf,
+}
+
+impl std::ops::Deref for Run {
+    type Target = FleetRunSummary;
+    fn deref(&self) -> &FleetRunSummary {
+        &self.summary
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("trace kept: {}", self.trace.display());
+        } else {
+            let _ = std::fs::remove_file(&self.trace);
+        }
+    }
+}
+
 /// Runs `config`, asserts nothing is left in /dev/shm, and returns the summary.
-fn run(config: &FleetRunConfig) -> FleetRunSummary {
+fn run(config: &FleetRunConfig) -> Run {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let before = iceoryx_resources();
     let summary = run_fleet(config).unwrap_or_else(|e| panic!("fleet run failed: {e}"));
-    let _ = std::fs::remove_file(&config.trace);
     if config.restart_executor_at.is_none() {
         let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();
         assert!(leftovers.is_empty(), "left behind {leftovers:?}");
     }
-    summary
+    Run {
+        summary,
+        trace: config.trace.clone(),
+    }
 }
 
 fn assert_valid_and_arrived(what: &str, summary: &FleetRunSummary) {
