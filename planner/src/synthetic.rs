@@ -45,13 +45,7 @@ pub fn crossing_fleet(n: usize, seed: u64) -> ScenarioDoc {
             )
         })
         .collect();
-    ScenarioDoc {
-        format: SCENARIO_FORMAT.to_string(),
-        name: format!("crossing{n}"),
-        robots,
-        moving_obstacles: Vec::new(),
-        static_obstacles: Vec::new(),
-    }
+    fleet_doc(format!("crossing{n}"), robots)
 }
 
 /// The synthetic fleets' robot: the bundled scenarios' 1.0 x 0.6 m footprint (the reference
@@ -120,13 +114,7 @@ pub fn warehouse_fleet(n: usize, seed: u64) -> ScenarioDoc {
             )
         })
         .collect();
-    ScenarioDoc {
-        format: SCENARIO_FORMAT.to_string(),
-        name: format!("warehouse{n}"),
-        robots,
-        moving_obstacles: Vec::new(),
-        static_obstacles: Vec::new(),
-    }
+    fleet_doc(format!("warehouse{n}"), robots)
 }
 
 /// A small deterministic generator (64-bit LCG, top bits).
@@ -287,6 +275,17 @@ fn primitive_path(start: kinofleet_shared::path::Pose, segments: Vec<PathPrimiti
         waypoints: None,
         kappa_max: None,
         sigma_max: None,
+    }
+}
+
+/// A scenario of `robots` alone (no obstacles), named `name`.
+fn fleet_doc(name: String, robots: Vec<RobotSpec>) -> ScenarioDoc {
+    ScenarioDoc {
+        format: SCENARIO_FORMAT.to_string(),
+        name,
+        robots,
+        moving_obstacles: Vec::new(),
+        static_obstacles: Vec::new(),
     }
 }
 

@@ -166,7 +166,7 @@ pub fn lower_bound(
         converged,
         rounds,
         samples: samples.iter().map(Vec::len).sum(),
-        binaries: model.binaries,
+        binaries: model.program.binary_count(),
         elapsed: started.elapsed(),
     })
 }
@@ -249,7 +249,6 @@ struct SpaceModel {
     order_of: Vec<Option<Var>>,
     /// The horizon (a feasible makespan): every time lies below it.
     horizon: f64,
-    binaries: usize,
 }
 
 impl SpaceModel {
@@ -302,7 +301,6 @@ impl SpaceModel {
             makespan,
             order_of: Vec::new(),
             horizon,
-            binaries: 0,
         }
     }
 
@@ -325,10 +323,11 @@ impl SpaceModel {
                 None
             } else {
                 let key = (z.robot, z.other, z.region);
-                Some(*region_binary.entry(key).or_insert_with(|| {
-                    self.binaries += 1;
-                    self.program.binary()
-                }))
+                Some(
+                    *region_binary
+                        .entry(key)
+                        .or_insert_with(|| self.program.binary()),
+                )
             };
             self.order_of[n] = first;
             let robot_in = self.time_at(z.robot, z.on_robot.start);
