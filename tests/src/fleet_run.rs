@@ -164,17 +164,18 @@ impl FleetRunConfig {
 
 impl FleetRunConfig {
     /// Settings for an end-to-end test of the bundled scenario `name` (`tests/scenarios/`):
-    /// a service prefix and trace file unique to `tag` and this process, the executor's loop
-    /// under SCHED_FIFO 50 as in production (where the machine permits it; the executor says
-    /// so), a 5 s planning limit, four times real time at 100 Hz, and a 240 s watchdog (not a
-    /// performance assertion).
+    /// a service prefix and trace file unique to `tag` and this process, the executor under
+    /// the normal scheduler, a 5 s planning limit, four times real time at 100 Hz, and a 240 s
+    /// watchdog (not a performance assertion).
     ///
-    /// Why SCHED_FIFO (regression, `a_planner_restarted_while_the_fleet_moves_...` failing 3
-    /// of 60 runs): under the normal scheduler, a heavy job beside the fleet (linking test
-    /// binaries) delayed the loop's wake-ups by up to 295 ms; at four times real time that
-    /// outlasts the endpoints' 100 ms setpoint horizon, every robot braked and `check-trace`
-    /// rightly saw them fall beyond the tracking margin. Under SCHED_FIFO the same load left
-    /// the loop's p99 wake-up delay at 0.2 ms (4 ms before) and its worst at 57 ms.
+    /// Why not SCHED_FIFO, as in production: with it the simulated robots twice missed 23-60 ms
+    /// of recording just before the start (two failures in one round of the suites), most
+    /// likely because the loop thread also creates every robot's ports at a take-over (and
+    /// `mlockall` populates their memory) and, under SCHED_FIFO, holds a core while it does. Under the
+    /// normal scheduler, a heavy job beside the fleet (linking test binaries) delays the
+    /// loop's wake-ups by up to 295 ms instead (the planner-restart test failed 3 of 60 runs
+    /// with such a job beside it): run the suites on an otherwise idle machine. Ports created
+    /// before the first tick (issue 17) make SCHED_FIFO safe here.
     pub fn for_test(name: &str, tag: &str) -> FleetRunConfig {
         let scenario =
             PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.json"));
@@ -184,7 +185,7 @@ impl FleetRunConfig {
         c.trace = std::env::temp_dir().join(format!("kinofleet-{id}.json"));
         c.time_scale = 4.0;
         c.rate = 100.0;
-        c.realtime_priority = 50;
+        c.realtime_priority = 0;
         c.time_limit = 5.0;
         c.timeout = Duration::from_secs(240);
         c
