@@ -7,7 +7,8 @@ use crate::plan::ActivePlan;
 use crate::stats::{LoopStats, Percentiles};
 use kinofleet_shared::gating::Release;
 use kinofleet_shared::ipc::{
-    EXECUTOR_PAUSED, ExecutorStatusMsg, MAX_ROBOTS, MESSAGE_VERSION, SetpointMsg,
+    EXECUTOR_PAUSED, ExecutorStatusMsg, MAX_ROBOTS, MESSAGE_VERSION, REFUSED_CANNOT_STOP,
+    REFUSED_OFF_PATH, REFUSED_OFF_PLAN_POSITION, REFUSED_OFF_PLAN_SPEED, SetpointMsg,
 };
 use std::sync::Arc;
 
@@ -37,6 +38,8 @@ pub struct Executor {
     refused_takeovers: u64,
     /// The last schedule refused (0: none).
     last_refused: u64,
+    /// Why it was refused.
+    last_refusal: Option<TakeoverRefusal>,
     /// Closed-loop settings.
     gating: GatingConfig,
     /// Per robot of the running plan, its command and clock.
@@ -62,8 +65,21 @@ pub const TAKEOVER_SPEED_TOLERANCE: f64 = 0.05;
 /// plan takes over, m: it rejoins from behind within its limits, its clock slowed meanwhile.
 pub const TAKEOVER_TRAIL: f64 = 0.5;
 
-/// Whether `next` cannot take over from the running commands (`carried`, in `next`'s robot
-/// order and on its time base). A robot whose command is locked onto its schedule takes the
+/// Why a plan could not take over: the robot (index in the new plan) whose command could
+/// not continue on it, the `REFUSED_*` code of `kinofleet_shared::ipc`, and by how much
+/// (m, or m/s for a speed).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TakeoverRefusal {
+    /// Index of the robot in the refused plan.
+    pub robot: usize,
+    /// A `REFUSED_*` code.
+    pub code: u32,
+    /// How far off, m (m/s for [`REFUSED_OFF_PLAN_SPEED`]).
+    pub by: f64,
+}
+
+/// The first robot whose command cannot continue on `next`, and why: the running commands
+/// (`carried`, in `next`'s robot order and on its time base) cannot take it over. A robot whose command is locked onto its schedule takes the
 /// new plan's state at once, so it must be within the take-over tolerances of it; a governed
 /// one (braking, held, rejoining) never jumps, so its command must only be on the new path
 /// (within the position tolerance) and at most [`TAKEOVER_TRAIL`] behind the new plan, never
@@ -74,30 +90,47 @@ fn takeover_conflict(
     carried: &[Governor],
     old: &ActivePlan,
     book: &GateBook,
-) -> bool {
+) -> Option<TakeoverRefusal> {
     next.robots
         .iter()
         .zip(carried)
         .enumerate()
-        .any(|(i, (robot, g))| {
-            if !g.known {
-                return false;
-            }
+        .filter(|(_, (_, g))| g.known)
+        .find_map(|(i, (robot, g))| {
+            let refuse = |code, by| Some(TakeoverRefusal { robot: i, code, by });
             let planned = robot.profile.state_at(g.tau);
-            let commanded = old.robots.iter().find(|r| r.id == robot.id);
-            let off_path = commanded.is_none_or(|r| {
-                let (pa, pb) = (r.path.pose_at(g.command.s), robot.path.pose_at(g.command.s));
-                (pa.x - pb.x).hypot(pa.y - pb.y) > TAKEOVER_POSITION_TOLERANCE
-            });
-            let trail = planned.s - g.command.s;
-            let off = if g.locked {
-                trail.abs() > TAKEOVER_POSITION_TOLERANCE
-                    || (g.command.v - planned.v).abs() > TAKEOVER_SPEED_TOLERANCE
-            } else {
-                !(-TAKEOVER_POSITION_TOLERANCE..=TAKEOVER_TRAIL).contains(&trail)
+            let off_path = match old.robots.iter().find(|r| r.id == robot.id) {
+                Some(r) => {
+                    let (pa, pb) = (r.path.pose_at(g.command.s), robot.path.pose_at(g.command.s));
+                    (pa.x - pb.x).hypot(pa.y - pb.y)
+                }
+                None => f64::INFINITY,
             };
-            let stop = book.next_stop(next, i);
-            off_path || off || stopping_point(&g.command, robot.limits.d_max) > stop + 1e-9
+            let trail = planned.s - g.command.s;
+            let (trail_ok, speed_off) = if g.locked {
+                (
+                    trail.abs() <= TAKEOVER_POSITION_TOLERANCE,
+                    (g.command.v - planned.v).abs(),
+                )
+            } else {
+                (
+                    (-TAKEOVER_POSITION_TOLERANCE..=TAKEOVER_TRAIL).contains(&trail),
+                    0.0,
+                )
+            };
+            let overshoot =
+                stopping_point(&g.command, robot.limits.d_max) - book.next_stop(next, i);
+            if off_path > TAKEOVER_POSITION_TOLERANCE {
+                refuse(REFUSED_OFF_PATH, off_path)
+            } else if !trail_ok {
+                refuse(REFUSED_OFF_PLAN_POSITION, trail)
+            } else if speed_off > TAKEOVER_SPEED_TOLERANCE {
+                refuse(REFUSED_OFF_PLAN_SPEED, speed_off)
+            } else if overshoot > 1e-9 {
+                refuse(REFUSED_CANNOT_STOP, overshoot)
+            } else {
+                None
+            }
         })
 }
 
@@ -134,6 +167,7 @@ impl Executor {
             horizon_ns,
             refused_takeovers: 0,
             last_refused: 0,
+            last_refusal: None,
             gating,
             governors: heapless::Vec::new(),
             reports: [None; MAX_ROBOTS],
@@ -255,9 +289,10 @@ impl Executor {
         let positions = self.positions_of(&next, &carried, &reports);
         book.release(&next, &positions[..next.robots.len().min(MAX_ROBOTS)], t);
         pass_behind(&mut book, &next, &carried);
-        if takeover_conflict(&next, &carried, &current, &book) {
+        if let Some(refusal) = takeover_conflict(&next, &carried, &current, &book) {
             self.refused_takeovers += 1;
             self.last_refused = next.schedule_id;
+            self.last_refusal = Some(refusal);
             self.retire_later(next);
             return;
         }
@@ -342,6 +377,9 @@ impl Executor {
             unsent_setpoints: 0,
             refused_takeovers: self.refused_takeovers,
             last_refused_schedule: self.last_refused,
+            last_refusal: self.last_refusal.map_or(0, |r| r.code),
+            last_refusal_robot: self.last_refusal.map_or(0, |r| r.robot as u32),
+            last_refusal_by: self.last_refusal.map_or(0.0, |r| r.by),
             flags: if self.paused { EXECUTOR_PAUSED } else { 0 },
             delay: [0.0; MAX_ROBOTS],
             holds: [0; MAX_ROBOTS],

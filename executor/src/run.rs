@@ -25,8 +25,14 @@ pub trait RobotLink {
     /// the last call (`None`: nothing new). Must not block.
     fn states(&mut self, into: &mut [Option<Report>]);
 
+    /// Called when a plan arrives, well before its take-over (a schedule starts, and a replan
+    /// switches, at least a lead after it is published): the place to create per-robot ports
+    /// (may allocate; happens only on arrival, never on a take-over tick).
+    fn plan_offered(&mut self, _plan: &ActivePlan) {}
+
     /// Called when a new plan has become current, before its first setpoints: the place to
-    /// prepare per-robot ports (may allocate; happens only at take-over, not every tick).
+    /// put the ports prepared by [`RobotLink::plan_offered`] in the plan's robot order
+    /// (creates none).
     fn plan_changed(&mut self, _plan: &ActivePlan) {}
 
     /// Delivers a status (every [`LoopConfig::status_every`] ticks). Must not block.
@@ -82,16 +88,21 @@ pub fn run<C: Clock, S: RobotLink>(
     while !stop.load(Ordering::Relaxed) && config.max_ticks.is_none_or(|m| ticks < m) {
         clock.sleep_until(deadline);
         let mut woke = clock.now_ns();
+        let mut arrived = false;
         while let Some(plan) = handover.incoming.dequeue() {
+            sink.plan_offered(&plan);
             executor.offer(plan);
+            arrived = true;
+        }
+        if arrived {
+            // Preparing ports takes a while: the tick is for the instant the states are read.
+            woke = clock.now_ns();
         }
         if let Some(paused) = sink.command() {
             executor.set_paused(paused);
         }
         if let Some(plan) = executor.take_over(woke) {
             sink.plan_changed(plan);
-            // Preparing ports takes a while: the tick is for the instant the states are read.
-            woke = clock.now_ns();
         }
         reports.fill(None);
         sink.states(&mut reports);

@@ -28,10 +28,10 @@ type CommandServer = Server<ipc::Service, ExecutorCommandMsg, (), u64, ()>;
 pub struct IceoryxSink<'n> {
     node: &'n Node<ipc::Service>,
     names: ServiceNames,
-    /// Publishers in the running plan's robot order.
-    publishers: Vec<(String, Option<SetpointPublisher>)>,
-    /// State subscribers in the running plan's robot order.
-    subscribers: Vec<(String, Option<StateSubscriber>)>,
+    /// Every robot's ports, created when a plan naming it arrived, kept from then on.
+    ports: Vec<RobotPorts>,
+    /// For each robot of the running plan, in its order, its entry in `ports`.
+    running: Vec<usize>,
     /// The operator command server (`None` if it could not be created).
     commands: Option<CommandServer>,
     /// Whether the last command paused the fleet (answered in the response).
@@ -73,8 +73,8 @@ impl<'n> IceoryxSink<'n> {
         IceoryxSink {
             node,
             names,
-            publishers: Vec::new(),
-            subscribers: Vec::new(),
+            ports: Vec::new(),
+            running: Vec::new(),
             commands,
             paused: false,
             rejected_states: 0,
@@ -105,25 +105,41 @@ impl<'n> IceoryxSink<'n> {
     }
 }
 
-/// Reuses the port of `id` from `old`, or makes one (logging a failure as `what`).
-fn port_for<P>(
-    old: &mut Vec<(String, Option<P>)>,
-    id: &str,
-    what: &str,
-    make: impl FnOnce() -> Option<P>,
-) -> (String, Option<P>) {
-    let reused = old
-        .iter()
-        .position(|(known, _)| known == id)
-        .map(|i| old.swap_remove(i).1);
-    let port = reused.flatten().or_else(|| {
-        let p = make();
-        if p.is_none() {
-            eprintln!("kinofleet-executor: cannot create the {what} of robot {id:?}");
+/// One robot's ports (either `None` when its creation failed, logged once).
+struct RobotPorts {
+    id: String,
+    setpoints: Option<SetpointPublisher>,
+    states: Option<StateSubscriber>,
+}
+
+impl IceoryxSink<'_> {
+    /// The entry of robot `id` in `ports`, created (and a failure logged) if new.
+    fn ports_of(&mut self, id: &str) -> usize {
+        if let Some(k) = self.ports.iter().position(|p| p.id == id) {
+            return k;
         }
-        p
-    });
-    (id.to_string(), port)
+        let setpoints = self.publisher(id);
+        let states = self.subscriber(id);
+        for (missing, what) in [
+            (setpoints.is_none(), "setpoint publisher"),
+            (states.is_none(), "state subscriber"),
+        ] {
+            if missing {
+                eprintln!("kinofleet-executor: cannot create the {what} of robot {id:?}");
+            }
+        }
+        self.ports.push(RobotPorts {
+            id: id.to_string(),
+            setpoints,
+            states,
+        });
+        self.ports.len() - 1
+    }
+
+    /// Robot `i` of the running plan's ports.
+    fn running_ports(&self, i: usize) -> Option<&RobotPorts> {
+        self.running.get(i).map(|&k| &self.ports[k])
+    }
 }
 
 /// The newest sane state waiting on `subscriber`; malformed ones are counted in `rejected`.
@@ -154,16 +170,19 @@ impl RobotLink for IceoryxSink<'_> {
                 ..*sp
             };
             // A robot without a publisher (creation failed) counts as unsent.
-            match self.publishers.get(sp.robot as usize) {
-                Some((_, Some(p))) if p.send_copy(stamped).is_ok() => {}
+            let publisher = self
+                .running_ports(sp.robot as usize)
+                .and_then(|p| p.setpoints.as_ref());
+            match publisher {
+                Some(p) if p.send_copy(stamped).is_ok() => {}
                 _ => self.send_failures += 1,
             }
         }
     }
 
     fn states(&mut self, into: &mut [Option<Report>]) {
-        for (slot, (_, subscriber)) in into.iter_mut().zip(&self.subscribers) {
-            if let Some(s) = subscriber {
+        for (slot, &k) in into.iter_mut().zip(&self.running) {
+            if let Some(s) = &self.ports[k].states {
                 *slot = newest_state(s, &mut self.rejected_states);
             }
         }
@@ -199,18 +218,19 @@ impl RobotLink for IceoryxSink<'_> {
         taken
     }
 
-    fn plan_changed(&mut self, plan: &ActivePlan) {
-        let mut old = std::mem::take(&mut self.publishers);
-        let mut old_subscribers = std::mem::take(&mut self.subscribers);
+    fn plan_offered(&mut self, plan: &ActivePlan) {
         for robot in &plan.robots {
-            let publisher = port_for(&mut old, &robot.id, "setpoint publisher", || {
-                self.publisher(&robot.id)
-            });
-            self.publishers.push(publisher);
-            let subscriber = port_for(&mut old_subscribers, &robot.id, "state subscriber", || {
-                self.subscriber(&robot.id)
-            });
-            self.subscribers.push(subscriber);
+            self.ports_of(&robot.id);
+        }
+    }
+
+    fn plan_changed(&mut self, plan: &ActivePlan) {
+        // Every robot's ports exist since the plan arrived (`plan_offered`); a plan that
+        // became current without being offered first still gets them, here.
+        self.running.clear();
+        for robot in &plan.robots {
+            let k = self.ports_of(&robot.id);
+            self.running.push(k);
         }
     }
 }

@@ -235,9 +235,14 @@ fn overruns_skip_missed_deadlines_instead_of_bunching_ticks() {
     assert!(clock.now_ns() > START);
 }
 
-/// Counts plan changes and setpoint deliveries.
+/// Counts plan arrivals, plan changes and setpoint deliveries.
 struct ChangeCounter {
+    /// Plans offered, with the tick they arrived on.
+    offered: Vec<(u64, usize)>,
+    ticks: usize,
     changes: Vec<u64>,
+    /// Plans that became current on the tick they arrived (their ports made on that tick).
+    changed_on_arrival: Vec<u64>,
     delivered_before_first_change: usize,
 }
 
@@ -245,25 +250,45 @@ impl RobotLink for ChangeCounter {
     fn states(&mut self, _into: &mut [Option<Report>]) {}
 
     fn deliver(&mut self, setpoints: &[SetpointMsg]) {
+        self.ticks += 1;
         if self.changes.is_empty() && !setpoints.is_empty() {
             self.delivered_before_first_change += 1;
         }
     }
 
+    fn plan_offered(&mut self, plan: &ActivePlan) {
+        self.offered.push((plan.schedule_id, self.ticks));
+    }
+
     fn plan_changed(&mut self, plan: &ActivePlan) {
         self.changes.push(plan.schedule_id);
+        let arrived = self.offered.iter().find(|(id, _)| *id == plan.schedule_id);
+        match arrived {
+            Some((_, tick)) if *tick == self.ticks => {
+                self.changed_on_arrival.push(plan.schedule_id)
+            }
+            Some(_) => {}
+            None => panic!(
+                "plan {} became current without arriving first",
+                plan.schedule_id
+            ),
+        }
     }
 }
 
 /// Regression: the first plan became current inside `offer`, so the loop never saw it change
-/// and no per-robot outputs were prepared.
+/// and no per-robot outputs were prepared. And (issue 17, the take-over spike): every plan is
+/// offered to the link when it arrives, so its ports exist before its take-over tick.
 #[test]
 fn plan_changed_fires_for_the_very_first_plan_and_each_take_over() {
     let fleet = scenario("cross5");
     let doc = fastest_schedule(&fleet);
     let clock = SimClock::new(START);
     let mut sink = ChangeCounter {
+        offered: Vec::new(),
+        ticks: 0,
         changes: Vec::new(),
+        changed_on_arrival: Vec::new(),
         delivered_before_first_change: 0,
     };
     let plans = vec![
@@ -271,7 +296,11 @@ fn plan_changed_fires_for_the_very_first_plan_and_each_take_over() {
         plan(&fleet, &doc, 2, START, START + 50_000_000),
     ];
     run_simulated(&clock, 1_000_000, 100, plans, &mut sink);
+    let offered: Vec<u64> = sink.offered.iter().map(|(id, _)| *id).collect();
+    assert_eq!(offered, vec![1, 2]);
     assert_eq!(sink.changes, vec![1, 2]);
+    // The first plan starts at once (it is due on arrival); the replan 50 ms later must not.
+    assert_eq!(sink.changed_on_arrival, vec![1]);
     assert_eq!(sink.delivered_before_first_change, 0);
 }
 

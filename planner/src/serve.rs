@@ -228,21 +228,35 @@ impl Server {
         self.refused = refused;
         let position = self.published.iter().position(|(id, _)| *id == refused)?;
         let (kept, plan) = self.published.get(position.checked_sub(1)?)?.clone();
+        let robot = self.published[position]
+            .1
+            .fleet
+            .robots
+            .get(status.last_refusal_robot as usize)
+            .map_or_else(|| "?".to_string(), |r| r.body.id.clone());
         self.published.truncate(position);
         self.running = plan;
         Some(format!(
-            "the executor refused schedule {refused} at its take-over (the robots' commands were not continuous with it); replanning continues from schedule {kept}"
+            "the executor refused schedule {refused} at its take-over: robot {robot}: {} (by {:.3}); replanning continues from schedule {kept}",
+            kinofleet_shared::ipc::refusal_reason(status.last_refusal),
+            status.last_refusal_by
         ))
     }
 
-    /// Where the executor's latest status puts each robot, when it is fresh and names this
-    /// fleet: behind its schedule by its delay, standing where a held robot's command is, or
-    /// where a lost robot's command comes to rest (its clock then stands still until the
-    /// switch). Empty without such a status (the running
-    /// schedule predicts).
-    fn measured(&self) -> Vec<Option<Measured>> {
+    /// Where the executor's latest status puts each robot at schedule time `t_switch`, when
+    /// the status is fresh and reports the schedule this plan continues: behind its schedule
+    /// by its delay as it will be then (a late clock skips the rests it meets:
+    /// `Profile::late_clock`), standing where a held robot's command is, or where a lost
+    /// robot's command comes to rest (its clock then stands still until the switch). Empty
+    /// without such a status: the running schedule predicts. In particular while the newest
+    /// schedule waits for its take-over, the status measures the one before it, whose delays
+    /// the newest already plans for (it resets the clocks at its switch): counting them again
+    /// would put the late robots behind where they will be.
+    fn measured(&self, t_switch: f64) -> Vec<Option<Measured>> {
+        let continued = self.published.back().map(|(id, _)| *id);
         let Some(status) = self.executor.filter(|s| {
             s.robot_count as usize == self.running.fleet.robots.len()
+                && Some(s.schedule_id) == continued
                 && monotonic_now_ns().saturating_sub(s.stamp_ns) < STATUS_FRESH_NS
                 && s.flags & EXECUTOR_FINAL == 0
         }) else {
@@ -269,7 +283,13 @@ impl Server {
                         s: s.min(robot.body.path.length()),
                     })
                 } else if delay > MEASURED_DELAY {
-                    Some(Measured::Behind { lag: delay })
+                    let t = self.schedule_time(status.stamp_ns);
+                    let clock = self
+                        .running
+                        .profile(i)
+                        .map_or(t_switch - delay, |p| p.late_clock(t - delay, t, t_switch));
+                    let lag = t_switch - clock;
+                    (lag > MEASURED_DELAY).then_some(Measured::Behind { lag })
                 } else {
                     None
                 }
@@ -379,7 +399,7 @@ impl Server {
         // A replan that panics (a bug) must not take the fleet's planner down: the request is
         // refused with the panic's message and the running schedule continues.
         let running = &self.running;
-        let measured = self.measured();
+        let measured = self.measured(t_switch);
         let resets = measured.iter().any(Option::is_some);
         let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             let budget = OrderBudget {

@@ -298,6 +298,42 @@ impl Profile {
         }
     }
 
+    /// The clock at fleet time `to` of a body that follows this profile on its own clock,
+    /// `tau` at fleet time `from`: the clock runs with the fleet's and, while it is behind
+    /// (`tau < t`), skips ahead through every rest it meets, up to the fleet's time (a
+    /// shortened wait changes no motion). This is the executor's catch-up rule for a robot
+    /// locked onto its schedule, and what the planner predicts a late robot's clock with.
+    pub fn late_clock(&self, tau: f64, from: f64, to: f64) -> f64 {
+        let (mut tau, mut t) = (tau, from);
+        loop {
+            if tau < t
+                && let Some(end) = self.rest_until(tau)
+            {
+                tau = tau.max(end.min(t));
+            }
+            let remaining = to - t;
+            if remaining <= 0.0 {
+                return tau;
+            }
+            // Run with the fleet up to the next rest (while still behind) or to `to`.
+            let step = match self.next_rest_start(tau) {
+                Some(start) if tau < t => (start - tau).min(remaining),
+                _ => remaining,
+            };
+            tau += step;
+            t += step;
+        }
+    }
+
+    /// The first time after `t` at which a rest begins (`None`: no rest ahead).
+    fn next_rest_start(&self, t: f64) -> Option<f64> {
+        let last = self.phases.len().checked_sub(1)?;
+        self.phases[..last]
+            .iter()
+            .find(|p| p.t > t && p.v == 0.0 && p.a == 0.0)
+            .map(|p| p.t)
+    }
+
     /// The first time the body reaches arc length `s` or beyond (0 if it starts there;
     /// infinite if it never does). Arc length never decreases along a valid profile.
     pub fn time_reaching(&self, s: f64) -> f64 {
@@ -414,6 +450,53 @@ mod tests {
         );
     }
 
+    /// Drives to s = 2, waits there from t = 4 to t = 7, drives on to s = 4.
+    fn waiting() -> Profile {
+        Profile::new(
+            vec![
+                Phase {
+                    t: 0.0,
+                    s: 0.0,
+                    v: 0.0,
+                    a: 0.5,
+                },
+                Phase {
+                    t: 2.0,
+                    s: 1.0,
+                    v: 1.0,
+                    a: -0.5,
+                },
+                Phase {
+                    t: 4.0,
+                    s: 2.0,
+                    v: 0.0,
+                    a: 0.0,
+                },
+                Phase {
+                    t: 7.0,
+                    s: 2.0,
+                    v: 0.0,
+                    a: 0.5,
+                },
+                Phase {
+                    t: 9.0,
+                    s: 3.0,
+                    v: 1.0,
+                    a: -0.5,
+                },
+                Phase {
+                    t: 11.0,
+                    s: 4.0,
+                    v: 0.0,
+                    a: 0.0,
+                },
+            ],
+            4.0,
+            Some(&LIMITS),
+        )
+        .expect("valid")
+    }
+
     #[test]
     fn reaching_and_leaving_times_invert_the_profile() {
         let p = Profile::new(trapezoid(), 20.0, Some(&LIMITS)).expect("valid");
@@ -423,48 +506,26 @@ mod tests {
         assert!((p.time_leaving(10.0) - 11.0).abs() < 1e-12);
         assert!((p.time_reaching(20.0) - 22.0).abs() < 1e-9);
         assert_eq!(p.time_leaving(20.0), f64::INFINITY);
-        // a wait at s = 1 from t = 2 to t = 5
-        let waiting = vec![
-            Phase {
-                t: 0.0,
-                s: 0.0,
-                v: 0.0,
-                a: 0.5,
-            },
-            Phase {
-                t: 2.0,
-                s: 1.0,
-                v: 1.0,
-                a: -0.5,
-            },
-            Phase {
-                t: 4.0,
-                s: 2.0,
-                v: 0.0,
-                a: 0.0,
-            },
-            Phase {
-                t: 7.0,
-                s: 2.0,
-                v: 0.0,
-                a: 0.5,
-            },
-            Phase {
-                t: 9.0,
-                s: 3.0,
-                v: 1.0,
-                a: -0.5,
-            },
-            Phase {
-                t: 11.0,
-                s: 4.0,
-                v: 0.0,
-                a: 0.0,
-            },
-        ];
-        let w = Profile::new(waiting, 4.0, Some(&LIMITS)).expect("valid");
+        let w = waiting();
         assert!((w.time_reaching(2.0) - 4.0).abs() < 1e-12);
         assert!((w.time_leaving(2.0) - 7.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_late_clock_skips_the_rests_it_meets_and_never_passes_the_fleet() {
+        let w = waiting();
+        // 1 s late while driving: runs with the fleet until the rest at t = 4, skips 1 s of
+        // it, on time from there.
+        assert!((w.late_clock(1.0, 2.0, 3.0) - 2.0).abs() < 1e-12);
+        assert!((w.late_clock(1.0, 2.0, 6.0) - 6.0).abs() < 1e-12);
+        assert!((w.late_clock(1.0, 2.0, 10.0) - 10.0).abs() < 1e-12);
+        // 5 s late: the 3 s rest takes 3 s off, 2 s remain.
+        assert!((w.late_clock(0.0, 5.0, 12.0) - 10.0).abs() < 1e-12);
+        // Inside the rest and late: jumps to its end at once.
+        assert!((w.late_clock(4.5, 9.0, 9.0) - 7.0).abs() < 1e-12);
+        // On time or early: runs with the fleet, through the rest.
+        assert!((w.late_clock(4.0, 4.0, 6.0) - 6.0).abs() < 1e-12);
+        assert!((w.late_clock(5.0, 4.0, 6.0) - 7.0).abs() < 1e-12);
     }
 
     #[test]

@@ -446,12 +446,7 @@ impl Governor {
     /// The locked clock's next value: `dt` on, and further, up to the fleet's time `t`,
     /// through a planned rest (a robot behind the fleet shortens its waits).
     fn catch_up(&self, plan: &ActivePlan, i: usize, t: f64, dt: f64) -> f64 {
-        let profile = &plan.robots[i].profile;
-        let tau = self.tau + dt;
-        match profile.rest_until(tau) {
-            Some(end) if tau < t => tau.max(end.min(t)),
-            _ => tau,
-        }
+        plan.robots[i].profile.late_clock(self.tau, t - dt, t)
     }
 }
 

@@ -196,7 +196,7 @@ pub struct SetpointMsg {
 
 /// The executor's status, published a few times per second.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::ExecutorStatusV5")]
+#[type_name("kinofleet::ExecutorStatusV6")]
 #[repr(C)]
 pub struct ExecutorStatusMsg {
     /// [`MESSAGE_VERSION`].
@@ -231,6 +231,13 @@ pub struct ExecutorStatusMsg {
     pub refused_takeovers: u64,
     /// The last schedule so refused (0: none).
     pub last_refused_schedule: u64,
+    /// Why it was refused: one of the `REFUSED_*` codes (0: none).
+    pub last_refusal: u32,
+    /// The robot (index in the refused schedule) whose command could not continue on it.
+    pub last_refusal_robot: u32,
+    /// The refusal's figure: how far off the new path or plan, or past the stop line, m;
+    /// the speed difference for [`REFUSED_OFF_PLAN_SPEED`], m/s.
+    pub last_refusal_by: f64,
     /// [`EXECUTOR_FINAL`], [`EXECUTOR_PAUSED`].
     pub flags: u64,
     /// Per robot: how far its own schedule clock is behind the fleet's, schedule s.
@@ -245,6 +252,30 @@ pub struct ExecutorStatusMsg {
     /// at its braking limit, at most its nearest unreleased stop line (a held robot's rest,
     /// what a replan from the robots' states starts a standing robot from).
     pub rest_s: [f32; MAX_ROBOTS],
+}
+
+/// [`ExecutorStatusMsg::last_refusal`]: the robot's command is not on its new path.
+pub const REFUSED_OFF_PATH: u32 = 1;
+/// [`ExecutorStatusMsg::last_refusal`]: the command is too far from the new plan's position
+/// at the robot's clock (ahead of it, or behind by more than a governed robot may rejoin).
+pub const REFUSED_OFF_PLAN_POSITION: u32 = 2;
+/// [`ExecutorStatusMsg::last_refusal`]: the command's speed is too far from the new plan's.
+pub const REFUSED_OFF_PLAN_SPEED: u32 = 3;
+/// [`ExecutorStatusMsg::last_refusal`]: the command cannot stop before a stop line of the
+/// new plan whose gate is not released.
+pub const REFUSED_CANNOT_STOP: u32 = 4;
+
+/// What a [`ExecutorStatusMsg::last_refusal`] code means, for logs.
+pub fn refusal_reason(code: u32) -> &'static str {
+    match code {
+        REFUSED_OFF_PATH => "its command is off the new path",
+        REFUSED_OFF_PLAN_POSITION => "its command is too far from the new plan's position",
+        REFUSED_OFF_PLAN_SPEED => "its command's speed is too far from the new plan's",
+        REFUSED_CANNOT_STOP => {
+            "its command cannot stop before an unreleased stop line of the new plan"
+        }
+        _ => "no reason recorded",
+    }
 }
 
 /// [`ExecutorStatusMsg::flags`] bit: the loop has ended; this is its last status.
