@@ -36,6 +36,52 @@ impl Clock for MonotonicClock {
     }
 }
 
+/// CLOCK_MONOTONIC with a hybrid wake: sleeps until `spin_ns` before the deadline, then spins
+/// on the clock until it. When to use: a loop whose wake-up latency matters more than a core's
+/// idle time (the spin absorbs the kernel's timer slack and wake-up path); the time spent
+/// spinning is counted, so a report can state the budget it cost.
+#[derive(Debug, Default)]
+pub struct HybridClock {
+    spin_ns: u64,
+    spun_ns: AtomicU64,
+}
+
+impl HybridClock {
+    /// Wakes `spin_ns` early and spins the rest (0: a plain absolute sleep).
+    pub fn new(spin_ns: u64) -> HybridClock {
+        HybridClock {
+            spin_ns,
+            spun_ns: AtomicU64::new(0),
+        }
+    }
+
+    /// Total time spent spinning so far, ns.
+    pub fn spun_ns(&self) -> u64 {
+        self.spun_ns.load(Ordering::Relaxed)
+    }
+}
+
+impl Clock for HybridClock {
+    fn now_ns(&self) -> u64 {
+        MonotonicClock.now_ns()
+    }
+
+    fn sleep_until(&self, deadline_ns: u64) {
+        MonotonicClock.sleep_until(deadline_ns.saturating_sub(self.spin_ns));
+        let began = self.now_ns();
+        if began >= deadline_ns {
+            return;
+        }
+        let mut now = began;
+        while now < deadline_ns {
+            std::hint::spin_loop();
+            now = self.now_ns();
+        }
+        self.spun_ns
+            .fetch_add(now.saturating_sub(began), Ordering::Relaxed);
+    }
+}
+
 /// Simulated time: `sleep_until` jumps to the deadline plus a programmable wake-up delay, so a
 /// test can run hours of loop in milliseconds and inject jitter.
 #[derive(Debug, Default)]
@@ -92,6 +138,21 @@ mod tests {
         );
         // a deadline in the past returns at once (a watchdog, not a timing assertion)
         c.sleep_until(t0);
+    }
+
+    #[test]
+    fn hybrid_clock_never_wakes_early_and_counts_its_spin() {
+        let c = HybridClock::new(200_000);
+        for _ in 0..20 {
+            let deadline = c.now_ns() + 500_000;
+            c.sleep_until(deadline);
+            let woke = c.now_ns();
+            assert!(woke >= deadline, "woke {} ns early", deadline - woke);
+        }
+        // A deadline in the past neither sleeps nor spins.
+        let spun = c.spun_ns();
+        c.sleep_until(c.now_ns().saturating_sub(1_000_000));
+        assert_eq!(c.spun_ns(), spun);
     }
 
     #[test]

@@ -15,12 +15,17 @@
 //! - [`run`]: the loop itself, generic over clock and setpoint sink.
 //! - [`receiver`]: the receiver thread that validates schedules into plans off the loop.
 //! - [`sink`]: setpoints and statuses to iceoryx2.
+//! - [`realtime`]: SCHED_FIFO, locked memory, prefaulted stack, CPU affinity.
+//! - [`latency`]: `kinofleet-executor latency`, the loop measured as cyclictest measures a
+//!   machine, beside a reference thread.
 #![forbid(unsafe_code)]
 
 pub mod clock;
 pub mod executor;
 pub mod gating;
+pub mod latency;
 pub mod plan;
+pub mod realtime;
 pub mod receiver;
 pub mod run;
 pub mod sink;

@@ -8,7 +8,9 @@ use iceoryx2::prelude::*;
 use kinofleet_executor::clock::MonotonicClock;
 use kinofleet_executor::executor::{DEFAULT_SETPOINT_HORIZON_NS, Executor};
 use kinofleet_executor::gating::{DEFAULT_LEAD_LIMIT, DEFAULT_STATE_TIMEOUT_NS, GatingConfig};
+use kinofleet_executor::latency::{self, FleetSource, LatencyOptions};
 use kinofleet_executor::plan::ActivePlan;
+use kinofleet_executor::realtime::{go_realtime, lock_memory, prefault_stack};
 use kinofleet_executor::receiver::{ReceiverShared, receive};
 use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, run};
 use kinofleet_executor::sink::IceoryxSink;
@@ -72,6 +74,46 @@ enum Command {
         #[arg(long)]
         open_loop: bool,
     },
+    /// Measures the loop as cyclictest measures a machine: drives a fleet open loop (no robot
+    /// moves) with the same loop and iceoryx2 publishing as `run`, beside a reference thread.
+    Latency {
+        /// Drive this scenario's robots (on their uncoordinated schedule).
+        #[arg(long, conflicts_with = "robots")]
+        scenario: Option<std::path::PathBuf>,
+        /// Or a synthetic fleet of this many robots (1 to 64).
+        #[arg(long, default_value_t = 12)]
+        robots: usize,
+        /// Loop rate, Hz.
+        #[arg(long, default_value_t = 1000.0, value_parser = positive)]
+        rate: f64,
+        /// Measured time, s.
+        #[arg(long, default_value_t = 20.0, value_parser = positive)]
+        seconds: f64,
+        /// SCHED_FIFO priority of the loop and the reference thread (0: normal scheduler).
+        #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(u8).range(0..=99))]
+        priority: u8,
+        /// Pin the loop and the reference thread to this CPU.
+        #[arg(long)]
+        cpu: Option<usize>,
+        /// Hybrid wake: sleep until this long before each deadline, then spin, us.
+        #[arg(long, default_value_t = 0.0)]
+        spin_us: f64,
+        /// Skip the reference thread.
+        #[arg(long)]
+        no_reference: bool,
+        /// Start this many CPU hogs beside the loop (busy loops, normal scheduler).
+        #[arg(long, default_value_t = 0)]
+        hogs: usize,
+        /// Start a busy-polling endpoint subscribed to every robot (setpoint latency).
+        #[arg(long)]
+        endpoints: bool,
+        /// Write the report as JSON here.
+        #[arg(long)]
+        json: Option<std::path::PathBuf>,
+        /// Write the histogram and jitter over time as SVG here.
+        #[arg(long)]
+        svg: Option<std::path::PathBuf>,
+    },
     /// Pauses the fleet: every robot brakes within its limits and holds.
     Pause {
         /// Service prefix of the fleet.
@@ -96,50 +138,6 @@ fn line(name: &str, p: Percentiles) -> String {
         us(p.max),
         p.count
     )
-}
-
-/// Puts the calling (loop) thread under SCHED_FIFO; logs and continues when not permitted.
-fn go_realtime(priority: u8) {
-    use thread_priority::{
-        RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
-        set_thread_priority_and_policy, thread_native_id,
-    };
-    if priority == 0 {
-        eprintln!(
-            "kinofleet-executor: SCHED_FIFO not requested; the loop runs under the normal scheduler"
-        );
-        return;
-    }
-    let Ok(value) = ThreadPriorityValue::try_from(priority) else {
-        eprintln!(
-            "kinofleet-executor: priority {priority} is out of range; the loop runs under the normal scheduler"
-        );
-        return;
-    };
-    let policy = ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo);
-    match set_thread_priority_and_policy(
-        thread_native_id(),
-        ThreadPriority::Crossplatform(value),
-        policy,
-    ) {
-        Ok(()) => {
-            eprintln!("kinofleet-executor: loop thread runs SCHED_FIFO at priority {priority}")
-        }
-        Err(e) => eprintln!(
-            "kinofleet-executor: SCHED_FIFO not permitted ({e:?}); the loop runs under the normal scheduler"
-        ),
-    }
-}
-
-/// Locks memory so page faults do not stall the loop; logs and continues when not permitted.
-fn lock_memory() {
-    use nix::sys::mman::{MlockAllFlags, mlockall};
-    match mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE) {
-        Ok(()) => eprintln!("kinofleet-executor: memory locked (mlockall)"),
-        Err(e) => eprintln!(
-            "kinofleet-executor: mlockall not permitted ({e}); running without locked memory"
-        ),
-    }
 }
 
 fn main() -> ExitCode {
@@ -174,9 +172,63 @@ fn main() -> ExitCode {
             };
             run_executor(&prefix, &settings)
         }
+        Command::Latency {
+            scenario,
+            robots,
+            rate,
+            seconds,
+            priority,
+            cpu,
+            spin_us,
+            no_reference,
+            hogs,
+            endpoints,
+            json,
+            svg,
+        } => {
+            let options = LatencyOptions {
+                fleet: scenario.map_or(FleetSource::Synthetic(robots), FleetSource::Scenario),
+                rate_hz: rate,
+                seconds,
+                priority,
+                cpu,
+                spin_ns: (spin_us.max(0.0) * 1e3).round() as u64,
+                reference: !no_reference,
+                hogs,
+                endpoints,
+            };
+            run_latency(&options, json.as_deref(), svg.as_deref())
+        }
         Command::Pause { prefix } => run_command(&prefix, COMMAND_PAUSE),
         Command::Resume { prefix } => run_command(&prefix, COMMAND_RESUME),
     }
+}
+
+/// `latency`: measures, prints the table, writes the JSON and SVG when asked.
+fn run_latency(
+    options: &LatencyOptions,
+    json: Option<&std::path::Path>,
+    svg: Option<&std::path::Path>,
+) -> ExitCode {
+    let measured = match latency::measure(options) {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    println!("{}", measured.report.table());
+    let outputs = [
+        json.map(|p| (p, measured.report.json().to_string() + "\n")),
+        svg.map(|p| (p, latency::svg::render(&measured.stats, &measured.report))),
+    ];
+    for (path, text) in outputs.into_iter().flatten() {
+        if let Err(e) = std::fs::write(path, text) {
+            eprintln!("error: cannot write {}: {e}", path.display());
+            return ExitCode::FAILURE;
+        }
+    }
+    ExitCode::SUCCESS
 }
 
 /// How `run` was asked to run.
@@ -259,7 +311,7 @@ fn run_executor(prefix: &str, settings: &RunSettings) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    lock_memory();
+    eprintln!("kinofleet-executor: {}", lock_memory());
     let mut incoming = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
     let mut outgoing = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
     let (tx, rx) = incoming.split();
@@ -277,7 +329,11 @@ fn run_executor(prefix: &str, settings: &RunSettings) -> ExitCode {
                 return Err(format!("cannot create the executor node: {e}"));
             }
         };
-        go_realtime(realtime_priority);
+        eprintln!(
+            "kinofleet-executor: the loop thread runs {}",
+            go_realtime(realtime_priority)
+        );
+        prefault_stack();
         println!("ready: prefix {prefix}, {rate} Hz");
         let _ = std::io::stdout().flush();
         let mut sink = IceoryxSink::new(&node, names.clone(), &flags.rejected);

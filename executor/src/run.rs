@@ -109,7 +109,11 @@ pub fn run<C: Clock, S: RobotLink>(
         sink.deliver(executor.tick(woke, &reports));
         executor.retire(|old| handover.retired.enqueue(old));
         let done = clock.now_ns();
-        stats.record(woke.saturating_sub(deadline), done.saturating_sub(woke));
+        stats.record(
+            woke,
+            woke.saturating_sub(deadline),
+            done.saturating_sub(woke),
+        );
         if config.stop_when_finished && executor.idle_after(woke) {
             break;
         }

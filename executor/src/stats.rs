@@ -17,11 +17,25 @@ pub struct Percentiles {
     pub count: u64,
 }
 
-/// Jitter (actual minus intended wake time) and compute time per tick.
+/// One tick as the timeline keeps it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TickRecord {
+    /// When the tick woke, monotonic ns.
+    pub woke_ns: u64,
+    /// Its wake-up latency, ns.
+    pub jitter_ns: u64,
+    /// Its work, ns.
+    pub compute_ns: u64,
+}
+
+/// Jitter (actual minus intended wake time) and compute time per tick; optionally every tick
+/// in a timeline allocated up front (the latency tool's worst ticks and jitter over time).
 #[derive(Debug, Clone)]
 pub struct LoopStats {
     jitter: Histogram<u64>,
     compute: Histogram<u64>,
+    /// Every tick while capacity lasts (empty capacity: no timeline).
+    timeline: Vec<TickRecord>,
     /// Ticks whose work ended after the next deadline.
     pub overruns: u64,
     /// Deadlines skipped after overruns.
@@ -41,15 +55,47 @@ impl LoopStats {
         LoopStats {
             jitter: histogram(),
             compute: histogram(),
+            timeline: Vec::new(),
             overruns: 0,
             skipped: 0,
         }
     }
 
-    /// Records one tick (never allocates).
-    pub fn record(&mut self, jitter_ns: u64, compute_ns: u64) {
+    /// Like [`LoopStats::new`], also keeping the first `ticks` ticks in a timeline
+    /// allocated now.
+    pub fn with_timeline(ticks: usize) -> LoopStats {
+        LoopStats {
+            timeline: Vec::with_capacity(ticks),
+            ..LoopStats::new()
+        }
+    }
+
+    /// Records one tick that woke at `woke_ns` (never allocates).
+    pub fn record(&mut self, woke_ns: u64, jitter_ns: u64, compute_ns: u64) {
         self.jitter.saturating_record(jitter_ns.max(1));
         self.compute.saturating_record(compute_ns.max(1));
+        if self.timeline.len() < self.timeline.capacity() {
+            self.timeline.push(TickRecord {
+                woke_ns,
+                jitter_ns,
+                compute_ns,
+            });
+        }
+    }
+
+    /// The ticks kept (see [`LoopStats::with_timeline`]).
+    pub fn timeline(&self) -> &[TickRecord] {
+        &self.timeline
+    }
+
+    /// The jitter histogram, ns.
+    pub fn jitter_histogram(&self) -> &Histogram<u64> {
+        &self.jitter
+    }
+
+    /// The compute-time histogram, ns.
+    pub fn compute_histogram(&self) -> &Histogram<u64> {
+        &self.compute
     }
 
     fn percentiles(h: &Histogram<u64>) -> Percentiles {

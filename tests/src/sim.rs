@@ -494,11 +494,35 @@ impl KnownPaths {
     }
 }
 
-/// The setpoint extrapolated to `now_ns` as the endpoint contract allows: with its own
-/// acceleration, the speed held within `[0, v_max]`, and never past `valid_until_ns` (beyond
-/// it the reference stays where the extrapolation ended; the watchdog brakes the vehicle).
+/// The motion the endpoint contract has a vehicle follow at `now_ns` from its last setpoint
+/// `sp`: the setpoint extrapolated with its own acceleration, the speed held within
+/// `[0, v_max]`, up to `valid_until_ns`; from there braking to a stop with `d_max` (the
+/// watchdog). The tracking error is measured against it: a vehicle whose setpoints stop cannot
+/// stop on the spot, and must not run ahead of that braking.
+///
+/// Regression (CI, `three_robots_rerouted_at_once_mid_run_in_cross12`): the reference used to
+/// stand still at the horizon, so a 165 ms executor stall, which the watchdogs answered by
+/// braking as they must, was judged a 5.2 cm tracking error of every moving robot.
 pub fn reference(sp: &SetpointMsg, now_ns: u64, time_scale: f64, length: f64) -> Reference {
-    let until = now_ns.min(sp.valid_until_ns.max(sp.stamp_ns));
+    let horizon = sp.valid_until_ns.max(sp.stamp_ns);
+    let at = extrapolated(sp, now_ns.min(horizon), time_scale, length);
+    if now_ns <= horizon || at.v <= 0.0 {
+        return at;
+    }
+    let dt = ScheduleClock::new(horizon, time_scale)
+        .schedule_time(now_ns)
+        .max(0.0);
+    let v = (at.v - sp.d_max * dt).max(0.0);
+    let s = (at.s + (at.v * at.v - v * v) / (2.0 * sp.d_max)).min(length);
+    Reference {
+        s,
+        v: if s >= length { 0.0 } else { v },
+    }
+}
+
+/// The setpoint extrapolated to `until_ns` (at most its horizon) with its own acceleration,
+/// the speed held within `[0, v_max]`.
+fn extrapolated(sp: &SetpointMsg, until: u64, time_scale: f64, length: f64) -> Reference {
     let dt = ScheduleClock::new(sp.stamp_ns, time_scale)
         .schedule_time(until)
         .max(0.0);
@@ -851,12 +875,21 @@ mod tests {
     }
 
     #[test]
-    fn extrapolation_stops_at_the_validity_horizon_and_the_endpoint_goes_blind() {
+    fn past_the_validity_horizon_the_reference_brakes_with_d_max_and_the_endpoint_goes_blind() {
         let sp = setpoint(1.0, 0.0, 100_000_000);
         let at_horizon = reference(&sp, 1_100_000_000, 1.0, 100.0);
-        let later = reference(&sp, 3_000_000_000, 1.0, 100.0);
-        assert_eq!(at_horizon, later, "no extrapolation past the horizon");
-        assert!((later.s - 1.1).abs() < 1e-12);
+        assert!((at_horizon.s - 1.1).abs() < 1e-12 && at_horizon.v == 1.0);
+        // 1 s later: braked at 0.5 m/s^2 to 0.5 m/s over 0.75 m.
+        let braking = reference(&sp, 2_100_000_000, 1.0, 100.0);
+        assert!((braking.v - 0.5).abs() < 1e-12, "{braking:?}");
+        assert!((braking.s - 1.85).abs() < 1e-12, "{braking:?}");
+        // At rest 1 m (v^2 / 2 d_max) past the horizon, and there for good.
+        let later = reference(&sp, 9_000_000_000, 1.0, 100.0);
+        assert_eq!(later.v, 0.0);
+        assert!((later.s - 2.1).abs() < 1e-12, "{later:?}");
+        // Twice real time: the same braking in half the wall time.
+        let fast = reference(&sp, 1_600_000_000, 2.0, 100.0);
+        assert!((fast.v - 0.5).abs() < 1e-12, "{fast:?}");
         assert!(!is_blind(&sp, 1_100_000_000) && is_blind(&sp, 1_100_000_001));
     }
 

@@ -30,14 +30,14 @@ fn endpoints_brake_to_a_stop_within_their_braking_distance_when_the_executor_is_
     let summary = run_fleet(&c).unwrap_or_else(|e| panic!("fleet run failed: {e}"));
     let killed_at = summary.executor_killed_at.expect("the executor was killed");
     // Nothing but the consequences of stopping early, after the kill: robots short of their
-    // goals, off their (frozen) setpoints, perhaps touching. No jump, no limit broken, no gap.
+    // goals, perhaps touching. No jump, no limit broken, no gap, and no robot ahead of the
+    // braking its contract demands once its last setpoint expired.
     let unexpected: Vec<&TraceViolation> = summary
         .check
         .violations
         .iter()
         .filter(|v| match v {
             TraceViolation::NotArrived { .. } => false,
-            TraceViolation::BeyondMargin { t, .. } => *t < killed_at,
             TraceViolation::Overlap(Violation::Overlap { from, .. }) => *from < killed_at,
             _ => true,
         })
