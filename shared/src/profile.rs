@@ -399,32 +399,16 @@ pub fn carry(p: &Phase, t: f64) -> MotionState {
 mod tests {
     use super::*;
 
+    fn phase(t: f64, s: f64, v: f64, a: f64) -> Phase {
+        Phase { t, s, v, a }
+    }
+
     fn trapezoid() -> Vec<Phase> {
         vec![
-            Phase {
-                t: 0.0,
-                s: 0.0,
-                v: 0.0,
-                a: 0.5,
-            },
-            Phase {
-                t: 2.0,
-                s: 1.0,
-                v: 1.0,
-                a: 0.0,
-            },
-            Phase {
-                t: 20.0,
-                s: 19.0,
-                v: 1.0,
-                a: -0.5,
-            },
-            Phase {
-                t: 22.0,
-                s: 20.0,
-                v: 0.0,
-                a: 0.0,
-            },
+            phase(0.0, 0.0, 0.0, 0.5),
+            phase(2.0, 1.0, 1.0, 0.0),
+            phase(20.0, 19.0, 1.0, -0.5),
+            phase(22.0, 20.0, 0.0, 0.0),
         ]
     }
 
@@ -454,42 +438,12 @@ mod tests {
     fn waiting() -> Profile {
         Profile::new(
             vec![
-                Phase {
-                    t: 0.0,
-                    s: 0.0,
-                    v: 0.0,
-                    a: 0.5,
-                },
-                Phase {
-                    t: 2.0,
-                    s: 1.0,
-                    v: 1.0,
-                    a: -0.5,
-                },
-                Phase {
-                    t: 4.0,
-                    s: 2.0,
-                    v: 0.0,
-                    a: 0.0,
-                },
-                Phase {
-                    t: 7.0,
-                    s: 2.0,
-                    v: 0.0,
-                    a: 0.5,
-                },
-                Phase {
-                    t: 9.0,
-                    s: 3.0,
-                    v: 1.0,
-                    a: -0.5,
-                },
-                Phase {
-                    t: 11.0,
-                    s: 4.0,
-                    v: 0.0,
-                    a: 0.0,
-                },
+                phase(0.0, 0.0, 0.0, 0.5),
+                phase(2.0, 1.0, 1.0, -0.5),
+                phase(4.0, 2.0, 0.0, 0.0),
+                phase(7.0, 2.0, 0.0, 0.5),
+                phase(9.0, 3.0, 1.0, -0.5),
+                phase(11.0, 4.0, 0.0, 0.0),
             ],
             4.0,
             Some(&LIMITS),

@@ -206,36 +206,23 @@ fn drive(
     };
     let clock = HybridClock::new(options.spin_ns);
     let never = AtomicBool::new(false);
-    let mut config = LoopConfig {
-        period_ns,
-        max_ticks: Some(((WARM_UP_S * 1e9) as u64 / period_ns).max(1)),
-        stop_when_finished: false,
-        status_every: 0,
+    let mut run_for = |ticks: u64, stats: &mut LoopStats| {
+        let config = LoopConfig {
+            period_ns,
+            max_ticks: Some(ticks),
+            stop_when_finished: false,
+            status_every: 0,
+        };
+        let (executor, handover, sink) = (&mut executor, &mut handover, &mut sink);
+        run(&clock, config, executor, handover, sink, stats, &never);
     };
     // Warm-up: the plan arrives (ports are made) and takes over; its figures are dropped.
-    let mut warm_up = LoopStats::new();
-    run(
-        &clock,
-        config,
-        &mut executor,
-        &mut handover,
-        &mut sink,
-        &mut warm_up,
-        &never,
-    );
+    let warm_up_ticks = ((WARM_UP_S * 1e9) as u64 / period_ns).max(1);
+    run_for(warm_up_ticks, &mut LoopStats::new());
     let spun_before = clock.spun_ns();
     let mut stats = LoopStats::with_timeline(ticks as usize);
-    config.max_ticks = Some(ticks);
     let started_ns = clock.now_ns();
-    run(
-        &clock,
-        config,
-        &mut executor,
-        &mut handover,
-        &mut sink,
-        &mut stats,
-        &never,
-    );
+    run_for(ticks, &mut stats);
     let conditions = Conditions {
         rate_hz: options.rate_hz,
         seconds: options.seconds,
