@@ -1,7 +1,7 @@
 //! The executor's state between ticks ([`Executor`]) and one tick: plan take-over at exactly
 //! its stated time, and every robot's setpoint.
 
-use crate::gating::envelope::stopping_point;
+use crate::gating::envelope::{safe_extrapolation, stopping_point};
 use crate::gating::{Cap, GateBook, GatingConfig, Governor, LEAD_GAIN, LOCK_TOLERANCE, Report};
 use crate::plan::ActivePlan;
 use crate::stats::{LoopStats, Percentiles};
@@ -506,6 +506,15 @@ impl Executor {
         g.lost = !healthy;
         self.governors[i] = g;
         let pose = robot.path.pose_at(g.command.s);
+        // Valid for as long as the endpoint may extrapolate it and still brake before the
+        // next unreleased stop line: the gate invariant holds even if no setpoint follows.
+        let horizon = plan.clock.span(self.horizon_ns);
+        let safe = safe_extrapolation(&g.command, limit, &robot.limits, horizon);
+        let valid_ns = if horizon > 0.0 {
+            (self.horizon_ns as f64 * (safe / horizon)) as u64
+        } else {
+            0
+        };
         // Capacity equals MAX_ROBOTS, the most robots a plan can hold.
         let _ = self.setpoints.push(SetpointMsg {
             version: MESSAGE_VERSION,
@@ -520,7 +529,7 @@ impl Executor {
             a: g.command.a,
             pose: [pose.x, pose.y, pose.theta],
             curvature: robot.path.curvature_at(g.command.s),
-            valid_until_ns: now_ns.saturating_add(self.horizon_ns),
+            valid_until_ns: now_ns.saturating_add(valid_ns.min(self.horizon_ns)),
             v_max: robot.limits.v_max,
             a_max: robot.limits.a_max,
             d_max: robot.limits.d_max,

@@ -351,8 +351,27 @@ fn a_plan_that_would_jump_the_robots_is_refused_at_its_take_over_tick() {
     assert_eq!(step(&mut ex, START + 6 * second).0, Some(3));
 }
 
+/// Where an endpoint following `sp` on its own comes to rest: the setpoint extrapolated with
+/// its acceleration (speed within `[0, v_max]`) until `valid_until_ns`, then braking with
+/// `d_max` (the endpoint contract, written here independently of the executor).
+fn endpoint_rest(sp: &SetpointMsg) -> f64 {
+    let tau = (sp.valid_until_ns - sp.stamp_ns) as f64 * 1e-9;
+    let mut s = sp.s;
+    let mut v = sp.v;
+    let steps = 10_000;
+    let dt = tau / steps as f64;
+    for _ in 0..steps {
+        let next = (v + sp.a * dt).clamp(0.0, sp.v_max.max(sp.v));
+        s += (v + next) * dt / 2.0;
+        v = next;
+    }
+    s + v * v / (2.0 * sp.d_max)
+}
+
 /// What a replan from the robots' states starts a held robot from: the status names where its
-/// command comes to rest (its stop line while it still brakes for it), never behind it.
+/// command comes to rest (its stop line while it still brakes for it), never behind it. And
+/// whatever the executor's timing, a held robot's endpoint cannot pass the stop line: every
+/// setpoint is valid only as long as extrapolating it and then braking stops before the line.
 #[test]
 fn a_held_robots_status_says_where_its_command_comes_to_rest() {
     use kinofleet_executor::executor::DEFAULT_SETPOINT_HORIZON_NS;
@@ -380,7 +399,7 @@ fn a_held_robots_status_says_where_its_command_comes_to_rest() {
     // Robot 0 never moves (it stalled at its start); the others do what they are told.
     let mut reports: Vec<Option<Report>> = vec![None; n];
     let period = 10_000_000;
-    let (mut braking_seen, mut standing_seen) = (false, false);
+    let (mut braking_seen, mut standing_seen, mut shortened) = (false, false, false);
     for k in 0..4000u64 {
         let now = START + k * period;
         let _ = ex.take_over(now);
@@ -392,6 +411,14 @@ fn a_held_robots_status_says_where_its_command_comes_to_rest() {
         let setpoints = ex.tick(now, &reports).to_vec();
         for sp in setpoints.iter().filter(|sp| sp.robot != 0) {
             reports[sp.robot as usize] = Some(Report::on_track(sp.s, sp.v, now));
+        }
+        if let Some(sp) = setpoints.iter().find(|sp| sp.robot == 1) {
+            let rest = endpoint_rest(sp);
+            assert!(
+                rest <= stop_s + 1e-6,
+                "tick {k}: an endpoint left alone with {sp:?} would stop at {rest} m, past {stop_s} m"
+            );
+            shortened |= sp.valid_until_ns < sp.stamp_ns + DEFAULT_SETPOINT_HORIZON_NS;
         }
         let status = ex.status(now, &LoopStats::default());
         let g = ex.governors()[1];
@@ -412,4 +439,8 @@ fn a_held_robots_status_says_where_its_command_comes_to_rest() {
         }
     }
     assert!(braking_seen && standing_seen, "the gate never held robot 1");
+    assert!(
+        shortened,
+        "no setpoint's validity was cut short before the stop line"
+    );
 }

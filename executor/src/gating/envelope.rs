@@ -23,6 +23,55 @@ pub fn stopping_point(command: &Command, d_max: f64) -> f64 {
     command.s + command.v * command.v / (2.0 * d_max)
 }
 
+/// Where an endpoint extrapolating `command` for `tau` seconds with its own acceleration puts
+/// it (the endpoint contract: the speed held within `[0, v_max]`): arc length and speed.
+pub fn extrapolate(command: &Command, v_max: f64, tau: f64) -> (f64, f64) {
+    let (v, a) = (command.v, command.a);
+    let bound = if a < 0.0 { 0.0 } else { v_max.max(v) };
+    let ramp = if a == 0.0 {
+        0.0
+    } else {
+        ((bound - v) / a).clamp(0.0, tau)
+    };
+    let v_end = v + a * ramp;
+    let s = command.s + v * ramp + 0.5 * a * ramp * ramp + v_end * (tau - ramp);
+    (s, v_end.max(0.0))
+}
+
+/// Rounding allowed on "stops at or before the limit".
+const STOP_ROUNDING: f64 = 1e-9;
+
+/// The longest time, at most `horizon` (schedule seconds), an endpoint may extrapolate
+/// `command` ([`extrapolate`]) and then brake with `d_max` and still stop at or before `limit`.
+/// A setpoint is valid no longer than this, so the motion an endpoint may follow on its own
+/// (extrapolating, then braking by its watchdog) never passes an unreleased stop line,
+/// however late the next setpoint is. Exact up to `horizon / 2^40`; 0 for a command already
+/// past what lets it stop at `limit`.
+pub fn safe_extrapolation(command: &Command, limit: f64, limits: &Limits, horizon: f64) -> f64 {
+    let stops_before = |tau: f64| {
+        let (s, v) = extrapolate(command, limits.v_max, tau);
+        s + v * v / (2.0 * limits.d_max) <= limit + STOP_ROUNDING
+    };
+    if stops_before(horizon) {
+        return horizon;
+    }
+    if !stops_before(0.0) {
+        return 0.0;
+    }
+    // The stopping point is nondecreasing in tau (the acceleration is at least -d_max), so
+    // bisect between a safe and an unsafe time.
+    let (mut safe, mut unsafe_) = (0.0, horizon);
+    for _ in 0..40 {
+        let mid = 0.5 * (safe + unsafe_);
+        if stops_before(mid) {
+            safe = mid;
+        } else {
+            unsafe_ = mid;
+        }
+    }
+    safe
+}
+
 /// The largest speed at the end of a step of `dt` from `(s, v)` after which braking with
 /// `d_max` still stops at or before `limit` (the step's acceleration constant).
 fn envelope_speed(s: f64, v: f64, limit: f64, d_max: f64, dt: f64) -> f64 {
@@ -122,6 +171,43 @@ mod tests {
                 "{from:?} -> {next:?}"
             );
         }
+    }
+
+    #[test]
+    fn an_endpoint_extrapolating_for_the_safe_time_and_braking_never_passes_the_limit() {
+        let mut seed = 0x9E37_79B9_7F4A_7C15_u64;
+        let mut cut = 0;
+        for _ in 0..200_000 {
+            let limit = 5.0 * rng(&mut seed);
+            let s = limit * rng(&mut seed);
+            let v_room = (2.0 * LIMITS.d_max * (limit - s)).sqrt().min(LIMITS.v_max);
+            let command = Command {
+                s,
+                v: v_room * rng(&mut seed),
+                a: -LIMITS.d_max + (LIMITS.a_max + LIMITS.d_max) * rng(&mut seed),
+            };
+            let horizon = 0.4 * rng(&mut seed);
+            let tau = safe_extrapolation(&command, limit, &LIMITS, horizon);
+            assert!((0.0..=horizon).contains(&tau));
+            let stop = |tau: f64| {
+                let (s, v) = extrapolate(&command, LIMITS.v_max, tau);
+                s + v * v / (2.0 * LIMITS.d_max)
+            };
+            assert!(
+                stop(tau) <= limit + 1e-9,
+                "{command:?} for {tau} s passes {limit}"
+            );
+            // Tight: a little longer would pass it.
+            if tau < horizon {
+                cut += 1;
+                let longer = (tau + 1e-6).min(horizon);
+                assert!(
+                    stop(longer) > limit,
+                    "{command:?}: {tau} of {horizon} s is not tight"
+                );
+            }
+        }
+        assert!(cut > 1000, "only {cut} cases were cut short");
     }
 
     #[test]
