@@ -45,16 +45,19 @@ pub struct LoopStats {
 /// Largest value a histogram tracks exactly: 10 s in ns; larger values saturate.
 const HISTOGRAM_MAX_NS: u64 = 10_000_000_000;
 
+/// A latency histogram: 3 significant digits, 1 ns to 10 s (larger values saturate when
+/// recorded with `saturating_record`). Allocates.
+pub fn nanosecond_histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, HISTOGRAM_MAX_NS, 3)
+        .unwrap_or_else(|_| unreachable!("valid bounds"))
+}
+
 impl LoopStats {
-    /// Allocates both histograms (3 significant digits, 1 ns to 10 s).
+    /// Allocates both histograms ([`nanosecond_histogram`]).
     pub fn new() -> LoopStats {
-        let histogram = || {
-            Histogram::new_with_bounds(1, HISTOGRAM_MAX_NS, 3)
-                .unwrap_or_else(|_| unreachable!("valid bounds"))
-        };
         LoopStats {
-            jitter: histogram(),
-            compute: histogram(),
+            jitter: nanosecond_histogram(),
+            compute: nanosecond_histogram(),
             timeline: Vec::new(),
             overruns: 0,
             skipped: 0,

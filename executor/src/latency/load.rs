@@ -2,7 +2,7 @@
 //! busy-polling endpoint (which also measures the setpoint latency to it).
 
 use super::report::Quantiles;
-use hdrhistogram::Histogram;
+use crate::stats::nanosecond_histogram;
 use kinofleet_shared::ipc::ServiceNames;
 use kinofleet_shared::ipc::services::setpoint_service;
 use kinofleet_shared::time::monotonic_now_ns;
@@ -72,8 +72,7 @@ fn poll_setpoints(endpoint: &Endpoint<'_>) -> Result<Quantiles, String> {
                 .map_err(|e| format!("setpoint subscriber of {id}: {e}"))
         })
         .collect::<Result<Vec<_>, String>>()?;
-    let mut latency =
-        Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3).map_err(|e| e.to_string())?;
+    let mut latency = nanosecond_histogram();
     ready.store(true, Ordering::Release);
     while !stop.load(Ordering::Relaxed) {
         for subscriber in &subscribers {

@@ -141,7 +141,9 @@ pub fn measure(options: &LatencyOptions) -> Result<Measurement, LatencyError> {
         });
         // The load is in place before the loop starts (an endpoint subscribing to 64 robots
         // takes a while): the first ticks measure the loop, not the load's set-up.
-        while !endpoint_ready.load(Ordering::Acquire) {
+        while !endpoint_ready.load(Ordering::Acquire)
+            && !endpoint.as_ref().is_some_and(|h| h.is_finished())
+        {
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
         let reference = options.reference.then(|| {

@@ -7,7 +7,7 @@
 use super::report::Quantiles;
 use crate::clock::{Clock, MonotonicClock};
 use crate::realtime::{go_realtime, pin_to_cpu};
-use hdrhistogram::Histogram;
+use crate::stats::nanosecond_histogram;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// How the reference thread runs.
@@ -39,8 +39,7 @@ pub fn run(settings: ReferenceSettings, stop: &AtomicBool) -> ReferenceFigures {
         .cpu
         .map_or_else(|| "not pinned".to_string(), pin_to_cpu);
     let scheduler = go_realtime(settings.priority);
-    let mut jitter = Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3)
-        .unwrap_or_else(|_| unreachable!("valid bounds"));
+    let mut jitter = nanosecond_histogram();
     let clock = MonotonicClock;
     let period = settings.period_ns.max(1);
     let mut deadline = clock.now_ns() / period * period + period + period / 2;
