@@ -8,7 +8,8 @@ use crate::stats::{LoopStats, Percentiles};
 use kinofleet_shared::gating::Release;
 use kinofleet_shared::ipc::{
     EXECUTOR_PAUSED, ExecutorStatusMsg, MAX_ROBOTS, MESSAGE_VERSION, REFUSED_CANNOT_STOP,
-    REFUSED_OFF_PATH, REFUSED_OFF_PLAN_POSITION, REFUSED_OFF_PLAN_SPEED, SetpointMsg,
+    REFUSED_OFF_PATH, REFUSED_OFF_PLAN_POSITION, REFUSED_OFF_PLAN_SPEED, SETPOINT_HELD,
+    SetpointMsg,
 };
 use std::sync::Arc;
 
@@ -519,6 +520,7 @@ impl Executor {
         let _ = self.setpoints.push(SetpointMsg {
             version: MESSAGE_VERSION,
             robot: i as u32,
+            flags: if held { SETPOINT_HELD } else { 0 },
             schedule_id: plan.schedule_id,
             tick: self.tick,
             stamp_ns: now_ns,

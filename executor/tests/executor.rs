@@ -7,7 +7,7 @@ use kinofleet_executor::executor::Executor;
 use kinofleet_executor::gating::Report;
 use kinofleet_executor::plan::ActivePlan;
 use kinofleet_executor::run::RobotLink;
-use kinofleet_shared::ipc::{ScheduleMsg, SetpointMsg};
+use kinofleet_shared::ipc::{SETPOINT_HELD, ScheduleMsg, SetpointMsg};
 use support::{fastest_schedule, open_loop, plan, run_simulated, scenario, step};
 
 const START: u64 = 1_000_000_000_000;
@@ -429,6 +429,16 @@ fn a_held_robots_status_says_where_its_command_comes_to_rest() {
             g.command.s
         );
         assert!(g.command.s <= stop_s + 1e-9, "tick {k}: past the stop line");
+        // The endpoint is told of the hold too: its setpoint carries the flag exactly then.
+        for sp in &setpoints {
+            assert_eq!(
+                sp.flags & SETPOINT_HELD != 0,
+                status.held_mask & (1 << sp.robot) != 0,
+                "tick {k}: robot {}'s setpoint flags {:#x}",
+                sp.robot,
+                sp.flags
+            );
+        }
         if status.held_mask & 0b10 != 0 {
             assert!(
                 (rest - stop_s).abs() < 1e-4,

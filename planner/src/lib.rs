@@ -10,6 +10,7 @@
 //! - [`gates`]: a schedule's crossing order as gates on the robots' real progress.
 //! - [`schedule`]: planning end to end into a schedule document.
 //! - [`check`]: the independent schedule validator.
+//! - [`replay`]: a schedule or a trace as a self-contained, animated HTML page.
 //! - [`svg`], [`report`], [`bench`](mod@bench), [`synthetic`]: pictures, reports, benchmarks, test fleets.
 #![forbid(unsafe_code)]
 
@@ -18,6 +19,7 @@ pub mod check;
 pub mod coordination;
 pub mod gates;
 pub mod replan;
+pub mod replay;
 pub mod report;
 pub mod schedule;
 pub mod segments;

@@ -209,7 +209,7 @@ enum Command {
     CheckTrace {
         /// Scenario file.
         scenario: PathBuf,
-        /// Trace file (kinofleet-trace/1).
+        /// Trace file (kinofleet-trace/3; /2 and /1 of earlier versions are read too).
         trace: PathBuf,
         /// Time step of the overlap sweep, seconds.
         #[arg(long, default_value_t = DEFAULT_TIME_STEP, value_parser = positive)]
@@ -242,6 +242,26 @@ enum Command {
         /// Tracking-error budget, m.
         #[arg(long, default_value_t = DEFAULT_SERVE_MARGIN, value_parser = non_negative)]
         tracking_margin: f64,
+    },
+    /// Writes one self-contained HTML page (no network needed) that replays a schedule or a
+    /// recorded trace: the fleet moving on the floor, play/pause, speed, a timeline of waits,
+    /// and per robot its velocity, the zones it waits for and who holds them, and (traces) its
+    /// setpoint pose and tracking error.
+    Replay {
+        /// Scenario file.
+        scenario: PathBuf,
+        /// A schedule (`plan -o`) or a trace (`kinofleet-sim --trace`, the demo's trace).
+        input: PathBuf,
+        /// Where to write the page.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Time between the page's samples, s (it interpolates between them).
+        #[arg(long, default_value_t = kinofleet_planner::replay::DEFAULT_STEP, value_parser = positive)]
+        step: f64,
+        /// Tracking-error budget the plan used, m: zones are drawn on footprints grown by it
+        /// (default: 0 for a schedule, as `plan`; serve's 0.05 for a trace).
+        #[arg(long, value_parser = non_negative)]
+        tracking_margin: Option<f64>,
     },
     /// Validates a schedule against its scenario, independently of the planner's zones.
     /// Exit status: 0 valid, 1 invalid, 2 unusable input.
@@ -441,6 +461,13 @@ fn run(command: Command) -> Result<ExitCode, CliError> {
             schedule,
             time_step,
         } => run_check(&scenario, &schedule, time_step),
+        Command::Replay {
+            scenario,
+            input,
+            output,
+            step,
+            tracking_margin,
+        } => run_replay(&scenario, &input, &output, step, tracking_margin),
     }
 }
 
@@ -652,6 +679,47 @@ fn run_check(scenario: &Path, schedule: &Path, time_step: f64) -> Result<ExitCod
         report.steps,
         time_step,
         report.until
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_replay(
+    scenario: &Path,
+    input: &Path,
+    output: &Path,
+    step: f64,
+    tracking_margin: Option<f64>,
+) -> Result<ExitCode, CliError> {
+    use kinofleet_planner::replay::{self, ReplayConfig};
+    let fleet = load_fleet(scenario)?;
+    let text = std::fs::read_to_string(input)
+        .map_err(|e| CliError::bad_input(format!("cannot read {}: {e}", input.display())))?;
+    let config = |margin: f64| ReplayConfig {
+        step,
+        tracking_margin: tracking_margin.unwrap_or(margin),
+        ..ReplayConfig::default()
+    };
+    let doc = match serde_json::from_str::<ScheduleDoc>(&text) {
+        Ok(schedule) => replay::from_schedule(&fleet, &schedule, &config(0.0)),
+        Err(as_schedule) => {
+            let trace = TraceDoc::parse(&text).map_err(|as_trace| {
+                CliError::bad_input(format!(
+                    "{} is neither a kinofleet schedule ({as_schedule}) nor a trace ({as_trace})",
+                    input.display()
+                ))
+            })?;
+            replay::from_trace(&fleet, &trace, &config(DEFAULT_SERVE_MARGIN))
+        }
+    }
+    .map_err(|e| CliError::bad_input(format!("{}: {e}", input.display())))?;
+    write_file(output, &doc.html())?;
+    println!(
+        "replay of {} ({} robots, {:.2} s to {:.2} s) written to {}",
+        doc.source,
+        doc.robots.len(),
+        doc.start,
+        doc.end,
+        output.display()
     );
     Ok(ExitCode::SUCCESS)
 }

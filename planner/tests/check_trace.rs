@@ -12,7 +12,9 @@ use kinofleet_planner::check::trace::{
 };
 use kinofleet_planner::schedule::{PlanConfig, plan};
 use kinofleet_shared::Fleet;
-use kinofleet_shared::document::{RobotTraceDoc, ScheduleDoc, TRACE_FORMAT, TraceDoc, TraceSample};
+use kinofleet_shared::document::{
+    RobotTraceDoc, ScheduleDoc, SetpointRecord, TRACE_FORMAT, TraceDoc, TraceSample,
+};
 use kinofleet_shared::profile::Profile;
 
 const STEP: f64 = 0.005;
@@ -58,6 +60,7 @@ fn trace_with(
                         setpoint_t: t,
                         setpoint_v: planned.v,
                         error: (s - planned.s).abs(),
+                        setpoint: None,
                     }
                 })
                 .collect();
@@ -449,4 +452,29 @@ fn a_streamed_trace_reads_back_and_a_torn_last_line_marks_it_incomplete() {
             .iter()
             .any(|v| matches!(v, TraceViolation::Incomplete { .. }))
     );
+}
+
+#[test]
+fn version_2_samples_read_without_a_setpoint_pose_and_a_wrong_length_names_its_line() {
+    let header = r#"{"format":"kinofleet-trace/2","scenario":"poses4","time_scale":1.0}"#;
+    let v2 = format!(
+        "{header}\n{{\"robot\":\"r0\",\"sample\":[0,1,2,0,0,0,0,0,0]}}\n{{\"end\":{{}}}}\n"
+    );
+    let doc = TraceDoc::parse(&v2).expect("a version-2 trace reads");
+    assert_eq!(doc.robots[0].samples[0].setpoint, None);
+    let v3 = v2
+        .replace("kinofleet-trace/2", TRACE_FORMAT)
+        .replace("0,0,0,0,0]", "0,0,0,0,0,1.5,2.5,0.25,7.5,1]");
+    let doc = TraceDoc::parse(&v3).expect("a version-3 trace reads");
+    assert_eq!(
+        doc.robots[0].samples[0].setpoint,
+        Some(SetpointRecord {
+            pose: [1.5, 2.5, 0.25],
+            clock: 7.5,
+            held: true
+        })
+    );
+    let bad = v2.replace("0,0,0,0,0]", "0,0,0,0,0,1]");
+    let err = TraceDoc::parse(&bad).expect_err("10 values are neither version");
+    assert!(err.to_string().starts_with("line 2:"), "{err}");
 }

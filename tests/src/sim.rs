@@ -12,16 +12,16 @@ use iceoryx2::prelude::*;
 use kinofleet_executor::clock::{Clock, MonotonicClock};
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::{
-    LatencyDoc, RobotTraceDoc, TRACE_FORMAT, TakeoverDoc, TraceDoc, TraceEnd, TraceSample,
-    TraceWriter,
+    LatencyDoc, RobotTraceDoc, SetpointRecord, TRACE_FORMAT, TakeoverDoc, TraceDoc, TraceEnd,
+    TraceSample, TraceWriter,
 };
 use kinofleet_shared::dynamics::Limits;
 use kinofleet_shared::geometry::Footprint;
 use kinofleet_shared::ipc::IpcSetupError;
 use kinofleet_shared::ipc::services::{schedule_service, setpoint_service, state_service};
 use kinofleet_shared::ipc::{
-    MESSAGE_VERSION, STATE_ARRIVED, ScheduleMsg, ServiceNames, SetpointMsg, StateMsg,
-    decode_schedule,
+    MESSAGE_VERSION, SETPOINT_HELD, STATE_ARRIVED, ScheduleMsg, ServiceNames, SetpointMsg,
+    StateMsg, decode_schedule,
 };
 use kinofleet_shared::path::{Path, Pose};
 use kinofleet_shared::time::ScheduleClock;
@@ -279,11 +279,17 @@ struct SimRobot<'f> {
 #[derive(Debug, Clone, Copy)]
 struct Observed {
     pose: Pose,
+    /// Where its (extrapolated) setpoint puts it.
+    setpoint_pose: Pose,
     error: f64,
     /// The motion the vehicle follows: its reference, or itself while braking on its own.
     following: Reference,
     setpoint_t: f64,
     setpoint_v: f64,
+    /// The robot's own schedule clock of its setpoint, s.
+    clock: f64,
+    /// Whether its setpoint says a gate holds it.
+    held: bool,
     schedule_id: u64,
 }
 
@@ -371,12 +377,15 @@ impl SimRobot<'_> {
             pose,
             following,
             error: tracking_error(self.footprint, path, self.vehicle.s, r.s),
+            setpoint_pose: path.pose_at(r.s.min(length)),
             // The fleet's time of the setpoint's tick (its `t` is the robot's own, warped,
             // clock, which stands still while the robot is held).
             setpoint_t: t.map_or(sp.t, |t| {
                 t - (at_ns as f64 - sp.stamp_ns as f64) * config.time_scale * 1e-9
             }),
             setpoint_v: sp.v,
+            clock: sp.t,
+            held: sp.flags & SETPOINT_HELD != 0,
             schedule_id: *schedule_id,
         })
     }
@@ -391,6 +400,15 @@ impl SimRobot<'_> {
             setpoint_t: seen.setpoint_t,
             setpoint_v: seen.setpoint_v,
             error: seen.error,
+            setpoint: Some(SetpointRecord {
+                pose: [
+                    seen.setpoint_pose.x,
+                    seen.setpoint_pose.y,
+                    seen.setpoint_pose.theta,
+                ],
+                clock: seen.clock,
+                held: seen.held,
+            }),
         };
         self.samples.push(sample);
         sample
@@ -409,6 +427,7 @@ impl SimRobot<'_> {
         let path = self.path.as_ref().map_or(self.scenario_path, |(_, p)| p);
         Observed {
             pose: path.pose_at(self.vehicle.s),
+            setpoint_pose: path.pose_at(self.vehicle.s),
             following: Reference {
                 s: self.vehicle.s,
                 v: 0.0,
@@ -416,6 +435,8 @@ impl SimRobot<'_> {
             error: 0.0,
             setpoint_t: 0.0,
             setpoint_v: 0.0,
+            clock: 0.0,
+            held: false,
             schedule_id: 0,
         }
     }
@@ -847,6 +868,7 @@ mod tests {
         SetpointMsg {
             version: MESSAGE_VERSION,
             robot: 0,
+            flags: 0,
             schedule_id: 1,
             tick: 1,
             stamp_ns: 1_000_000_000,

@@ -3,6 +3,7 @@
 //! `check_trace`; the executor's statuses say who was held and who was lost.
 
 use kinofleet_planner::check::trace::TraceViolation;
+use kinofleet_planner::replay::{ReplayConfig, WaitKind, from_trace};
 use kinofleet_shared::ipc::{EXECUTOR_PAUSED, iceoryx_resources};
 use kinofleet_tests::fleet_run::{EndpointKill, FleetRunConfig, FleetRunSummary, run_fleet};
 
@@ -107,6 +108,34 @@ fn cross12_with_r03_stalled_five_seconds_mid_crossing_stays_apart_and_arrives() 
         holds(&summary)
     );
     assert!(holds(&summary) > 0, "the stall held somebody");
+    // The replay of the run tells the operator the same story: r03 stopped on its own, and
+    // a gate held somebody for r03.
+    let fleet = kinofleet_shared::Fleet::load(&c.scenario).expect("scenario");
+    let config = ReplayConfig {
+        tracking_margin: c.tracking_margin,
+        ..ReplayConfig::default()
+    };
+    let replay = from_trace(&fleet, &summary.summary.trace, &config).expect("replay of the trace");
+    let r03 = replay.robots.iter().find(|r| r.id == "r03").expect("r03");
+    let stall = r03
+        .waits
+        .iter()
+        // Stopped at 18 s, braking to rest by about 20 s, standing until 23 s.
+        .find(|w| w.from <= 21.0 && w.to >= 22.5)
+        .unwrap_or_else(|| panic!("the stall is a wait of r03: {:?}", r03.waits));
+    assert_eq!(
+        (stall.kind, &stall.by),
+        (WaitKind::Stopped, &None),
+        "a stall is nobody's hold: {stall:?}"
+    );
+    assert!(
+        replay
+            .robots
+            .iter()
+            .flat_map(|r| &r.waits)
+            .any(|w| w.kind == WaitKind::Held && w.by.as_deref() == Some("r03")),
+        "nobody is shown held for r03"
+    );
 }
 
 /// radial12 with r00 no longer reporting from 10 s on: its command brakes and holds, the

@@ -19,7 +19,9 @@
 
 use super::{Motion, Mover, Violation, push_moving_obstacles, sweep};
 use kinofleet_shared::Fleet;
-use kinofleet_shared::document::{TRACE_FORMAT, TRACE_FORMAT_V1, TraceDoc, TraceSample};
+use kinofleet_shared::document::{
+    TRACE_FORMAT, TRACE_FORMAT_V1, TRACE_FORMAT_V2, TraceDoc, TraceSample,
+};
 use kinofleet_shared::dynamics::Limits;
 use kinofleet_shared::path::{Pose, wrap_angle};
 use std::collections::HashMap;
@@ -407,7 +409,7 @@ pub fn check_trace(fleet: &Fleet, trace: &TraceDoc, config: &TraceCheckConfig) -
 /// Format, scenario name, and whether the recorder ended the trace.
 fn check_document(fleet: &Fleet, trace: &TraceDoc) -> Vec<TraceViolation> {
     let mut violations = Vec::new();
-    if trace.format != TRACE_FORMAT && trace.format != TRACE_FORMAT_V1 {
+    if ![TRACE_FORMAT, TRACE_FORMAT_V2, TRACE_FORMAT_V1].contains(&trace.format.as_str()) {
         violations.push(TraceViolation::Format(trace.format.clone()));
     }
     if trace.scenario != fleet.name {

@@ -13,6 +13,6 @@ pub use scenario::{
 };
 pub use schedule::{Phase, RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
 pub use trace::{
-    LatencyDoc, RobotTraceDoc, TRACE_FORMAT, TRACE_FORMAT_V1, TakeoverDoc, TraceDoc, TraceEnd,
-    TraceReadError, TraceSample, TraceWriter,
+    LatencyDoc, RobotTraceDoc, SetpointRecord, TRACE_FORMAT, TRACE_FORMAT_V1, TRACE_FORMAT_V2,
+    TakeoverDoc, TraceDoc, TraceEnd, TraceReadError, TraceSample, TraceWriter,
 };

@@ -6,21 +6,28 @@
 //! [`TRACE_FORMAT_V1`] of earlier versions):
 //!
 //! ```text
-//! {"format":"kinofleet-trace/2","scenario":"cross12","time_scale":4.0,"record_step":0.005}
+//! {"format":"kinofleet-trace/3","scenario":"cross12","time_scale":4.0,"record_step":0.005}
 //! {"robot":"r00","goal":[x,y,heading]}          a robot's goal, whenever it is (re)given one
-//! {"robot":"r00","sample":[t,x,y,heading,s,v,setpoint_t,setpoint_v,error]}
+//! {"robot":"r00","sample":[t,x,y,heading,s,v,setpoint_t,setpoint_v,error,sx,sy,sheading,clock,held]}
 //! ...
 //! {"end":{"planned_makespan":39.3,"setpoint_latency_ns":{...},"takeovers":[...]}}
 //! ```
 //!
 //! A trace without its `end` line (the recorder died) reads with `complete: false`; a torn
-//! last line (killed mid-write) is dropped and counted.
+//! last line (killed mid-write) is dropped and counted. Version 3 adds to every sample the setpoint
+//! pose `[sx, sy, sheading]`, the robot's own schedule clock `clock` (it stands still while the
+//! robot lags or is held) and `held` (1 when a gate held the robot, 0 otherwise); version-2
+//! samples (9 values) still read, without them.
 
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 
-/// The `format` value of a streamed (version-2) trace.
-pub const TRACE_FORMAT: &str = "kinofleet-trace/2";
+/// The `format` value of a streamed trace written now (version 3: samples carry the setpoint
+/// pose).
+pub const TRACE_FORMAT: &str = "kinofleet-trace/3";
+/// The `format` value of a streamed version-2 trace (samples without the setpoint pose; still
+/// read).
+pub const TRACE_FORMAT_V2: &str = "kinofleet-trace/2";
 /// The `format` value of a single-document version-1 trace (still read).
 pub const TRACE_FORMAT_V1: &str = "kinofleet-trace/1";
 
@@ -32,7 +39,7 @@ pub const TRACE_FORMAT_V1: &str = "kinofleet-trace/1";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TraceDoc {
-    /// Must be [`TRACE_FORMAT`].
+    /// [`TRACE_FORMAT`], or [`TRACE_FORMAT_V2`] / [`TRACE_FORMAT_V1`] of earlier versions.
     pub format: String,
     /// The scenario's name.
     pub scenario: String,
@@ -344,9 +351,11 @@ pub struct RobotTraceDoc {
     pub samples: Vec<TraceSample>,
 }
 
-/// One sample, written as the array `[t, x, y, heading, s, v, setpoint_t, setpoint_v, error]`.
+/// One sample, written as the array
+/// `[t, x, y, heading, s, v, setpoint_t, setpoint_v, error, sx, sy, sheading, clock, held]`
+/// (the last five only in version 3; version-2 traces have 9 values).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(from = "[f64; 9]", into = "[f64; 9]")]
+#[serde(try_from = "Vec<f64>", into = "Vec<f64>")]
 pub struct TraceSample {
     /// Schedule time, s.
     pub t: f64,
@@ -363,11 +372,37 @@ pub struct TraceSample {
     pub setpoint_v: f64,
     /// Tracking error (largest footprint vertex displacement from the setpoint pose), m.
     pub error: f64,
+    /// What version 3 adds: the setpoint pose, the robot's clock and the hold flag.
+    pub setpoint: Option<SetpointRecord>,
 }
 
-impl From<[f64; 9]> for TraceSample {
-    fn from(a: [f64; 9]) -> TraceSample {
-        TraceSample {
+/// What a version-3 sample records of the setpoint it tracks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SetpointRecord {
+    /// The pose `[x, y, heading]` the robot was commanded to be at, at `t` (its setpoint
+    /// extrapolated to `t`).
+    pub pose: [f64; 3],
+    /// The robot's own schedule time of that setpoint, s: it runs with the fleet's clock
+    /// while the robot is on time, and slows or stops while it lags or is held.
+    pub clock: f64,
+    /// Whether the setpoint said an unreleased gate held the robot (`SETPOINT_HELD`).
+    pub held: bool,
+}
+
+impl TryFrom<Vec<f64>> for TraceSample {
+    type Error = String;
+
+    fn try_from(a: Vec<f64>) -> Result<TraceSample, String> {
+        let setpoint = match a.len() {
+            9 => None,
+            14 => Some(SetpointRecord {
+                pose: [a[9], a[10], a[11]],
+                clock: a[12],
+                held: a[13] != 0.0,
+            }),
+            n => return Err(format!("a sample has 9 or 14 values, this one {n}")),
+        };
+        Ok(TraceSample {
             t: a[0],
             pose: [a[1], a[2], a[3]],
             s: a[4],
@@ -375,13 +410,14 @@ impl From<[f64; 9]> for TraceSample {
             setpoint_t: a[6],
             setpoint_v: a[7],
             error: a[8],
-        }
+            setpoint,
+        })
     }
 }
 
-impl From<TraceSample> for [f64; 9] {
-    fn from(s: TraceSample) -> [f64; 9] {
-        [
+impl From<TraceSample> for Vec<f64> {
+    fn from(s: TraceSample) -> Vec<f64> {
+        let mut a = vec![
             s.t,
             s.pose[0],
             s.pose[1],
@@ -391,6 +427,11 @@ impl From<TraceSample> for [f64; 9] {
             s.setpoint_t,
             s.setpoint_v,
             s.error,
-        ]
+        ];
+        if let Some(r) = s.setpoint {
+            a.extend(r.pose);
+            a.extend([r.clock, if r.held { 1.0 } else { 0.0 }]);
+        }
+        a
     }
 }

@@ -155,13 +155,15 @@ pub struct ScheduleMsg {
 /// stop with at most `d_max` and holds. Catching up after a gap stays within `v_max` and
 /// `a_max`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::SetpointV4")]
+#[type_name("kinofleet::SetpointV5")]
 #[repr(C)]
 pub struct SetpointMsg {
     /// [`MESSAGE_VERSION`].
     pub version: u32,
     /// The robot's index in its schedule.
     pub robot: u32,
+    /// [`SETPOINT_HELD`] when an unreleased gate binds this command.
+    pub flags: u32,
     /// Schedule the setpoint comes from.
     pub schedule_id: u64,
     /// Tick counter of the executor.
@@ -321,6 +323,11 @@ impl PlannerStatusMsg {
         }
     }
 }
+
+/// [`SetpointMsg::flags`] bit: an unreleased gate binds this command: the robot is braking
+/// for, or standing at, a stop line until the robot before it has left the zone (a hold, not
+/// a lag or a fault).
+pub const SETPOINT_HELD: u32 = 1;
 
 /// [`StateMsg::flags`] bit: the robot has reached its goal and stopped.
 pub const STATE_ARRIVED: u32 = 1;

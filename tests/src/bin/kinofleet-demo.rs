@@ -44,6 +44,10 @@ struct Cli {
     /// Where to write the recorded trajectories.
     #[arg(long, default_value = "kinofleet-trace.json")]
     trace: PathBuf,
+    /// Also write a replay of the run (`kinofleet-planner replay`: one self-contained HTML
+    /// page, the real and the setpoint poses moving over the floor) to this file.
+    #[arg(long)]
+    replay: Option<PathBuf>,
     /// Benchmark mode: keep the executor running this many seconds (robots stay at their
     /// goals once arrived), then report loop jitter and setpoint latency over the whole run.
     #[arg(long)]
@@ -77,6 +81,22 @@ struct Cli {
     /// End the run at this schedule time even if not every robot has arrived.
     #[arg(long)]
     stop_at: Option<f64>,
+}
+
+/// Writes the replay page of the recorded run.
+fn write_replay(
+    fleet: &kinofleet_shared::Fleet,
+    trace: &kinofleet_shared::document::TraceDoc,
+    tracking_margin: f64,
+    path: &std::path::Path,
+) -> Result<(), String> {
+    use kinofleet_planner::replay::{ReplayConfig, from_trace};
+    let config = ReplayConfig {
+        tracking_margin,
+        ..ReplayConfig::default()
+    };
+    let doc = from_trace(fleet, trace, &config).map_err(|e| format!("replay: {e}"))?;
+    std::fs::write(path, doc.html()).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
 fn parse_pause(text: &str) -> Result<(f64, f64), String> {
@@ -354,6 +374,13 @@ fn main() -> ExitCode {
         cli.trace.display(),
         summary.wall.as_secs_f64()
     );
+    if let Some(path) = &cli.replay {
+        if let Err(e) = write_replay(&fleet, &summary.trace, config.tracking_margin, path) {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+        println!("  replay: {}", path.display());
+    }
     if summary.check.is_valid() {
         println!(
             "  check-trace: valid, no overlap of real footprints in {} samples every 1 ms",

@@ -57,7 +57,7 @@ struct Cli {
     /// Give up after this many real seconds.
     #[arg(long, value_parser = positive)]
     timeout: Option<f64>,
-    /// Stream the recorded trace (kinofleet-trace/2, JSON Lines) here as it is recorded: a
+    /// Stream the recorded trace (kinofleet-trace/3, JSON Lines) here as it is recorded: a
     /// killed endpoint leaves a readable trace up to its death.
     #[arg(long)]
     trace: Option<PathBuf>,
