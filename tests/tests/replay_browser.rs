@@ -314,3 +314,46 @@ fn a_hundred_robot_replay_draws_every_frame() {
     assert!(q.windows(2).all(|w| w[0] <= w[1]), "percentiles {q:?}");
     println!("100 robots, draw time per frame: {bench}");
 }
+
+#[test]
+fn clicking_a_robot_selects_it_and_play_runs_the_clock_through_the_animation_loop() {
+    let fleet = scenario("cross5");
+    let doc = planned(&fleet);
+    let replay = from_schedule(&fleet, &doc, &ReplayConfig::default()).expect("replay");
+    let page = write_page(&replay, "cross5");
+    let t = 0.4 * doc.makespan;
+    let clicks: Vec<String> = fleet
+        .robots
+        .iter()
+        .map(|r| format!("{}@{t}", r.body.id))
+        .collect();
+    let result = {
+        let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        browser()
+            .probe(
+                &page,
+                &format!("click={}&play=3&rate=2&frames=timer", clicks.join(",")),
+            )
+            .unwrap_or_else(|e| panic!("{e}"))
+    };
+    assert_eq!(result["errors"], serde_json::json!([]), "script errors");
+    for (click, robot) in result["click"]
+        .as_array()
+        .expect("clicks")
+        .iter()
+        .zip(&fleet.robots)
+    {
+        let id = robot.body.id.as_str();
+        assert_eq!(click["selected"], id, "clicked on {id}: {click}");
+        assert_eq!(click["shown"], id, "the panel names the robot clicked");
+    }
+    let play = &result["play"];
+    let (from, to) = (number(play, "from"), number(play, "to"));
+    assert!(to >= from + 3.0 - 1e-9, "played from {from} to {to}");
+    assert!(number(play, "frames") >= 2.0, "{play}");
+    assert_eq!(
+        (&play["playing"], &play["button"]),
+        (&Value::Bool(false), &Value::from("Play")),
+        "the button paused it"
+    );
+}
