@@ -131,26 +131,17 @@ fn replay_writes_a_page_and_names_what_it_cannot_use() {
     let schedule = scratch("poses4.schedule.json");
     let page = scratch("poses4.html");
     let path = |p: &PathBuf| p.to_str().expect("utf8").to_string();
+    let replay = |scene: &str, input: &PathBuf| {
+        planner(&["replay", &scenario(scene), &path(input), "-o", &path(&page)])
+    };
     let out = planner(&["plan", &scenario("poses4"), "-o", &path(&schedule)]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let out = planner(&[
-        "replay",
-        &scenario("poses4"),
-        &path(&schedule),
-        "-o",
-        &path(&page),
-    ]);
+    let out = replay("poses4", &schedule);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let html = std::fs::read_to_string(&page).expect("page written");
     assert!(html.starts_with("<!DOCTYPE html>") && html.contains("kinofleet-replay/1"));
     // A schedule of another scenario: exit 2, both names given.
-    let out = planner(&[
-        "replay",
-        &scenario("cross5"),
-        &path(&schedule),
-        "-o",
-        &path(&page),
-    ]);
+    let out = replay("cross5", &schedule);
     assert_eq!(out.status.code(), Some(2));
     let err = text(&out.stderr);
     assert!(
@@ -160,13 +151,7 @@ fn replay_writes_a_page_and_names_what_it_cannot_use() {
     // Neither a schedule nor a trace: exit 2, saying so.
     let junk = scratch("junk.json");
     std::fs::write(&junk, "{\"hello\": 1}\n").expect("written");
-    let out = planner(&[
-        "replay",
-        &scenario("poses4"),
-        &path(&junk),
-        "-o",
-        &path(&page),
-    ]);
+    let out = replay("poses4", &junk);
     assert_eq!(out.status.code(), Some(2));
     let err = text(&out.stderr);
     assert!(err.contains("neither a kinofleet schedule"), "{err}");

@@ -18,11 +18,7 @@ fn planned(fleet: &Fleet) -> ScheduleDoc {
 
 fn profile(fleet: &Fleet, doc: &ScheduleDoc, i: usize) -> Profile {
     let robot = &fleet.robots[i];
-    let entry = doc
-        .robots
-        .iter()
-        .find(|e| e.id == robot.body.id)
-        .expect("entry");
+    let entry = doc.entry(&robot.body.id).expect("entry");
     Profile::new(entry.phases.clone(), robot.body.path.length(), None).expect("profile")
 }
 

@@ -86,13 +86,9 @@ fn planned(fleet: &Fleet) -> ScheduleDoc {
 }
 
 fn profile_of(fleet: &Fleet, doc: &ScheduleDoc, i: usize) -> Profile {
-    let r = &fleet.robots[i];
-    let e = doc
-        .robots
-        .iter()
-        .find(|e| e.id == r.body.id)
-        .expect("entry");
-    Profile::new(e.phases.clone(), r.body.path.length(), None).expect("profile")
+    let robot = &fleet.robots[i];
+    let entry = doc.entry(&robot.body.id).expect("entry");
+    Profile::new(entry.phases.clone(), robot.body.path.length(), None).expect("profile")
 }
 
 #[test]

@@ -184,7 +184,7 @@ pub struct WaitView {
     pub s: f64,
     /// The zone it waits before (index in its `zones`), if any.
     pub zone: Option<usize>,
-    /// Who holds that zone: the party that leaves it last while this robot waits.
+    /// Who holds it there: the other party of that zone (`holds` says how it is found).
     pub by: Option<String>,
 }
 
@@ -224,9 +224,7 @@ pub fn from_schedule(
     for robot in &fleet.robots {
         let id = &robot.body.id;
         let entry = schedule
-            .robots
-            .iter()
-            .find(|e| &e.id == id)
+            .entry(id)
             .ok_or_else(|| ReplayError::MissingRobot(id.clone()))?;
         let profile = Profile::new(
             entry.phases.clone(),

@@ -25,6 +25,13 @@ pub struct ScheduleDoc {
     pub stats: Option<serde_json::Value>,
 }
 
+impl ScheduleDoc {
+    /// The entry of robot `id`, if the schedule drives it.
+    pub fn entry(&self, id: &str) -> Option<&RobotScheduleDoc> {
+        self.robots.iter().find(|e| e.id == id)
+    }
+}
+
 /// One robot's motion in a schedule.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
