@@ -107,6 +107,10 @@ enum Command {
         /// Start a busy-polling endpoint subscribed to every robot (setpoint latency).
         #[arg(long)]
         endpoints: bool,
+        /// Run the planner replanning this scenario beside the loop (`kinofleet-planner
+        /// bench-replan`, found beside this executable or at $KINOFLEET_PLANNER).
+        #[arg(long, value_name = "SCENARIO")]
+        replanning: Option<std::path::PathBuf>,
         /// Write the report as JSON here.
         #[arg(long)]
         json: Option<std::path::PathBuf>,
@@ -183,6 +187,7 @@ fn main() -> ExitCode {
             no_reference,
             hogs,
             endpoints,
+            replanning,
             json,
             svg,
         } => {
@@ -196,6 +201,7 @@ fn main() -> ExitCode {
                 reference: !no_reference,
                 hogs,
                 endpoints,
+                replanning,
             };
             run_latency(&options, json.as_deref(), svg.as_deref())
         }

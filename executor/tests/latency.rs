@@ -121,3 +121,50 @@ fn bad_input_is_refused_naming_the_culprit() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/fleet.json"));
 }
+
+/// The planner replanning as load: the report names it, and a planner that cannot be
+/// started is named instead of measuring without the load asked for.
+#[test]
+fn the_planner_replanning_beside_the_loop_is_named_in_the_report() {
+    let scenario = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../tests/scenarios/cross12.json"
+    );
+    let out = latency(&[
+        "--robots",
+        "4",
+        "--seconds",
+        "0.5",
+        "--priority",
+        "0",
+        "--replanning",
+        scenario,
+    ]);
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{table}\n{} (the planner binary comes with `cargo test --workspace`)",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        table.contains("load      the planner replanning") && table.contains("cross12.json"),
+        "{table}"
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_kinofleet-executor"))
+        .args([
+            "latency",
+            "--robots",
+            "4",
+            "--seconds",
+            "0.2",
+            "--priority",
+            "0",
+        ])
+        .args(["--replanning", scenario])
+        .env("KINOFLEET_PLANNER", "/nonexistent/kinofleet-planner")
+        .output()
+        .expect("the executor runs");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/nonexistent/kinofleet-planner"), "{err}");
+}

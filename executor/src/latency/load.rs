@@ -1,5 +1,5 @@
-//! Load generators for a latency measurement, named in its report: CPU hogs and a
-//! busy-polling endpoint (which also measures the setpoint latency to it).
+//! Load generators for a latency measurement, named in its report: CPU hogs, a busy-polling
+//! endpoint (which also measures the setpoint latency to it) and the planner replanning.
 
 use super::report::Quantiles;
 use crate::stats::nanosecond_histogram;
@@ -85,14 +85,87 @@ fn poll_setpoints(endpoint: &Endpoint<'_>) -> Result<Quantiles, String> {
     Ok(Quantiles::of(&latency))
 }
 
+/// Environment variable naming the planner executable for [`Replanning`] (default:
+/// `kinofleet-planner` beside this executable, as cargo builds the workspace).
+pub const PLANNER_ENV: &str = "KINOFLEET_PLANNER";
+
+/// The planner replanning beside the loop, as on a fleet computer whose routes change:
+/// `kinofleet-planner bench-replan SCENARIO` (detour after detour, each joined to the running
+/// schedule) as a child process under the normal scheduler, killed when dropped.
+#[derive(Debug)]
+pub struct Replanning {
+    child: std::process::Child,
+    /// How the report names it.
+    pub description: String,
+}
+
+impl Replanning {
+    /// Starts replanning `scenario`; `Err` names the planner it could not start.
+    pub fn start(scenario: &std::path::Path) -> Result<Replanning, String> {
+        let planner = planner_executable();
+        let child = std::process::Command::new(&planner)
+            .arg("bench-replan")
+            .arg(scenario)
+            .args(["--count", "1000000"])
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .map_err(|e| {
+                format!(
+                    "cannot start the planner {} ({e}): build the workspace, or set {PLANNER_ENV}",
+                    planner.display()
+                )
+            })?;
+        let description = format!(
+            "the planner replanning {} (kinofleet-planner bench-replan, pid {}, normal scheduler)",
+            scenario.display(),
+            child.id()
+        );
+        Ok(Replanning { child, description })
+    }
+
+    /// Whether it is still replanning (it stops only when killed, or on bad input).
+    pub fn running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+}
+
+impl Drop for Replanning {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// [`PLANNER_ENV`], or `kinofleet-planner` in this executable's directory (for a test binary
+/// in `target/*/deps`, the profile directory above it).
+fn planner_executable() -> std::path::PathBuf {
+    if let Some(path) = std::env::var_os(PLANNER_ENV) {
+        return path.into();
+    }
+    let exe = std::env::current_exe().unwrap_or_default();
+    let mut dir = exe
+        .parent()
+        .map(std::path::Path::to_path_buf)
+        .unwrap_or_default();
+    if dir.file_name().is_some_and(|n| n == "deps") {
+        dir.pop();
+    }
+    dir.join("kinofleet-planner")
+}
+
 /// The load, as the report names it.
-pub fn describe(hogs: usize, endpoints: bool) -> String {
+pub fn describe(hogs: usize, endpoints: bool, replanning: Option<&Replanning>) -> String {
     let mut parts = Vec::new();
     if hogs > 0 {
         parts.push(format!("{hogs} CPU hog(s) (busy loops, normal scheduler)"));
     }
     if endpoints {
         parts.push("a busy-polling endpoint subscribed to every robot".to_string());
+    }
+    if let Some(r) = replanning {
+        parts.push(r.description.clone());
     }
     if parts.is_empty() {
         "none started by the tool (what else runs on the machine is not controlled)".to_string()

@@ -65,6 +65,8 @@ pub struct LatencyOptions {
     /// A busy-polling endpoint thread subscribing to every robot's setpoints: measures the
     /// setpoint latency executor to endpoint.
     pub endpoints: bool,
+    /// The planner replanning this scenario beside the loop ([`load::Replanning`]).
+    pub replanning: Option<PathBuf>,
 }
 
 /// Warm-up before the measurement, s: ports are created and the plan taken over in it.
@@ -90,6 +92,9 @@ pub enum LatencyError {
     /// The iceoryx2 services could not be set up.
     #[error("iceoryx2: {0}")]
     Ipc(String),
+    /// A load generator could not be started, or stopped during the run.
+    #[error("load: {0}")]
+    Load(String),
 }
 
 /// Most ticks a measurement keeps in its timeline (an hour at 1 kHz).
@@ -124,6 +129,12 @@ pub fn measure(options: &LatencyOptions) -> Result<Measurement, LatencyError> {
         .map_err(|e| LatencyError::Ipc(e.to_string()))?;
     let plan = fleet::plan(&fleet, kinofleet_shared::time::monotonic_now_ns())?;
     let robot_ids: Vec<String> = plan.robots.iter().map(|r| r.id.clone()).collect();
+    let mut replanning = options
+        .replanning
+        .as_deref()
+        .map(load::Replanning::start)
+        .transpose()
+        .map_err(LatencyError::Load)?;
     let memory = lock_memory();
     let stop = &AtomicBool::new(false);
     let endpoint_ready = &AtomicBool::new(!options.endpoints);
@@ -162,9 +173,18 @@ pub fn measure(options: &LatencyOptions) -> Result<Measurement, LatencyError> {
             let _ = hog.join();
         }
         let (stats, loop_conditions, spun_ns) = measured?;
+        // A load that died early would leave a figure under less load than it names.
+        if let Some(r) = replanning.as_mut()
+            && !r.running()
+        {
+            return Err(LatencyError::Load(format!(
+                "{} stopped before the end of the run",
+                r.description
+            )));
+        }
         let conditions = Conditions {
             memory,
-            load: load::describe(options.hogs, options.endpoints),
+            load: load::describe(options.hogs, options.endpoints, replanning.as_ref()),
             robots: robot_ids.len(),
             ..loop_conditions
         };
