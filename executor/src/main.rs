@@ -111,6 +111,11 @@ enum Command {
         /// bench-replan`, found beside this executable or at $KINOFLEET_PLANNER).
         #[arg(long, value_name = "SCENARIO")]
         replanning: Option<std::path::PathBuf>,
+        /// Run this many `kinofleet-sim` processes as the robots' endpoints (busy-polling;
+        /// each reports the setpoint latency it saw; found beside this executable or at
+        /// $KINOFLEET_SIM).
+        #[arg(long, default_value_t = 0)]
+        sim_endpoints: usize,
         /// Write the report as JSON here.
         #[arg(long)]
         json: Option<std::path::PathBuf>,
@@ -188,6 +193,7 @@ fn main() -> ExitCode {
             hogs,
             endpoints,
             replanning,
+            sim_endpoints,
             json,
             svg,
         } => {
@@ -202,6 +208,7 @@ fn main() -> ExitCode {
                 hogs,
                 endpoints,
                 replanning,
+                sim_endpoints,
             };
             run_latency(&options, json.as_deref(), svg.as_deref())
         }

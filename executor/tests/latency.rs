@@ -6,6 +6,13 @@
 use kinofleet_shared::ipc::iceoryx_resources;
 use std::process::Command;
 
+/// Runs share the machine and /dev/shm: one at a time, so each sees only its own leftovers.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn latency(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_kinofleet-executor"))
         .arg("latency")
@@ -30,6 +37,7 @@ fn quantiles(v: &serde_json::Value) -> Vec<u64> {
 
 #[test]
 fn a_short_run_reports_every_tick_the_worst_ones_the_reference_and_the_endpoint() {
+    let _serial = serial();
     let dir = std::env::temp_dir().join(format!("kinofleet-latency-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let (json, svg) = (dir.join("report.json"), dir.join("report.svg"));
@@ -114,6 +122,7 @@ fn a_short_run_reports_every_tick_the_worst_ones_the_reference_and_the_endpoint(
 
 #[test]
 fn bad_input_is_refused_naming_the_culprit() {
+    let _serial = serial();
     let out = latency(&["--robots", "65", "--seconds", "0.1"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--robots 65"));
@@ -126,6 +135,7 @@ fn bad_input_is_refused_naming_the_culprit() {
 /// started is named instead of measuring without the load asked for.
 #[test]
 fn the_planner_replanning_beside_the_loop_is_named_in_the_report() {
+    let _serial = serial();
     let scenario = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../tests/scenarios/cross12.json"
@@ -167,4 +177,58 @@ fn the_planner_replanning_beside_the_loop_is_named_in_the_report() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/nonexistent/kinofleet-planner"), "{err}");
+}
+
+/// `kinofleet-sim` processes as endpoints: each reports the setpoint latency it saw, for the
+/// robots it drove, with consistent figures; nothing is left in /dev/shm.
+#[test]
+fn simulated_endpoint_processes_report_the_setpoint_latency_they_saw() {
+    let _serial = serial();
+    let dir = std::env::temp_dir().join(format!("kinofleet-latency-sims-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let json = dir.join("report.json");
+    let before = iceoryx_resources();
+    let out = latency(&[
+        "--robots",
+        "5",
+        "--rate",
+        "200",
+        "--seconds",
+        "0.5",
+        "--priority",
+        "0",
+        "--sim-endpoints",
+        "2",
+        "--json",
+        json.to_str().expect("utf-8"),
+    ]);
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{table}\n{} (kinofleet-sim comes with `cargo test --workspace`)",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(table.contains("2 kinofleet-sim process(es)"), "{table}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parses");
+    let sims = report["sim_setpoint_latency"].as_array().expect("sims");
+    assert_eq!(sims.len(), 2, "{report}");
+    let mut robots = 0;
+    for sim in sims {
+        let n = sim["robots"].as_array().expect("robots").len();
+        robots += n;
+        let l = &sim["latency"];
+        let q: Vec<u64> = ["p50_ns", "p99_ns", "p99_9_ns", "max_ns"]
+            .iter()
+            .map(|k| l[*k].as_u64().unwrap_or_else(|| panic!("{k} in {sim}")))
+            .collect();
+        assert!(q.windows(2).all(|w| w[0] <= w[1]), "{sim}");
+        // Every tick of the measured run reached every robot of this endpoint.
+        let count = l["count"].as_u64().expect("count");
+        assert!(count >= 100 * n as u64, "{sim}");
+    }
+    assert_eq!(robots, 5, "every robot has one endpoint");
+    let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();
+    assert!(leftovers.is_empty(), "left behind {leftovers:?}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

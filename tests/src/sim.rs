@@ -710,7 +710,10 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
         for robot in &mut robots {
             while let Ok(Some(sample)) = robot.subscriber.receive() {
                 let sp = *sample;
-                latency.saturating_record(now.saturating_sub(sp.sent_ns).max(1));
+                // Stamped on receipt: `now` was read before this setpoint may have been sent
+                // (regression: a busy-polling endpoint reported a median latency of 0 us).
+                let received_ns = clock.now_ns();
+                latency.saturating_record(received_ns.saturating_sub(sp.sent_ns).max(1));
                 received += 1;
                 if !setpoint_is_sane(&sp) || known.path(sp.schedule_id, &robot.id).is_none() {
                     rejected += 1;

@@ -14,8 +14,9 @@ const SYNTHETIC_V_MAX: f64 = 1.0;
 /// Lateral spacing of the synthetic robots' paths, m.
 const SYNTHETIC_SPACING: f64 = 3.0;
 
-/// The fleet of `source`; a synthetic one long enough to move for `seconds`.
-pub fn load(source: &FleetSource, seconds: f64) -> Result<Fleet, LatencyError> {
+/// The fleet of `source` and its scenario document; a synthetic one long enough to move for
+/// `seconds`.
+pub fn load(source: &FleetSource, seconds: f64) -> Result<(Fleet, String), LatencyError> {
     match source {
         FleetSource::Scenario(path) => {
             let fail = |reason: String| LatencyError::Scenario {
@@ -30,7 +31,7 @@ pub fn load(source: &FleetSource, seconds: f64) -> Result<Fleet, LatencyError> {
                     fleet.robots.len()
                 )));
             }
-            Ok(fleet)
+            Ok((fleet, text))
         }
         FleetSource::Synthetic(n) if (1..=MAX_ROBOTS).contains(n) => synthetic(*n, seconds),
         FleetSource::Synthetic(n) => Err(LatencyError::FleetSize(*n)),
@@ -39,7 +40,7 @@ pub fn load(source: &FleetSource, seconds: f64) -> Result<Fleet, LatencyError> {
 
 /// `n` robots side by side, each on a line, an arc (so the loop evaluates curved pieces) and
 /// a line, long enough to be moving for `seconds` and more.
-fn synthetic(n: usize, seconds: f64) -> Result<Fleet, LatencyError> {
+fn synthetic(n: usize, seconds: f64) -> Result<(Fleet, String), LatencyError> {
     let length = SYNTHETIC_V_MAX * (seconds + 5.0);
     let (radius, angle) = (4.0_f64, 0.6_f64);
     let straight = ((length - radius * angle) / 2.0).max(0.5);
@@ -58,7 +59,9 @@ fn synthetic(n: usize, seconds: f64) -> Result<Fleet, LatencyError> {
         r#"{{"format": "kinofleet-scenario/1", "name": "latency{n}", "robots": [{}]}}"#,
         robots.join(",")
     );
-    Fleet::from_json(&doc).map_err(|e| LatencyError::Settings(format!("synthetic fleet: {e}")))
+    let fleet = Fleet::from_json(&doc)
+        .map_err(|e| LatencyError::Settings(format!("synthetic fleet: {e}")))?;
+    Ok((fleet, doc))
 }
 
 /// The uncoordinated schedule of `fleet` starting at `start_ns`, as the executor runs it.

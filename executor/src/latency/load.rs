@@ -1,5 +1,7 @@
 //! Load generators for a latency measurement, named in its report: CPU hogs, a busy-polling
-//! endpoint (which also measures the setpoint latency to it) and the planner replanning.
+//! endpoint thread (which also measures the setpoint latency to it), the planner replanning,
+//! and `kinofleet-sim` processes as the robots' endpoints (each measuring the setpoint latency
+//! it sees, as a vehicle driver would).
 
 use super::report::Quantiles;
 use crate::stats::nanosecond_histogram;
@@ -102,7 +104,7 @@ pub struct Replanning {
 impl Replanning {
     /// Starts replanning `scenario`; `Err` names the planner it could not start.
     pub fn start(scenario: &std::path::Path) -> Result<Replanning, String> {
-        let planner = planner_executable();
+        let planner = sibling_executable("kinofleet-planner", PLANNER_ENV);
         let child = std::process::Command::new(&planner)
             .arg("bench-replan")
             .arg(scenario)
@@ -138,10 +140,10 @@ impl Drop for Replanning {
     }
 }
 
-/// [`PLANNER_ENV`], or `kinofleet-planner` in this executable's directory (for a test binary
-/// in `target/*/deps`, the profile directory above it).
-fn planner_executable() -> std::path::PathBuf {
-    if let Some(path) = std::env::var_os(PLANNER_ENV) {
+/// The executable named by the environment variable `env`, or `name` in this executable's
+/// directory (for a test binary in `target/*/deps`, the profile directory above it).
+fn sibling_executable(name: &str, env: &str) -> std::path::PathBuf {
+    if let Some(path) = std::env::var_os(env) {
         return path.into();
     }
     let exe = std::env::current_exe().unwrap_or_default();
@@ -152,11 +154,158 @@ fn planner_executable() -> std::path::PathBuf {
     if dir.file_name().is_some_and(|n| n == "deps") {
         dir.pop();
     }
-    dir.join("kinofleet-planner")
+    dir.join(name)
+}
+
+/// Environment variable naming the simulated endpoint for [`SimEndpoints`] (default:
+/// `kinofleet-sim` beside this executable).
+pub const SIM_ENV: &str = "KINOFLEET_SIM";
+
+/// Longest wait for the simulated endpoints to subscribe.
+const SIM_READY_WITHIN: std::time::Duration = std::time::Duration::from_secs(20);
+
+/// `kinofleet-sim` processes as the robots' endpoints, busy-polling (the robots split among
+/// them in turn), each recording the setpoint latency it sees into its trace's end line.
+/// They subscribe to setpoints only; the fleet stays open loop. Killed when dropped.
+#[derive(Debug)]
+pub struct SimEndpoints {
+    sims: Vec<Sim>,
+    dir: std::path::PathBuf,
+    /// How the report names them.
+    pub description: String,
+}
+
+#[derive(Debug)]
+struct Sim {
+    child: std::process::Child,
+    robots: Vec<String>,
+    trace: std::path::PathBuf,
+}
+
+/// The setpoint latency one simulated endpoint saw.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimLatency {
+    /// The robots it drove.
+    pub robots: Vec<String>,
+    /// Its figures (`Err`: why there are none).
+    pub latency: Result<kinofleet_shared::document::LatencyDoc, String>,
+}
+
+impl SimEndpoints {
+    /// Starts `processes` simulated endpoints for `robots` of the scenario `scenario_json`
+    /// under service prefix `prefix`, and waits until each has subscribed.
+    pub fn start(
+        scenario_json: &str,
+        prefix: &str,
+        robots: &[String],
+        processes: usize,
+    ) -> Result<SimEndpoints, String> {
+        let sim = sibling_executable("kinofleet-sim", SIM_ENV);
+        let dir = std::env::temp_dir().join(format!("kinofleet-{prefix}-sims"));
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let scenario = dir.join("scenario.json");
+        std::fs::write(&scenario, scenario_json)
+            .map_err(|e| format!("{}: {e}", scenario.display()))?;
+        let processes = processes.clamp(1, robots.len().max(1));
+        let mut out = SimEndpoints {
+            sims: Vec::new(),
+            description: format!(
+                "{processes} kinofleet-sim process(es) busy-polling the setpoints of {} robots",
+                robots.len()
+            ),
+            dir,
+        };
+        for k in 0..processes {
+            let mine: Vec<String> = robots.iter().skip(k).step_by(processes).cloned().collect();
+            let trace = out.dir.join(format!("sim{k}.trace"));
+            let child = std::process::Command::new(&sim)
+                .arg(&scenario)
+                .args(["--prefix", prefix, "--busy-poll", "--robots", &mine.join(",")])
+                .arg("--trace")
+                .arg(&trace)
+                .stdin(std::process::Stdio::null())
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .map_err(|e| {
+                    format!(
+                        "cannot start the simulated endpoint {} ({e}): build the workspace, or set {SIM_ENV}",
+                        sim.display()
+                    )
+                })?;
+            out.sims.push(Sim {
+                child,
+                robots: mine,
+                trace,
+            });
+        }
+        out.wait_subscribed()?;
+        Ok(out)
+    }
+
+    /// Waits until every endpoint has written its trace header (it subscribes first).
+    fn wait_subscribed(&mut self) -> Result<(), String> {
+        let deadline = std::time::Instant::now() + SIM_READY_WITHIN;
+        for sim in &mut self.sims {
+            while std::fs::metadata(&sim.trace).map_or(true, |m| m.len() == 0) {
+                if let Ok(Some(status)) = sim.child.try_wait() {
+                    return Err(format!("a kinofleet-sim exited at start ({status})"));
+                }
+                if std::time::Instant::now() > deadline {
+                    return Err(format!(
+                        "a kinofleet-sim did not subscribe within {SIM_READY_WITHIN:?}"
+                    ));
+                }
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+        }
+        Ok(())
+    }
+
+    /// Stops every endpoint (SIGTERM: each ends its trace) and reads what it measured.
+    pub fn finish(mut self) -> Vec<SimLatency> {
+        for sim in &self.sims {
+            let pid = nix::unistd::Pid::from_raw(sim.child.id() as i32);
+            let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+        }
+        let mut out = Vec::new();
+        for sim in &mut self.sims {
+            let _ = sim.child.wait();
+            let latency = std::fs::read_to_string(&sim.trace)
+                .map_err(|e| e.to_string())
+                .and_then(|text| {
+                    kinofleet_shared::document::TraceDoc::parse(&text).map_err(|e| e.to_string())
+                })
+                .and_then(|doc| {
+                    doc.setpoint_latency_ns
+                        .ok_or_else(|| "it recorded no setpoint".to_string())
+                });
+            out.push(SimLatency {
+                robots: sim.robots.clone(),
+                latency,
+            });
+        }
+        out
+    }
+}
+
+impl Drop for SimEndpoints {
+    fn drop(&mut self) {
+        for sim in &mut self.sims {
+            let _ = sim.child.kill();
+            let _ = sim.child.wait();
+        }
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
 }
 
 /// The load, as the report names it.
-pub fn describe(hogs: usize, endpoints: bool, replanning: Option<&Replanning>) -> String {
+pub fn describe(
+    hogs: usize,
+    endpoints: bool,
+    replanning: Option<&Replanning>,
+    sims: Option<&SimEndpoints>,
+) -> String {
     let mut parts = Vec::new();
     if hogs > 0 {
         parts.push(format!("{hogs} CPU hog(s) (busy loops, normal scheduler)"));
@@ -166,6 +315,9 @@ pub fn describe(hogs: usize, endpoints: bool, replanning: Option<&Replanning>) -
     }
     if let Some(r) = replanning {
         parts.push(r.description.clone());
+    }
+    if let Some(s) = sims {
+        parts.push(s.description.clone());
     }
     if parts.is_empty() {
         "none started by the tool (what else runs on the machine is not controlled)".to_string()

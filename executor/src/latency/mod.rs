@@ -67,6 +67,9 @@ pub struct LatencyOptions {
     pub endpoints: bool,
     /// The planner replanning this scenario beside the loop ([`load::Replanning`]).
     pub replanning: Option<PathBuf>,
+    /// This many `kinofleet-sim` processes as the robots' endpoints, each measuring the
+    /// setpoint latency it sees ([`load::SimEndpoints`]; 0: none).
+    pub sim_endpoints: usize,
 }
 
 /// Warm-up before the measurement, s: ports are created and the plan taken over in it.
@@ -124,15 +127,21 @@ pub fn measure(options: &LatencyOptions) -> Result<Measurement, LatencyError> {
             "{ticks} ticks: at most {MAX_TICKS} are kept (shorten --seconds or lower --rate)"
         )));
     }
-    let fleet = fleet::load(&options.fleet, options.seconds + WARM_UP_S)?;
-    let names = ServiceNames::new(&format!("latency-{}", std::process::id()))
-        .map_err(|e| LatencyError::Ipc(e.to_string()))?;
+    let (fleet, scenario_json) = fleet::load(&options.fleet, options.seconds + WARM_UP_S)?;
+    let prefix = format!("latency-{}", std::process::id());
+    let names = ServiceNames::new(&prefix).map_err(|e| LatencyError::Ipc(e.to_string()))?;
     let plan = fleet::plan(&fleet, kinofleet_shared::time::monotonic_now_ns())?;
     let robot_ids: Vec<String> = plan.robots.iter().map(|r| r.id.clone()).collect();
     let mut replanning = options
         .replanning
         .as_deref()
         .map(load::Replanning::start)
+        .transpose()
+        .map_err(LatencyError::Load)?;
+    let sims = (options.sim_endpoints > 0)
+        .then(|| {
+            load::SimEndpoints::start(&scenario_json, &prefix, &robot_ids, options.sim_endpoints)
+        })
         .transpose()
         .map_err(LatencyError::Load)?;
     let memory = lock_memory();
@@ -184,11 +193,17 @@ pub fn measure(options: &LatencyOptions) -> Result<Measurement, LatencyError> {
         }
         let conditions = Conditions {
             memory,
-            load: load::describe(options.hogs, options.endpoints, replanning.as_ref()),
+            load: load::describe(
+                options.hogs,
+                options.endpoints,
+                replanning.as_ref(),
+                sims.as_ref(),
+            ),
             robots: robot_ids.len(),
             ..loop_conditions
         };
-        let report = LatencyReport::new(conditions, &stats, spun_ns, reference, endpoint);
+        let mut report = LatencyReport::new(conditions, &stats, spun_ns, reference, endpoint);
+        report.sims = sims.map(load::SimEndpoints::finish).unwrap_or_default();
         Ok(Measurement { report, stats })
     })
 }

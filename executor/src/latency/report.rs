@@ -118,6 +118,8 @@ pub struct LatencyReport {
     /// Setpoint latency executor to a busy-polling endpoint, when one ran (`Err`: it could not
     /// be set up, and why).
     pub endpoint: Option<Result<Quantiles, String>>,
+    /// Setpoint latency executor to each `kinofleet-sim` endpoint process, when they ran.
+    pub sims: Vec<super::load::SimLatency>,
     /// Ticks whose work ended after the next deadline.
     pub overruns: u64,
     /// Deadlines skipped after overruns.
@@ -149,6 +151,7 @@ impl LatencyReport {
             compute: Quantiles::of(stats.compute_histogram()),
             reference,
             endpoint,
+            sims: Vec::new(),
             overruns: stats.overruns,
             skipped: stats.skipped,
             late_ticks: timeline
@@ -199,6 +202,9 @@ impl LatencyReport {
             Some(Ok(q)) => out.push(q.row("setpoint latency")),
             Some(Err(e)) => out.push(format!("setpoint latency  not measured: {e}")),
             None => {}
+        }
+        for (k, sim) in self.sims.iter().enumerate() {
+            out.push(sim_row(k, sim));
         }
         if let (Some(ratio), Some(r)) = (self.p99_ratio(), &self.reference) {
             out.push(format!(
@@ -258,6 +264,16 @@ impl LatencyReport {
                 Some(Err(e)) => serde_json::json!({ "error": e }),
                 None => serde_json::Value::Null,
             },
+            "sim_setpoint_latency": self.sims.iter().map(|s| serde_json::json!({
+                "robots": s.robots,
+                "latency": match &s.latency {
+                    Ok(l) => serde_json::json!({
+                        "count": l.count, "p50_ns": l.p50, "p99_ns": l.p99,
+                        "p99_9_ns": l.p999, "max_ns": l.max,
+                    }),
+                    Err(e) => serde_json::json!({ "error": e }),
+                },
+            })).collect::<Vec<_>>(),
             "p99_ratio": self.p99_ratio(),
             "overruns": self.overruns,
             "skipped": self.skipped,
@@ -269,6 +285,23 @@ impl LatencyReport {
                 "at_ms": w.at_ms, "jitter_ns": w.jitter_ns, "compute_ns": w.compute_ns,
             })).collect::<Vec<_>>(),
         })
+    }
+}
+
+/// One simulated endpoint's setpoint latency as a table line.
+fn sim_row(k: usize, sim: &super::load::SimLatency) -> String {
+    let us = |ns: u64| ns as f64 / 1e3;
+    match &sim.latency {
+        Ok(l) => format!(
+            "setpoint latency at kinofleet-sim {k} ({} robots): p50 {:.1}, p99 {:.1}, p99.9 {:.1}, max {:.1} us over {} setpoints",
+            sim.robots.len(),
+            us(l.p50),
+            us(l.p99),
+            us(l.p999),
+            us(l.max),
+            l.count
+        ),
+        Err(e) => format!("setpoint latency at kinofleet-sim {k}: not measured: {e}"),
     }
 }
 
