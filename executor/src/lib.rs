@@ -18,6 +18,8 @@
 //! - [`realtime`]: SCHED_FIFO, locked memory, prefaulted stack, CPU affinity.
 //! - [`latency`]: `kinofleet-executor latency`, the loop measured as cyclictest measures a
 //!   machine, beside a reference thread.
+//! - [`vda5050`]: VDA 5050 orders from a schedule (messages, NURBS trajectories, the base
+//!   released up to the first closed gate).
 #![forbid(unsafe_code)]
 
 pub mod clock;
@@ -30,3 +32,4 @@ pub mod receiver;
 pub mod run;
 pub mod sink;
 pub mod stats;
+pub mod vda5050;

@@ -1,0 +1,197 @@
+//! A robot's schedule as VDA 5050 orders: nodes at its start, at every stop line its gates put
+//! on its path and at its goal; edges between them carrying the exact path
+//! ([`super::nurbs`]) and the schedule's top speed on them. The base (released nodes and
+//! edges) ends at the decision point: the node at the first stop line whose gate has not
+//! released, which the vehicle's own braking stops it at, the same rule as the executor's
+//! gating. When a gate releases, an update (`orderUpdateId` + 1) starts at the old decision
+//! point (the stitching node, unchanged) and releases up to the next one.
+//!
+//! Sequence ids as the spec defines them: node `k` of the robot's route is `2 k`, the edge
+//! after it `2 k + 1`, fixed over every update.
+
+use super::messages::{
+    ControlPoint, Edge, Header, Node, NodePosition, Order, PROTOCOL_VERSION, Trajectory,
+};
+use super::nurbs::{CLOTHOID_TOLERANCE, trajectory};
+use kinofleet_shared::path::{Path, wrap_angle};
+use kinofleet_shared::profile::Profile;
+
+/// Stop lines closer than this to each other, or to the start or goal, share one node, m.
+pub const NODE_MERGE: f64 = 0.01;
+
+/// Samples of the schedule's speed per edge when its top speed is taken.
+const SPEED_SAMPLES: usize = 64;
+
+/// What a vehicle's orders are built from: one robot of a running schedule.
+#[derive(Debug, Clone, Copy)]
+pub struct Route<'a> {
+    /// The robot's id (node and edge ids start with it).
+    pub id: &'a str,
+    /// Its path.
+    pub path: &'a Path,
+    /// Its motion in the schedule.
+    pub profile: &'a Profile,
+    /// The stop lines of its gates, m along its path, in any order.
+    pub stop_lines: &'a [f64],
+    /// How far from a node it may be and still count as on it, m (its tracking margin).
+    pub allowed_deviation: f64,
+    /// The map the coordinates refer to.
+    pub map_id: &'a str,
+}
+
+/// The identity of one order message.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OrderIds {
+    /// The message header (its `version` is set to [`PROTOCOL_VERSION`]).
+    pub header_id: u32,
+    /// ISO 8601 UTC.
+    pub timestamp: String,
+    /// The vehicle's manufacturer.
+    pub manufacturer: String,
+    /// The vehicle's serial number.
+    pub serial_number: String,
+    /// The order's id.
+    pub order_id: String,
+    /// 0 for a new order, then + 1 per update.
+    pub order_update_id: u32,
+}
+
+impl Route<'_> {
+    /// Arc lengths of the route's nodes: 0, each stop line strictly inside the path (merged
+    /// within [`NODE_MERGE`]), and the path's length.
+    pub fn node_positions(&self) -> Vec<f64> {
+        let length = self.path.length();
+        let mut lines: Vec<f64> = self
+            .stop_lines
+            .iter()
+            .copied()
+            .filter(|s| s.is_finite() && *s > NODE_MERGE && *s < length - NODE_MERGE)
+            .collect();
+        lines.sort_by(f64::total_cmp);
+        let mut nodes = vec![0.0];
+        for s in lines {
+            if s - nodes[nodes.len() - 1] > NODE_MERGE {
+                nodes.push(s);
+            }
+        }
+        nodes.push(length);
+        nodes
+    }
+
+    /// The decision point (a node index) when the gates whose stop lines are `stop_lines[g]`
+    /// have released as `released[g]` says: the node at the nearest unreleased stop line,
+    /// or the goal when every gate has released.
+    pub fn decision_point(&self, released: &[bool]) -> usize {
+        let nodes = self.node_positions();
+        let first_closed = self
+            .stop_lines
+            .iter()
+            .zip(released)
+            .filter(|(_, r)| !**r)
+            .map(|(s, _)| *s)
+            .fold(f64::INFINITY, f64::min);
+        // The last node at or before that stop line (it may have merged into the start).
+        nodes
+            .iter()
+            .rposition(|&s| s <= first_closed + NODE_MERGE)
+            .unwrap_or(0)
+    }
+
+    /// The order message from node `first` on (0: a new order; otherwise the previous
+    /// decision point, the stitching node), released up to node `decision`.
+    pub fn order(&self, ids: &OrderIds, first: usize, decision: usize) -> Order {
+        let positions = self.node_positions();
+        let last = positions.len() - 1;
+        let first = first.min(last);
+        let nodes = (first..=last)
+            .map(|k| self.node(k, positions[k], k <= decision))
+            .collect();
+        let edges = (first..last)
+            .map(|k| self.edge(k, positions[k], positions[k + 1], k < decision))
+            .collect();
+        Order {
+            header: Header {
+                header_id: ids.header_id,
+                timestamp: ids.timestamp.clone(),
+                version: PROTOCOL_VERSION.to_string(),
+                manufacturer: ids.manufacturer.clone(),
+                serial_number: ids.serial_number.clone(),
+            },
+            order_id: ids.order_id.clone(),
+            order_update_id: ids.order_update_id,
+            nodes,
+            edges,
+        }
+    }
+
+    fn node_id(&self, k: usize) -> String {
+        format!("{}-n{k}", self.id)
+    }
+
+    fn node(&self, k: usize, s: f64, released: bool) -> Node {
+        let pose = self.path.pose_at(s);
+        Node {
+            node_id: self.node_id(k),
+            sequence_id: 2 * k as u32,
+            released,
+            node_position: Some(NodePosition {
+                x: pose.x,
+                y: pose.y,
+                theta: Some(wrap_angle(pose.theta)),
+                allowed_deviation_xy: Some(self.allowed_deviation),
+                allowed_deviation_theta: None,
+                map_id: self.map_id.to_string(),
+            }),
+            actions: Vec::new(),
+        }
+    }
+
+    fn edge(&self, k: usize, from: f64, to: f64, released: bool) -> Edge {
+        let nurbs = trajectory(self.path, from, to, CLOTHOID_TOLERANCE);
+        Edge {
+            edge_id: format!("{}-e{k}", self.id),
+            sequence_id: 2 * k as u32 + 1,
+            released,
+            start_node_id: self.node_id(k),
+            end_node_id: self.node_id(k + 1),
+            max_speed: Some(self.top_speed(from, to)),
+            length: Some(to - from),
+            trajectory: Some(Trajectory {
+                degree: nurbs.degree,
+                knot_vector: nurbs.knots,
+                control_points: nurbs
+                    .control_points
+                    .iter()
+                    .map(|p| ControlPoint {
+                        x: p[0],
+                        y: p[1],
+                        weight: Some(p[2]),
+                    })
+                    .collect(),
+            }),
+            actions: Vec::new(),
+        }
+    }
+
+    /// The schedule's highest speed between arc lengths `from` and `to`, m/s.
+    fn top_speed(&self, from: f64, to: f64) -> f64 {
+        // From reaching the edge's start to reaching its end (a goal is never left).
+        let (t0, t1) = (
+            self.profile.time_reaching(from),
+            self.profile.time_reaching(to),
+        );
+        (0..=SPEED_SAMPLES)
+            .map(|k| {
+                let t = t0 + (t1 - t0) * k as f64 / SPEED_SAMPLES as f64;
+                self.profile.state_at(t).v
+            })
+            .chain(
+                self.profile
+                    .phases()
+                    .iter()
+                    .filter(|p| p.s >= from && p.s <= to)
+                    .map(|p| p.v),
+            )
+            .fold(0.0, f64::max)
+    }
+}
