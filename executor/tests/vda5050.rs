@@ -176,6 +176,24 @@ fn routes_of(fleet: &Fleet) -> (Vec<Profile>, Vec<Vec<f64>>) {
     (profiles, lines)
 }
 
+/// Robot `i`'s route in `fleet`, with the profiles and stop lines of [`routes_of`].
+fn route_of<'a>(
+    fleet: &'a Fleet,
+    profiles: &'a [Profile],
+    lines: &'a [Vec<f64>],
+    i: usize,
+) -> Route<'a> {
+    let robot = &fleet.robots[i];
+    Route {
+        id: &robot.body.id,
+        path: &robot.body.path,
+        profile: &profiles[i],
+        stop_lines: &lines[i],
+        allowed_deviation: 0.05,
+        map_id: &fleet.name,
+    }
+}
+
 fn ids(update: u32) -> OrderIds {
     OrderIds {
         header_id: update,
@@ -196,14 +214,7 @@ fn orders_follow_the_schema_and_the_spec_and_updates_stitch_at_the_decision_poin
     {
         let (profiles, lines) = routes_of(&fleet);
         for (i, robot) in fleet.robots.iter().enumerate() {
-            let route = Route {
-                id: &robot.body.id,
-                path: &robot.body.path,
-                profile: &profiles[i],
-                stop_lines: &lines[i],
-                allowed_deviation: 0.05,
-                map_id: &fleet.name,
-            };
+            let route = route_of(&fleet, &profiles, &lines, i);
             let nodes = route.node_positions();
             // Nothing released yet: the base ends at the first stop line.
             let mut released = vec![false; lines[i].len()];
@@ -278,15 +289,7 @@ fn the_schema_catches_a_malformed_order() {
         .expect("cross5")
         .1;
     let (profiles, lines) = routes_of(&fleet);
-    let robot = &fleet.robots[0];
-    let route = Route {
-        id: &robot.body.id,
-        path: &robot.body.path,
-        profile: &profiles[0],
-        stop_lines: &lines[0],
-        allowed_deviation: 0.05,
-        map_id: &fleet.name,
-    };
+    let route = route_of(&fleet, &profiles, &lines, 0);
     let order = route.order(&ids(0), 0, 1);
     let good = serde_json::to_value(&order).expect("serialises");
     assert!(validator.is_valid(&good));
@@ -299,4 +302,150 @@ fn the_schema_catches_a_malformed_order() {
     let mut bad_theta = good;
     bad_theta["nodes"][0]["nodePosition"]["theta"] = serde_json::json!(4.0);
     assert!(!validator.is_valid(&bad_theta));
+}
+
+fn state_schema() -> jsonschema::Validator {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/vda5050/2.1.0/state.schema");
+    let schema: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).expect("bundled schema"))
+            .expect("schema is JSON");
+    jsonschema::validator_for(&schema).expect("a valid schema")
+}
+
+/// A state message as a VDA 5050 vehicle sends it (valid against `state.schema`).
+fn state_json(header: u32, node: &str, sequence: u32, driven: f64) -> serde_json::Value {
+    serde_json::json!({
+        "headerId": header, "timestamp": iso8601(1_765_800_000_000 + u64::from(header)),
+        "version": "2.1.0", "manufacturer": "kinofleet", "serialNumber": "sim-1",
+        "orderId": "cross12-1", "orderUpdateId": 0,
+        "lastNodeId": node, "lastNodeSequenceId": sequence,
+        "distanceSinceLastNode": driven, "driving": true,
+        "nodeStates": [], "edgeStates": [], "actionStates": [],
+        "batteryState": {"batteryCharge": 80.0, "charging": false},
+        "operatingMode": "AUTOMATIC", "errors": [],
+        "safetyState": {"eStop": "NONE", "fieldViolation": false},
+    })
+}
+
+fn cross5_route_nodes() -> (Vec<(String, f64)>, f64) {
+    let fleet = scenarios()
+        .into_iter()
+        .find(|(n, _)| n == "cross5")
+        .expect("cross5")
+        .1;
+    let (profiles, lines) = routes_of(&fleet);
+    // The robot with the most gates.
+    let i = (0..fleet.robots.len())
+        .max_by_key(|&i| lines[i].len())
+        .expect("robots");
+    let robot = &fleet.robots[i];
+    let route = route_of(&fleet, &profiles, &lines, i);
+    (route.nodes(), robot.body.path.length())
+}
+
+#[test]
+fn a_vehicles_state_moves_its_progress_and_bad_or_stale_states_are_rejected_not_acted_on() {
+    use kinofleet_executor::vda5050::state::{Progress, StateRejection};
+    let validator = state_schema();
+    let (nodes, _) = cross5_route_nodes();
+    assert!(nodes.len() >= 3, "a cross5 robot with a gate");
+    let mut progress = Progress::new("kinofleet", "sim-1", "cross12-1", nodes.clone());
+    let good = state_json(5, &nodes[1].0, 2, 0.25);
+    assert!(
+        validator.is_valid(&good),
+        "the fixture is a real state message"
+    );
+    let (_, s) = progress.accept(&good.to_string()).expect("taken");
+    let expected = (nodes[1].1 + 0.25).min(nodes[2].1);
+    assert!((s - expected).abs() < 1e-12 && progress.s == s);
+    let mut rejected = Vec::new();
+    // Older than the newest taken.
+    rejected.push(progress.accept(&state_json(5, &nodes[2].0, 4, 0.0).to_string()));
+    // Another vehicle on this topic.
+    let mut other = state_json(6, &nodes[2].0, 4, 0.0);
+    other["serialNumber"] = "sim-2".into();
+    rejected.push(progress.accept(&other.to_string()));
+    // An edge's sequence id, and a node id that does not match its sequence id.
+    rejected.push(progress.accept(&state_json(7, &nodes[2].0, 3, 0.0).to_string()));
+    rejected.push(progress.accept(&state_json(8, &nodes[2].0, 2, 0.0).to_string()));
+    // A negative distance, and not JSON at all.
+    rejected.push(progress.accept(&state_json(9, &nodes[2].0, 4, -1.0).to_string()));
+    rejected.push(progress.accept("{\"headerId\": 10, \"manufac"));
+    let kinds: Vec<String> = rejected
+        .iter()
+        .map(|r| match r {
+            Err(StateRejection::Stale { .. }) => "stale".into(),
+            Err(StateRejection::OtherVehicle { .. }) => "vehicle".into(),
+            Err(StateRejection::UnknownNode { .. }) => "node".into(),
+            Err(StateRejection::BadDistance(_)) => "distance".into(),
+            Err(StateRejection::Malformed(_)) => "malformed".into(),
+            other => format!("{other:?}"),
+        })
+        .collect();
+    assert_eq!(
+        kinds,
+        ["stale", "vehicle", "node", "node", "distance", "malformed"]
+    );
+    assert_eq!(progress.rejected, 6);
+    assert_eq!(progress.s, s, "nothing rejected moved the vehicle");
+}
+
+#[test]
+fn ten_thousand_corrupted_states_never_panic_and_never_move_a_vehicle_off_its_route() {
+    use kinofleet_executor::vda5050::state::Progress;
+    let (nodes, length) = cross5_route_nodes();
+    let base = state_json(1, &nodes[1].0, 2, 0.5).to_string().into_bytes();
+    let mut seed = 0x9E37_79B9_7F4A_7C15_u64;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed
+    };
+    let mut taken = 0;
+    for run in 0..10_000u32 {
+        let mut bytes = base.clone();
+        match next() % 3 {
+            0 => bytes.truncate((next() % bytes.len() as u64) as usize),
+            1 => {
+                let k = (next() % bytes.len() as u64) as usize;
+                bytes[k] = b" 0123456789-.e\"{}[],:abcxyz"[(next() % 27) as usize];
+            }
+            _ => {
+                let k = (next() % bytes.len() as u64) as usize;
+                bytes.insert(k, b"9-.e\""[(next() % 5) as usize]);
+            }
+        }
+        let mut progress = Progress::new("kinofleet", "sim-1", "cross12-1", nodes.clone());
+        let text = String::from_utf8_lossy(&bytes);
+        if let Ok((_, s)) = progress.accept(&text) {
+            taken += 1;
+            assert!(
+                (0.0..=length).contains(&s),
+                "run {run}: {text} put it at {s}"
+            );
+        }
+    }
+    assert!(
+        taken > 0,
+        "some corruptions are still valid states (a changed digit)"
+    );
+}
+
+#[test]
+fn a_vehicle_in_an_emergency_stop_a_fatal_error_or_manual_mode_is_faulted() {
+    use kinofleet_executor::vda5050::state::VehicleState;
+    let parse =
+        |v: serde_json::Value| -> VehicleState { serde_json::from_value(v).expect("state") };
+    let good = state_json(1, "r0-n0", 0, 0.0);
+    assert!(!parse(good.clone()).is_faulted());
+    let mut stop = good.clone();
+    stop["safetyState"]["eStop"] = "AUTOACK".into();
+    let mut fatal = good.clone();
+    fatal["errors"] = serde_json::json!([{"errorType": "drive", "errorLevel": "FATAL"}]);
+    let mut manual = good;
+    manual["operatingMode"] = "MANUAL".into();
+    for faulted in [stop, fatal, manual] {
+        assert!(parse(faulted).is_faulted());
+    }
 }

@@ -104,21 +104,9 @@ pub struct Replanning {
 impl Replanning {
     /// Starts replanning `scenario`; `Err` names the planner it could not start.
     pub fn start(scenario: &std::path::Path) -> Result<Replanning, String> {
-        let planner = sibling_executable("kinofleet-planner", PLANNER_ENV);
-        let child = std::process::Command::new(&planner)
-            .arg("bench-replan")
-            .arg(scenario)
-            .args(["--count", "1000000"])
-            .stdin(std::process::Stdio::null())
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .map_err(|e| {
-                format!(
-                    "cannot start the planner {} ({e}): build the workspace, or set {PLANNER_ENV}",
-                    planner.display()
-                )
-            })?;
+        let mut args: Vec<std::ffi::OsString> = vec!["bench-replan".into(), scenario.into()];
+        args.extend(["--count".into(), "1000000".into()]);
+        let child = spawn_sibling("kinofleet-planner", PLANNER_ENV, &args)?;
         let description = format!(
             "the planner replanning {} (kinofleet-planner bench-replan, pid {}, normal scheduler)",
             scenario.display(),
@@ -155,6 +143,28 @@ fn sibling_executable(name: &str, env: &str) -> std::path::PathBuf {
         dir.pop();
     }
     dir.join(name)
+}
+
+/// Starts the sibling executable `name` (or `$env`) with `args`, its output discarded; `Err`
+/// names the executable it could not start.
+fn spawn_sibling(
+    name: &str,
+    env: &str,
+    args: &[std::ffi::OsString],
+) -> Result<std::process::Child, String> {
+    let exe = sibling_executable(name, env);
+    std::process::Command::new(&exe)
+        .args(args)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .map_err(|e| {
+            format!(
+                "cannot start {} ({e}): build the workspace, or set {env}",
+                exe.display()
+            )
+        })
 }
 
 /// Environment variable naming the simulated endpoint for [`SimEndpoints`] (default:
@@ -200,7 +210,6 @@ impl SimEndpoints {
         robots: &[String],
         processes: usize,
     ) -> Result<SimEndpoints, String> {
-        let sim = sibling_executable("kinofleet-sim", SIM_ENV);
         let dir = std::env::temp_dir().join(format!("kinofleet-{prefix}-sims"));
         std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         let scenario = dir.join("scenario.json");
@@ -218,21 +227,18 @@ impl SimEndpoints {
         for k in 0..processes {
             let mine: Vec<String> = robots.iter().skip(k).step_by(processes).cloned().collect();
             let trace = out.dir.join(format!("sim{k}.trace"));
-            let child = std::process::Command::new(&sim)
-                .arg(&scenario)
-                .args(["--prefix", prefix, "--busy-poll", "--robots", &mine.join(",")])
-                .arg("--trace")
-                .arg(&trace)
-                .stdin(std::process::Stdio::null())
-                .stdout(std::process::Stdio::null())
-                .stderr(std::process::Stdio::null())
-                .spawn()
-                .map_err(|e| {
-                    format!(
-                        "cannot start the simulated endpoint {} ({e}): build the workspace, or set {SIM_ENV}",
-                        sim.display()
-                    )
-                })?;
+            let mut args: Vec<std::ffi::OsString> = vec![scenario.clone().into()];
+            for a in [
+                "--prefix",
+                prefix,
+                "--busy-poll",
+                "--robots",
+                &mine.join(","),
+            ] {
+                args.push(a.into());
+            }
+            args.extend(["--trace".into(), trace.clone().into()]);
+            let child = spawn_sibling("kinofleet-sim", SIM_ENV, &args)?;
             out.sims.push(Sim {
                 child,
                 robots: mine,

@@ -78,6 +78,16 @@ impl Route<'_> {
         nodes
     }
 
+    /// The route's node ids and arc lengths, by node index (what [`super::state::Progress`]
+    /// reads states against).
+    pub fn nodes(&self) -> Vec<(String, f64)> {
+        self.node_positions()
+            .into_iter()
+            .enumerate()
+            .map(|(k, s)| (self.node_id(k), s))
+            .collect()
+    }
+
     /// The decision point (a node index) when the gates whose stop lines are `stop_lines[g]`
     /// have released as `released[g]` says: the node at the nearest unreleased stop line,
     /// or the goal when every gate has released.
