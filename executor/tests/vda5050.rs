@@ -27,12 +27,20 @@ fn scenarios() -> Vec<(String, Fleet)> {
     out
 }
 
-fn order_schema() -> jsonschema::Validator {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/vda5050/2.1.0/order.schema");
+/// The bundled official schema of `topic` (`order`, `state`, ...).
+fn schema(topic: &str) -> jsonschema::Validator {
+    let path = format!(
+        "{}/vda5050/2.1.0/{topic}.schema",
+        env!("CARGO_MANIFEST_DIR")
+    );
     let schema: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(path).expect("bundled schema"))
             .expect("schema is JSON");
     jsonschema::validator_for(&schema).expect("a valid schema")
+}
+
+fn order_schema() -> jsonschema::Validator {
+    schema("order")
 }
 
 fn assert_valid(validator: &jsonschema::Validator, order: &Order) {
@@ -305,11 +313,7 @@ fn the_schema_catches_a_malformed_order() {
 }
 
 fn state_schema() -> jsonschema::Validator {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/vda5050/2.1.0/state.schema");
-    let schema: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(path).expect("bundled schema"))
-            .expect("schema is JSON");
-    jsonschema::validator_for(&schema).expect("a valid schema")
+    schema("state")
 }
 
 /// A state message as a VDA 5050 vehicle sends it (valid against `state.schema`).
