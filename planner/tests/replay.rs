@@ -175,3 +175,21 @@ fn inputs_that_do_not_fit_their_scenario_are_named() {
         ReplayError::EmptyTrace
     );
 }
+
+#[test]
+fn a_scenario_name_with_markup_cannot_break_out_of_the_pages_script() {
+    let mut fleet = common::scenario("poses4");
+    let mut doc = planned(&fleet);
+    let name = "a</script><!--<script>alert(1)</script>";
+    fleet.name = name.into();
+    doc.scenario = name.into();
+    let html = from_schedule(&fleet, &doc, &ReplayConfig::default())
+        .expect("replay")
+        .html();
+    assert_eq!(html.matches("</script>").count(), 1, "only the page's own");
+    assert!(!html.contains("<!--"));
+    assert!(
+        html.contains("a\\u003c/script>"),
+        "the name is still there, escaped"
+    );
+}

@@ -204,10 +204,11 @@ pub struct MovingView {
 impl ReplayDoc {
     /// The self-contained HTML page.
     pub fn html(&self) -> String {
-        // `</` may not appear inside a script element: JSON allows `<\/` for it.
+        // Inside a script element `</script` or `<!--` would end or confuse it; in JSON a `<`
+        // only occurs inside strings, where `\u003c` means the same.
         let data = serde_json::to_string(self)
             .unwrap_or_else(|_| "null".to_string())
-            .replace("</", "<\\/");
+            .replace('<', "\\u003c");
         PAGE.replacen(DATA_MARK, &data, 1)
     }
 }
