@@ -39,6 +39,15 @@ fn schema(topic: &str) -> jsonschema::Validator {
     jsonschema::validator_for(&schema).expect("a valid schema")
 }
 
+/// One bundled scenario by file stem.
+fn scenario(name: &str) -> Fleet {
+    scenarios()
+        .into_iter()
+        .find(|(n, _)| n == name)
+        .unwrap_or_else(|| panic!("{name} is bundled"))
+        .1
+}
+
 fn order_schema() -> jsonschema::Validator {
     schema("order")
 }
@@ -291,11 +300,7 @@ fn timestamps_are_iso_8601_utc() {
 #[test]
 fn the_schema_catches_a_malformed_order() {
     let validator = order_schema();
-    let fleet = scenarios()
-        .into_iter()
-        .find(|(n, _)| n == "cross5")
-        .expect("cross5")
-        .1;
+    let fleet = scenario("cross5");
     let (profiles, lines) = routes_of(&fleet);
     let route = route_of(&fleet, &profiles, &lines, 0);
     let order = route.order(&ids(0), 0, 1);
@@ -332,11 +337,7 @@ fn state_json(header: u32, node: &str, sequence: u32, driven: f64) -> serde_json
 }
 
 fn cross5_route_nodes() -> (Vec<(String, f64)>, f64) {
-    let fleet = scenarios()
-        .into_iter()
-        .find(|(n, _)| n == "cross5")
-        .expect("cross5")
-        .1;
+    let fleet = scenario("cross5");
     let (profiles, lines) = routes_of(&fleet);
     // The robot with the most gates.
     let i = (0..fleet.robots.len())

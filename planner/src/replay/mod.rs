@@ -269,7 +269,7 @@ pub fn from_schedule(
             tracks,
             setpoints: None,
             errors: None,
-            held: None,
+            commanded: None,
             finishes,
             zones: &zones,
             tracking_margin: config.tracking_margin,
@@ -318,9 +318,9 @@ pub fn from_trace(
     let mut setpoints = Vec::new();
     let mut errors = Vec::new();
     let mut finishes = Vec::new();
-    let mut held = Vec::new();
+    let mut commanded = Vec::new();
     for (robot, rec) in fleet.robots.iter().zip(&recorded) {
-        held.push(rec.as_ref().and_then(|r| r.commanded(&times)));
+        commanded.push(rec.as_ref().and_then(|r| r.commanded(&times)));
         match rec {
             Some(rec) => {
                 tracks.push(rec.track(&times));
@@ -366,7 +366,7 @@ pub fn from_trace(
             tracks,
             setpoints: Some(setpoints),
             errors: Some(errors),
-            held: Some(held),
+            commanded: Some(commanded),
             finishes,
             zones: &zones,
             tracking_margin: config.tracking_margin,
@@ -395,7 +395,7 @@ struct Assembly<'a> {
     zones: &'a ZoneSet,
     /// Per robot, what its setpoints said (traces; `None`: a schedule, which waits only for
     /// others).
-    held: Option<Vec<Option<Commanded>>>,
+    commanded: Option<Vec<Option<Commanded>>>,
     /// The tracking margin, m.
     tracking_margin: f64,
     /// Whether robot `i` stands still short of its goal at sample `k`.
@@ -431,7 +431,7 @@ fn assemble(fleet: &Fleet, a: Assembly<'_>) -> ReplayDoc {
                 &zone_views[i],
                 &track_of,
                 &|k, track| (a.stopped)(i, k, track),
-                a.held.as_ref().map(|h| h[i].as_ref()),
+                a.commanded.as_ref().map(|c| c[i].as_ref()),
                 a.tracking_margin,
             );
             RobotView {
