@@ -1,6 +1,7 @@
 //! `kinofleet-executor run`: receives schedules over iceoryx2 and publishes every robot's
 //! setpoint at a fixed rate, gated on the robots' reported states; `pause` and `resume`
-//! command a running executor.
+//! command a running executor; `vda5050` is the master control of vehicles that speak VDA
+//! 5050, and `broker` the MQTT broker it embeds.
 #![forbid(unsafe_code)]
 
 use clap::{Parser, Subcommand};
@@ -15,6 +16,9 @@ use kinofleet_executor::receiver::{ReceiverShared, receive};
 use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, run};
 use kinofleet_executor::sink::IceoryxSink;
 use kinofleet_executor::stats::{LoopStats, Percentiles};
+use kinofleet_executor::vda5050::bridge::{BridgeSettings, BrokerChoice, run_bridge};
+use kinofleet_executor::vda5050::master::MasterConfig;
+use kinofleet_executor::vda5050::mqtt::EmbeddedBroker;
 use kinofleet_shared::cli::positive;
 use kinofleet_shared::ipc::services::executor_command_service;
 use kinofleet_shared::ipc::{
@@ -123,6 +127,44 @@ enum Command {
         #[arg(long)]
         svg: Option<std::path::PathBuf>,
     },
+    /// The VDA 5050 master control: drives vehicles that speak VDA 5050 through the
+    /// planner's schedules, over MQTT (an embedded broker unless --mqtt is given).
+    Vda5050 {
+        /// Service prefix (the planner's).
+        #[arg(long, default_value = "default")]
+        prefix: String,
+        /// Use the fleet's MQTT broker at HOST:PORT instead of starting one.
+        #[arg(long, value_name = "HOST:PORT", conflicts_with = "listen")]
+        mqtt: Option<String>,
+        /// Where the embedded broker listens (port 0: any free port, printed on stdout).
+        #[arg(long, default_value = "127.0.0.1:1883", value_name = "HOST:PORT")]
+        listen: String,
+        /// The vehicles' manufacturer (topic level); their serial numbers are robot ids.
+        #[arg(long, default_value = "kinofleet")]
+        manufacturer: String,
+        /// The map id of every node position.
+        #[arg(long, default_value = "floor")]
+        map_id: String,
+        /// How far from a node a vehicle may be and still count as on it, m (keep it at the
+        /// planner's --tracking-margin).
+        #[arg(long, default_value_t = 0.05, value_parser = positive)]
+        allowed_deviation: f64,
+        /// A vehicle silent this long is lost, ms: the vehicles ordered after it wait.
+        #[arg(long, default_value_t = 2000.0, value_parser = positive)]
+        state_timeout_ms: f64,
+        /// Schedule seconds per real second (the planner's; moving obstacles' gates run on it).
+        #[arg(long, default_value_t = 1.0, value_parser = positive)]
+        time_scale: f64,
+        /// Exit once every vehicle stands at its goal.
+        #[arg(long)]
+        exit_when_done: bool,
+    },
+    /// Runs an MQTT broker (the one `vda5050` embeds) until interrupted.
+    Broker {
+        /// Where it listens.
+        #[arg(long, default_value = "127.0.0.1:1883", value_name = "HOST:PORT")]
+        listen: String,
+    },
     /// Pauses the fleet: every robot brakes within its limits and holds.
     Pause {
         /// Service prefix of the fleet.
@@ -181,6 +223,44 @@ fn main() -> ExitCode {
             };
             run_executor(&prefix, &settings)
         }
+        Command::Vda5050 {
+            prefix,
+            mqtt,
+            listen,
+            manufacturer,
+            map_id,
+            allowed_deviation,
+            state_timeout_ms,
+            time_scale,
+            exit_when_done,
+        } => {
+            let settings = BridgeSettings {
+                prefix,
+                broker: mqtt.map_or(BrokerChoice::Embedded(listen), BrokerChoice::External),
+                master: MasterConfig {
+                    map_id,
+                    allowed_deviation,
+                    state_timeout_ns: (state_timeout_ms * 1e6).round() as u64,
+                    ..MasterConfig::new(&manufacturer)
+                },
+                time_scale,
+                exit_when_done,
+            };
+            run_vda5050(&settings)
+        }
+        Command::Broker { listen } => match EmbeddedBroker::start(&listen) {
+            Ok(broker) => {
+                println!("ready: MQTT broker {}", broker.addr);
+                let _ = std::io::stdout().flush();
+                loop {
+                    std::thread::park();
+                }
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            }
+        },
         Command::Latency {
             scenario,
             robots,
@@ -307,6 +387,36 @@ fn send_command(prefix: &str, command: u32) -> Result<u64, String> {
 }
 
 /// `run`: the receiver thread, the loop, and the closing figures.
+fn run_vda5050(settings: &BridgeSettings) -> ExitCode {
+    match run_bridge(settings) {
+        Ok(report) => {
+            let c = report.counters;
+            println!(
+                "vda5050: {} orders, {} updates, {} resent, {} instant actions; {} states taken, {} rejected, {} foreign; {} published, {} received{}",
+                c.orders,
+                c.updates,
+                c.resent,
+                c.instant_actions,
+                c.states,
+                c.rejected_states,
+                c.foreign,
+                report.published,
+                report.received,
+                if report.finished {
+                    "; every vehicle arrived"
+                } else {
+                    ""
+                }
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
 fn run_executor(prefix: &str, settings: &RunSettings) -> ExitCode {
     let &RunSettings {
         rate,

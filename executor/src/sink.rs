@@ -22,7 +22,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 type SetpointPublisher = Publisher<ipc::Service, SetpointMsg, ()>;
 type StatusPublisher = Publisher<ipc::Service, ExecutorStatusMsg, ()>;
 type StateSubscriber = Subscriber<ipc::Service, StateMsg, ()>;
-type CommandServer = Server<ipc::Service, ExecutorCommandMsg, (), u64, ()>;
+/// The operator command server (pause, resume).
+pub type CommandServer = Server<ipc::Service, ExecutorCommandMsg, (), u64, ()>;
 
 /// Publishes each robot's setpoints on `kinofleet/<prefix>/robot/<id>/setpoint`.
 pub struct IceoryxSink<'n> {
@@ -199,23 +200,7 @@ impl RobotLink for IceoryxSink<'_> {
     }
 
     fn command(&mut self) -> Option<bool> {
-        let server = self.commands.as_ref()?;
-        let mut taken = None;
-        while let Ok(Some(request)) = server.receive() {
-            let wanted = match (request.version, request.command) {
-                (MESSAGE_VERSION, COMMAND_PAUSE) => Some(true),
-                (MESSAGE_VERSION, COMMAND_RESUME) => Some(false),
-                _ => None,
-            };
-            if let Some(paused) = wanted {
-                self.paused = paused;
-                taken = Some(paused);
-            }
-            // Answers with the resulting flags (a malformed command changes nothing).
-            let flags = if self.paused { EXECUTOR_PAUSED } else { 0 };
-            let _ = request.send_copy(flags);
-        }
-        taken
+        take_command(self.commands.as_ref()?, &mut self.paused)
     }
 
     fn plan_offered(&mut self, plan: &ActivePlan) {
@@ -233,4 +218,25 @@ impl RobotLink for IceoryxSink<'_> {
             self.running.push(k);
         }
     }
+}
+
+/// Answers every operator command waiting on `server` and returns the last pause
+/// (`Some(true)`) or resume (`Some(false)`) among them; `paused` follows. Each request is
+/// answered with the resulting flags; a malformed one changes nothing. Never blocks.
+pub fn take_command(server: &CommandServer, paused: &mut bool) -> Option<bool> {
+    let mut taken = None;
+    while let Ok(Some(request)) = server.receive() {
+        let wanted = match (request.version, request.command) {
+            (MESSAGE_VERSION, COMMAND_PAUSE) => Some(true),
+            (MESSAGE_VERSION, COMMAND_RESUME) => Some(false),
+            _ => None,
+        };
+        if let Some(p) = wanted {
+            *paused = p;
+            taken = Some(p);
+        }
+        let flags = if *paused { EXECUTOR_PAUSED } else { 0 };
+        let _ = request.send_copy(flags);
+    }
+    taken
 }

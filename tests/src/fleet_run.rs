@@ -410,7 +410,7 @@ fn operator(config: &FleetRunConfig, command: &str) -> String {
 }
 
 /// `KINOFLEET_LOG_DIR/<name>.<stream>.log`, opened for appending (`None`: no log directory).
-fn log_file(name: &str, stream: &str) -> Option<std::fs::File> {
+pub(crate) fn log_file(name: &str, stream: &str) -> Option<std::fs::File> {
     let dir = std::env::var_os("KINOFLEET_LOG_DIR")?;
     std::fs::OpenOptions::new()
         .create(true)
@@ -431,17 +431,21 @@ struct Processes {
 }
 
 /// A started process whose stdout lines arrive on a channel; killed if dropped while running.
-struct Proc {
+pub(crate) struct Proc {
     name: &'static str,
     child: Child,
-    lines: mpsc::Receiver<String>,
+    pub(crate) lines: mpsc::Receiver<String>,
     stderr: std::sync::Arc<std::sync::Mutex<String>>,
     /// The thread collecting stderr; it ends when the process closes its stderr.
     stderr_reader: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Proc {
-    fn start(name: &'static str, dir: &Path, args: &[String]) -> Result<Proc, FleetRunError> {
+    pub(crate) fn start(
+        name: &'static str,
+        dir: &Path,
+        args: &[String],
+    ) -> Result<Proc, FleetRunError> {
         let exe = dir.join(name);
         if !exe.is_file() {
             return Err(FleetRunError::MissingBinary {
@@ -511,7 +515,7 @@ impl Proc {
         self.stderr.lock().map(|s| s.clone()).unwrap_or_default()
     }
 
-    fn failure(&mut self, what: String) -> FleetRunError {
+    pub(crate) fn failure(&mut self, what: String) -> FleetRunError {
         let stderr = self.stderr_to_the_end();
         // A panic's message first (its backtrace would crowd it out), else the last lines.
         let lines: Vec<&str> = stderr.lines().collect();
@@ -525,12 +529,12 @@ impl Proc {
         }
     }
 
-    fn exited(&mut self) -> Option<std::process::ExitStatus> {
+    pub(crate) fn exited(&mut self) -> Option<std::process::ExitStatus> {
         self.child.try_wait().ok().flatten()
     }
 
     /// The rest of its stdout (after it exited).
-    fn drain(&self) -> Vec<String> {
+    pub(crate) fn drain(&self) -> Vec<String> {
         let mut out = Vec::new();
         while let Ok(line) = self.lines.recv_timeout(Duration::from_millis(200)) {
             out.push(line);
@@ -544,7 +548,7 @@ impl Proc {
         let _ = self.child.wait();
     }
 
-    fn terminate(&mut self) {
+    pub(crate) fn terminate(&mut self) {
         if self.exited().is_some() {
             return;
         }
@@ -569,14 +573,14 @@ impl Drop for Proc {
 }
 
 /// The fleet's services as the orchestrator watches them.
-struct Watch {
+pub(crate) struct Watch {
     node: Node<ipc::Service>,
     names: ServiceNames,
-    status: Subscriber<ipc::Service, ExecutorStatusMsg, ()>,
+    pub(crate) status: Subscriber<ipc::Service, ExecutorStatusMsg, ()>,
 }
 
 impl Watch {
-    fn open(names: &ServiceNames) -> Result<Watch, FleetRunError> {
+    pub(crate) fn open(names: &ServiceNames) -> Result<Watch, FleetRunError> {
         let node = kinofleet_shared::ipc::open_node()?;
         let status = executor_status_service(&node, names)
             .map_err(IpcSetupError::from)?
@@ -628,7 +632,7 @@ impl Watch {
     }
 
     /// Asks the planner for its status until it answers with a published schedule.
-    fn planner_serving(
+    pub(crate) fn planner_serving(
         &self,
         planner: &mut Proc,
         until: Instant,
@@ -658,7 +662,7 @@ impl Watch {
     }
 
     /// Fails when `process` has ended or `until` has passed; otherwise waits a moment.
-    fn check_alive(
+    pub(crate) fn check_alive(
         &self,
         process: &mut Proc,
         until: Instant,
@@ -887,7 +891,7 @@ fn sim_args(
 }
 
 /// The planner's command line.
-fn planner_args(config: &FleetRunConfig) -> Vec<String> {
+pub(crate) fn planner_args(config: &FleetRunConfig) -> Vec<String> {
     let s = |x: f64| x.to_string();
     vec![
         "serve".into(),

@@ -141,6 +141,50 @@ pub struct Action {
     pub blocking_type: String,
 }
 
+/// `instantActions`: actions a vehicle executes as soon as they arrive.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "camelCase")]
+pub struct InstantActions {
+    /// The header.
+    #[serde(flatten)]
+    pub header: Header,
+    /// The actions.
+    pub actions: Vec<Action>,
+}
+
+/// Instant action: stop driving and hold (the vehicle brakes within its own limits).
+pub const START_PAUSE: &str = "startPause";
+/// Instant action: carry on after [`START_PAUSE`].
+pub const STOP_PAUSE: &str = "stopPause";
+/// Instant action: drop the order (the vehicle stops at its next node, or where it is).
+pub const CANCEL_ORDER: &str = "cancelOrder";
+/// Instant action: publish the factsheet.
+pub const FACTSHEET_REQUEST: &str = "factsheetRequest";
+
+/// `connection`: whether a vehicle is connected to the broker (QoS 1, retained; the
+/// vehicle's MQTT last will says `CONNECTIONBROKEN`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "camelCase")]
+pub struct Connection {
+    /// The header.
+    #[serde(flatten)]
+    pub header: Header,
+    /// `ONLINE`, `OFFLINE` or `CONNECTIONBROKEN`.
+    pub connection_state: ConnectionState,
+}
+
+/// [`Connection::connection_state`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
+pub enum ConnectionState {
+    /// Connected.
+    Online,
+    /// Disconnected in a coordinated way.
+    Offline,
+    /// The connection ended unexpectedly (the broker sent the last will).
+    Connectionbroken,
+}
+
 /// ISO 8601 UTC of `unix_ms` milliseconds since 1970, `YYYY-MM-DDTHH:mm:ss.sssZ`.
 pub fn iso8601(unix_ms: u64) -> String {
     let (days, ms) = (unix_ms / 86_400_000, unix_ms % 86_400_000);

@@ -100,10 +100,16 @@ impl Route<'_> {
             .filter(|(_, r)| !**r)
             .map(|(s, _)| *s)
             .fold(f64::INFINITY, f64::min);
-        // The last node at or before that stop line (it may have merged into the start).
+        Route::node_at_or_before(&nodes, first_closed)
+    }
+
+    /// The last of `nodes` (arc lengths, as [`Route::node_positions`] gives them) at or
+    /// before arc length `s`, within [`NODE_MERGE`]: where a vehicle whose base may not pass
+    /// `s` stops (a stop line may have merged into the start).
+    pub fn node_at_or_before(nodes: &[f64], s: f64) -> usize {
         nodes
             .iter()
-            .rposition(|&s| s <= first_closed + NODE_MERGE)
+            .rposition(|&n| n <= s + NODE_MERGE)
             .unwrap_or(0)
     }
 

@@ -4,6 +4,7 @@
 
 use clap::Parser;
 use kinofleet_tests::fleet_run::{FleetRunConfig, ScheduledReplan, run_fleet};
+use kinofleet_tests::vda_run::{VdaRunConfig, run_vda_fleet};
 use kinofleet_tests::vehicle::VehicleModel;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -48,6 +49,14 @@ struct Cli {
     /// page, the real and the setpoint poses moving over the floor) to this file.
     #[arg(long)]
     replay: Option<PathBuf>,
+    /// Drive simulated VDA 5050 vehicles (kinofleet-vda-sim) through the VDA 5050 master
+    /// control (kinofleet-executor vda5050) over MQTT instead of the iceoryx2 executor.
+    #[arg(long)]
+    vda5050: bool,
+    /// With --vda5050: the fleet's MQTT broker, HOST:PORT (default: the master control
+    /// embeds one).
+    #[arg(long, requires = "vda5050", value_name = "HOST:PORT")]
+    mqtt: Option<String>,
     /// Benchmark mode: keep the executor running this many seconds (robots stay at their
     /// goals once arrived), then report loop jitter and setpoint latency over the whole run.
     #[arg(long)]
@@ -256,6 +265,9 @@ fn main() -> ExitCode {
     if !cli.drop.is_empty() && cli.stop_at.is_none() {
         config.stop_after_plan = Some(20.0);
     }
+    if cli.vda5050 {
+        return run_vda(config, cli.mqtt.clone());
+    }
     let summary = match run_fleet(&config) {
         Ok(s) => s,
         Err(e) => {
@@ -392,6 +404,62 @@ fn main() -> ExitCode {
         for v in &summary.check.violations {
             println!("    {v}");
         }
+        ExitCode::FAILURE
+    }
+}
+
+/// `--vda5050`: the fleet through VDA 5050 over MQTT, and its summary.
+fn run_vda(fleet: FleetRunConfig, broker: Option<String>) -> ExitCode {
+    let config = VdaRunConfig {
+        broker,
+        ..VdaRunConfig::new(fleet)
+    };
+    eprintln!(
+        "running {} through VDA 5050 ...",
+        config.fleet.scenario.display()
+    );
+    let summary = match run_vda_fleet(&config) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let p = &summary.planner;
+    println!(
+        "fleet {} ({} VDA 5050 vehicles)",
+        summary.trace.scenario, p.robot_count
+    );
+    println!(
+        "  makespan planned   {:.3} s (proven lower bound {:.3} s)",
+        p.makespan, p.lower_bound
+    );
+    match summary.check.makespan() {
+        Some(m) => println!("  makespan achieved  {m:.3} s"),
+        None => println!("  makespan achieved  - (a vehicle did not arrive)"),
+    }
+    let mut latencies = summary.update_latencies_ns();
+    latencies.sort_unstable();
+    let pct = |q: f64| {
+        latencies
+            .get(((latencies.len().max(1) - 1) as f64 * q).round() as usize)
+            .map_or(f64::NAN, |ns| *ns as f64 / 1e6)
+    };
+    println!(
+        "  MQTT: {} messages, {:.0}/s at the broker; order update to the vehicle's state p50 {:.1} ms, p99 {:.1} ms ({} updates)",
+        summary.messages.len(),
+        summary.messages_per_second(),
+        pct(0.5),
+        pct(0.99),
+        latencies.len()
+    );
+    println!("  master control: {}", summary.bridge_report);
+    println!("  trace: {}", config.fleet.trace.display());
+    if summary.check.is_valid() {
+        println!("  check-trace: valid");
+        ExitCode::SUCCESS
+    } else {
+        println!("  check-trace: INVALID: {:?}", summary.check.violations);
         ExitCode::FAILURE
     }
 }

@@ -1,0 +1,641 @@
+//! The VDA 5050 master control: one running schedule, its vehicles' messages in, orders and
+//! instant actions out. Pure: the caller passes the time and carries the messages (MQTT in
+//! `kinofleet-executor vda5050`, plain calls in tests).
+//!
+//! Each vehicle's base ends at the node of its nearest stop line whose gate has not released,
+//! released by the same [`GateBook`] as the executor's, fed with the vehicles' reported
+//! progress instead of iceoryx2 states. A vehicle brakes to a stop at the end of its base on
+//! its own, so whatever the timing no vehicle passes a stop line before its gate releases. A
+//! vehicle that is lost (no fresh state, its connection broken or off, or it reports a fault)
+//! counts as standing where it last reported, so the vehicles ordered after it wait at their
+//! gates before its zones, as in the executor.
+//!
+//! Order updates follow the spec: each starts at the previous base's end (the stitching
+//! node), carries `orderUpdateId` + 1, goes out only once the vehicle's state shows it holds
+//! the previous update, and never sooner than the factsheet's `minOrderInterval` after the
+//! previous order. An order the vehicle does not acknowledge is sent again.
+
+use super::factsheet::{Factsheet, FactsheetRejection};
+use super::messages::{
+    Action, CANCEL_ORDER, Connection, ConnectionState, FACTSHEET_REQUEST, Header, InstantActions,
+    PROTOCOL_VERSION, START_PAUSE, STOP_PAUSE, iso8601,
+};
+use super::mqtt::{Incoming, Outgoing};
+use super::order::{OrderIds, Route};
+use super::state::{Progress, StateRejection, VehicleState};
+use super::topics::Topic;
+use crate::gating::GateBook;
+use crate::plan::ActivePlan;
+use std::sync::Arc;
+
+/// Default time a vehicle may be silent before it counts as lost, ns (VDA 5050 vehicles
+/// report at 1 Hz or faster while idle; kinofleet's simulated ones at 10 Hz or more).
+pub const DEFAULT_STATE_TIMEOUT_NS: u64 = 2_000_000_000;
+/// Default wait for an order's acknowledgement before it is sent again, ns.
+pub const DEFAULT_RESEND_NS: u64 = 1_000_000_000;
+/// Default wait for a factsheet after a vehicle comes online, ns: a 2.0 vehicle may have
+/// none, and then gets its orders without the check.
+pub const DEFAULT_FACTSHEET_WAIT_NS: u64 = 2_000_000_000;
+
+/// Settings of the master control.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MasterConfig {
+    /// The vehicles' manufacturer (the topic level; serial numbers are robot ids).
+    pub manufacturer: String,
+    /// The map every node position refers to.
+    pub map_id: String,
+    /// How far from a node a vehicle may be and still count as on it, m (the plan's
+    /// tracking margin).
+    pub allowed_deviation: f64,
+    /// A vehicle silent this long is lost, ns.
+    pub state_timeout_ns: u64,
+    /// An order not acknowledged this long is sent again, ns.
+    pub resend_ns: u64,
+    /// How long to wait for a factsheet, ns.
+    pub factsheet_wait_ns: u64,
+}
+
+impl MasterConfig {
+    /// Defaults for vehicles of `manufacturer`.
+    pub fn new(manufacturer: &str) -> MasterConfig {
+        MasterConfig {
+            manufacturer: manufacturer.to_string(),
+            map_id: "floor".to_string(),
+            allowed_deviation: 0.05,
+            state_timeout_ns: DEFAULT_STATE_TIMEOUT_NS,
+            resend_ns: DEFAULT_RESEND_NS,
+            factsheet_wait_ns: DEFAULT_FACTSHEET_WAIT_NS,
+        }
+    }
+
+    /// The topic filters the master control subscribes to, with their QoS.
+    pub fn subscriptions(&self) -> Vec<(String, u8)> {
+        [Topic::State, Topic::Connection, Topic::Factsheet]
+            .into_iter()
+            .map(|t| (t.of_every_vehicle(&self.manufacturer), t.qos()))
+            .collect()
+    }
+}
+
+/// What the factsheet check says of a vehicle.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FactsheetStatus {
+    /// None received yet.
+    Awaited,
+    /// Accepted, with its `minOrderInterval`, ns.
+    Accepted(u64),
+    /// It cannot drive the schedule: it gets no order.
+    Rejected(FactsheetRejection),
+    /// None came within [`MasterConfig::factsheet_wait_ns`]: orders go out unchecked, at
+    /// most one per second.
+    Absent,
+}
+
+/// The order last sent to a vehicle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SentOrder {
+    update_id: u32,
+    /// Its first node (the stitching node of an update).
+    first: usize,
+    /// Its base's last node.
+    decision: usize,
+    /// Monotonic time it was (last) sent, ns.
+    at_ns: u64,
+}
+
+/// One vehicle: a robot of the running schedule.
+#[derive(Debug, Clone)]
+struct Vehicle {
+    serial: String,
+    order_id: String,
+    stop_lines: Vec<f64>,
+    node_s: Vec<f64>,
+    progress: Progress,
+    connection: Option<ConnectionState>,
+    /// Monotonic time it came online (its connection said `ONLINE`), ns.
+    online_since_ns: Option<u64>,
+    last_state_ns: Option<u64>,
+    faulted: bool,
+    /// Its order was cancelled: it gets no further one.
+    cancelled: bool,
+    driving: bool,
+    /// The header id of its newest state taken before it held its order.
+    idle_header: Option<u32>,
+    /// The update its newest state says it holds.
+    holds_update: Option<u32>,
+    /// Index of the last node it reported.
+    last_node: usize,
+    factsheet: FactsheetStatus,
+    factsheet_requested: bool,
+    sent: Option<SentOrder>,
+    order_header: u32,
+    actions_header: u32,
+}
+
+/// Counts of what the master control did and refused.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MasterCounters {
+    /// State messages acted on.
+    pub states: u64,
+    /// State messages rejected (malformed, stale, another vehicle's or order's, an unknown
+    /// node, a bad distance): logged and never acted on.
+    pub rejected_states: u64,
+    /// Messages on topics of no vehicle of the schedule, or unreadable connection messages.
+    pub foreign: u64,
+    /// New orders sent.
+    pub orders: u64,
+    /// Order updates sent (`orderUpdateId` > 0).
+    pub updates: u64,
+    /// Orders sent again, unacknowledged.
+    pub resent: u64,
+    /// Instant action messages sent.
+    pub instant_actions: u64,
+}
+
+/// What one incoming message did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MasterEvent {
+    /// A vehicle's state was taken: it is at arc length `s`.
+    State {
+        /// The robot.
+        robot: String,
+        /// Its progress, m.
+        s: f64,
+    },
+    /// A vehicle's state before it holds its order (it is idle or on another order).
+    Idle {
+        /// The robot.
+        robot: String,
+    },
+    /// A state message was rejected.
+    Rejected {
+        /// The robot whose topic it came on.
+        robot: String,
+        /// Why.
+        reason: StateRejection,
+    },
+    /// A vehicle's connection changed.
+    Connection {
+        /// The robot.
+        robot: String,
+        /// What it says now.
+        state: ConnectionState,
+    },
+    /// A vehicle's factsheet was read.
+    Factsheet {
+        /// The robot.
+        robot: String,
+        /// The check's outcome.
+        status: FactsheetStatus,
+    },
+    /// Not a message of a vehicle of this schedule, or unreadable.
+    Foreign {
+        /// Its topic.
+        topic: String,
+    },
+}
+
+/// A vehicle's condition, for status displays and the executor status message.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleStatus {
+    /// Arc length reported, m.
+    pub s: f64,
+    /// Its path's length, m.
+    pub length: f64,
+    /// At the end of its base before a gate that has not released.
+    pub held: bool,
+    /// Lost (silent, disconnected or faulted).
+    pub lost: bool,
+    /// At its goal and standing.
+    pub arrived: bool,
+    /// Order updates it was sent (including the first order).
+    pub orders: u32,
+}
+
+/// The master control of one running schedule.
+#[derive(Debug)]
+pub struct MasterControl {
+    plan: Arc<ActivePlan>,
+    book: GateBook,
+    config: MasterConfig,
+    vehicles: Vec<Vehicle>,
+    positions: Vec<f64>,
+    paused: bool,
+    /// What it did so far.
+    pub counters: MasterCounters,
+}
+
+impl MasterControl {
+    /// The master control of `plan`: every robot is a vehicle whose serial number is its id.
+    pub fn new(plan: Arc<ActivePlan>, config: MasterConfig) -> MasterControl {
+        let mut book = GateBook::default();
+        book.reset(&plan);
+        let vehicles = (0..plan.robots.len())
+            .map(|i| vehicle(&plan, i, &config))
+            .collect();
+        MasterControl {
+            positions: vec![0.0; plan.robots.len()],
+            book,
+            plan,
+            config,
+            vehicles,
+            paused: false,
+            counters: MasterCounters::default(),
+        }
+    }
+
+    /// The schedule it runs.
+    pub fn plan(&self) -> &Arc<ActivePlan> {
+        &self.plan
+    }
+
+    /// Takes one message of a subscribed topic, received at monotonic time `now_ns`.
+    pub fn on_message(&mut self, message: &Incoming, now_ns: u64) -> MasterEvent {
+        let foreign = MasterEvent::Foreign {
+            topic: message.topic.clone(),
+        };
+        let Some((manufacturer, serial, topic)) = Topic::parse(&message.topic) else {
+            self.counters.foreign += 1;
+            return foreign;
+        };
+        let Some(i) = self.vehicles.iter().position(|v| v.serial == serial) else {
+            self.counters.foreign += 1;
+            return foreign;
+        };
+        if manufacturer != self.config.manufacturer {
+            self.counters.foreign += 1;
+            return foreign;
+        }
+        let Ok(text) = std::str::from_utf8(&message.payload) else {
+            self.counters.foreign += 1;
+            return foreign;
+        };
+        match topic {
+            Topic::State => self.on_state(i, text, now_ns),
+            Topic::Connection => self.on_connection(i, text, now_ns).unwrap_or_else(|| {
+                self.counters.foreign += 1;
+                foreign
+            }),
+            Topic::Factsheet => self.on_factsheet(i, text),
+            _ => {
+                self.counters.foreign += 1;
+                foreign
+            }
+        }
+    }
+
+    fn on_state(&mut self, i: usize, text: &str, now_ns: u64) -> MasterEvent {
+        let robot = self.vehicles[i].serial.clone();
+        let vehicle = &mut self.vehicles[i];
+        match vehicle.progress.accept(text) {
+            Ok((state, s)) => {
+                self.counters.states += 1;
+                vehicle.take(&state, now_ns);
+                vehicle.holds_update = Some(state.order_update_id);
+                vehicle.last_node = state.last_node_sequence_id as usize / 2;
+                MasterEvent::State { robot, s }
+            }
+            // Before it holds its order a vehicle reports none (or an old one): it is alive.
+            Err(StateRejection::OtherOrder(_)) if vehicle.holds_update.is_none() => {
+                match serde_json::from_str::<VehicleState>(text) {
+                    Ok(state) if vehicle.idle_header.is_some_and(|h| state.header_id <= h) => {
+                        self.counters.rejected_states += 1;
+                        MasterEvent::Rejected {
+                            robot,
+                            reason: StateRejection::Stale {
+                                header_id: state.header_id,
+                                newest: vehicle.idle_header.unwrap_or(0),
+                            },
+                        }
+                    }
+                    Ok(state) => {
+                        self.counters.states += 1;
+                        vehicle.idle_header = Some(state.header_id);
+                        vehicle.take(&state, now_ns);
+                        MasterEvent::Idle { robot }
+                    }
+                    Err(e) => {
+                        self.counters.rejected_states += 1;
+                        MasterEvent::Rejected {
+                            robot,
+                            reason: StateRejection::Malformed(e.to_string()),
+                        }
+                    }
+                }
+            }
+            Err(reason) => {
+                self.counters.rejected_states += 1;
+                MasterEvent::Rejected { robot, reason }
+            }
+        }
+    }
+
+    fn on_connection(&mut self, i: usize, text: &str, now_ns: u64) -> Option<MasterEvent> {
+        let message: Connection = serde_json::from_str(text).ok()?;
+        let vehicle = &mut self.vehicles[i];
+        if message.header.serial_number != vehicle.serial {
+            return None;
+        }
+        let state = message.connection_state;
+        if state == ConnectionState::Online {
+            if vehicle.connection != Some(ConnectionState::Online) {
+                vehicle.online_since_ns = Some(now_ns);
+                vehicle.factsheet_requested = false;
+            }
+        } else {
+            vehicle.online_since_ns = None;
+        }
+        vehicle.connection = Some(state);
+        Some(MasterEvent::Connection {
+            robot: vehicle.serial.clone(),
+            state,
+        })
+    }
+
+    fn on_factsheet(&mut self, i: usize, text: &str) -> MasterEvent {
+        let limits = self.plan.robots[i].limits;
+        let status = match Factsheet::check(text, &limits) {
+            Ok(interval) => FactsheetStatus::Accepted((interval * 1e9).round() as u64),
+            Err(e) => FactsheetStatus::Rejected(e),
+        };
+        let vehicle = &mut self.vehicles[i];
+        vehicle.factsheet = status.clone();
+        MasterEvent::Factsheet {
+            robot: vehicle.serial.clone(),
+            status,
+        }
+    }
+
+    /// Releases the gates the vehicles' progress has cleared and returns the messages due
+    /// at monotonic time `now_ns` (`unix_ms` stamps them): factsheet requests, new orders,
+    /// order updates and orders sent again.
+    pub fn poll(&mut self, now_ns: u64, unix_ms: u64) -> Vec<Outgoing> {
+        for (p, v) in self.positions.iter_mut().zip(&self.vehicles) {
+            *p = v.progress.s;
+        }
+        let t = self.plan.schedule_time(now_ns);
+        self.book.release(&self.plan, &self.positions, t);
+        let mut out = Vec::new();
+        for i in 0..self.vehicles.len() {
+            self.book.pass_behind(&self.plan, i, self.positions[i]);
+            if let Some(m) = self.factsheet_request(i, now_ns, unix_ms) {
+                out.push(m);
+            }
+            if let Some(m) = self.order_due(i, now_ns, unix_ms) {
+                out.push(m);
+            }
+        }
+        out
+    }
+
+    /// A factsheet request for a vehicle just online that has sent none.
+    fn factsheet_request(&mut self, i: usize, now_ns: u64, unix_ms: u64) -> Option<Outgoing> {
+        let v = &mut self.vehicles[i];
+        let since = v.online_since_ns?;
+        if v.factsheet != FactsheetStatus::Awaited || v.factsheet_requested {
+            return None;
+        }
+        if now_ns.saturating_sub(since) >= self.config.factsheet_wait_ns {
+            v.factsheet = FactsheetStatus::Absent;
+            return None;
+        }
+        v.factsheet_requested = true;
+        Some(self.instant_action(i, FACTSHEET_REQUEST, unix_ms))
+    }
+
+    /// Whether vehicle `i` can take an order now.
+    fn reachable(&self, i: usize, now_ns: u64) -> bool {
+        let v = &self.vehicles[i];
+        let fresh = v
+            .last_state_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) <= self.config.state_timeout_ns);
+        let checked = matches!(
+            v.factsheet,
+            FactsheetStatus::Accepted(_) | FactsheetStatus::Absent
+        );
+        v.connection == Some(ConnectionState::Online)
+            && fresh
+            && !v.faulted
+            && !v.cancelled
+            && checked
+    }
+
+    /// The order message due for vehicle `i`, if any.
+    fn order_due(&mut self, i: usize, now_ns: u64, unix_ms: u64) -> Option<Outgoing> {
+        if now_ns < self.plan.takes_over_ns || !self.reachable(i, now_ns) {
+            return None;
+        }
+        let next_stop = self.book.next_stop(&self.plan, i);
+        let v = &self.vehicles[i];
+        let decision = Route::node_at_or_before(&v.node_s, next_stop);
+        let interval = match v.factsheet {
+            FactsheetStatus::Accepted(ns) => ns,
+            _ => 1_000_000_000,
+        };
+        let next = match v.sent {
+            None => SentOrder {
+                update_id: 0,
+                first: 0,
+                decision,
+                at_ns: now_ns,
+            },
+            Some(sent) if v.holds_update != Some(sent.update_id) => {
+                if now_ns.saturating_sub(sent.at_ns) < self.config.resend_ns {
+                    return None;
+                }
+                self.counters.resent += 1;
+                SentOrder {
+                    at_ns: now_ns,
+                    ..sent
+                }
+            }
+            Some(sent) => {
+                if decision <= sent.decision || now_ns.saturating_sub(sent.at_ns) < interval {
+                    return None;
+                }
+                SentOrder {
+                    update_id: sent.update_id + 1,
+                    first: sent.decision,
+                    decision,
+                    at_ns: now_ns,
+                }
+            }
+        };
+        if v.sent.map(|s| s.update_id) != Some(next.update_id) {
+            if next.update_id == 0 {
+                self.counters.orders += 1;
+            } else {
+                self.counters.updates += 1;
+            }
+        }
+        Some(self.order_message(i, next, unix_ms))
+    }
+
+    fn order_message(&mut self, i: usize, order: SentOrder, unix_ms: u64) -> Outgoing {
+        let track = &self.plan.robots[i];
+        let v = &mut self.vehicles[i];
+        v.sent = Some(order);
+        v.order_header += 1;
+        let route = Route {
+            id: &track.id,
+            path: &track.path,
+            profile: &track.profile,
+            stop_lines: &v.stop_lines,
+            allowed_deviation: self.config.allowed_deviation,
+            map_id: &self.config.map_id,
+        };
+        let ids = OrderIds {
+            header_id: v.order_header,
+            timestamp: iso8601(unix_ms),
+            manufacturer: self.config.manufacturer.clone(),
+            serial_number: v.serial.clone(),
+            order_id: v.order_id.clone(),
+            order_update_id: order.update_id,
+        };
+        let message = route.order(&ids, order.first, order.decision);
+        Outgoing {
+            topic: Topic::Order.of(&self.config.manufacturer, &v.serial),
+            payload: serde_json::to_vec(&message).unwrap_or_default(),
+            qos: Topic::Order.qos(),
+            retain: false,
+        }
+    }
+
+    /// Pauses (`true`) or resumes every vehicle: `startPause` or `stopPause` to each.
+    pub fn set_paused(&mut self, paused: bool, unix_ms: u64) -> Vec<Outgoing> {
+        self.paused = paused;
+        let action = if paused { START_PAUSE } else { STOP_PAUSE };
+        (0..self.vehicles.len())
+            .map(|i| self.instant_action(i, action, unix_ms))
+            .collect()
+    }
+
+    /// Whether the fleet is paused.
+    pub fn paused(&self) -> bool {
+        self.paused
+    }
+
+    /// Cancels robot `id`'s order (`cancelOrder`): it stops at its next node or where it
+    /// stands, and counts as standing there for the gates it blocks. `None`: no such robot.
+    pub fn cancel(&mut self, id: &str, unix_ms: u64) -> Option<Outgoing> {
+        let i = self.vehicles.iter().position(|v| v.serial == id)?;
+        // No further order: it stands where it stops, and blocks the gates behind it.
+        self.vehicles[i].cancelled = true;
+        Some(self.instant_action(i, CANCEL_ORDER, unix_ms))
+    }
+
+    fn instant_action(&mut self, i: usize, action_type: &str, unix_ms: u64) -> Outgoing {
+        let v = &mut self.vehicles[i];
+        v.actions_header += 1;
+        let message = InstantActions {
+            header: Header {
+                header_id: v.actions_header,
+                timestamp: iso8601(unix_ms),
+                version: PROTOCOL_VERSION.to_string(),
+                manufacturer: self.config.manufacturer.clone(),
+                serial_number: v.serial.clone(),
+            },
+            actions: vec![Action {
+                action_type: action_type.to_string(),
+                action_id: format!("{}-{action_type}-{}", v.serial, v.actions_header),
+                blocking_type: "HARD".to_string(),
+            }],
+        };
+        self.counters.instant_actions += 1;
+        Outgoing {
+            topic: Topic::InstantActions.of(&self.config.manufacturer, &v.serial),
+            payload: serde_json::to_vec(&message).unwrap_or_default(),
+            qos: Topic::InstantActions.qos(),
+            retain: false,
+        }
+    }
+
+    /// Every vehicle's condition at monotonic time `now_ns`, in plan order.
+    pub fn vehicles(&self, now_ns: u64) -> Vec<VehicleStatus> {
+        (0..self.vehicles.len())
+            .map(|i| self.vehicle_status(i, now_ns))
+            .collect()
+    }
+
+    fn vehicle_status(&self, i: usize, now_ns: u64) -> VehicleStatus {
+        let v = &self.vehicles[i];
+        let last = v.node_s.len() - 1;
+        let at_base_end = v
+            .sent
+            .is_some_and(|s| s.decision < last && v.last_node == s.decision);
+        VehicleStatus {
+            s: v.progress.s,
+            length: self.plan.robots[i].path.length(),
+            held: at_base_end && !v.driving,
+            lost: !self.reachable(i, now_ns) && v.sent.is_some(),
+            arrived: v.last_node == last && !v.driving && v.holds_update.is_some(),
+            orders: v.sent.map_or(0, |s| s.update_id + 1),
+        }
+    }
+
+    /// Whether every vehicle stands at its goal.
+    pub fn finished(&self, now_ns: u64) -> bool {
+        (0..self.vehicles.len()).all(|i| self.vehicle_status(i, now_ns).arrived)
+    }
+
+    /// Robot ids and why each vehicle cannot get orders, for those whose factsheet was
+    /// rejected.
+    pub fn rejected_vehicles(&self) -> Vec<(String, FactsheetRejection)> {
+        self.vehicles
+            .iter()
+            .filter_map(|v| match &v.factsheet {
+                FactsheetStatus::Rejected(e) => Some((v.serial.clone(), e.clone())),
+                _ => None,
+            })
+            .collect()
+    }
+}
+
+/// Vehicle `i` of `plan`, before any message.
+fn vehicle(plan: &ActivePlan, i: usize, config: &MasterConfig) -> Vehicle {
+    let track = &plan.robots[i];
+    let stop_lines: Vec<f64> = plan.robot_gates[i]
+        .iter()
+        .map(|&g| plan.gates[g].stop_s)
+        .collect();
+    let route = Route {
+        id: &track.id,
+        path: &track.path,
+        profile: &track.profile,
+        stop_lines: &stop_lines,
+        allowed_deviation: config.allowed_deviation,
+        map_id: &config.map_id,
+    };
+    let order_id = format!("{}-s{}", track.id, plan.schedule_id);
+    let nodes = route.nodes();
+    Vehicle {
+        progress: Progress::new(&config.manufacturer, &track.id, &order_id, nodes.clone()),
+        node_s: nodes.iter().map(|n| n.1).collect(),
+        serial: track.id.clone(),
+        order_id,
+        stop_lines,
+        connection: None,
+        online_since_ns: None,
+        last_state_ns: None,
+        faulted: false,
+        cancelled: false,
+        driving: false,
+        idle_header: None,
+        holds_update: None,
+        last_node: 0,
+        factsheet: FactsheetStatus::Awaited,
+        factsheet_requested: false,
+        sent: None,
+        order_header: 0,
+        actions_header: 0,
+    }
+}
+
+impl Vehicle {
+    /// Takes what every accepted state says of the vehicle's health.
+    fn take(&mut self, state: &VehicleState, now_ns: u64) {
+        self.last_state_ns = Some(now_ns);
+        self.faulted = state.is_faulted();
+        self.driving = state.driving;
+    }
+}
