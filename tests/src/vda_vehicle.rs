@@ -10,6 +10,7 @@ use kinofleet_executor::vda5050::messages::{
     CANCEL_ORDER, InstantActions, Order, PROTOCOL_VERSION, START_PAUSE, STOP_PAUSE, iso8601,
 };
 use kinofleet_executor::vda5050::nurbs::Nurbs;
+use kinofleet_shared::document::TraceSample;
 use kinofleet_shared::dynamics::Limits;
 use serde_json::{Value, json};
 
@@ -227,6 +228,21 @@ impl VdaVehicle {
         self.nodes
             .get(self.last_node)
             .map_or_else(String::new, |n| n.id.clone())
+    }
+
+    /// Its trace sample at schedule time `t` (it follows no setpoint: the setpoint fields
+    /// repeat its own motion, with no tracking error).
+    pub fn trace_sample(&self, t: f64) -> TraceSample {
+        TraceSample {
+            t,
+            pose: self.pose,
+            s: self.s,
+            v: self.v,
+            setpoint_t: t,
+            setpoint_v: self.v,
+            error: 0.0,
+            setpoint: None,
+        }
     }
 
     /// Its pose `[x, y, heading]`.

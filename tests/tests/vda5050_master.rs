@@ -11,7 +11,7 @@ use kinofleet_executor::vda5050::messages::{
 use kinofleet_executor::vda5050::mqtt::{Incoming, Outgoing};
 use kinofleet_executor::vda5050::topics::Topic;
 use kinofleet_planner::check::trace::{TraceCheckConfig, TraceViolation, check_trace};
-use kinofleet_shared::document::{TraceDoc, TraceSample, TraceWriter};
+use kinofleet_shared::document::{TraceDoc, TraceWriter};
 use kinofleet_tests::closed_loop::{Prepared, prepare_bundled};
 use kinofleet_tests::vda_vehicle::VdaVehicle;
 
@@ -160,16 +160,7 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
         }
         if t >= 0.0 {
             for v in &vehicles {
-                let sample = TraceSample {
-                    t,
-                    pose: v.pose(),
-                    s: v.s,
-                    v: v.v,
-                    setpoint_t: t,
-                    setpoint_v: v.v,
-                    error: 0.0,
-                    setpoint: None,
-                };
+                let sample = v.trace_sample(t);
                 writer.sample(&v.serial, sample).expect("sample");
             }
         }

@@ -13,7 +13,7 @@ use kinofleet_executor::vda5050::mqtt::{MqttEndpoint, MqttSettings, Outgoing};
 use kinofleet_executor::vda5050::topics::Topic;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::cli::{non_negative, positive};
-use kinofleet_shared::document::{TraceEnd, TraceSample, TraceWriter};
+use kinofleet_shared::document::{TraceEnd, TraceWriter};
 use kinofleet_shared::time::monotonic_now_ns;
 use kinofleet_tests::vda_vehicle::VdaVehicle;
 use std::path::PathBuf;
@@ -433,16 +433,7 @@ fn run(cli: &Cli) -> Result<(), String> {
 fn record(w: &mut TraceWriter<std::fs::File>, sims: &[Sim], t: f64) -> Result<(), String> {
     for sim in sims {
         let v = &sim.vehicle;
-        let sample = TraceSample {
-            t,
-            pose: v.pose(),
-            s: v.s,
-            v: v.v,
-            setpoint_t: t,
-            setpoint_v: v.v,
-            error: 0.0,
-            setpoint: None,
-        };
+        let sample = v.trace_sample(t);
         w.sample(&v.serial, sample).map_err(|e| e.to_string())?;
     }
     w.flush().map_err(|e| e.to_string())
