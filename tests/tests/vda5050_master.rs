@@ -4,6 +4,7 @@
 //! stall, malformed and stale states, a vehicle too slow for the scenario) are injected
 //! through the messages, as on the wire.
 
+use kinofleet_executor::plan::ActivePlan;
 use kinofleet_executor::vda5050::master::{MasterConfig, MasterControl};
 use kinofleet_executor::vda5050::messages::{
     Connection, ConnectionState, Header, InstantActions, Order, PROTOCOL_VERSION,
@@ -12,8 +13,10 @@ use kinofleet_executor::vda5050::mqtt::{Incoming, Outgoing};
 use kinofleet_executor::vda5050::topics::Topic;
 use kinofleet_planner::check::trace::{TraceCheckConfig, TraceViolation, check_trace};
 use kinofleet_shared::document::{TraceDoc, TraceWriter};
+use kinofleet_shared::gating::{Gate, Release};
 use kinofleet_tests::closed_loop::{Prepared, prepare_bundled};
 use kinofleet_tests::vda_vehicle::VdaVehicle;
+use std::sync::Arc;
 
 const STEP_NS: u64 = 10_000_000;
 const STATE_EVERY: u64 = 5;
@@ -30,6 +33,8 @@ struct Faults {
     garbage_every: Option<u64>,
     /// Robot index whose limits are halved (its factsheet says so).
     slow: Option<usize>,
+    /// A replanned schedule offered at this schedule time.
+    replan: Option<(f64, Arc<ActivePlan>)>,
 }
 
 struct Run {
@@ -108,8 +113,14 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
     let mut garbage_sent = 0;
     let end = plan.takes_over_ns + (seconds * 1e9) as u64;
     let mut tick = 0u64;
+    let mut replan = faults.replan.clone();
     while now < end && !master.finished(now) {
         let t = plan.schedule_time(now);
+        if replan.as_ref().is_some_and(|(at, _)| t >= *at)
+            && let Some((_, next)) = replan.take()
+        {
+            master.offer(next);
+        }
         for message in master.poll(now, 0) {
             let (_, serial, _) = Topic::parse(&message.topic).expect("a VDA 5050 topic");
             let v = vehicles
@@ -288,4 +299,108 @@ fn a_vehicle_too_slow_for_the_scenario_gets_no_order() {
         run.master.counters.orders as usize,
         prepared.plan.robots.len() - 1
     );
+}
+
+/// `prepared`'s plan as a replanned schedule switching at schedule time `switch`, with one
+/// more gate: robot `j` holds at `stop_s` until robot `k` has passed `past_s`.
+fn replanned(
+    prepared: &Prepared,
+    switch: f64,
+    extra: Option<(usize, f64, usize, f64)>,
+) -> Arc<ActivePlan> {
+    let mut next = (*prepared.plan).clone();
+    next.schedule_id = 2;
+    next.takes_over_ns = next.clock.instant(switch);
+    if let Some((j, stop_s, k, past_s)) = extra {
+        next.gates.push(Gate {
+            robot: j,
+            stop_s,
+            clear_s: stop_s + 0.5,
+            release: Release::Robot { robot: k, past_s },
+        });
+        next.gate_slack.push(0.0);
+        next.index_gates();
+    }
+    Arc::new(next)
+}
+
+/// A robot that waits at a gate from the start (its first stop line), and one that never
+/// waits, of `prepared`.
+fn held_and_free(prepared: &Prepared) -> (usize, f64, usize) {
+    let plan = &prepared.plan;
+    let (j, first) = (0..plan.robots.len())
+        .filter_map(|i| {
+            let first = plan.robot_gates[i]
+                .iter()
+                .map(|&g| plan.gates[g].stop_s)
+                .filter(|&s| s > 0.5)
+                .fold(f64::INFINITY, f64::min);
+            first.is_finite().then_some((i, first))
+        })
+        .next()
+        .expect("somebody waits");
+    let k = (0..plan.robots.len())
+        .find(|&i| i != j && plan.robot_gates[i].is_empty())
+        .expect("somebody never waits");
+    (j, first, k)
+}
+
+#[test]
+fn a_replanned_schedule_takes_over_and_its_new_gate_holds_through_order_updates() {
+    let prepared = prepare_bundled("cross8").expect("plans");
+    let (j, first, k) = held_and_free(&prepared);
+    let k_length = prepared.plan.robots[k].path.length();
+    let stop_s = first + 0.3;
+    let past_s = k_length - 0.05;
+    let next = replanned(&prepared, 0.2, Some((j, stop_s, k, past_s)));
+    let faults = Faults {
+        replan: Some((0.1, next)),
+        ..Faults::default()
+    };
+    let run = run(&prepared, &faults, prepared.makespan * 3.0 + 30.0);
+    assert_valid(&prepared, &run);
+    // Robot j never passed the new stop line before robot k had passed `past_s`.
+    let (rj, rk) = (&run.trace.robots[j], &run.trace.robots[k]);
+    let crossed = rj
+        .samples
+        .iter()
+        .position(|s| s.s > stop_s + 1e-6)
+        .expect("j goes on");
+    let t = rj.samples[crossed].t;
+    let k_then = rk.samples.iter().rfind(|s| s.t <= t).expect("k sampled").s;
+    assert!(
+        k_then >= past_s,
+        "{} crossed {stop_s:.3} at t = {t:.3} with {} at {k_then:.3} < {past_s:.3}",
+        rj.id,
+        rk.id
+    );
+    assert_eq!(
+        run.master.counters.takeovers, 1,
+        "{:?}",
+        run.master.last_refusal
+    );
+    assert_eq!(run.master.plan().schedule_id, 2);
+}
+
+#[test]
+fn a_replanned_schedule_that_would_cut_a_released_base_is_refused_and_the_fleet_goes_on() {
+    let prepared = prepare_bundled("cross8").expect("plans");
+    let (j, first, k) = held_and_free(&prepared);
+    let k_length = prepared.plan.robots[k].path.length();
+    // A stop line inside j's base (which ends at its first stop line).
+    let next = replanned(&prepared, 0.2, Some((j, first * 0.5, k, k_length - 0.05)));
+    let faults = Faults {
+        replan: Some((0.1, next)),
+        ..Faults::default()
+    };
+    let run = run(&prepared, &faults, prepared.makespan * 2.0 + 30.0);
+    assert_valid(&prepared, &run);
+    assert_eq!(run.master.counters.refused_takeovers, 1);
+    let (id, why) = run.master.last_refusal.clone().expect("refused");
+    assert_eq!(id, 2);
+    assert!(
+        why.to_string().contains(&prepared.plan.robots[j].id),
+        "{why}"
+    );
+    assert_eq!(run.master.plan().schedule_id, 1);
 }

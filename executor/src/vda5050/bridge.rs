@@ -7,7 +7,7 @@
 //! When to use: in place of `kinofleet-executor run` for a fleet whose vehicles speak VDA
 //! 5050 instead of kinofleet's setpoint protocol.
 
-use super::master::{MasterConfig, MasterControl, MasterEvent};
+use super::master::{MasterConfig, MasterControl, MasterCounters, MasterEvent};
 use super::mqtt::{
     BrokerStartError, EmbeddedBroker, Incoming, MqttConnectError, MqttEndpoint, MqttSettings,
     Outgoing,
@@ -80,9 +80,6 @@ pub struct BridgeReport {
     pub published: u64,
     /// Messages received.
     pub received: u64,
-    /// Schedules that arrived while one was running (hot replanning through VDA 5050 is
-    /// not built: they are not executed).
-    pub ignored_schedules: u64,
     /// Whether every vehicle arrived.
     pub finished: bool,
 }
@@ -156,11 +153,13 @@ pub fn run_bridge(settings: &BridgeSettings) -> Result<BridgeReport, BridgeError
                     master = Some(m);
                 }
                 Ok(plan) => {
-                    report.ignored_schedules += 1;
                     eprintln!(
-                        "kinofleet-executor vda5050: schedule {} not executed: replanning a running VDA 5050 fleet is not supported yet",
+                        "kinofleet-executor vda5050: schedule {} accepted, to take over at its switch",
                         plan.schedule_id
                     );
+                    if let Some(m) = master.as_mut() {
+                        m.offer(plan);
+                    }
                 }
                 Err(e) => eprintln!("kinofleet-executor vda5050: rejected a schedule: {e}"),
             }
@@ -182,7 +181,9 @@ pub fn run_bridge(settings: &BridgeSettings) -> Result<BridgeReport, BridgeError
             log_event(m.on_message(&message, now));
         }
         if let Some(m) = master.as_mut() {
+            let before = m.counters;
             out.extend(m.poll(now, unix_ms()));
+            log_takeover(m, before);
         }
         for message in out {
             report.published += 1;
@@ -215,6 +216,22 @@ pub fn run_bridge(settings: &BridgeSettings) -> Result<BridgeReport, BridgeError
     }
     mqtt.disconnect();
     Ok(report)
+}
+
+/// Logs a replanned schedule's take-over or refusal in the last poll.
+fn log_takeover(master: &MasterControl, before: MasterCounters) {
+    let after = master.counters;
+    if after.takeovers > before.takeovers {
+        eprintln!(
+            "kinofleet-executor vda5050: schedule {} took over",
+            master.plan().schedule_id
+        );
+    }
+    if after.refused_takeovers > before.refused_takeovers
+        && let Some((id, why)) = &master.last_refusal
+    {
+        eprintln!("kinofleet-executor vda5050: schedule {id} refused at its take-over: {why}");
+    }
 }
 
 /// Logs what a message did when it is worth an operator's attention.

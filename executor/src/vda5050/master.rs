@@ -25,7 +25,7 @@ use super::order::{OrderIds, Route};
 use super::state::{Progress, StateRejection, VehicleState};
 use super::topics::Topic;
 use crate::gating::GateBook;
-use crate::plan::ActivePlan;
+use crate::plan::{ActivePlan, RobotTrack};
 use std::sync::Arc;
 
 /// Default time a vehicle may be silent before it counts as lost, ns (VDA 5050 vehicles
@@ -116,6 +116,9 @@ struct Vehicle {
     online_since_ns: Option<u64>,
     last_state_ns: Option<u64>,
     faulted: bool,
+    /// A replanned schedule changed its route after its base: an update is due even if the
+    /// base does not grow.
+    horizon_stale: bool,
     /// Its order was cancelled: it gets no further one.
     cancelled: bool,
     driving: bool,
@@ -148,6 +151,10 @@ pub struct MasterCounters {
     pub updates: u64,
     /// Orders sent again, unacknowledged.
     pub resent: u64,
+    /// Replanned schedules that took over.
+    pub takeovers: u64,
+    /// Replanned schedules refused at their take-over ([`MasterControl::last_refusal`]).
+    pub refused_takeovers: u64,
     /// Instant action messages sent.
     pub instant_actions: u64,
 }
@@ -221,9 +228,53 @@ pub struct MasterControl {
     vehicles: Vec<Vehicle>,
     positions: Vec<f64>,
     paused: bool,
+    /// A replanned schedule waiting for its take-over.
+    pending: Option<Arc<ActivePlan>>,
+    /// The last replanned schedule refused at its take-over, and why.
+    pub last_refusal: Option<(u64, TakeoverRefusal)>,
     /// What it did so far.
     pub counters: MasterCounters,
 }
+
+/// Why a replanned schedule cannot take over a running VDA 5050 fleet. A vehicle's released
+/// base cannot be taken back by an order update, so a new schedule must leave every base
+/// as it is; one that would not is refused and the running schedule goes on (as the
+/// executor refuses a take-over its commands cannot continue on).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TakeoverRefusal {
+    /// The new schedule has other robots.
+    #[error("the new schedule's robots are not the running fleet's")]
+    OtherRobots,
+    /// A robot's new path leaves its old one within its released base.
+    #[error(
+        "robot {robot}: its new path leaves the old one at {s:.3} m, inside its released base (to {base_end:.3} m)"
+    )]
+    PathChangedInBase {
+        /// The robot.
+        robot: String,
+        /// Where the paths differ, m.
+        s: f64,
+        /// Its base's end, m.
+        base_end: f64,
+    },
+    /// A robot's released base runs past a stop line the new schedule holds it at.
+    #[error(
+        "robot {robot}: its released base (to {base_end:.3} m) runs past the new stop line at {stop_s:.3} m"
+    )]
+    BaseBeyondStopLine {
+        /// The robot.
+        robot: String,
+        /// The new stop line, m.
+        stop_s: f64,
+        /// Its base's end, m.
+        base_end: f64,
+    },
+}
+
+/// Samples per metre at which an old and a new path are compared over a released base.
+const PATH_CHECK_PER_M: f64 = 20.0;
+/// How far apart an old and a new path may be over a released base, m.
+const PATH_CHECK_TOLERANCE: f64 = 1e-3;
 
 impl MasterControl {
     /// The master control of `plan`: every robot is a vehicle whose serial number is its id.
@@ -240,6 +291,8 @@ impl MasterControl {
             config,
             vehicles,
             paused: false,
+            pending: None,
+            last_refusal: None,
             counters: MasterCounters::default(),
         }
     }
@@ -370,6 +423,20 @@ impl MasterControl {
     /// at monotonic time `now_ns` (`unix_ms` stamps them): factsheet requests, new orders,
     /// order updates and orders sent again.
     pub fn poll(&mut self, now_ns: u64, unix_ms: u64) -> Vec<Outgoing> {
+        if self
+            .pending
+            .as_ref()
+            .is_some_and(|p| now_ns >= p.takes_over_ns)
+            && let Some(next) = self.pending.take()
+        {
+            match self.take_over(&next, now_ns) {
+                Ok(()) => self.counters.takeovers += 1,
+                Err(refusal) => {
+                    self.counters.refused_takeovers += 1;
+                    self.last_refusal = Some((next.schedule_id, refusal));
+                }
+            }
+        }
         for (p, v) in self.positions.iter_mut().zip(&self.vehicles) {
             *p = v.progress.s;
         }
@@ -450,13 +517,14 @@ impl MasterControl {
                 }
             }
             Some(sent) => {
-                if decision <= sent.decision || now_ns.saturating_sub(sent.at_ns) < interval {
+                let grows = decision > sent.decision || v.horizon_stale;
+                if !grows || now_ns.saturating_sub(sent.at_ns) < interval {
                     return None;
                 }
                 SentOrder {
                     update_id: sent.update_id + 1,
                     first: sent.decision,
-                    decision,
+                    decision: decision.max(sent.decision),
                     at_ns: now_ns,
                 }
             }
@@ -475,15 +543,9 @@ impl MasterControl {
         let track = &self.plan.robots[i];
         let v = &mut self.vehicles[i];
         v.sent = Some(order);
+        v.horizon_stale = false;
         v.order_header += 1;
-        let route = Route {
-            id: &track.id,
-            path: &track.path,
-            profile: &track.profile,
-            stop_lines: &v.stop_lines,
-            allowed_deviation: self.config.allowed_deviation,
-            map_id: &self.config.map_id,
-        };
+        let route = route(track, &v.stop_lines, &self.config);
         let ids = OrderIds {
             header_id: v.order_header,
             timestamp: iso8601(unix_ms),
@@ -499,6 +561,52 @@ impl MasterControl {
             qos: Topic::Order.qos(),
             retain: false,
         }
+    }
+
+    /// Takes a replanned schedule: it takes over at its switch time (a later one offered
+    /// before then replaces it), if every vehicle's released base fits it
+    /// ([`TakeoverRefusal`]); its updates then stitch at the bases' ends.
+    pub fn offer(&mut self, plan: Arc<ActivePlan>) {
+        self.pending = Some(plan);
+    }
+
+    /// Makes `next` the running schedule, or says why it cannot be.
+    fn take_over(&mut self, next: &Arc<ActivePlan>, now_ns: u64) -> Result<(), TakeoverRefusal> {
+        let order: Vec<usize> = next
+            .robots
+            .iter()
+            .map(|r| self.vehicles.iter().position(|v| v.serial == r.id))
+            .collect::<Option<Vec<usize>>>()
+            .filter(|o| o.len() == self.vehicles.len())
+            .ok_or(TakeoverRefusal::OtherRobots)?;
+        let base_ends: Vec<f64> = order.iter().map(|&k| self.vehicles[k].base_end()).collect();
+        for (i, &k) in order.iter().enumerate() {
+            same_path_to(&self.plan.robots[k], &next.robots[i], base_ends[i])?;
+        }
+        let positions: Vec<f64> = order.iter().map(|&k| self.vehicles[k].progress.s).collect();
+        let mut book = GateBook::default();
+        book.reset(next);
+        book.release(next, &positions, next.schedule_time(now_ns));
+        for (i, s) in positions.iter().enumerate() {
+            book.pass_behind(next, i, *s);
+            let stop_s = book.next_stop(next, i);
+            if stop_s < base_ends[i] - super::order::NODE_MERGE {
+                return Err(TakeoverRefusal::BaseBeyondStopLine {
+                    robot: next.robots[i].id.clone(),
+                    stop_s,
+                    base_end: base_ends[i],
+                });
+            }
+        }
+        let mut vehicles: Vec<Vehicle> = order.iter().map(|&k| self.vehicles[k].clone()).collect();
+        for (i, v) in vehicles.iter_mut().enumerate() {
+            v.reroute(next, i, base_ends[i], &self.config);
+        }
+        self.vehicles = vehicles;
+        self.positions = positions;
+        self.book = book;
+        self.plan = next.clone();
+        Ok(())
     }
 
     /// Pauses (`true`) or resumes every vehicle: `startPause` or `stopPause` to each.
@@ -598,14 +706,7 @@ fn vehicle(plan: &ActivePlan, i: usize, config: &MasterConfig) -> Vehicle {
         .iter()
         .map(|&g| plan.gates[g].stop_s)
         .collect();
-    let route = Route {
-        id: &track.id,
-        path: &track.path,
-        profile: &track.profile,
-        stop_lines: &stop_lines,
-        allowed_deviation: config.allowed_deviation,
-        map_id: &config.map_id,
-    };
+    let route = route(track, &stop_lines, config);
     let order_id = format!("{}-s{}", track.id, plan.schedule_id);
     let nodes = route.nodes();
     Vehicle {
@@ -618,6 +719,7 @@ fn vehicle(plan: &ActivePlan, i: usize, config: &MasterConfig) -> Vehicle {
         online_since_ns: None,
         last_state_ns: None,
         faulted: false,
+        horizon_stale: false,
         cancelled: false,
         driving: false,
         idle_header: None,
@@ -631,7 +733,58 @@ fn vehicle(plan: &ActivePlan, i: usize, config: &MasterConfig) -> Vehicle {
     }
 }
 
+/// Robot `track`'s route with its gates' `stop_lines`.
+fn route<'a>(track: &'a RobotTrack, stop_lines: &'a [f64], config: &'a MasterConfig) -> Route<'a> {
+    Route {
+        id: &track.id,
+        path: &track.path,
+        profile: &track.profile,
+        stop_lines,
+        allowed_deviation: config.allowed_deviation,
+        map_id: &config.map_id,
+    }
+}
+
+/// Whether `new`'s path is `old`'s up to arc length `to`.
+fn same_path_to(old: &RobotTrack, new: &RobotTrack, to: f64) -> Result<(), TakeoverRefusal> {
+    let samples = (to * PATH_CHECK_PER_M).ceil().max(1.0) as usize;
+    for k in 0..=samples {
+        let s = to * k as f64 / samples as f64;
+        let (a, b) = (old.path.pose_at(s), new.path.pose_at(s));
+        if (a.x - b.x).hypot(a.y - b.y) > PATH_CHECK_TOLERANCE || s > new.path.length() + 1e-9 {
+            return Err(TakeoverRefusal::PathChangedInBase {
+                robot: new.id.clone(),
+                s,
+                base_end: to,
+            });
+        }
+    }
+    Ok(())
+}
+
 impl Vehicle {
+    /// Arc length of the end of its released base (0 before its first order).
+    fn base_end(&self) -> f64 {
+        self.sent.map_or(0.0, |s| self.node_s[s.decision])
+    }
+
+    /// Moves the vehicle onto robot `i` of `plan`: its nodes up to `base_end` stay, those
+    /// after it are the new schedule's stop lines; an update is due.
+    fn reroute(&mut self, plan: &ActivePlan, i: usize, base_end: f64, config: &MasterConfig) {
+        let track = &plan.robots[i];
+        let kept = self.node_s.iter().copied().filter(|&s| s <= base_end);
+        let new = plan.robot_gates[i]
+            .iter()
+            .map(|&g| plan.gates[g].stop_s)
+            .filter(|&s| s > base_end + super::order::NODE_MERGE);
+        self.stop_lines = kept.chain(new).collect();
+        let route = route(track, &self.stop_lines, config);
+        let nodes = route.nodes();
+        self.node_s = nodes.iter().map(|n| n.1).collect();
+        self.progress.reroute(nodes);
+        self.horizon_stale = self.sent.is_some();
+    }
+
     /// Takes what every accepted state says of the vehicle's health.
     fn take(&mut self, state: &VehicleState, now_ns: u64) {
         self.last_state_ns = Some(now_ns);

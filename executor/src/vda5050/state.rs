@@ -147,6 +147,13 @@ impl Progress {
         }
     }
 
+    /// Takes a changed route (a replanned schedule took over): the nodes up to the
+    /// vehicle's base are unchanged, those after it are new. The newest header and arc length
+    /// carry over.
+    pub fn reroute(&mut self, nodes: Vec<(String, f64)>) {
+        self.nodes = nodes;
+    }
+
     /// Reads one message of the vehicle's `state` topic: the state and the arc length it
     /// puts the vehicle at, or why it was rejected (counted in [`Progress::rejected`]).
     pub fn accept(&mut self, text: &str) -> Result<(VehicleState, f64), StateRejection> {
