@@ -1089,13 +1089,17 @@ fn supervise(
         if replans.front().is_some_and(|r| now_t >= r.at)
             && let Some(request) = replans.pop_front()
         {
-            let (paths, states) = (&observed.paths, &observed.latest_state);
+            let positions: Vec<Option<(f64, f64)>> = observed
+                .latest_state
+                .iter()
+                .map(|s| s.map(|s| (s.s, s.s)))
+                .collect();
             out.records.push(request_detours(
                 fleet,
                 &watch.names,
                 &request,
-                paths,
-                states,
+                &observed.paths,
+                &positions,
             ));
         }
         if config.progress
@@ -1176,13 +1180,15 @@ fn supervise(
     Ok(out)
 }
 
-/// Builds each robot's detour from its latest reported state and asks the planner.
-fn request_detours(
+/// Builds each robot's detour and asks the planner. `positions` (scenario order) holds each
+/// robot's latest reported arc length and the earliest arc length its path may change at
+/// (a VDA 5050 vehicle's released base cannot change).
+pub(crate) fn request_detours(
     fleet: &Fleet,
     names: &ServiceNames,
     request: &ScheduledReplan,
     paths: &std::collections::HashMap<String, kinofleet_shared::path::Path>,
-    states: &[Option<kinofleet_shared::ipc::StateMsg>],
+    positions: &[Option<(f64, f64)>],
 ) -> ReplanRecord {
     use kinofleet_shared::ipc::replan::DecodedChange;
     let sent_ns = monotonic_now_ns();
@@ -1197,14 +1203,18 @@ fn request_detours(
         let Some(i) = fleet.robots.iter().position(|r| &r.body.id == robot) else {
             return record(Err(format!("robot {robot:?} is not in the scenario")));
         };
-        let (Some(path), Some(state)) = (paths.get(robot), states[i]) else {
+        let (Some(path), Some((s, earliest))) = (paths.get(robot), positions[i]) else {
             return record(Err(format!("robot {robot:?} has no path or state yet")));
         };
         let Some(spec) = (0..60).find_map(|k| {
+            let ahead = 2.5 + 0.5 * k as f64;
+            if s + ahead < earliest {
+                return None;
+            }
             kinofleet_planner::synthetic::detour_path(
                 path,
-                state.s,
-                2.5 + 0.5 * k as f64,
+                s,
+                ahead,
                 &kinofleet_planner::synthetic::DetourShape::for_robot(&fleet.robots[i], *angle),
             )
         }) else {

@@ -8,14 +8,16 @@
 //! When to use: `kinofleet-demo --vda5050` and the VDA 5050 end-to-end tests; build the
 //! workspace first, as for [`crate::fleet_run`].
 
-use crate::fleet_run::{FleetRunConfig, FleetRunError, Proc, Watch, planner_args};
+use crate::fleet_run::{
+    FleetRunConfig, FleetRunError, Proc, ReplanRecord, Watch, planner_args, request_detours,
+};
 use kinofleet_executor::vda5050::mqtt::{MqttEndpoint, MqttSettings};
 use kinofleet_executor::vda5050::topics::{INTERFACE_NAME, MAJOR_VERSION, Topic};
 use kinofleet_planner::check::trace::{TraceCheckConfig, TraceReport, check_trace};
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::{TraceDoc, TraceEnd, TraceWriter};
 use kinofleet_shared::ipc::{ExecutorStatusMsg, PlannerStatusMsg, ServiceNames};
-use kinofleet_shared::time::monotonic_now_ns;
+use kinofleet_shared::time::{ScheduleClock, monotonic_now_ns};
 use std::time::{Duration, Instant};
 
 /// Settings of a VDA 5050 fleet run.
@@ -55,6 +57,11 @@ impl VdaRunConfig {
     }
 }
 
+/// How far after a vehicle's released base a requested detour may leave its path, m: room
+/// for the base to grow once while the planner plans (it is frozen from the moment the new
+/// schedule reaches the master control).
+const DETOUR_AFTER_BASE: f64 = 1.0;
+
 /// One message seen on the broker.
 #[derive(Debug, Clone)]
 pub struct Observed {
@@ -83,6 +90,8 @@ pub struct VdaRunSummary {
     pub bridge_report: String,
     /// Real time from the schedule's start to the last message.
     pub wall: Duration,
+    /// The path changes requested during the run ([`FleetRunConfig::replans`]).
+    pub replans: Vec<ReplanRecord>,
 }
 
 impl VdaRunSummary {
@@ -229,7 +238,16 @@ pub fn run_vda_fleet(config: &VdaRunConfig) -> Result<VdaRunSummary, FleetRunErr
     let mut planner = Proc::start("kinofleet-planner", &f.bin_dir, &planner_args(f))?;
     let planner_status = watch.planner_serving(&mut planner, until)?;
     let mut messages = Vec::new();
-    let mut last_status = None;
+    let mut last_status: Option<ExecutorStatusMsg> = None;
+    let clock = ScheduleClock::new(planner_status.start_ns, f.time_scale);
+    let mut replans = f.replans.clone();
+    replans.sort_by(|a, b| b.at.total_cmp(&a.at));
+    let paths: std::collections::HashMap<String, kinofleet_shared::path::Path> = fleet
+        .robots
+        .iter()
+        .map(|r| (r.body.id.clone(), r.body.path.clone()))
+        .collect();
+    let mut records = Vec::new();
     let take = |messages: &mut Vec<Observed>| {
         while let Some(m) = observer.try_recv() {
             messages.push(Observed {
@@ -243,6 +261,28 @@ pub fn run_vda_fleet(config: &VdaRunConfig) -> Result<VdaRunSummary, FleetRunErr
         take(&mut messages);
         while let Ok(Some(status)) = watch.status.receive() {
             last_status = Some(*status);
+        }
+        if replans
+            .last()
+            .is_some_and(|r| clock.schedule_time(monotonic_now_ns()) >= r.at)
+            && let Some(request) = replans.pop()
+        {
+            // A VDA 5050 vehicle's route can change only after its released base: detours
+            // start from its base's end (`rest_s` in the master control's status).
+            let positions: Vec<Option<(f64, f64)>> = fleet
+                .robots
+                .iter()
+                .enumerate()
+                .map(|(i, r)| {
+                    last_status.map(|s| {
+                        let at = f64::from(s.progress[i]) * r.body.path.length();
+                        (at, f64::from(s.rest_s[i]) + DETOUR_AFTER_BASE)
+                    })
+                })
+                .collect();
+            records.push(request_detours(
+                &fleet, &names, &request, &paths, &positions,
+            ));
         }
         if Instant::now() >= until {
             return Err(FleetRunError::Timeout(f.timeout));
@@ -290,6 +330,7 @@ pub fn run_vda_fleet(config: &VdaRunConfig) -> Result<VdaRunSummary, FleetRunErr
         last_status,
         bridge_report,
         wall,
+        replans: records,
     })
 }
 

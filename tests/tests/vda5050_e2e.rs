@@ -188,3 +188,35 @@ fn cross5_drives_through_vda5050_on_mosquitto() {
         std::panic::resume_unwind(e);
     }
 }
+
+/// A route change during the run: the planner replans, and at the switch the master control
+/// either takes the new schedule over (its updates stitch at every base's end) or refuses
+/// it, naming the robot, when a released base no longer fits (a VDA 5050 base cannot be taken
+/// back). Either way the fleet stays safe and arrives; which one happens depends on where the
+/// bases end at that instant, so both are accepted here, and the take-over itself is pinned
+/// in simulated time (`vda5050_master.rs`).
+#[test]
+fn a_route_change_during_the_run_is_taken_over_or_refused_safely() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut config = VdaRunConfig::for_test("cross12", "vda-replan");
+    config.fleet.replans = vec![kinofleet_tests::fleet_run::ScheduledReplan {
+        at: 5.5,
+        robots: vec![("r03".to_string(), 0.3)],
+    }];
+    let summary = run_and_judge(&config);
+    let answer = summary.replans[0]
+        .answer
+        .as_ref()
+        .expect("the planner answered");
+    assert_eq!(
+        answer.outcome,
+        kinofleet_shared::ipc::replan::REPLAN_ACCEPTED,
+        "the planner accepted the change"
+    );
+    let report = &summary.bridge_report;
+    assert!(
+        report.contains("1 replans taken over, 0 refused")
+            || report.contains("0 replans taken over, 1 refused"),
+        "{report}"
+    );
+}

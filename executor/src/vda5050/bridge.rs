@@ -276,8 +276,8 @@ fn status_message(
         period_ns: STATUS_EVERY_NS,
         rejected_schedules: 0,
         unsent_setpoints: 0,
-        refused_takeovers: 0,
-        last_refused_schedule: 0,
+        refused_takeovers: master.counters.refused_takeovers,
+        last_refused_schedule: master.last_refusal.as_ref().map_or(0, |r| r.0),
         last_refusal: 0,
         last_refusal_robot: 0,
         last_refusal_by: 0.0,
@@ -290,7 +290,8 @@ fn status_message(
     };
     for (i, v) in vehicles.iter().enumerate().take(MAX_ROBOTS) {
         msg.progress[i] = (v.s / v.length.max(1e-9)) as f32;
-        msg.rest_s[i] = v.s as f32;
+        // Where it comes to rest if nothing more is released: what a replan must route from.
+        msg.rest_s[i] = v.base_end.max(v.s) as f32;
         if v.held && !was_held[i] {
             holds[i] += 1;
         }

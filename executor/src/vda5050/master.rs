@@ -217,6 +217,9 @@ pub struct VehicleStatus {
     pub arrived: bool,
     /// Order updates it was sent (including the first order).
     pub orders: u32,
+    /// The end of its released base, m: where it comes to rest if nothing more is released
+    /// (0 before its first order).
+    pub base_end: f64,
 }
 
 /// The master control of one running schedule.
@@ -230,6 +233,10 @@ pub struct MasterControl {
     paused: bool,
     /// A replanned schedule waiting for its take-over.
     pending: Option<Arc<ActivePlan>>,
+    /// Per vehicle, while a replanned schedule waits: where its path leaves the running
+    /// one, m (infinite where it does not). A base never grows past it, so the re-route can
+    /// still be sent as an update at the switch.
+    divergence: Vec<f64>,
     /// The last replanned schedule refused at its take-over, and why.
     pub last_refusal: Option<(u64, TakeoverRefusal)>,
     /// What it did so far.
@@ -292,6 +299,7 @@ impl MasterControl {
             vehicles,
             paused: false,
             pending: None,
+            divergence: Vec::new(),
             last_refusal: None,
             counters: MasterCounters::default(),
         }
@@ -492,7 +500,10 @@ impl MasterControl {
         if now_ns < self.plan.takes_over_ns || !self.reachable(i, now_ns) {
             return None;
         }
-        let next_stop = self.book.next_stop(&self.plan, i);
+        let next_stop = self
+            .book
+            .next_stop(&self.plan, i)
+            .min(self.pending_cap(i, now_ns));
         let v = &self.vehicles[i];
         let decision = Route::node_at_or_before(&v.node_s, next_stop);
         let interval = match v.factsheet {
@@ -567,7 +578,50 @@ impl MasterControl {
     /// before then replaces it), if every vehicle's released base fits it
     /// ([`TakeoverRefusal`]); its updates then stitch at the bases' ends.
     pub fn offer(&mut self, plan: Arc<ActivePlan>) {
+        self.divergence = self
+            .plan
+            .robots
+            .iter()
+            .map(|old| {
+                plan.robots
+                    .iter()
+                    .find(|r| r.id == old.id)
+                    .map_or(f64::INFINITY, |new| divergence(old, new))
+            })
+            .collect();
         self.pending = Some(plan);
+    }
+
+    /// How far vehicle `i`'s base may reach while a replanned schedule waits for its
+    /// take-over: before its new path leaves the old one, and before the new schedule's
+    /// nearest unreleased stop line (infinite with nothing pending).
+    fn pending_cap(&self, i: usize, now_ns: u64) -> f64 {
+        let Some(next) = &self.pending else {
+            return f64::INFINITY;
+        };
+        let diverges = self.divergence.get(i).copied().unwrap_or(f64::INFINITY);
+        let Some(j) = next
+            .robots
+            .iter()
+            .position(|r| r.id == self.vehicles[i].serial)
+        else {
+            return diverges;
+        };
+        let positions: Vec<f64> = next
+            .robots
+            .iter()
+            .map(|r| {
+                self.vehicles
+                    .iter()
+                    .find(|v| v.serial == r.id)
+                    .map_or(0.0, |v| v.progress.s)
+            })
+            .collect();
+        let mut book = GateBook::default();
+        book.reset(next);
+        book.release(next, &positions, next.schedule_time(now_ns));
+        book.pass_behind(next, j, positions[j]);
+        diverges.min(book.next_stop(next, j))
     }
 
     /// Makes `next` the running schedule, or says why it cannot be.
@@ -678,6 +732,7 @@ impl MasterControl {
             lost: !self.reachable(i, now_ns) && v.sent.is_some(),
             arrived: v.last_node == last && !v.driving && v.holds_update.is_some(),
             orders: v.sent.map_or(0, |s| s.update_id + 1),
+            base_end: v.base_end(),
         }
     }
 
@@ -743,6 +798,23 @@ fn route<'a>(track: &'a RobotTrack, stop_lines: &'a [f64], config: &'a MasterCon
         allowed_deviation: config.allowed_deviation,
         map_id: &config.map_id,
     }
+}
+
+/// Where `new`'s path first leaves `old`'s, m (checked every 1 / [`PATH_CHECK_PER_M`] m,
+/// the last sample where they agree; infinite if `new` continues all of `old`).
+fn divergence(old: &RobotTrack, new: &RobotTrack) -> f64 {
+    let length = old.path.length();
+    let samples = (length * PATH_CHECK_PER_M).ceil().max(1.0) as usize;
+    let mut agreed = 0.0;
+    for k in 0..=samples {
+        let s = length * k as f64 / samples as f64;
+        let (a, b) = (old.path.pose_at(s), new.path.pose_at(s));
+        if (a.x - b.x).hypot(a.y - b.y) > PATH_CHECK_TOLERANCE || s > new.path.length() + 1e-9 {
+            return agreed;
+        }
+        agreed = s;
+    }
+    f64::INFINITY
 }
 
 /// Whether `new`'s path is `old`'s up to arc length `to`.
