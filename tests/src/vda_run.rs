@@ -36,6 +36,8 @@ pub struct VdaRunConfig {
     pub state_hz: f64,
     /// The vehicles' `minOrderInterval`, s.
     pub min_order_interval: f64,
+    /// Messages a foreign publisher sends during the run: schedule time, topic, payload.
+    pub inject: Vec<(f64, String, Vec<u8>)>,
 }
 
 impl VdaRunConfig {
@@ -53,6 +55,7 @@ impl VdaRunConfig {
             drop_connection: Vec::new(),
             state_hz: 20.0,
             min_order_interval: 0.0,
+            inject: Vec::new(),
         }
     }
 }
@@ -248,6 +251,10 @@ pub fn run_vda_fleet(config: &VdaRunConfig) -> Result<VdaRunSummary, FleetRunErr
         .map(|r| (r.body.id.clone(), r.body.path.clone()))
         .collect();
     let mut records = Vec::new();
+    let mut last_print = Instant::now();
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let mut inject = config.inject.clone();
+    inject.sort_by(|a, b| b.0.total_cmp(&a.0));
     let take = |messages: &mut Vec<Observed>| {
         while let Some(m) = observer.try_recv() {
             messages.push(Observed {
@@ -283,6 +290,38 @@ pub fn run_vda_fleet(config: &VdaRunConfig) -> Result<VdaRunSummary, FleetRunErr
             records.push(request_detours(
                 &fleet, &names, &request, &paths, &positions,
             ));
+        }
+        while inject
+            .last()
+            .is_some_and(|m| clock.schedule_time(monotonic_now_ns()) >= m.0)
+            && let Some((_, topic, payload)) = inject.pop()
+        {
+            let sent = observer.publish(kinofleet_executor::vda5050::mqtt::Outgoing {
+                topic,
+                payload,
+                qos: 0,
+                retain: false,
+            });
+            sent.map_err(|e| FleetRunError::Process {
+                name: "observer",
+                reason: e.to_string(),
+            })?;
+        }
+        if f.progress && last_print.elapsed() >= Duration::from_millis(if tty { 200 } else { 5000 })
+        {
+            last_print = Instant::now();
+            let t = clock.schedule_time(monotonic_now_ns());
+            let line = progress_line(
+                t,
+                planner_status.makespan,
+                last_status.as_ref(),
+                messages.len(),
+            );
+            if tty {
+                eprint!("\r{line}   ");
+            } else {
+                eprintln!("{line}");
+            }
         }
         if Instant::now() >= until {
             return Err(FleetRunError::Timeout(f.timeout));
@@ -366,4 +405,26 @@ fn write_trace(path: &std::path::Path, trace: &TraceDoc) -> std::io::Result<()> 
         planned_makespan: trace.planned_makespan,
         ..TraceEnd::default()
     })
+}
+
+/// The live line of a VDA 5050 run, from the master control's status.
+fn progress_line(
+    t: f64,
+    planned: f64,
+    status: Option<&ExecutorStatusMsg>,
+    messages: usize,
+) -> String {
+    let (mut arrived, mut n, mut held, mut lost) = (0, 0, 0, 0);
+    if let Some(s) = status {
+        n = s.robot_count as usize;
+        arrived = s.progress[..n.min(s.progress.len())]
+            .iter()
+            .filter(|p| **p >= 0.9999)
+            .count();
+        held = s.held_mask.count_ones();
+        lost = s.lost_mask.count_ones();
+    }
+    format!(
+        "t {t:6.1} s of {planned:.1} s | arrived {arrived:2}/{n} | held {held} | lost {lost} | {messages} MQTT messages"
+    )
 }

@@ -36,11 +36,18 @@ fn validators() -> HashMap<Topic, jsonschema::Validator> {
     .collect()
 }
 
-/// Every message seen is schema-valid; returns the count per topic.
-fn assert_every_message_valid(summary: &VdaRunSummary) -> HashMap<Topic, usize> {
+/// Every message seen is schema-valid (but those the test itself injected); returns the
+/// count per topic.
+fn assert_every_message_valid(
+    summary: &VdaRunSummary,
+    injected: &[(f64, String, Vec<u8>)],
+) -> HashMap<Topic, usize> {
     let validators = validators();
     let mut counts = HashMap::new();
     for m in &summary.messages {
+        if injected.iter().any(|i| i.2 == m.payload) {
+            continue;
+        }
         let (_, _, topic) = Topic::parse(&m.topic).unwrap_or_else(|| panic!("topic {}", m.topic));
         *counts.entry(topic).or_insert(0) += 1;
         let value: serde_json::Value = serde_json::from_slice(&m.payload)
@@ -72,7 +79,7 @@ fn run_and_judge(config: &VdaRunConfig) -> VdaRunSummary {
         "check-trace: {:?}",
         summary.check.violations
     );
-    let counts = assert_every_message_valid(&summary);
+    let counts = assert_every_message_valid(&summary, &config.inject);
     let mut latencies = summary.update_latencies_ns();
     latencies.sort_unstable();
     let achieved = summary.check.makespan().unwrap_or(f64::NAN);
@@ -93,9 +100,10 @@ fn run_and_judge(config: &VdaRunConfig) -> VdaRunSummary {
         "{}",
         summary.bridge_report
     );
+    let rejected = format!(" {} rejected", config.inject.len());
     assert!(
-        summary.bridge_report.contains(" 0 rejected"),
-        "{}",
+        summary.bridge_report.contains(&rejected),
+        "{rejected}: {}",
         summary.bridge_report
     );
     summary
@@ -121,6 +129,24 @@ fn a_stalled_vehicle_and_a_dropped_connection_cause_no_collision() {
     let mut config = VdaRunConfig::for_test("cross12", "vda-faults");
     config.stall = vec![("r03".into(), 4.0, 5.0)];
     config.drop_connection = vec![("r07".into(), 3.0, 4.0)];
+    // A foreign publisher on r05's state topic: a torn message, a stale state (headerId 1)
+    // and another vehicle's state. Each is counted as rejected, none is acted on.
+    let topic = Topic::State.of("kinofleet", "r05");
+    let state = |serial: &str| {
+        serde_json::json!({
+            "headerId": 1, "manufacturer": "kinofleet", "serialNumber": serial,
+            "orderId": "", "orderUpdateId": 0, "lastNodeId": "", "lastNodeSequenceId": 0,
+            "driving": false, "operatingMode": "AUTOMATIC",
+            "safetyState": {"eStop": "NONE", "fieldViolation": false}, "errors": []
+        })
+        .to_string()
+        .into_bytes()
+    };
+    config.inject = vec![
+        (6.0, topic.clone(), b"{\"headerId\": 9, \"manufact".to_vec()),
+        (6.5, topic.clone(), state("r05")),
+        (7.0, topic, state("r06")),
+    ];
     let summary = run_and_judge(&config);
     // The broker sent r07's last will, and r07 came back online.
     let states: Vec<String> = summary

@@ -35,12 +35,16 @@ struct Faults {
     slow: Option<usize>,
     /// A replanned schedule offered at this schedule time.
     replan: Option<(f64, Arc<ActivePlan>)>,
+    /// The vehicles' factsheet `minOrderInterval`, s.
+    min_order_interval: f64,
 }
 
 struct Run {
     trace: TraceDoc,
     master: MasterControl,
     garbage_sent: u64,
+    /// Per robot id: the schedule times its orders were sent.
+    order_times: std::collections::HashMap<String, Vec<f64>>,
 }
 
 fn connection(serial: &str) -> Incoming {
@@ -103,7 +107,7 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
     let mut now = plan.takes_over_ns - 500_000_000;
     for v in &vehicles {
         master.on_message(&connection(&v.serial), now);
-        let sheet = v.factsheet(0.0, 0);
+        let sheet = v.factsheet(faults.min_order_interval, 0);
         let message = Incoming {
             topic: Topic::Factsheet.of(MANUFACTURER, &v.serial),
             payload: serde_json::to_vec(&sheet).expect("serialises"),
@@ -111,6 +115,7 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
         master.on_message(&message, now);
     }
     let mut garbage_sent = 0;
+    let mut order_times: std::collections::HashMap<String, Vec<f64>> = Default::default();
     let end = plan.takes_over_ns + (seconds * 1e9) as u64;
     let mut tick = 0u64;
     let mut replan = faults.replan.clone();
@@ -127,6 +132,9 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
                 .iter_mut()
                 .find(|v| v.serial == serial)
                 .expect("a vehicle");
+            if message.topic.ends_with("/order") {
+                order_times.entry(serial.to_string()).or_default().push(t);
+            }
             deliver(v, &message);
         }
         for (i, v) in vehicles.iter_mut().enumerate() {
@@ -184,6 +192,7 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
         trace,
         master,
         garbage_sent,
+        order_times,
     }
 }
 
@@ -403,4 +412,26 @@ fn a_replanned_schedule_that_would_cut_a_released_base_is_refused_and_the_fleet_
         "{why}"
     );
     assert_eq!(run.master.plan().schedule_id, 1);
+}
+
+#[test]
+fn order_updates_respect_the_factsheets_min_order_interval() {
+    let prepared = prepare_bundled("cross12").expect("plans");
+    let faults = Faults {
+        min_order_interval: 1.5,
+        ..Faults::default()
+    };
+    let run = run(&prepared, &faults, prepared.makespan * 2.0 + 30.0);
+    assert_valid(&prepared, &run);
+    let mut spaced = 0;
+    for (robot, times) in &run.order_times {
+        for pair in times.windows(2) {
+            assert!(
+                pair[1] - pair[0] >= 1.5 - 1e-9,
+                "{robot}: orders at {pair:?}"
+            );
+            spaced += 1;
+        }
+    }
+    assert!(spaced > 5, "updates were sent ({spaced})");
 }
