@@ -266,7 +266,7 @@ fn main() -> ExitCode {
         config.stop_after_plan = Some(20.0);
     }
     if cli.vda5050 {
-        return run_vda(config, cli.mqtt.clone());
+        return run_vda(config, cli.mqtt.clone(), &fleet, cli.replay.as_deref());
     }
     let summary = match run_fleet(&config) {
         Ok(s) => s,
@@ -409,10 +409,15 @@ fn main() -> ExitCode {
 }
 
 /// `--vda5050`: the fleet through VDA 5050 over MQTT, and its summary.
-fn run_vda(fleet: FleetRunConfig, broker: Option<String>) -> ExitCode {
+fn run_vda(
+    run: FleetRunConfig,
+    broker: Option<String>,
+    fleet: &kinofleet_shared::Fleet,
+    replay: Option<&std::path::Path>,
+) -> ExitCode {
     let config = VdaRunConfig {
         broker,
-        ..VdaRunConfig::new(fleet)
+        ..VdaRunConfig::new(run)
     };
     eprintln!(
         "running {} through VDA 5050 ...",
@@ -455,6 +460,13 @@ fn run_vda(fleet: FleetRunConfig, broker: Option<String>) -> ExitCode {
     );
     println!("  master control: {}", summary.bridge_report);
     println!("  trace: {}", config.fleet.trace.display());
+    if let Some(path) = replay {
+        if let Err(e) = write_replay(fleet, &summary.trace, config.fleet.tracking_margin, path) {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+        println!("  replay: {}", path.display());
+    }
     if summary.check.is_valid() {
         println!("  check-trace: valid");
         ExitCode::SUCCESS
