@@ -233,6 +233,9 @@ pub struct WarmStart {
     pub keep: Vec<Option<bool>>,
     /// Time for improving the kept-order schedule by local search (zero: none).
     pub improve: Duration,
+    /// Per robot, the arc length it will pass whatever the schedule says
+    /// ([`Segmentation::committed`]; empty: none).
+    pub committed: Vec<f64>,
 }
 
 /// How a replan's order search went.
@@ -280,11 +283,11 @@ pub fn plan_with_zones(
     let mut times = StageTimes::default();
     progress(Stage::Zones);
     let started = Instant::now();
-    let (zones, keep) = match warm {
-        Some(w) => (w.zones, Some((w.keep, w.improve))),
-        None => (compute_zones(fleet, &config.zones), None),
+    let (zones, keep, committed) = match warm {
+        Some(w) => (w.zones, Some((w.keep, w.improve)), w.committed),
+        None => (compute_zones(fleet, &config.zones), None, Vec::new()),
     };
-    let segments = Segmentation::new(fleet, &zones);
+    let segments = Segmentation::committed(fleet, &zones, &committed);
     times.zones = started.elapsed();
 
     let setpoint = CoordinationProblem::new(fleet, &segments, TimingModel::Setpoint)?;

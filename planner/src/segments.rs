@@ -109,6 +109,17 @@ pub struct Segmentation {
 impl Segmentation {
     /// Cuts every robot path at all its zone ends.
     pub fn new(fleet: &Fleet, zones: &ZoneSet) -> Segmentation {
+        Segmentation::committed(fleet, zones, &[])
+    }
+
+    /// Like [`Segmentation::new`], where robot `i` will pass arc length `committed[i]`
+    /// whatever the schedule says (missing: 0). Through a region it enters before that point
+    /// it goes first, unless a start or goal rule decides the region or the other party is
+    /// committed into it too (then the schedule chooses, as the running one did).
+    ///
+    /// When to use: replanning a fleet whose robots cannot stop before some point, such as
+    /// VDA 5050 vehicles with a released base (an order cannot be taken back).
+    pub fn committed(fleet: &Fleet, zones: &ZoneSet, committed: &[f64]) -> Segmentation {
         let robots: Vec<PathSegments> = fleet
             .robots
             .iter()
@@ -149,7 +160,7 @@ impl Segmentation {
             .collect();
         Segmentation {
             robots,
-            spans: with_region_orders(spans),
+            spans: with_region_orders(spans, committed),
         }
     }
 
@@ -161,7 +172,9 @@ impl Segmentation {
 
 /// The pieces of one region are passed in one order, so a rule forcing one piece forces the
 /// whole region (and rules forcing opposite orders on two pieces contradict each other).
-fn with_region_orders(mut spans: Vec<ZoneSpan>) -> Vec<ZoneSpan> {
+/// A region no rule decides goes to the one party committed into it
+/// ([`Segmentation::committed`]).
+fn with_region_orders(mut spans: Vec<ZoneSpan>, committed: &[f64]) -> Vec<ZoneSpan> {
     let mut by_region: std::collections::HashMap<(usize, Other, u32), ForcedOrder> =
         std::collections::HashMap::new();
     for span in &spans {
@@ -176,9 +189,27 @@ fn with_region_orders(mut spans: Vec<ZoneSpan>) -> Vec<ZoneSpan> {
             _ => ForcedOrder::Contradictory,
         };
     }
+    let of = |i: usize| committed.get(i).copied().unwrap_or(0.0);
+    let mut commitments: std::collections::HashMap<(usize, Other, u32), (bool, bool)> =
+        std::collections::HashMap::new();
+    for span in &spans {
+        // A moving obstacle's timing is fixed: its zones keep the schedule's choice.
+        let z = &span.zone;
+        let Other::Robot(j) = z.other else { continue };
+        let entry = commitments
+            .entry((z.robot, z.other, z.region))
+            .or_insert((false, false));
+        entry.0 |= z.on_robot.start < of(z.robot);
+        entry.1 |= z.on_other.start < of(j);
+    }
     for span in &mut spans {
         let z = &span.zone;
-        span.order = by_region[&(z.robot, z.other, z.region)];
+        let key = (z.robot, z.other, z.region);
+        span.order = match (by_region[&key], commitments.get(&key).copied()) {
+            (ForcedOrder::Free, Some((true, false))) => ForcedOrder::RobotFirst,
+            (ForcedOrder::Free, Some((false, true))) => ForcedOrder::OtherFirst,
+            (order, _) => order,
+        };
     }
     spans
 }
@@ -200,6 +231,75 @@ fn forced_order(zone: &Zone, robot_len: f64, other_len: f64) -> ForcedOrder {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn zone(a: (f64, f64), b: (f64, f64), region: u32) -> Zone {
+        Zone {
+            robot: 0,
+            other: Other::Robot(1),
+            on_robot: Interval {
+                start: a.0,
+                end: a.1,
+            },
+            on_other: Interval {
+                start: b.0,
+                end: b.1,
+            },
+            region,
+        }
+    }
+
+    /// The orders [`with_region_orders`] gives `zones` with `committed`.
+    fn committed_orders(zones: &[Zone], committed: [f64; 2]) -> Vec<ForcedOrder> {
+        let spans = zones
+            .iter()
+            .map(|z| ZoneSpan {
+                zone: *z,
+                on_robot: SegmentRange { first: 0, last: 0 },
+                on_other: Some(SegmentRange { first: 0, last: 0 }),
+                order: forced_order(z, 10.0, 10.0),
+            })
+            .collect();
+        with_region_orders(spans, &committed)
+            .iter()
+            .map(|s| s.order)
+            .collect()
+    }
+
+    #[test]
+    fn a_party_committed_into_a_free_region_goes_first_through_all_its_pieces() {
+        let free = zone((3.0, 4.0), (4.0, 5.0), 0);
+        use ForcedOrder::*;
+        assert_eq!(committed_orders(&[free], [0.0, 0.0]), [Free]);
+        assert_eq!(
+            committed_orders(&[free], [2.9, 3.9]),
+            [Free],
+            "short of both"
+        );
+        assert_eq!(committed_orders(&[free], [3.5, 0.0]), [RobotFirst]);
+        assert_eq!(committed_orders(&[free], [0.0, 4.5]), [OtherFirst]);
+        assert_eq!(
+            committed_orders(&[free], [3.5, 4.5]),
+            [Free],
+            "both: unchanged"
+        );
+        // The other starts inside: it leaves first whatever the robot is committed to.
+        let other_inside = zone((3.0, 4.0), (0.0, 1.0), 0);
+        assert_eq!(committed_orders(&[other_inside], [9.0, 0.0]), [OtherFirst]);
+        // A commitment into one piece decides the region's other pieces too.
+        let pieces = [
+            zone((3.0, 4.0), (6.0, 7.0), 2),
+            zone((5.0, 6.0), (4.0, 5.0), 2),
+        ];
+        assert_eq!(
+            committed_orders(&pieces, [3.5, 0.0]),
+            [RobotFirst, RobotFirst]
+        );
+        let apart = [
+            zone((3.0, 4.0), (6.0, 7.0), 2),
+            zone((5.0, 6.0), (4.0, 5.0), 3),
+        ];
+        assert_eq!(committed_orders(&apart, [3.5, 0.0]), [RobotFirst, Free]);
+    }
 
     #[test]
     fn cuts_merge_and_ranges_cover_whole_segments() {

@@ -188,12 +188,31 @@ const DELAY_REPLAN_GAP: f64 = 10.0;
 
 /// Schedules `serve` remembers, newest last, to fall back on when the executor refuses one.
 const REMEMBERED_SCHEDULES: usize = 8;
+/// How often the path changes of a schedule refused at its take-over are planned again from
+/// the schedule that kept running.
+const TAKEOVER_RETRIES: u32 = 3;
+
+/// A schedule `serve` published.
+#[derive(Debug, Clone)]
+struct Published {
+    id: u64,
+    plan: RunningPlan,
+    /// The path changes it brought (none: the first schedule, or a re-timing).
+    changes: Vec<PathChange>,
+    /// How many take-over refusals of these changes it follows.
+    retries: u32,
+}
 
 /// Serving state: the running plan and what replanning learned about its own speed.
 struct Server {
     running: RunningPlan,
-    /// The schedules published, oldest first (id and plan), the running one last.
-    published: std::collections::VecDeque<(u64, RunningPlan)>,
+    /// The schedules published, oldest first, the running one last.
+    published: std::collections::VecDeque<Published>,
+    /// Path changes of a schedule refused at its take-over, to plan again (with the retries
+    /// so far).
+    retry: Option<(Vec<PathChange>, u32)>,
+    /// The retries of the changes being planned now (0: a request's).
+    retrying: u32,
     /// The last schedule the executor reported refusing at its take-over (0: none).
     refused: u64,
     /// The executor's latest status (the robots' delays, who is held or lost).
@@ -209,9 +228,14 @@ struct Server {
 }
 
 impl Server {
-    /// Keeps the running plan as schedule `id` for a fall-back.
-    fn remember(&mut self, id: u64) {
-        self.published.push_back((id, self.running.clone()));
+    /// Keeps the running plan as schedule `id`, made by `changes`, for a fall-back.
+    fn remember(&mut self, id: u64, changes: &[PathChange]) {
+        self.published.push_back(Published {
+            id,
+            plan: self.running.clone(),
+            changes: changes.to_vec(),
+            retries: self.retrying,
+        });
         while self.published.len() > REMEMBERED_SCHEDULES {
             self.published.pop_front();
         }
@@ -219,25 +243,46 @@ impl Server {
 
     /// Reads the executor's take-over refusals: a schedule it refused never ran, so the
     /// planner falls back to the newest schedule published before it (what the executor kept
-    /// running) and plans the next change from that. Returns what it did, for the log.
+    /// running), plans the next change from that, and plans the path changes the refused
+    /// schedules brought again (up to [`TAKEOVER_RETRIES`] times: the request was answered
+    /// as accepted, and a later switch usually fits). Returns what it did, for the log.
     fn follow_refusals(&mut self, status: &ExecutorStatusMsg) -> Option<String> {
         let refused = status.last_refused_schedule;
         if refused == 0 || refused == self.refused {
             return None;
         }
         self.refused = refused;
-        let position = self.published.iter().position(|(id, _)| *id == refused)?;
-        let (kept, plan) = self.published.get(position.checked_sub(1)?)?.clone();
+        let position = self.published.iter().position(|p| p.id == refused)?;
+        let kept = self.published.get(position.checked_sub(1)?)?.clone();
+        // A later request's path for a robot replaces an earlier one's.
+        let mut lost: Vec<PathChange> = Vec::new();
+        for c in self.published.range(position..).flat_map(|p| &p.changes) {
+            lost.retain(|m| m.robot != c.robot);
+            lost.push(c.clone());
+        }
+        let retries = self.published[position].retries;
+        let given_up = if lost.is_empty() || retries < TAKEOVER_RETRIES {
+            String::new()
+        } else {
+            let robots: Vec<&str> = lost.iter().map(|c| c.robot.as_str()).collect();
+            format!(
+                "; the change of {} was refused {} times and is given up",
+                robots.join(", "),
+                retries + 1
+            )
+        };
+        self.retry = (!lost.is_empty() && retries < TAKEOVER_RETRIES).then(|| (lost, retries + 1));
         let robot = self.published[position]
-            .1
+            .plan
             .fleet
             .robots
             .get(status.last_refusal_robot as usize)
             .map_or_else(|| "?".to_string(), |r| r.body.id.clone());
         self.published.truncate(position);
-        self.running = plan;
+        self.running = kept.plan;
+        let kept = kept.id;
         Some(format!(
-            "the executor refused schedule {refused} at its take-over: robot {robot}: {} (by {:.3}); replanning continues from schedule {kept}",
+            "the executor refused schedule {refused} at its take-over: robot {robot}: {} (by {:.3}); replanning continues from schedule {kept}{given_up}",
             kinofleet_shared::ipc::refusal_reason(status.last_refusal),
             status.last_refusal_by
         ))
@@ -253,13 +298,7 @@ impl Server {
     /// the newest already plans for (it resets the clocks at its switch): counting them again
     /// would put the late robots behind where they will be.
     fn measured(&self, t_switch: f64) -> Vec<Option<Measured>> {
-        let continued = self.published.back().map(|(id, _)| *id);
-        let Some(status) = self.executor.filter(|s| {
-            s.robot_count as usize == self.running.fleet.robots.len()
-                && Some(s.schedule_id) == continued
-                && monotonic_now_ns().saturating_sub(s.stamp_ns) < STATUS_FRESH_NS
-                && s.flags & EXECUTOR_FINAL == 0
-        }) else {
+        let Some(status) = self.fresh_status() else {
             return Vec::new();
         };
         self.running
@@ -295,6 +334,29 @@ impl Server {
                 }
             })
             .collect()
+    }
+
+    /// The executor's latest status when it is fresh and reports the schedule this plan
+    /// continues ([`Self::measured`] says why).
+    fn fresh_status(&self) -> Option<ExecutorStatusMsg> {
+        let continued = self.published.back().map(|p| p.id);
+        self.executor.filter(|s| {
+            s.robot_count as usize == self.running.fleet.robots.len()
+                && Some(s.schedule_id) == continued
+                && monotonic_now_ns().saturating_sub(s.stamp_ns) < STATUS_FRESH_NS
+                && s.flags & EXECUTOR_FINAL == 0
+        })
+    }
+
+    /// Per robot, where the latest fresh status says it will get to whatever a new schedule
+    /// says (`rest_s`: a VDA 5050 vehicle's released base, an executor command's stopping
+    /// point); empty without such a status.
+    fn committed(&self) -> Vec<f64> {
+        let Some(status) = self.fresh_status() else {
+            return Vec::new();
+        };
+        let n = (status.robot_count as usize).min(status.rest_s.len());
+        status.rest_s[..n].iter().map(|&s| f64::from(s)).collect()
     }
 
     /// Whether the robots have fallen so far out of step that the remainder should be
@@ -356,6 +418,33 @@ impl Server {
         }
     }
 
+    /// Plans the path changes of a schedule refused at its take-over again
+    /// ([`Self::follow_refusals`]), and logs the outcome.
+    fn retry_refused(
+        &mut self,
+        publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, ScheduleMsg, ()>,
+    ) {
+        let Some((changes, retries)) = self.retry.take() else {
+            return;
+        };
+        let robots: Vec<&str> = changes.iter().map(|c| c.robot.as_str()).collect();
+        self.retrying = retries;
+        let outcome = self.attempt(&changes, publisher, Instant::now());
+        self.retrying = 0;
+        match outcome {
+            Ok(answer) => eprintln!(
+                "kinofleet-planner: planned the refused change of {} again (retry {retries}): schedule {} takes over at t = {:.3} s",
+                robots.join(", "),
+                answer.schedule_id,
+                answer.switch_time
+            ),
+            Err(reason) => eprintln!(
+                "kinofleet-planner: the refused change of {} cannot be planned again (retry {retries}), the running schedule continues: {reason}",
+                robots.join(", ")
+            ),
+        }
+    }
+
     /// Plans `changes` with a switch far enough ahead and publishes on success. When the
     /// order search runs out of its budget, tries again with a lead (and budget) three and
     /// then nine times longer before refusing.
@@ -400,13 +489,14 @@ impl Server {
         // refused with the panic's message and the running schedule continues.
         let running = &self.running;
         let measured = self.measured(t_switch);
+        let committed = self.committed();
         let resets = measured.iter().any(Option::is_some);
         let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             let budget = OrderBudget {
                 search: lead / 2,
                 improve: self.options.improve.min(lead / 4),
             };
-            replan_measured(running, changes, t_switch, budget, &measured)
+            replan_measured(running, changes, t_switch, budget, &measured, &committed)
         }))
         .map_err(|panic| {
             let what = panic
@@ -443,7 +533,7 @@ impl Server {
         self.schedule_id = id;
         self.last_switch_ns = switch_ns;
         self.running = done.running;
-        self.remember(id);
+        self.remember(id, changes);
         let mut stage_ns = [0u64; 8];
         let ns = |d: Duration| d.as_nanos() as u64;
         stage_ns[ReplanStage::Prepare as usize] = ns(done.times.prepare);
@@ -541,7 +631,14 @@ pub fn serve(
         .create()
         .map_err(IpcSetupError::from)?;
     let mut server = Server {
-        published: std::collections::VecDeque::from([(first_id, running.clone())]),
+        published: std::collections::VecDeque::from([Published {
+            id: first_id,
+            plan: running.clone(),
+            changes: Vec::new(),
+            retries: 0,
+        }]),
+        retry: None,
+        retrying: 0,
         refused: 0,
         executor: None,
         last_delay_replan: f64::NEG_INFINITY,
@@ -568,6 +665,7 @@ pub fn serve(
             }
             server.executor = Some(*status);
         }
+        server.retry_refused(&publisher);
         // Connects subscribers that joined since the last round and hands them the history:
         // an executor started after the planner still gets the running schedule.
         if let Err(e) = publisher.update_connections() {

@@ -332,7 +332,7 @@ fn a_stalled_robot_and_the_robots_it_holds_are_replanned_from_their_measured_sta
     if measured[late].is_none() {
         measured[late] = Some(Measured::Behind { lag: 1.5 });
     }
-    let done = replan_measured(&run, &[], t_s, budget(), &measured).expect("replans");
+    let done = replan_measured(&run, &[], t_s, budget(), &measured, &[]).expect("replans");
     let new = &done.running;
     for (i, m) in measured.iter().enumerate() {
         let expected = match m {
@@ -378,4 +378,117 @@ fn a_stalled_robot_and_the_robots_it_holds_are_replanned_from_their_measured_sta
         "held {held}, makespan {:.3} -> {:.3} s",
         run.schedule.makespan, new.schedule.makespan
     );
+}
+
+/// A VDA 5050 vehicle released past a stop line cannot be held there any more: a replan given
+/// that commitment lets it go first through the zone, so no gate of the new schedule holds it
+/// before the end of its released base (what the master control would refuse the new
+/// schedule for). Every gate of cross12 that holds a robot for another is tried at the start.
+#[test]
+fn a_robot_committed_past_its_stop_line_goes_first_in_the_replan() {
+    let run = running("cross12");
+    let gates = kinofleet_planner::gates::gates(&run.fleet, &run.zones, &run.schedule);
+    let t_s = 0.5;
+    let mut tried = 0;
+    for g in &gates {
+        let Release::Robot { robot: first, .. } = g.release else {
+            continue;
+        };
+        if run.state_at(g.robot, t_s).s > g.stop_s - 1.0 || run.state_at(first, t_s).s > 0.5 {
+            continue;
+        }
+        let mut committed = vec![0.0; run.fleet.robots.len()];
+        committed[g.robot] = g.stop_s + 0.1;
+        // Measured on time: a re-timing with no path change.
+        let on_time = vec![Some(Measured::Behind { lag: 0.0 }); committed.len()];
+        let done = replan_measured(&run, &[], t_s, budget(), &on_time, &committed)
+            .unwrap_or_else(|e| panic!("robot {} committed past {}: {e}", g.robot, g.stop_s));
+        let new = &done.running;
+        let new_gates = kinofleet_planner::gates::gates(&new.fleet, &new.zones, &new.schedule);
+        for h in new_gates.iter().filter(|h| h.robot == g.robot) {
+            assert!(
+                h.stop_s >= committed[g.robot] || h.clear_s <= run.state_at(g.robot, t_s).s,
+                "robot {} committed to {:.3} m is still held at {:.3} m",
+                g.robot,
+                committed[g.robot],
+                h.stop_s
+            );
+        }
+        let report = check(&new.fleet, &new.schedule, 1e-3);
+        assert!(report.is_valid(), "{:?}", report.violations);
+        tried += 1;
+        if tried == 4 {
+            break;
+        }
+    }
+    assert!(
+        tried > 0,
+        "no gate of cross12 holds a robot far enough ahead"
+    );
+}
+
+/// Where a rerouted robot's new path leaves its old one, m (checked every centimetre).
+fn divergence(old: &kinofleet_shared::path::Path, new: &kinofleet_shared::path::Path) -> f64 {
+    let mut s = 0.0;
+    while s < old.length().min(new.length()) {
+        let (a, b) = (old.pose_at(s), new.pose_at(s));
+        if (a.x - b.x).hypot(a.y - b.y) > 1e-9 {
+            return s;
+        }
+        s += 0.01;
+    }
+    s
+}
+
+/// A rerouted robot's zones on the part of its path it keeps are the running plan's, to the
+/// last bit: its joined path is sampled on its running path's grid, so its stop lines do not
+/// move under it (a VDA 5050 vehicle released up to one would make the master control refuse
+/// the replan). Pins the case of r03 in cross12, whose recomputed zone with r10 started 13 mm
+/// earlier when the longer joined path was sampled at its own uniform step.
+#[test]
+fn a_rerouted_robot_keeps_its_zones_on_the_path_it_keeps() {
+    for name in ["cross12", "radial12"] {
+        let run = running(name);
+        let (i, t_s) = (3, 6.0);
+        // A detour well ahead, past some of its zones (as after a released VDA 5050 base).
+        let robot = &run.fleet.robots[i];
+        let s = run.state_at(i, t_s - 0.3).s;
+        let path = (0..40)
+            .find_map(|k| {
+                detour_path(
+                    &robot.body.path,
+                    s,
+                    0.5 * robot.body.path.length() + 0.5 * k as f64,
+                    &DetourShape::for_robot(robot, 0.5),
+                )
+            })
+            .expect("a straight stretch ahead");
+        let change = PathChange {
+            robot: robot.body.id.clone(),
+            path,
+        };
+        let done = replan(&run, &[change], t_s, budget()).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let joined = &done.running.fleet.robots[i].body.path;
+        let kept = divergence(&run.fleet.robots[i].body.path, joined) - 0.1;
+        let on_kept_part = |z: &&kinofleet_planner::zones::Zone| {
+            (z.robot == i && z.on_robot.end < kept)
+                || (z.other == kinofleet_planner::zones::Other::Robot(i) && z.on_other.end < kept)
+        };
+        let before: Vec<_> = run.zones.zones.iter().filter(on_kept_part).collect();
+        let after: Vec<_> = done
+            .running
+            .zones
+            .zones
+            .iter()
+            .filter(on_kept_part)
+            .collect();
+        assert!(
+            !before.is_empty(),
+            "{name}: r03 has zones before its detour"
+        );
+        assert_eq!(
+            before, after,
+            "{name}: zones before the detour at {kept:.2} m"
+        );
+    }
 }

@@ -431,21 +431,19 @@ struct Processes {
 }
 
 /// A started process whose stdout lines arrive on a channel; killed if dropped while running.
-pub(crate) struct Proc {
+pub struct Proc {
     name: &'static str,
     child: Child,
-    pub(crate) lines: mpsc::Receiver<String>,
+    /// Its stdout, line by line.
+    pub lines: mpsc::Receiver<String>,
     stderr: std::sync::Arc<std::sync::Mutex<String>>,
     /// The thread collecting stderr; it ends when the process closes its stderr.
     stderr_reader: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Proc {
-    pub(crate) fn start(
-        name: &'static str,
-        dir: &Path,
-        args: &[String],
-    ) -> Result<Proc, FleetRunError> {
+    /// Starts binary `name` of `dir` with `args`.
+    pub fn start(name: &'static str, dir: &Path, args: &[String]) -> Result<Proc, FleetRunError> {
         let exe = dir.join(name);
         if !exe.is_file() {
             return Err(FleetRunError::MissingBinary {
@@ -529,7 +527,13 @@ impl Proc {
         }
     }
 
-    pub(crate) fn exited(&mut self) -> Option<std::process::ExitStatus> {
+    /// What the process wrote to stderr so far.
+    pub fn stderr_so_far(&self) -> String {
+        self.stderr.lock().map(|s| s.clone()).unwrap_or_default()
+    }
+
+    /// Its exit status once it has exited.
+    pub fn exited(&mut self) -> Option<std::process::ExitStatus> {
         self.child.try_wait().ok().flatten()
     }
 
@@ -891,7 +895,8 @@ fn sim_args(
 }
 
 /// The planner's command line.
-pub(crate) fn planner_args(config: &FleetRunConfig) -> Vec<String> {
+/// The arguments of `kinofleet-planner serve` for `config`.
+pub fn planner_args(config: &FleetRunConfig) -> Vec<String> {
     let s = |x: f64| x.to_string();
     vec![
         "serve".into(),

@@ -191,3 +191,164 @@ fn an_infeasible_request_is_refused_and_the_old_schedule_completes() {
         summary.executed_schedules
     );
 }
+
+/// The planner's side of a take-over refusal, with the test in the executor's place (a real
+/// `kinofleet-planner serve`, typed services only): a schedule the executor refuses never
+/// ran, so the planner falls back to the one before and plans the refused path change again,
+/// from the executor's newest status; a change refused at every one of its take-overs is
+/// given up after three retries, and the log says so.
+#[test]
+fn a_change_refused_at_its_take_over_is_planned_again_until_it_is_given_up() {
+    use kinofleet_executor::plan::ActivePlan;
+    use kinofleet_shared::ipc::replan::DecodedChange;
+    use kinofleet_shared::ipc::services::{executor_status_service, schedule_service};
+    use kinofleet_shared::ipc::{ExecutorStatusMsg, MAX_ROBOTS, MESSAGE_VERSION, ServiceNames};
+    use kinofleet_shared::time::monotonic_now_ns;
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let before = iceoryx_resources();
+    let mut c = config("cross5", vec![]);
+    c.prefix = format!("retry-{}", std::process::id());
+    let fleet = kinofleet_shared::Fleet::load(&c.scenario).expect("scenario");
+    let names = ServiceNames::new(&c.prefix).expect("prefix");
+    let node = kinofleet_shared::ipc::open_node().expect("node");
+    let schedules = schedule_service(&node, &names)
+        .expect("service")
+        .subscriber_builder()
+        .create()
+        .expect("subscriber");
+    let status = executor_status_service(&node, &names)
+        .expect("service")
+        .publisher_builder()
+        .create()
+        .expect("publisher");
+    let mut planner = kinofleet_tests::fleet_run::Proc::start(
+        "kinofleet-planner",
+        &c.bin_dir,
+        &kinofleet_tests::fleet_run::planner_args(&c),
+    )
+    .expect("the planner starts");
+    let watchdog = std::time::Instant::now() + c.timeout;
+    // The executor's status: robots on time, and the refusal of `refused` (0: none).
+    let report = |running: u64, refused: u64| ExecutorStatusMsg {
+        version: MESSAGE_VERSION,
+        robot_count: fleet.robots.len() as u32,
+        schedule_id: running,
+        ticks: 1,
+        stamp_ns: monotonic_now_ns(),
+        progress: [0.0; MAX_ROBOTS],
+        jitter_ns: [0; 4],
+        compute_ns: [0; 4],
+        overruns: 0,
+        skipped: 0,
+        period_ns: 100_000_000,
+        rejected_schedules: 0,
+        unsent_setpoints: 0,
+        refused_takeovers: u64::from(refused != 0),
+        last_refused_schedule: refused,
+        last_refusal: kinofleet_shared::ipc::REFUSED_CANNOT_STOP,
+        last_refusal_robot: 1,
+        last_refusal_by: 0.25,
+        flags: 0,
+        delay: [0.0; MAX_ROBOTS],
+        holds: [0; MAX_ROBOTS],
+        held_mask: 0,
+        lost_mask: 0,
+        rest_s: [0.0; MAX_ROBOTS],
+    };
+    // The next schedule published, as the executor would validate it.
+    let next_schedule =
+        |running: u64, refused: u64, planner: &mut kinofleet_tests::fleet_run::Proc| loop {
+            status.send_copy(report(running, refused)).expect("status");
+            if let Some(sample) = schedules.receive().expect("receive") {
+                return ActivePlan::from_message(&sample, c.time_scale).expect("a valid schedule");
+            }
+            assert!(
+                planner.exited().is_none(),
+                "the planner exited: {}",
+                planner.stderr_so_far()
+            );
+            assert!(
+                std::time::Instant::now() < watchdog,
+                "watchdog: no schedule"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        };
+    let first = next_schedule(0, 0, &mut planner);
+    // Robot r01 detours ahead of where it starts.
+    let robot = &fleet.robots[1];
+    let spec = (0..40)
+        .find_map(|k| {
+            kinofleet_planner::synthetic::detour_path(
+                &robot.body.path,
+                0.0,
+                4.0 + 0.5 * k as f64,
+                &kinofleet_planner::synthetic::DetourShape::for_robot(robot, 0.4),
+            )
+        })
+        .expect("a straight stretch");
+    let change = DecodedChange {
+        robot: robot.body.id.clone(),
+        path_json: serde_json::to_string(&spec).expect("json"),
+    };
+    status
+        .send_copy(report(first.schedule_id, 0))
+        .expect("status");
+    let answer =
+        kinofleet_planner::replan::request_replan(&names, &[change], Duration::from_secs(30))
+            .expect("the planner answers");
+    assert_eq!(answer.outcome, REPLAN_ACCEPTED, "{answer:?}");
+    let changed = next_schedule(first.schedule_id, 0, &mut planner);
+    assert_eq!(changed.schedule_id, answer.schedule_id);
+    let detoured = changed.robots[1].path.length();
+    assert!(
+        (detoured - first.robots[1].path.length()).abs() > 1e-3,
+        "r01's path changed"
+    );
+    // Refused at every take-over: planned again three times, from the schedule that kept
+    // running, each time with r01's detour.
+    let mut refused = changed.schedule_id;
+    for retry in 1..=3 {
+        let again = next_schedule(first.schedule_id, refused, &mut planner);
+        assert!(again.schedule_id > refused, "retry {retry}: a new schedule");
+        assert!(
+            (again.robots[1].path.length() - detoured).abs() < 1e-6,
+            "retry {retry}: r01 keeps its detour"
+        );
+        refused = again.schedule_id;
+    }
+    // The fourth refusal gives the change up.
+    while !planner.stderr_so_far().contains("is given up") {
+        status
+            .send_copy(report(first.schedule_id, refused))
+            .expect("status");
+        assert!(
+            planner.exited().is_none(),
+            "the planner exited: {}",
+            planner.stderr_so_far()
+        );
+        assert!(
+            std::time::Instant::now() < watchdog,
+            "watchdog: {}",
+            planner.stderr_so_far()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let log = planner.stderr_so_far();
+    assert!(
+        log.contains("the change of r01 was refused 4 times and is given up"),
+        "{log}"
+    );
+    assert!(
+        schedules.receive().expect("receive").is_none(),
+        "no fifth schedule"
+    );
+    assert_eq!(
+        log.matches("planned the refused change of r01 again")
+            .count(),
+        3,
+        "{log}"
+    );
+    drop((planner, schedules, status, node));
+    let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();
+    assert!(leftovers.is_empty(), "left behind {leftovers:?}");
+}

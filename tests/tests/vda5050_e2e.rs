@@ -215,14 +215,16 @@ fn cross5_drives_through_vda5050_on_mosquitto() {
     }
 }
 
-/// A route change during the run: the planner replans, and at the switch the master control
-/// either takes the new schedule over (its updates stitch at every base's end) or refuses
-/// it, naming the robot, when a released base no longer fits (a VDA 5050 base cannot be taken
-/// back). Either way the fleet stays safe and arrives; which one happens depends on where the
-/// bases end at that instant, so both are accepted here, and the take-over itself is pinned
-/// in simulated time (`vda5050_master.rs`).
+/// A route change during the run: the planner replans with every vehicle committed to the
+/// end of its released base (the master control's `rest_s`), so the new schedule lets each go
+/// first through the zones its base enters, and the master control takes it over (its updates
+/// stitch at every base's end). Should a base have grown past a new stop line between the
+/// status and the take-over, the master control refuses the schedule, naming the robot, and
+/// the planner plans the change again from the newest status: the change takes over either
+/// way. Regression: r03's base ended at its stop line for r10, which the replan's recomputed
+/// zone put 13 mm earlier, and every such change was refused.
 #[test]
-fn a_route_change_during_the_run_is_taken_over_or_refused_safely() {
+fn a_route_change_during_the_run_takes_over_at_the_ends_of_the_released_bases() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut config = VdaRunConfig::for_test("cross12", "vda-replan");
     config.fleet.replans = vec![kinofleet_tests::fleet_run::ScheduledReplan {
@@ -240,9 +242,10 @@ fn a_route_change_during_the_run_is_taken_over_or_refused_safely() {
         "the planner accepted the change"
     );
     let report = &summary.bridge_report;
-    assert!(
-        report.contains("1 replans taken over, 0 refused")
-            || report.contains("0 replans taken over, 1 refused"),
-        "{report}"
-    );
+    let taken = report
+        .split(" replans taken over")
+        .next()
+        .and_then(|head| head.rsplit(' ').next())
+        .and_then(|n| n.parse::<u32>().ok());
+    assert_eq!(taken, Some(1), "{report}");
 }

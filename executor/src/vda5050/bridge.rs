@@ -13,13 +13,17 @@ use super::mqtt::{
     Outgoing,
 };
 use crate::plan::ActivePlan;
-use crate::sink::take_command;
+use crate::sink::{CommandServer, take_command};
+use iceoryx2::node::Node;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::ipc;
 use kinofleet_shared::ipc::services::{
     executor_command_service, executor_status_service, schedule_service,
 };
 use kinofleet_shared::ipc::{
     EXECUTOR_FINAL, EXECUTOR_PAUSED, ExecutorStatusMsg, IpcSetupError, MAX_ROBOTS, MESSAGE_VERSION,
-    ServiceNames,
+    ScheduleMsg, ServiceNames,
 };
 use kinofleet_shared::time::monotonic_now_ns;
 use std::collections::HashMap;
@@ -111,35 +115,93 @@ pub fn run_bridge(settings: &BridgeSettings) -> Result<BridgeReport, BridgeError
         announcements: Vec::new(),
     })?;
     let node = kinofleet_shared::ipc::open_node()?;
-    let schedules = schedule_service(&node, &names)
-        .map_err(IpcSetupError::from)?
-        .subscriber_builder()
-        .create()
-        .map_err(IpcSetupError::from)?;
-    let commands = executor_command_service(&node, &names)
-        .map_err(IpcSetupError::from)?
-        .server_builder()
-        .create()
-        .ok();
-    let status = executor_status_service(&node, &names)
-        .map_err(IpcSetupError::from)?
-        .publisher_builder()
-        .create()
-        .map_err(IpcSetupError::from)?;
+    let ports = BridgePorts::open(&node, &names)?;
     println!("ready: prefix {}, MQTT broker {address}", settings.prefix);
-    let mut report = BridgeReport::default();
-    let mut master: Option<MasterControl> = None;
-    let mut paused = false;
-    // Before the schedule arrives: the newest message per topic (a vehicle's `connection`
-    // and `factsheet`, its state), handed to the master control when it starts.
-    let mut pending: HashMap<String, Incoming> = HashMap::new();
-    let mut last_status = 0u64;
-    let mut holds = [0u32; MAX_ROBOTS];
-    let mut was_held = [false; MAX_ROBOTS];
+    let mut state = BridgeLoop::default();
     loop {
-        while let Ok(Some(sample)) = schedules.receive() {
+        state.take_schedules(&ports, settings);
+        let now = monotonic_now_ns();
+        let out = state.exchange(&ports, &mqtt, now);
+        for message in out {
+            state.report.published += 1;
+            if let Err(e) = mqtt.publish(message) {
+                eprintln!("kinofleet-executor vda5050: {e}");
+            }
+        }
+        if state.publish_status(&ports, settings, now) {
+            break;
+        }
+        // iceoryx2 catches SIGINT/SIGTERM; its wait reports them.
+        if node.wait(POLL).is_err() {
+            break;
+        }
+    }
+    if let Some(m) = &state.master {
+        state.report.counters = m.counters;
+    }
+    mqtt.disconnect();
+    Ok(state.report)
+}
+
+/// The bridge's iceoryx2 ports: schedules in, pause and resume commands in, status out.
+struct BridgePorts {
+    schedules: Subscriber<ipc::Service, ScheduleMsg, ()>,
+    commands: Option<CommandServer>,
+    status: Publisher<ipc::Service, ExecutorStatusMsg, ()>,
+}
+
+impl BridgePorts {
+    fn open(node: &Node<ipc::Service>, names: &ServiceNames) -> Result<BridgePorts, IpcSetupError> {
+        Ok(BridgePorts {
+            schedules: schedule_service(node, names)?
+                .subscriber_builder()
+                .create()?,
+            // Another process may serve the commands (an executor beside): then none here.
+            commands: executor_command_service(node, names)?
+                .server_builder()
+                .create()
+                .ok(),
+            status: executor_status_service(node, names)?
+                .publisher_builder()
+                .create()?,
+        })
+    }
+}
+
+/// What the bridge's loop carries from one pass to the next.
+struct BridgeLoop {
+    report: BridgeReport,
+    master: Option<MasterControl>,
+    paused: bool,
+    /// Before the schedule arrives: the newest message per topic (a vehicle's `connection`
+    /// and `factsheet`, its state), handed to the master control when it starts.
+    early: HashMap<String, Incoming>,
+    last_status: u64,
+    holds: [u32; MAX_ROBOTS],
+    was_held: [bool; MAX_ROBOTS],
+}
+
+impl Default for BridgeLoop {
+    fn default() -> BridgeLoop {
+        BridgeLoop {
+            report: BridgeReport::default(),
+            master: None,
+            paused: false,
+            early: HashMap::new(),
+            last_status: 0,
+            holds: [0; MAX_ROBOTS],
+            was_held: [false; MAX_ROBOTS],
+        }
+    }
+}
+
+impl BridgeLoop {
+    /// Takes every schedule received: the first starts the master control, later ones are
+    /// offered to it for their take-over.
+    fn take_schedules(&mut self, ports: &BridgePorts, settings: &BridgeSettings) {
+        while let Ok(Some(sample)) = ports.schedules.receive() {
             match ActivePlan::from_message(&sample, settings.time_scale) {
-                Ok(plan) if master.is_none() => {
+                Ok(plan) if self.master.is_none() => {
                     eprintln!(
                         "kinofleet-executor vda5050: schedule {} accepted ({} vehicles)",
                         plan.schedule_id,
@@ -147,75 +209,73 @@ pub fn run_bridge(settings: &BridgeSettings) -> Result<BridgeReport, BridgeError
                     );
                     let mut m = MasterControl::new(plan, settings.master.clone());
                     let now = monotonic_now_ns();
-                    for message in pending.drain().map(|(_, m)| m) {
+                    for message in self.early.drain().map(|(_, m)| m) {
                         log_event(m.on_message(&message, now));
                     }
-                    master = Some(m);
+                    self.master = Some(m);
                 }
                 Ok(plan) => {
                     eprintln!(
                         "kinofleet-executor vda5050: schedule {} accepted, to take over at its switch",
                         plan.schedule_id
                     );
-                    if let Some(m) = master.as_mut() {
+                    if let Some(m) = self.master.as_mut() {
                         m.offer(plan);
                     }
                 }
                 Err(e) => eprintln!("kinofleet-executor vda5050: rejected a schedule: {e}"),
             }
         }
-        let now = monotonic_now_ns();
+    }
+
+    /// Takes a pause or resume command and every MQTT message received, and returns what
+    /// is due out.
+    fn exchange(&mut self, ports: &BridgePorts, mqtt: &MqttEndpoint, now: u64) -> Vec<Outgoing> {
         let mut out: Vec<Outgoing> = Vec::new();
-        if let Some(server) = &commands
-            && let Some(wanted) = take_command(server, &mut paused)
-            && let Some(m) = master.as_mut()
+        if let Some(server) = &ports.commands
+            && let Some(wanted) = take_command(server, &mut self.paused)
+            && let Some(m) = self.master.as_mut()
         {
             out.extend(m.set_paused(wanted, unix_ms()));
         }
         while let Some(message) = mqtt.try_recv() {
-            report.received += 1;
-            let Some(m) = master.as_mut() else {
-                pending.insert(message.topic.clone(), message);
+            self.report.received += 1;
+            let Some(m) = self.master.as_mut() else {
+                self.early.insert(message.topic.clone(), message);
                 continue;
             };
             log_event(m.on_message(&message, now));
         }
-        if let Some(m) = master.as_mut() {
+        if let Some(m) = self.master.as_mut() {
             let before = m.counters;
             out.extend(m.poll(now, unix_ms()));
             log_takeover(m, before);
         }
-        for message in out {
-            report.published += 1;
-            if let Err(e) = mqtt.publish(message) {
-                eprintln!("kinofleet-executor vda5050: {e}");
-            }
-        }
-        if let Some(m) = &master
-            && now.saturating_sub(last_status) >= STATUS_EVERY_NS
-        {
-            last_status = now;
-            let msg = status_message(m, now, paused, &mut holds, &mut was_held);
-            let _ = status.send_copy(msg);
-            if settings.exit_when_done && m.finished(now) {
-                let _ = status.send_copy(ExecutorStatusMsg {
-                    flags: msg.flags | EXECUTOR_FINAL,
-                    ..msg
-                });
-                report.finished = true;
-                break;
-            }
-        }
-        // iceoryx2 catches SIGINT/SIGTERM; its wait reports them.
-        if node.wait(POLL).is_err() {
-            break;
-        }
+        out
     }
-    if let Some(m) = &master {
-        report.counters = m.counters;
+
+    /// Publishes the fleet's status when one is due; `true` once, with `exit_when_done`,
+    /// every vehicle has arrived (the final status is sent).
+    fn publish_status(&mut self, ports: &BridgePorts, settings: &BridgeSettings, now: u64) -> bool {
+        let Some(m) = &self.master else {
+            return false;
+        };
+        if now.saturating_sub(self.last_status) < STATUS_EVERY_NS {
+            return false;
+        }
+        self.last_status = now;
+        let msg = status_message(m, now, self.paused, &mut self.holds, &mut self.was_held);
+        let _ = ports.status.send_copy(msg);
+        if settings.exit_when_done && m.finished(now) {
+            let _ = ports.status.send_copy(ExecutorStatusMsg {
+                flags: msg.flags | EXECUTOR_FINAL,
+                ..msg
+            });
+            self.report.finished = true;
+            return true;
+        }
+        false
     }
-    mqtt.disconnect();
-    Ok(report)
 }
 
 /// Logs a replanned schedule's take-over or refusal in the last poll.
@@ -288,6 +348,12 @@ fn status_message(
         lost_mask: 0,
         rest_s: [0.0; MAX_ROBOTS],
     };
+    if let Some((robot, code, by)) = master.last_refusal.as_ref().and_then(|r| r.1.status_code()) {
+        msg.last_refusal = code;
+        msg.last_refusal_by = by;
+        let index = master.plan().robots.iter().position(|r| r.id == robot);
+        msg.last_refusal_robot = index.unwrap_or(0) as u32;
+    }
     for (i, v) in vehicles.iter().enumerate().take(MAX_ROBOTS) {
         msg.progress[i] = (v.s / v.length.max(1e-9)) as f32;
         // Where it comes to rest if nothing more is released: what a replan must route from.

@@ -278,6 +278,26 @@ pub enum TakeoverRefusal {
     },
 }
 
+impl TakeoverRefusal {
+    /// The refused robot and the refusal as the executor status reports it
+    /// ([`ExecutorStatusMsg::last_refusal`](kinofleet_shared::ipc::ExecutorStatusMsg)): its
+    /// reason code and by how much, m (`None` for [`TakeoverRefusal::OtherRobots`]).
+    pub fn status_code(&self) -> Option<(&str, u32, f64)> {
+        use kinofleet_shared::ipc::{REFUSED_CANNOT_STOP, REFUSED_OFF_PATH};
+        match self {
+            TakeoverRefusal::OtherRobots => None,
+            TakeoverRefusal::PathChangedInBase { robot, s, base_end } => {
+                Some((robot, REFUSED_OFF_PATH, base_end - s))
+            }
+            TakeoverRefusal::BaseBeyondStopLine {
+                robot,
+                stop_s,
+                base_end,
+            } => Some((robot, REFUSED_CANNOT_STOP, base_end - stop_s)),
+        }
+    }
+}
+
 /// Samples per metre at which an old and a new path are compared over a released base.
 const PATH_CHECK_PER_M: f64 = 20.0;
 /// How far apart an old and a new path may be over a released base, m.
@@ -450,13 +470,14 @@ impl MasterControl {
         }
         let t = self.plan.schedule_time(now_ns);
         self.book.release(&self.plan, &self.positions, t);
+        let caps = self.pending_caps(now_ns);
         let mut out = Vec::new();
-        for i in 0..self.vehicles.len() {
+        for (i, cap) in caps.into_iter().enumerate() {
             self.book.pass_behind(&self.plan, i, self.positions[i]);
             if let Some(m) = self.factsheet_request(i, now_ns, unix_ms) {
                 out.push(m);
             }
-            if let Some(m) = self.order_due(i, now_ns, unix_ms) {
+            if let Some(m) = self.order_due(i, cap, now_ns, unix_ms) {
                 out.push(m);
             }
         }
@@ -495,15 +516,13 @@ impl MasterControl {
             && checked
     }
 
-    /// The order message due for vehicle `i`, if any.
-    fn order_due(&mut self, i: usize, now_ns: u64, unix_ms: u64) -> Option<Outgoing> {
+    /// The order message due for vehicle `i`, if any, its base reaching no further than
+    /// `cap` ([`Self::pending_caps`]).
+    fn order_due(&mut self, i: usize, cap: f64, now_ns: u64, unix_ms: u64) -> Option<Outgoing> {
         if now_ns < self.plan.takes_over_ns || !self.reachable(i, now_ns) {
             return None;
         }
-        let next_stop = self
-            .book
-            .next_stop(&self.plan, i)
-            .min(self.pending_cap(i, now_ns));
+        let next_stop = self.book.next_stop(&self.plan, i).min(cap);
         let v = &self.vehicles[i];
         let decision = Route::node_at_or_before(&v.node_s, next_stop);
         let interval = match v.factsheet {
@@ -592,20 +611,12 @@ impl MasterControl {
         self.pending = Some(plan);
     }
 
-    /// How far vehicle `i`'s base may reach while a replanned schedule waits for its
+    /// Per vehicle, how far its base may reach while a replanned schedule waits for its
     /// take-over: before its new path leaves the old one, and before the new schedule's
     /// nearest unreleased stop line (infinite with nothing pending).
-    fn pending_cap(&self, i: usize, now_ns: u64) -> f64 {
+    fn pending_caps(&self, now_ns: u64) -> Vec<f64> {
         let Some(next) = &self.pending else {
-            return f64::INFINITY;
-        };
-        let diverges = self.divergence.get(i).copied().unwrap_or(f64::INFINITY);
-        let Some(j) = next
-            .robots
-            .iter()
-            .position(|r| r.id == self.vehicles[i].serial)
-        else {
-            return diverges;
+            return vec![f64::INFINITY; self.vehicles.len()];
         };
         let positions: Vec<f64> = next
             .robots
@@ -620,8 +631,19 @@ impl MasterControl {
         let mut book = GateBook::default();
         book.reset(next);
         book.release(next, &positions, next.schedule_time(now_ns));
-        book.pass_behind(next, j, positions[j]);
-        diverges.min(book.next_stop(next, j))
+        (0..self.vehicles.len())
+            .map(|i| {
+                let diverges = self.divergence.get(i).copied().unwrap_or(f64::INFINITY);
+                let serial = &self.vehicles[i].serial;
+                match next.robots.iter().position(|r| &r.id == serial) {
+                    Some(j) => {
+                        book.pass_behind(next, j, positions[j]);
+                        diverges.min(book.next_stop(next, j))
+                    }
+                    None => diverges,
+                }
+            })
+            .collect()
     }
 
     /// Makes `next` the running schedule, or says why it cannot be.
@@ -817,19 +839,16 @@ fn divergence(old: &RobotTrack, new: &RobotTrack) -> f64 {
     f64::INFINITY
 }
 
-/// Whether `new`'s path is `old`'s up to arc length `to`.
+/// Whether `new`'s path is `old`'s up to arc length `to` (by [`divergence`]'s samples: the
+/// last one where they agree must not lie before `to`).
 fn same_path_to(old: &RobotTrack, new: &RobotTrack, to: f64) -> Result<(), TakeoverRefusal> {
-    let samples = (to * PATH_CHECK_PER_M).ceil().max(1.0) as usize;
-    for k in 0..=samples {
-        let s = to * k as f64 / samples as f64;
-        let (a, b) = (old.path.pose_at(s), new.path.pose_at(s));
-        if (a.x - b.x).hypot(a.y - b.y) > PATH_CHECK_TOLERANCE || s > new.path.length() + 1e-9 {
-            return Err(TakeoverRefusal::PathChangedInBase {
-                robot: new.id.clone(),
-                s,
-                base_end: to,
-            });
-        }
+    let s = divergence(old, new);
+    if s < to {
+        return Err(TakeoverRefusal::PathChangedInBase {
+            robot: new.id.clone(),
+            s,
+            base_end: to,
+        });
     }
     Ok(())
 }

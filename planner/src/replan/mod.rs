@@ -316,7 +316,7 @@ pub fn replan(
     switch_time: f64,
     budget: OrderBudget,
 ) -> Result<Replanned, ReplanError> {
-    replan_measured(running, changes, switch_time, budget, &[])
+    replan_measured(running, changes, switch_time, budget, &[], &[])
 }
 
 /// Like [`replan`], predicting each robot's state at the switch from `measured` (per robot of
@@ -326,6 +326,13 @@ pub fn replan(
 ///
 /// With no `changes`, the remainder is re-timed from the measured states (the paths stay).
 ///
+/// `committed` (per running robot, arc length of its running path; missing or short of the
+/// switch: none) is where each robot will get to whatever the new schedule says: the end of a
+/// VDA 5050 vehicle's released base, or the stopping point of an executor's command. The new
+/// schedule lets it go first through every zone it enters before that point (the running
+/// schedule already does), so the executor or master control never has to refuse it for a
+/// stop line the robot has been released past.
+///
 /// When to use: `serve`, with what the executor's status says of the robots (their delays,
 /// who is held); [`replan`] where the fleet runs on time (benchmarks, tests).
 pub fn replan_measured(
@@ -334,6 +341,7 @@ pub fn replan_measured(
     switch_time: f64,
     budget: OrderBudget,
     measured: &[Option<Measured>],
+    committed: &[f64],
 ) -> Result<Replanned, ReplanError> {
     let mut times = ReplanTimes::default();
     let t_s = switch_time.max(0.0);
@@ -361,6 +369,7 @@ pub fn replan_measured(
         zones: cut_zones,
         keep,
         improve: budget.improve,
+        committed: remainder.committed(committed),
     };
     let plan = plan_remainder(running, &remainder, warm, budget)?;
     times.order = plan.times.heuristic + plan.times.order + plan.times.bound;

@@ -42,6 +42,17 @@ impl Remainder {
         self.robot_index.iter().position(|&q| q == i)
     }
 
+    /// Per remainder robot, how far into its remainder it is committed to go: `committed`
+    /// (per running robot, arc length of its running path) less where its remainder starts,
+    /// 0 where that is not ahead.
+    pub fn committed(&self, committed: &[f64]) -> Vec<f64> {
+        self.robot_index
+            .iter()
+            .zip(&self.robot_cut)
+            .map(|(&q, &cut)| committed.get(q).map_or(0.0, |c| (c - cut).max(0.0)))
+            .collect()
+    }
+
     /// Position in the remainder of running moving obstacle `k` (`None`: it has finished).
     pub fn obstacle(&self, k: usize) -> Option<usize> {
         self.obstacle_index.iter().position(|&q| q == k)

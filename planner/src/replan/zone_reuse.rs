@@ -1,5 +1,5 @@
-//! Stage 3 of a replan: zones on the joined full paths, sampled from each path's start as the
-//! running plan's were (so unchanged geometry gives identical zones): pairs of unchanged bodies
+//! Stage 3 of a replan: zones on the joined full paths, sampled from each path's start on the
+//! running plan's grid (so unchanged geometry gives identical zones): pairs of unchanged bodies
 //! are taken over, pairs involving a changed robot computed; then all are cut at the switch,
 //! each with the running schedule's order where it still applies.
 
@@ -63,7 +63,14 @@ pub(super) fn reuse_zones(
         }
         Some(old.get(&(i, other)).cloned().unwrap_or_default())
     };
-    let (full, reused) = compute_zones_reusing(&padded_full, &running.config.zones, &reuse);
+    // A changed robot keeps its running path's sample grid: on the part of its path it
+    // keeps, its zones (and stop lines) stay where they were.
+    let (full, reused) = compute_zones_reusing(
+        &padded_full,
+        &running.config.zones,
+        &reuse,
+        &running.zones.robot_steps,
+    );
     // The running order of every zone between unchanged bodies: the remainder keeps it
     // unless the order search finds better within its budget.
     let profiles: Vec<Option<Profile>> = (0..fleet.robots.len())

@@ -16,7 +16,7 @@ pub mod sampling;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::geometry::sat_separation;
 use regions::{CellRect, Region, RegionCells, connected_region_cells, connected_regions};
-use sampling::{RangeMotion, SampledBody, aabbs_intersect};
+use sampling::{RangeMotion, SampledBody, aabbs_intersect, uniform_step};
 use std::time::{Duration, Instant};
 
 /// Default sampling step along each path, metres.
@@ -95,7 +95,7 @@ impl Zone {
 pub struct ZoneSet {
     /// Zones, ordered by robot, then other, then position.
     pub zones: Vec<Zone>,
-    /// Sample step actually used per robot (each at most the configured step).
+    /// Sample step used per robot (each at most the configured step).
     pub robot_steps: Vec<f64>,
     /// Sample step actually used per moving obstacle.
     pub obstacle_steps: Vec<f64>,
@@ -107,11 +107,13 @@ pub struct ZoneSet {
 
 /// Computes every collision zone of `fleet`.
 pub fn compute_zones(fleet: &Fleet, config: &ZoneConfig) -> ZoneSet {
-    compute_zones_reusing(fleet, config, &|_, _| None).0
+    compute_zones_reusing(fleet, config, &|_, _| None, &[]).0
 }
 
 /// Like [`compute_zones`], but a pair whose zones `reuse(robot, other)` supplies is not
-/// computed again. Returns the zones and how many of them were reused.
+/// computed again, and robot `i` is sampled every `robot_steps[i]` metres from its start
+/// where given ([`SampledBody::on_grid`]). Returns the zones and how many of them were
+/// reused.
 ///
 /// When to use: replanning, where pairs of unchanged robots keep their zones (cut to what
 /// lies ahead) and only pairs involving a changed robot need the geometry.
@@ -119,6 +121,7 @@ pub fn compute_zones_reusing(
     fleet: &Fleet,
     config: &ZoneConfig,
     reuse: &dyn Fn(usize, Other) -> Option<Vec<Zone>>,
+    robot_steps: &[f64],
 ) -> (ZoneSet, usize) {
     let started = Instant::now();
     let n = fleet.robots.len();
@@ -150,7 +153,13 @@ pub fn compute_zones_reusing(
         .robots
         .iter()
         .zip(&robot_needed)
-        .map(|(r, needed)| needed.then(|| SampledBody::new(&r.body, config.step)))
+        .enumerate()
+        .map(|(i, (r, needed))| {
+            needed.then(|| match robot_steps.get(i) {
+                Some(&step) => SampledBody::on_grid(&r.body, step),
+                None => SampledBody::new(&r.body, config.step),
+            })
+        })
         .collect();
     let obstacles: Vec<Option<SampledBody>> = fleet
         .moving_obstacles
@@ -193,12 +202,27 @@ pub fn compute_zones_reusing(
             .then(x.on_robot.start.total_cmp(&y.on_robot.start))
             .then(x.on_other.start.total_cmp(&y.on_other.start))
     });
-    let step_of = |body: &Option<SampledBody>| body.as_ref().map_or(config.step, |b| b.step);
+    // A body not sampled here (all its pairs reused) has the step it would have been sampled
+    // at, so a later replan of it keeps its grid.
+    let robot_step = |i: usize| {
+        robots[i].as_ref().map(|b| b.step).unwrap_or_else(|| {
+            robot_steps
+                .get(i)
+                .copied()
+                .unwrap_or_else(|| uniform_step(fleet.robots[i].body.path.length(), config.step))
+        })
+    };
+    let obstacle_step = |k: usize| {
+        obstacles[k].as_ref().map_or_else(
+            || uniform_step(fleet.moving_obstacles[k].body.path.length(), config.step),
+            |b| b.step,
+        )
+    };
     (
         ZoneSet {
             zones,
-            robot_steps: robots.iter().map(step_of).collect(),
-            obstacle_steps: obstacles.iter().map(step_of).collect(),
+            robot_steps: (0..robots.len()).map(robot_step).collect(),
+            obstacle_steps: (0..obstacles.len()).map(obstacle_step).collect(),
             narrow_tests,
             elapsed: started.elapsed(),
         },

@@ -31,12 +31,12 @@ fn union(a: &Aabb, b: &Aabb) -> Aabb {
     ]
 }
 
-/// A body sampled along its path at a uniform step.
+/// A body sampled along its path every `step` metres from its start, and at its end.
 #[derive(Debug, Clone)]
 pub struct SampledBody<'a> {
     /// The body.
     pub body: &'a Body,
-    /// Uniform sample step `L / N`, at most the requested step.
+    /// Sample step (the last two samples may be closer).
     pub step: f64,
     /// Swept hull of each cell.
     pub hulls: Vec<WorldPolygon>,
@@ -75,12 +75,22 @@ pub struct RangeMotion {
 }
 
 impl<'a> SampledBody<'a> {
-    /// Samples `body` at a step of at most `max_step` metres.
+    /// Samples `body` at the uniform step `L / N` of at most `max_step` metres.
     pub fn new(body: &'a Body, max_step: f64) -> SampledBody<'a> {
+        SampledBody::on_grid(body, uniform_step(body.path.length(), max_step))
+    }
+
+    /// Samples `body` every `step` metres from its start, and at its end (the last cell is
+    /// the shorter one).
+    ///
+    /// When to use: a replanned robot's joined path (its running path, then a detour) with
+    /// its running path's step. The grid is fixed from the start, so the part it keeps gets
+    /// the samples, and the zones, it had: its stop lines do not move under a vehicle
+    /// released up to one.
+    pub fn on_grid(body: &'a Body, step: f64) -> SampledBody<'a> {
         let path = &body.path;
         let length = path.length();
-        let n = ((length / max_step).ceil() as usize).max(1);
-        let step = length / n as f64;
+        let n = ((length / step - 1e-9).ceil() as usize).max(1);
         let radius = body.footprint.radius();
         let m = body.footprint.vertex_count();
         let mut out = SampledBody {
@@ -107,7 +117,7 @@ impl<'a> SampledBody<'a> {
         let mut points = Vec::with_capacity(4 * m);
         let mut stops = Vec::with_capacity(4);
         for k in 0..=n {
-            let s = sample_s(k, n, length);
+            let s = sample_s(k, n, length, step);
             let pose = path.pose_at(s);
             body.footprint.place_faces(
                 &pose,
@@ -158,7 +168,7 @@ impl<'a> SampledBody<'a> {
 
     /// Arc length of sample `k`.
     pub fn s(&self, k: usize) -> f64 {
-        sample_s(k, self.len() - 1, self.body.path.length())
+        sample_s(k, self.len() - 1, self.body.path.length(), self.step)
     }
 
     /// The arc-length interval covered by the cells `first..=last`.
@@ -260,12 +270,19 @@ impl RangeMax {
     }
 }
 
-/// Arc length of sample `k` of `n` steps over `length` (exact at both ends).
-fn sample_s(k: usize, n: usize, length: f64) -> f64 {
-    if k == n {
+/// The uniform step `L / N` of at most `max_step` over `length`.
+pub fn uniform_step(length: f64, max_step: f64) -> f64 {
+    let n = ((length / max_step).ceil() as usize).max(1);
+    length / n as f64
+}
+
+/// Arc length of sample `k` of `n` over `length`: `k` steps from the start, the last at the
+/// end.
+fn sample_s(k: usize, n: usize, length: f64, step: f64) -> f64 {
+    if k >= n {
         length
     } else {
-        length * k as f64 / n as f64
+        (k as f64 * step).min(length)
     }
 }
 
