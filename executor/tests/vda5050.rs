@@ -205,6 +205,7 @@ fn route_of<'a>(
         id: &robot.body.id,
         path: &robot.body.path,
         profile: &profiles[i],
+        start_s: 0.0,
         stop_lines: &lines[i],
         allowed_deviation: 0.05,
         map_id: &fleet.name,

@@ -32,6 +32,9 @@ pub struct VdaRunConfig {
     pub stall: Vec<(String, f64, f64)>,
     /// Connections dropped: robot, vehicle time after its first order, seconds offline.
     pub drop_connection: Vec<(String, f64, f64)>,
+    /// Vehicles emergency-stopped (a fault they report): robot, vehicle time after its first
+    /// order, seconds.
+    pub e_stop: Vec<(String, f64, f64)>,
     /// Periodic state messages per real second, per vehicle.
     pub state_hz: f64,
     /// The vehicles' `minOrderInterval`, s.
@@ -53,6 +56,7 @@ impl VdaRunConfig {
             broker: None,
             stall: Vec::new(),
             drop_connection: Vec::new(),
+            e_stop: Vec::new(),
             state_hz: 20.0,
             min_order_interval: 0.0,
             inject: Vec::new(),
@@ -194,6 +198,9 @@ fn sim_args(config: &VdaRunConfig, broker: &str) -> Vec<String> {
     ];
     for (robot, t, d) in &config.stall {
         args.extend(["--stall".into(), format!("{robot}@{t}+{d}")]);
+    }
+    for (robot, t, d) in &config.e_stop {
+        args.extend(["--e-stop".into(), format!("{robot}@{t}+{d}")]);
     }
     for (robot, t, d) in &config.drop_connection {
         args.extend(["--drop-connection".into(), format!("{robot}@{t}+{d}")]);

@@ -1,7 +1,9 @@
 //! A simulated VDA 5050 vehicle: it drives the released base of its order along the edges'
 //! NURBS trajectories with its own acceleration and braking limits (no kinofleet setpoint:
 //! only what the order says), stops at the base's end, takes order updates stitched at that
-//! end, pauses and resumes on `startPause`/`stopPause`, and reports its `state`.
+//! end, pauses and resumes on `startPause`/`stopPause`, reports its `state`, and on
+//! `cancelOrder` stops at its next node (or where it stands), then deletes its order
+//! (`RUNNING` until it stands, then `FINISHED`; VDA 5050 6.6.3).
 //!
 //! When to use: [`VdaVehicle`] is the pure model (tests step it); `kinofleet-vda-sim` runs
 //! vehicles over MQTT.
@@ -84,6 +86,12 @@ pub struct VdaVehicle {
     paused: bool,
     /// Held still by a fault of its own (a stall), s of vehicle time left.
     stalled_for: f64,
+    /// Held still by an emergency stop it reports (`eStop`), s of vehicle time left.
+    e_stopped_for: f64,
+    /// The `cancelOrder` being carried out: its index in `action_states`.
+    cancelling: Option<usize>,
+    /// Its order was cancelled and it stopped: it drives no more until a new order.
+    order_deleted: bool,
     header_id: u32,
     action_states: Vec<Value>,
     /// Messages refused.
@@ -108,6 +116,9 @@ impl VdaVehicle {
             pose,
             paused: false,
             stalled_for: 0.0,
+            e_stopped_for: 0.0,
+            cancelling: None,
+            order_deleted: false,
             header_id: 0,
             action_states: Vec::new(),
             refused: 0,
@@ -117,13 +128,14 @@ impl VdaVehicle {
     /// Takes an order or an update of the one it holds (a repeat of the update it holds is
     /// ignored, as the spec says).
     pub fn on_order(&mut self, order: &Order) -> Result<(), OrderRefusal> {
-        let taken = if order.order_id != self.order_id || self.nodes.is_empty() {
-            self.take_new(order)
-        } else if order.order_update_id <= self.order_update_id {
-            Ok(())
-        } else {
-            self.take_update(order)
-        };
+        let taken =
+            if order.order_id != self.order_id || self.nodes.is_empty() || self.order_deleted {
+                self.take_new(order)
+            } else if order.order_update_id <= self.order_update_id {
+                Ok(())
+            } else {
+                self.take_update(order)
+            };
         if taken.is_err() {
             self.refused += 1;
         }
@@ -138,6 +150,7 @@ impl VdaVehicle {
         self.edges = edges;
         self.last_node = 0;
         self.s = 0.0;
+        self.order_deleted = false;
         Ok(())
     }
 
@@ -177,9 +190,11 @@ impl VdaVehicle {
                     self.paused = false;
                     "FINISHED"
                 }
+                CANCEL_ORDER if self.nodes.is_empty() || self.order_deleted => "FAILED",
                 CANCEL_ORDER => {
                     self.cancel();
-                    "FINISHED"
+                    self.cancelling = Some(self.action_states.len());
+                    "RUNNING"
                 }
                 "factsheetRequest" => "FINISHED",
                 _ => "FAILED",
@@ -208,6 +223,12 @@ impl VdaVehicle {
     /// Holds the vehicle still for `seconds` of its time from now (it brakes first).
     pub fn stall(&mut self, seconds: f64) {
         self.stalled_for = seconds;
+    }
+
+    /// An emergency stop for `seconds` of its time from now: it brakes and reports `eStop`
+    /// `AUTOACK` until it is released.
+    pub fn emergency_stop(&mut self, seconds: f64) {
+        self.e_stopped_for = seconds;
     }
 
     /// Index of the base's last node (the last released node).
@@ -259,7 +280,7 @@ impl VdaVehicle {
         let d = self.limits.d_max;
         let end_s = self.nodes[self.base_end()].s;
         let mut target = self.limits.v_max.min(self.edge_speed(self.s));
-        if self.paused || self.stalled_for > 0.0 {
+        if self.paused || self.stalled_for > 0.0 || self.e_stopped_for > 0.0 || self.order_deleted {
             target = 0.0;
         }
         // Braking for the base's end and for every lower edge limit ahead within it.
@@ -277,6 +298,14 @@ impl VdaVehicle {
         self.s = (self.s + 0.5 * (self.v + v_next) * dt).min(end_s);
         self.v = if self.s >= end_s { 0.0 } else { v_next };
         self.stalled_for = (self.stalled_for - dt).max(0.0);
+        self.e_stopped_for = (self.e_stopped_for - dt).max(0.0);
+        if self.v <= STANDING
+            && let Some(k) = self.cancelling.take()
+        {
+            // Stopped: the order is deleted (its id and update id are kept).
+            self.order_deleted = true;
+            self.action_states[k]["actionStatus"] = json!("FINISHED");
+        }
         while self.last_node + 1 < self.nodes.len()
             && self.nodes[self.last_node + 1].s <= self.s + 1e-9
         {
@@ -322,16 +351,20 @@ impl VdaVehicle {
             Some(n) => (n.id.clone(), n.sequence_id, self.s - n.s),
             None => (String::new(), 0, 0.0),
         };
+        // A deleted order has no node or edge left to report.
+        let left = if self.order_deleted { 0 } else { usize::MAX };
         let node_states: Vec<Value> = self
             .nodes
             .iter()
             .skip(self.last_node + 1)
+            .take(left)
             .map(|n| json!({"nodeId": n.id, "sequenceId": n.sequence_id, "released": n.released}))
             .collect();
         let edge_states: Vec<Value> = self
             .edges
             .iter()
             .filter(|e| e.sequence_id > last_seq)
+            .take(left)
             .map(|e| json!({"edgeId": e.id, "sequenceId": e.sequence_id, "released": e.released}))
             .collect();
         let [x, y, theta] = self.pose;
@@ -359,7 +392,10 @@ impl VdaVehicle {
             "operatingMode": "AUTOMATIC",
             "errors": [],
             "information": [],
-            "safetyState": {"eStop": "NONE", "fieldViolation": false},
+            "safetyState": {
+                "eStop": if self.e_stopped_for > 0.0 { "AUTOACK" } else { "NONE" },
+                "fieldViolation": false
+            },
             "loads": [],
         })
     }

@@ -124,11 +124,14 @@ fn warehouse24_drives_through_vda5050() {
 }
 
 #[test]
-fn a_stalled_vehicle_and_a_dropped_connection_cause_no_collision() {
+fn a_stalled_vehicle_a_dropped_connection_and_an_emergency_stop_cause_no_collision() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut config = VdaRunConfig::for_test("cross12", "vda-faults");
     config.stall = vec![("r03".into(), 4.0, 5.0)];
     config.drop_connection = vec![("r07".into(), 3.0, 4.0)];
+    // r10's emergency stop (a fault it reports): its order is cancelled, and once released
+    // it gets a new one from where it stands.
+    config.e_stop = vec![("r10".into(), 5.0, 3.0)];
     // A foreign publisher on r05's state topic: a torn message, a stale state (headerId 1)
     // and another vehicle's state. Each is counted as rejected, none is acted on.
     let topic = Topic::State.of("kinofleet", "r05");
@@ -166,6 +169,25 @@ fn a_stalled_vehicle_and_a_dropped_connection_cause_no_collision() {
     assert!(
         states[broken.unwrap_or(0)..].iter().any(|s| s == "ONLINE"),
         "r07 never came back: {states:?}"
+    );
+    let report = &summary.bridge_report;
+    assert!(
+        report.contains("1 orders cancelled for faults, 1 new orders after them"),
+        "{report}"
+    );
+    let r10_orders: std::collections::BTreeSet<String> = summary
+        .messages
+        .iter()
+        .filter(|m| m.topic.ends_with("/r10/order"))
+        .filter_map(|m| {
+            let order: serde_json::Value = serde_json::from_slice(&m.payload).ok()?;
+            Some(order.get("orderId")?.as_str()?.to_string())
+        })
+        .collect();
+    assert_eq!(
+        r10_orders.len(),
+        2,
+        "r10's first order and its new one: {r10_orders:?}"
     );
 }
 

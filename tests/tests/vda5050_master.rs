@@ -29,6 +29,9 @@ struct Faults {
     silent: Option<(usize, f64)>,
     /// Robot index stalled at this schedule time for this long.
     stall: Option<(usize, f64, f64)>,
+    /// Robot index emergency-stopped (a fault it reports) at this schedule time for this
+    /// long.
+    e_stop: Option<(usize, f64, f64)>,
     /// Every this many state messages, a malformed or stale one is sent too.
     garbage_every: Option<u64>,
     /// Robot index whose limits are halved (its factsheet says so).
@@ -45,6 +48,10 @@ struct Run {
     garbage_sent: u64,
     /// Per robot id: the schedule times its orders were sent.
     order_times: std::collections::HashMap<String, Vec<f64>>,
+    /// Every order sent: the robot, the order, and the vehicle's pose when it arrived.
+    orders: Vec<(String, Order, [f64; 3])>,
+    /// Every instant action message sent, with its robot.
+    actions: Vec<(String, InstantActions)>,
 }
 
 fn connection(serial: &str) -> Incoming {
@@ -116,6 +123,8 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
     }
     let mut garbage_sent = 0;
     let mut order_times: std::collections::HashMap<String, Vec<f64>> = Default::default();
+    let mut orders = Vec::new();
+    let mut actions = Vec::new();
     let end = plan.takes_over_ns + (seconds * 1e9) as u64;
     let mut tick = 0u64;
     let mut replan = faults.replan.clone();
@@ -134,6 +143,11 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
                 .expect("a vehicle");
             if message.topic.ends_with("/order") {
                 order_times.entry(serial.to_string()).or_default().push(t);
+                let order: Order = serde_json::from_slice(&message.payload).expect("an order");
+                orders.push((serial.to_string(), order, v.pose()));
+            } else if message.topic.ends_with("/instantActions") {
+                let sent = serde_json::from_slice(&message.payload).expect("instant actions");
+                actions.push((serial.to_string(), sent));
             }
             deliver(v, &message);
         }
@@ -143,6 +157,12 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
                 && (t - at).abs() < 0.5 * STEP_NS as f64 * 1e-9
             {
                 v.stall(d);
+            }
+            if let Some((k, at, d)) = faults.e_stop
+                && k == i
+                && (t - at).abs() < 0.5 * STEP_NS as f64 * 1e-9
+            {
+                v.emergency_stop(d);
             }
             v.step(STEP_NS as f64 * 1e-9);
             let silent = faults.silent.is_some_and(|(k, at)| k == i && t >= at);
@@ -193,6 +213,8 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
         master,
         garbage_sent,
         order_times,
+        orders,
+        actions,
     }
 }
 
@@ -286,6 +308,59 @@ fn a_stalled_vehicle_delays_but_never_endangers_the_fleet() {
     assert_valid(&prepared, &run);
     let report = check_trace(&prepared.fleet, &run.trace, &TraceCheckConfig::default());
     assert!(report.makespan().is_some(), "every vehicle arrives");
+}
+
+/// VDA 5050 6.6.3: a vehicle reporting a fault (here an emergency stop, `eStop` AUTOACK, for
+/// 4 s) has its order cancelled; once the fault has cleared and the cancel is done, it gets a
+/// new order (a new `orderId`, sequence ids from 0) whose first node is where it stands, and
+/// the fleet arrives with no collision, the vehicles ordered after it held meanwhile.
+#[test]
+fn an_emergency_stopped_vehicle_is_cancelled_and_reordered_from_where_it_stands() {
+    use kinofleet_executor::vda5050::messages::CANCEL_ORDER;
+    let prepared = prepare_bundled("cross12").expect("plans");
+    let faults = Faults {
+        e_stop: Some((3, 5.0, 4.0)),
+        ..Faults::default()
+    };
+    let run = run(&prepared, &faults, prepared.makespan * 2.0 + 30.0);
+    assert_valid(&prepared, &run);
+    let report = check_trace(&prepared.fleet, &run.trace, &TraceCheckConfig::default());
+    assert!(report.makespan().is_some(), "every vehicle arrives");
+    let cancels = run
+        .actions
+        .iter()
+        .filter(|(robot, a)| {
+            robot == "r03" && a.actions.iter().any(|x| x.action_type == CANCEL_ORDER)
+        })
+        .count();
+    assert_eq!(cancels, 1, "one cancelOrder, to r03");
+    assert!(
+        run.actions
+            .iter()
+            .all(|(robot, a)| robot == "r03"
+                || a.actions.iter().all(|x| x.action_type != CANCEL_ORDER)),
+        "nobody else is cancelled"
+    );
+    let mut ids: Vec<&str> = Vec::new();
+    for (robot, order, _) in &run.orders {
+        if robot == "r03" && !ids.contains(&order.order_id.as_str()) {
+            ids.push(&order.order_id);
+        }
+    }
+    assert_eq!(ids.len(), 2, "the first order, then a new one: {ids:?}");
+    let (_, renewed, pose) = run
+        .orders
+        .iter()
+        .find(|(robot, o, _)| robot == "r03" && o.order_id == ids[1])
+        .expect("the new order");
+    assert_eq!(renewed.order_update_id, 0);
+    assert_eq!(renewed.nodes[0].sequence_id, 0);
+    let at = renewed.nodes[0].node_position.as_ref().expect("a position");
+    let off = (at.x - pose[0]).hypot(at.y - pose[1]);
+    assert!(off < 1e-3, "its first node is {off} m from where it stands");
+    assert!(renewed.nodes[0].released && renewed.nodes.len() >= 2);
+    let counters = run.master.counters;
+    assert_eq!((counters.cancels, counters.reorders), (1, 1));
 }
 
 #[test]

@@ -250,6 +250,9 @@ impl BridgeLoop {
             let before = m.counters;
             out.extend(m.poll(now, unix_ms()));
             log_takeover(m, before);
+            for notice in m.take_notices() {
+                eprintln!("kinofleet-executor vda5050: {notice}");
+            }
         }
         out
     }

@@ -53,6 +53,9 @@ pub struct MasterConfig {
     pub resend_ns: u64,
     /// How long to wait for a factsheet, ns.
     pub factsheet_wait_ns: u64,
+    /// Cancel a faulted vehicle's order (`cancelOrder`) and give it a new one from where it
+    /// stands once the fault has cleared.
+    pub cancel_on_fault: bool,
 }
 
 impl MasterConfig {
@@ -65,6 +68,7 @@ impl MasterConfig {
             state_timeout_ns: DEFAULT_STATE_TIMEOUT_NS,
             resend_ns: DEFAULT_RESEND_NS,
             factsheet_wait_ns: DEFAULT_FACTSHEET_WAIT_NS,
+            cancel_on_fault: true,
         }
     }
 
@@ -103,11 +107,21 @@ struct SentOrder {
     at_ns: u64,
 }
 
+/// A `cancelOrder` sent to a vehicle.
+#[derive(Debug, Clone, PartialEq)]
+struct Cancel {
+    action_id: String,
+    /// The vehicle reports it done (`FINISHED`, or `FAILED`: it held no order any more).
+    done: bool,
+}
+
 /// One vehicle: a robot of the running schedule.
 #[derive(Debug, Clone)]
 struct Vehicle {
     serial: String,
     order_id: String,
+    /// Where its route starts, m (0; after a cancelled order, where it stood).
+    start_s: f64,
     stop_lines: Vec<f64>,
     node_s: Vec<f64>,
     progress: Progress,
@@ -119,8 +133,12 @@ struct Vehicle {
     /// A replanned schedule changed its route after its base: an update is due even if the
     /// base does not grow.
     horizon_stale: bool,
-    /// Its order was cancelled: it gets no further one.
+    /// Its order was cancelled by an operator: it gets no further one.
     cancelled: bool,
+    /// Its order was cancelled for a fault: a new one follows once the fault has cleared.
+    cancel: Option<Cancel>,
+    /// New orders it got after cancelled ones.
+    reorders: u32,
     driving: bool,
     /// The header id of its newest state taken before it held its order.
     idle_header: Option<u32>,
@@ -157,6 +175,10 @@ pub struct MasterCounters {
     pub refused_takeovers: u64,
     /// Instant action messages sent.
     pub instant_actions: u64,
+    /// Orders cancelled because their vehicle reported a fault.
+    pub cancels: u64,
+    /// New orders from where a vehicle stood after its order was cancelled.
+    pub reorders: u64,
 }
 
 /// What one incoming message did.
@@ -241,6 +263,8 @@ pub struct MasterControl {
     pub last_refusal: Option<(u64, TakeoverRefusal)>,
     /// What it did so far.
     pub counters: MasterCounters,
+    /// What an operator should hear of since the last [`MasterControl::take_notices`].
+    notices: Vec<String>,
 }
 
 /// Why a replanned schedule cannot take over a running VDA 5050 fleet. A vehicle's released
@@ -322,7 +346,14 @@ impl MasterControl {
             divergence: Vec::new(),
             last_refusal: None,
             counters: MasterCounters::default(),
+            notices: Vec::new(),
         }
+    }
+
+    /// Takes the operator notices (cancelled orders, new orders after them) gathered since
+    /// the last call, for the log.
+    pub fn take_notices(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.notices)
     }
 
     /// The schedule it runs.
@@ -372,6 +403,12 @@ impl MasterControl {
             Ok((state, s)) => {
                 self.counters.states += 1;
                 vehicle.take(&state, now_ns);
+                if let Some(cancel) = vehicle.cancel.as_mut() {
+                    cancel.done |= state.action_states.iter().any(|a| {
+                        a.action_id == cancel.action_id
+                            && matches!(a.action_status.as_str(), "FINISHED" | "FAILED")
+                    });
+                }
                 vehicle.holds_update = Some(state.order_update_id);
                 vehicle.last_node = state.last_node_sequence_id as usize / 2;
                 MasterEvent::State { robot, s }
@@ -477,6 +514,10 @@ impl MasterControl {
             if let Some(m) = self.factsheet_request(i, now_ns, unix_ms) {
                 out.push(m);
             }
+            if let Some(m) = self.cancel_due(i, unix_ms) {
+                out.push(m);
+            }
+            self.reorder_when_ready(i, now_ns);
             if let Some(m) = self.order_due(i, cap, now_ns, unix_ms) {
                 out.push(m);
             }
@@ -499,6 +540,59 @@ impl MasterControl {
         Some(self.instant_action(i, FACTSHEET_REQUEST, unix_ms))
     }
 
+    /// A `cancelOrder` for a vehicle that reports a fault while it holds an order
+    /// ([`MasterConfig::cancel_on_fault`]).
+    fn cancel_due(&mut self, i: usize, unix_ms: u64) -> Option<Outgoing> {
+        let v = &self.vehicles[i];
+        let last = v.node_s.len() - 1;
+        let under_way = v.sent.is_some() && (v.last_node != last || v.driving);
+        if !self.config.cancel_on_fault || !v.faulted || !under_way || v.cancel.is_some() {
+            return None;
+        }
+        let message = self.instant_action(i, CANCEL_ORDER, unix_ms);
+        let v = &mut self.vehicles[i];
+        v.cancel = Some(Cancel {
+            action_id: action_id(&v.serial, CANCEL_ORDER, v.actions_header),
+            done: false,
+        });
+        self.counters.cancels += 1;
+        self.notices.push(format!(
+            "{}: reports a fault at {:.3} m: its order is cancelled",
+            v.serial, v.progress.s
+        ));
+        Some(message)
+    }
+
+    /// Once a cancelled vehicle reports the cancel done, no fault, and stands: a new order
+    /// (a new `orderId`) whose first node is a temporary node where it stands (VDA 5050
+    /// 6.6.3.1), on the route and stop lines of the running schedule.
+    fn reorder_when_ready(&mut self, i: usize, now_ns: u64) {
+        let fresh = self.vehicles[i]
+            .last_state_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) <= self.config.state_timeout_ns);
+        let v = &mut self.vehicles[i];
+        if !v.cancel.as_ref().is_some_and(|c| c.done) || v.faulted || v.driving || !fresh {
+            return;
+        }
+        v.reorders += 1;
+        v.start_s = v.progress.s;
+        v.order_id = format!("{}-s{}-c{}", v.serial, self.plan.schedule_id, v.reorders);
+        let nodes = route(&self.plan.robots[i], &v.stop_lines, v.start_s, &self.config).nodes();
+        v.node_s = nodes.iter().map(|n| n.1).collect();
+        v.progress.renew(&v.order_id, nodes);
+        v.sent = None;
+        v.holds_update = None;
+        v.idle_header = None;
+        v.last_node = 0;
+        v.horizon_stale = false;
+        v.cancel = None;
+        self.counters.reorders += 1;
+        self.notices.push(format!(
+            "{}: fault cleared: new order {} from {:.3} m, where it stands",
+            v.serial, v.order_id, v.start_s
+        ));
+    }
+
     /// Whether vehicle `i` can take an order now.
     fn reachable(&self, i: usize, now_ns: u64) -> bool {
         let v = &self.vehicles[i];
@@ -513,6 +607,7 @@ impl MasterControl {
             && fresh
             && !v.faulted
             && !v.cancelled
+            && v.cancel.is_none()
             && checked
     }
 
@@ -575,7 +670,7 @@ impl MasterControl {
         v.sent = Some(order);
         v.horizon_stale = false;
         v.order_header += 1;
-        let route = route(track, &v.stop_lines, &self.config);
+        let route = route(track, &v.stop_lines, v.start_s, &self.config);
         let ids = OrderIds {
             header_id: v.order_header,
             timestamp: iso8601(unix_ms),
@@ -721,7 +816,7 @@ impl MasterControl {
             },
             actions: vec![Action {
                 action_type: action_type.to_string(),
-                action_id: format!("{}-{action_type}-{}", v.serial, v.actions_header),
+                action_id: action_id(&v.serial, action_type, v.actions_header),
                 blocking_type: "HARD".to_string(),
             }],
         };
@@ -783,7 +878,7 @@ fn vehicle(plan: &ActivePlan, i: usize, config: &MasterConfig) -> Vehicle {
         .iter()
         .map(|&g| plan.gates[g].stop_s)
         .collect();
-    let route = route(track, &stop_lines, config);
+    let route = route(track, &stop_lines, 0.0, config);
     let order_id = format!("{}-s{}", track.id, plan.schedule_id);
     let nodes = route.nodes();
     Vehicle {
@@ -791,6 +886,7 @@ fn vehicle(plan: &ActivePlan, i: usize, config: &MasterConfig) -> Vehicle {
         node_s: nodes.iter().map(|n| n.1).collect(),
         serial: track.id.clone(),
         order_id,
+        start_s: 0.0,
         stop_lines,
         connection: None,
         online_since_ns: None,
@@ -798,6 +894,8 @@ fn vehicle(plan: &ActivePlan, i: usize, config: &MasterConfig) -> Vehicle {
         faulted: false,
         horizon_stale: false,
         cancelled: false,
+        cancel: None,
+        reorders: 0,
         driving: false,
         idle_header: None,
         holds_update: None,
@@ -810,16 +908,27 @@ fn vehicle(plan: &ActivePlan, i: usize, config: &MasterConfig) -> Vehicle {
     }
 }
 
-/// Robot `track`'s route with its gates' `stop_lines`.
-fn route<'a>(track: &'a RobotTrack, stop_lines: &'a [f64], config: &'a MasterConfig) -> Route<'a> {
+/// Robot `track`'s route from arc length `start_s` with its gates' `stop_lines`.
+fn route<'a>(
+    track: &'a RobotTrack,
+    stop_lines: &'a [f64],
+    start_s: f64,
+    config: &'a MasterConfig,
+) -> Route<'a> {
     Route {
         id: &track.id,
         path: &track.path,
         profile: &track.profile,
+        start_s,
         stop_lines,
         allowed_deviation: config.allowed_deviation,
         map_id: &config.map_id,
     }
+}
+
+/// The id of a vehicle's instant action: unique per vehicle by its message's header id.
+fn action_id(serial: &str, action_type: &str, header_id: u32) -> String {
+    format!("{serial}-{action_type}-{header_id}")
 }
 
 /// Where `new`'s path first leaves `old`'s, m (checked every 1 / [`PATH_CHECK_PER_M`] m,
@@ -869,7 +978,7 @@ impl Vehicle {
             .map(|&g| plan.gates[g].stop_s)
             .filter(|&s| s > base_end + super::order::NODE_MERGE);
         self.stop_lines = kept.chain(new).collect();
-        let route = route(track, &self.stop_lines, config);
+        let route = route(track, &self.stop_lines, self.start_s, config);
         let nodes = route.nodes();
         self.node_s = nodes.iter().map(|n| n.1).collect();
         self.progress.reroute(nodes);

@@ -31,6 +31,9 @@ pub struct Route<'a> {
     pub path: &'a Path,
     /// Its motion in the schedule.
     pub profile: &'a Profile,
+    /// Where the route starts along the path, m: 0, or where the vehicle stands when it gets
+    /// a new order after a cancelled one (the first node is then a temporary node there).
+    pub start_s: f64,
     /// The stop lines of its gates, m along its path, in any order.
     pub stop_lines: &'a [f64],
     /// How far from a node it may be and still count as on it, m (its tracking margin).
@@ -57,24 +60,28 @@ pub struct OrderIds {
 }
 
 impl Route<'_> {
-    /// Arc lengths of the route's nodes: 0, each stop line strictly inside the path (merged
-    /// within [`NODE_MERGE`]), and the path's length.
+    /// Arc lengths of the route's nodes: its start, each stop line strictly between it and
+    /// the path's end (merged within [`NODE_MERGE`]), and the path's length.
     pub fn node_positions(&self) -> Vec<f64> {
         let length = self.path.length();
+        let start = self.start_s.clamp(0.0, length);
         let mut lines: Vec<f64> = self
             .stop_lines
             .iter()
             .copied()
-            .filter(|s| s.is_finite() && *s > NODE_MERGE && *s < length - NODE_MERGE)
+            .filter(|s| s.is_finite() && *s > start + NODE_MERGE && *s < length - NODE_MERGE)
             .collect();
         lines.sort_by(f64::total_cmp);
-        let mut nodes = vec![0.0];
+        let mut nodes = vec![start];
         for s in lines {
             if s - nodes[nodes.len() - 1] > NODE_MERGE {
                 nodes.push(s);
             }
         }
-        nodes.push(length);
+        // A vehicle standing at its goal gets a route of that one node.
+        if length - start > NODE_MERGE {
+            nodes.push(length);
+        }
         nodes
     }
 

@@ -41,6 +41,19 @@ pub struct VehicleState {
     pub safety_state: SafetyState,
     /// Its errors.
     pub errors: Vec<VehicleError>,
+    /// The states of its actions (instant actions among them).
+    #[serde(default)]
+    pub action_states: Vec<ActionState>,
+}
+
+/// The state of one action a vehicle reports.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(rename_all = "camelCase")]
+pub struct ActionState {
+    /// The action's id.
+    pub action_id: String,
+    /// `WAITING`, `INITIALIZING`, `RUNNING`, `PAUSED`, `FINISHED` or `FAILED`.
+    pub action_status: String,
 }
 
 /// A vehicle's safety state.
@@ -151,6 +164,13 @@ impl Progress {
     /// vehicle's base are unchanged, those after it are new. The newest header and arc length
     /// carry over.
     pub fn reroute(&mut self, nodes: Vec<(String, f64)>) {
+        self.nodes = nodes;
+    }
+
+    /// Takes a new order `order_id` on `nodes` (after a cancelled one): states of the old
+    /// order are another order's from now on. The newest header and arc length carry over.
+    pub fn renew(&mut self, order_id: &str, nodes: Vec<(String, f64)>) {
+        self.order_id = order_id.to_string();
         self.nodes = nodes;
     }
 

@@ -54,6 +54,10 @@ struct Cli {
     /// (vehicle time), braking first.
     #[arg(long, value_parser = robot_window)]
     stall: Vec<(String, f64, f64)>,
+    /// An emergency stop: ROBOT@T+D brakes and reports `eStop` AUTOACK (a fault the master
+    /// control sees) for D s from T s after its first order (vehicle time).
+    #[arg(long, value_parser = robot_window)]
+    e_stop: Vec<(String, f64, f64)>,
     /// Drop a vehicle's MQTT connection (no DISCONNECT: the broker sends its last will) at
     /// ROBOT@T+D, T s after its first order, reconnecting D s later; it drives on meanwhile.
     #[arg(long, value_parser = robot_window)]
@@ -108,6 +112,7 @@ struct Sim {
     /// Vehicle time since its first order (`None`: no order yet), s.
     elapsed: Option<f64>,
     stall: Option<(f64, f64)>,
+    e_stop: Option<(f64, f64)>,
     drop: Option<(f64, f64)>,
     /// Vehicle time the connection came back (or is due to), s.
     reconnect_at: Option<f64>,
@@ -173,6 +178,7 @@ impl Sim {
         };
         Sim {
             stall: window(&cli.stall),
+            e_stop: window(&cli.e_stop),
             drop: window(&cli.drop_connection),
             reconnect_at: None,
             vehicle,
@@ -254,6 +260,12 @@ impl Sim {
         {
             self.vehicle.stall(seconds);
             self.stall = None;
+        }
+        if let Some((at, seconds)) = self.e_stop
+            && t >= at
+        {
+            self.vehicle.emergency_stop(seconds);
+            self.e_stop = None;
         }
         if let Some((at, seconds)) = self.drop
             && t >= at
