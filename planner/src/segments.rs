@@ -323,19 +323,7 @@ mod tests {
 
     #[test]
     fn start_inside_zone_forces_robot_first_and_goal_inside_forces_it_last() {
-        let zone = |a: (f64, f64), b: (f64, f64)| Zone {
-            robot: 0,
-            other: Other::Robot(1),
-            on_robot: Interval {
-                start: a.0,
-                end: a.1,
-            },
-            on_other: Interval {
-                start: b.0,
-                end: b.1,
-            },
-            region: 0,
-        };
+        let zone = |a: (f64, f64), b: (f64, f64)| zone(a, b, 0);
         assert_eq!(
             forced_order(&zone((0.0, 1.0), (4.0, 5.0)), 10.0, 10.0),
             ForcedOrder::RobotFirst

@@ -255,6 +255,12 @@ fn a_change_refused_at_its_take_over_is_planned_again_until_it_is_given_up() {
         lost_mask: 0,
         rest_s: [0.0; MAX_ROBOTS],
     };
+    // The planner runs and the watchdog has not fired.
+    let still_waiting = |planner: &mut kinofleet_tests::fleet_run::Proc| {
+        let log = planner.stderr_so_far();
+        assert!(planner.exited().is_none(), "the planner exited: {log}");
+        assert!(std::time::Instant::now() < watchdog, "watchdog: {log}");
+    };
     // The next schedule published, as the executor would validate it.
     let next_schedule =
         |running: u64, refused: u64, planner: &mut kinofleet_tests::fleet_run::Proc| loop {
@@ -262,15 +268,7 @@ fn a_change_refused_at_its_take_over_is_planned_again_until_it_is_given_up() {
             if let Some(sample) = schedules.receive().expect("receive") {
                 return ActivePlan::from_message(&sample, c.time_scale).expect("a valid schedule");
             }
-            assert!(
-                planner.exited().is_none(),
-                "the planner exited: {}",
-                planner.stderr_so_far()
-            );
-            assert!(
-                std::time::Instant::now() < watchdog,
-                "watchdog: no schedule"
-            );
+            still_waiting(planner);
             std::thread::sleep(Duration::from_millis(20));
         };
     let first = next_schedule(0, 0, &mut planner);
@@ -321,16 +319,7 @@ fn a_change_refused_at_its_take_over_is_planned_again_until_it_is_given_up() {
         status
             .send_copy(report(first.schedule_id, refused))
             .expect("status");
-        assert!(
-            planner.exited().is_none(),
-            "the planner exited: {}",
-            planner.stderr_so_far()
-        );
-        assert!(
-            std::time::Instant::now() < watchdog,
-            "watchdog: {}",
-            planner.stderr_so_far()
-        );
+        still_waiting(&mut planner);
         std::thread::sleep(Duration::from_millis(20));
     }
     let log = planner.stderr_so_far();
