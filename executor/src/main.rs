@@ -392,12 +392,13 @@ fn run_vda5050(settings: &BridgeSettings) -> ExitCode {
         Ok(report) => {
             let c = report.counters;
             println!(
-                "vda5050: {} orders, {} updates, {} resent, {} instant actions; {} orders cancelled for faults, {} new orders after them; {} replans taken over, {} refused; {} states taken, {} rejected, {} foreign; {} published, {} received{}",
+                "vda5050: {} orders, {} updates, {} resent, {} instant actions; {} orders cancelled for faults, {} vehicles restarted, {} new orders after them; {} replans taken over, {} refused; {} states taken, {} rejected, {} foreign; {} published, {} received{}",
                 c.orders,
                 c.updates,
                 c.resent,
                 c.instant_actions,
                 c.cancels,
+                c.restarts,
                 c.reorders,
                 c.takeovers,
                 c.refused_takeovers,

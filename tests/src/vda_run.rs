@@ -35,6 +35,9 @@ pub struct VdaRunConfig {
     /// Vehicles emergency-stopped (a fault they report): robot, vehicle time after its first
     /// order, seconds.
     pub e_stop: Vec<(String, f64, f64)>,
+    /// Vehicles restarted (they stop, forget their order and come back): robot, vehicle
+    /// time after its first order, seconds down.
+    pub restart: Vec<(String, f64, f64)>,
     /// Periodic state messages per real second, per vehicle.
     pub state_hz: f64,
     /// The vehicles' `minOrderInterval`, s.
@@ -57,6 +60,7 @@ impl VdaRunConfig {
             stall: Vec::new(),
             drop_connection: Vec::new(),
             e_stop: Vec::new(),
+            restart: Vec::new(),
             state_hz: 20.0,
             min_order_interval: 0.0,
             inject: Vec::new(),
@@ -201,6 +205,9 @@ fn sim_args(config: &VdaRunConfig, broker: &str) -> Vec<String> {
     }
     for (robot, t, d) in &config.e_stop {
         args.extend(["--e-stop".into(), format!("{robot}@{t}+{d}")]);
+    }
+    for (robot, t, d) in &config.restart {
+        args.extend(["--restart".into(), format!("{robot}@{t}+{d}")]);
     }
     for (robot, t, d) in &config.drop_connection {
         args.extend(["--drop-connection".into(), format!("{robot}@{t}+{d}")]);

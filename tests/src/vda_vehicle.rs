@@ -225,6 +225,20 @@ impl VdaVehicle {
         self.stalled_for = seconds;
     }
 
+    /// A restart of the vehicle's software while it stands: it forgets its order, its
+    /// actions and its header ids, and keeps its pose.
+    pub fn restart(&mut self) {
+        *self = VdaVehicle {
+            pose: self.pose,
+            ..VdaVehicle::new(&self.manufacturer, &self.serial, self.limits, self.pose)
+        };
+    }
+
+    /// Whether it stands still.
+    pub fn standing(&self) -> bool {
+        self.v <= STANDING
+    }
+
     /// An emergency stop for `seconds` of its time from now: it brakes and reports `eStop`
     /// `AUTOACK` until it is released.
     pub fn emergency_stop(&mut self, seconds: f64) {

@@ -124,7 +124,7 @@ fn warehouse24_drives_through_vda5050() {
 }
 
 #[test]
-fn a_stalled_vehicle_a_dropped_connection_and_an_emergency_stop_cause_no_collision() {
+fn stalls_dropped_connections_emergency_stops_and_restarts_cause_no_collision() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut config = VdaRunConfig::for_test("cross12", "vda-faults");
     config.stall = vec![("r03".into(), 4.0, 5.0)];
@@ -132,6 +132,9 @@ fn a_stalled_vehicle_a_dropped_connection_and_an_emergency_stop_cause_no_collisi
     // r10's emergency stop (a fault it reports): its order is cancelled, and once released
     // it gets a new one from where it stands.
     config.e_stop = vec![("r10".into(), 5.0, 3.0)];
+    // r01 restarts: it stops, its last will goes out, and it comes back 2 s later with no
+    // order; it gets a new one from where it stands.
+    config.restart = vec![("r01".into(), 5.0, 2.0)];
     // A foreign publisher on r05's state topic: a torn message, a stale state (headerId 1)
     // and another vehicle's state. Each is counted as rejected, none is acted on.
     let topic = Topic::State.of("kinofleet", "r05");
@@ -172,23 +175,28 @@ fn a_stalled_vehicle_a_dropped_connection_and_an_emergency_stop_cause_no_collisi
     );
     let report = &summary.bridge_report;
     assert!(
-        report.contains("1 orders cancelled for faults, 1 new orders after them"),
+        report.contains(
+            "1 orders cancelled for faults, 1 vehicles restarted, 2 new orders after them"
+        ),
         "{report}"
     );
-    let r10_orders: std::collections::BTreeSet<String> = summary
-        .messages
-        .iter()
-        .filter(|m| m.topic.ends_with("/r10/order"))
-        .filter_map(|m| {
-            let order: serde_json::Value = serde_json::from_slice(&m.payload).ok()?;
-            Some(order.get("orderId")?.as_str()?.to_string())
-        })
-        .collect();
-    assert_eq!(
-        r10_orders.len(),
-        2,
-        "r10's first order and its new one: {r10_orders:?}"
-    );
+    for robot in ["r01", "r10"] {
+        let suffix = format!("/{robot}/order");
+        let ids: std::collections::BTreeSet<String> = summary
+            .messages
+            .iter()
+            .filter(|m| m.topic.ends_with(&suffix))
+            .filter_map(|m| {
+                let order: serde_json::Value = serde_json::from_slice(&m.payload).ok()?;
+                Some(order.get("orderId")?.as_str()?.to_string())
+            })
+            .collect();
+        assert_eq!(
+            ids.len(),
+            2,
+            "{robot}'s first order and its new one: {ids:?}"
+        );
+    }
 }
 
 /// mosquitto, the broker many fleets run: installed by `.ci/run` (Debian package

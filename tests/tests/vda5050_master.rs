@@ -32,6 +32,8 @@ struct Faults {
     /// Robot index emergency-stopped (a fault it reports) at this schedule time for this
     /// long.
     e_stop: Option<(usize, f64, f64)>,
+    /// Robot index restarted (it brakes, then forgets its order) at this schedule time.
+    restart: Option<(usize, f64)>,
     /// Every this many state messages, a malformed or stale one is sent too.
     garbage_every: Option<u64>,
     /// Robot index whose limits are halved (its factsheet says so).
@@ -55,6 +57,10 @@ struct Run {
 }
 
 fn connection(serial: &str) -> Incoming {
+    connection_state(serial, ConnectionState::Online)
+}
+
+fn connection_state(serial: &str, state: ConnectionState) -> Incoming {
     let m = Connection {
         header: Header {
             header_id: 1,
@@ -63,7 +69,7 @@ fn connection(serial: &str) -> Incoming {
             manufacturer: MANUFACTURER.into(),
             serial_number: serial.into(),
         },
-        connection_state: ConnectionState::Online,
+        connection_state: state,
     };
     Incoming {
         topic: Topic::Connection.of(MANUFACTURER, serial),
@@ -125,6 +131,7 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
     let mut order_times: std::collections::HashMap<String, Vec<f64>> = Default::default();
     let mut orders = Vec::new();
     let mut actions = Vec::new();
+    let mut restarting = false;
     let end = plan.takes_over_ns + (seconds * 1e9) as u64;
     let mut tick = 0u64;
     let mut replan = faults.replan.clone();
@@ -163,6 +170,21 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
                 && (t - at).abs() < 0.5 * STEP_NS as f64 * 1e-9
             {
                 v.emergency_stop(d);
+            }
+            if let Some((k, at)) = faults.restart
+                && k == i
+                && (t - at).abs() < 0.5 * STEP_NS as f64 * 1e-9
+            {
+                v.stall(f64::INFINITY);
+                restarting = true;
+            }
+            if restarting && faults.restart.is_some_and(|(k, _)| k == i) && v.standing() {
+                // Its last will, then its new session.
+                let broken = connection_state(&v.serial, ConnectionState::Connectionbroken);
+                master.on_message(&broken, now);
+                v.restart();
+                master.on_message(&connection(&v.serial), now);
+                restarting = false;
             }
             v.step(STEP_NS as f64 * 1e-9);
             let silent = faults.silent.is_some_and(|(k, at)| k == i && t >= at);
@@ -361,6 +383,42 @@ fn an_emergency_stopped_vehicle_is_cancelled_and_reordered_from_where_it_stands(
     assert!(renewed.nodes[0].released && renewed.nodes.len() >= 2);
     let counters = run.master.counters;
     assert_eq!((counters.cancels, counters.reorders), (1, 1));
+}
+
+/// A vehicle whose software restarts mid-run (it stops, forgets its order and counts its
+/// header ids from 1 again) is lost until it reports again; then it gets a new order from
+/// where it stands (found from its `agvPosition` on its path), and the fleet arrives.
+#[test]
+fn a_restarted_vehicle_gets_a_new_order_from_where_it_stands() {
+    let prepared = prepare_bundled("cross12").expect("plans");
+    let faults = Faults {
+        restart: Some((3, 6.0)),
+        ..Faults::default()
+    };
+    let run = run(&prepared, &faults, prepared.makespan * 2.0 + 30.0);
+    assert_valid(&prepared, &run);
+    let report = check_trace(&prepared.fleet, &run.trace, &TraceCheckConfig::default());
+    assert!(report.makespan().is_some(), "every vehicle arrives");
+    let mut ids: Vec<&str> = Vec::new();
+    for (robot, order, _) in &run.orders {
+        if robot == "r03" && !ids.contains(&order.order_id.as_str()) {
+            ids.push(&order.order_id);
+        }
+    }
+    assert_eq!(ids.len(), 2, "the first order, then a new one: {ids:?}");
+    let (_, renewed, pose) = run
+        .orders
+        .iter()
+        .find(|(robot, o, _)| robot == "r03" && o.order_id == ids[1])
+        .expect("the new order");
+    let at = renewed.nodes[0].node_position.as_ref().expect("a position");
+    let off = (at.x - pose[0]).hypot(at.y - pose[1]);
+    assert!(off < 0.01, "its first node is {off} m from where it stands");
+    let counters = run.master.counters;
+    assert_eq!(
+        (counters.restarts, counters.reorders, counters.cancels),
+        (1, 1, 0)
+    );
 }
 
 #[test]

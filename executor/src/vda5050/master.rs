@@ -115,6 +115,15 @@ struct Cancel {
     done: bool,
 }
 
+/// A vehicle that held an order of this master control reports none (it restarted).
+#[derive(Debug, Clone, PartialEq)]
+struct OrderLost {
+    /// Its latest `agvPosition`.
+    at: Option<[f64; 2]>,
+    /// Whether the operator was told it stands off its path.
+    noticed: bool,
+}
+
 /// One vehicle: a robot of the running schedule.
 #[derive(Debug, Clone)]
 struct Vehicle {
@@ -137,7 +146,14 @@ struct Vehicle {
     cancelled: bool,
     /// Its order was cancelled for a fault: a new one follows once the fault has cleared.
     cancel: Option<Cancel>,
-    /// New orders it got after cancelled ones.
+    /// It lost the order it held (it restarted): a new one follows once it stands on its
+    /// path.
+    order_lost: Option<OrderLost>,
+    /// It came back online after holding an order and has not yet reported that order: a
+    /// state with no order then means it restarted (without the reconnection, such a state
+    /// is another process's and is rejected).
+    new_session: bool,
+    /// New orders it got after cancelled or lost ones.
     reorders: u32,
     driving: bool,
     /// The header id of its newest state taken before it held its order.
@@ -177,7 +193,9 @@ pub struct MasterCounters {
     pub instant_actions: u64,
     /// Orders cancelled because their vehicle reported a fault.
     pub cancels: u64,
-    /// New orders from where a vehicle stood after its order was cancelled.
+    /// Vehicles that reported no order after holding one (they restarted).
+    pub restarts: u64,
+    /// New orders from where a vehicle stood after its order was cancelled or lost.
     pub reorders: u64,
 }
 
@@ -410,6 +428,7 @@ impl MasterControl {
                     });
                 }
                 vehicle.holds_update = Some(state.order_update_id);
+                vehicle.new_session = false;
                 vehicle.last_node = state.last_node_sequence_id as usize / 2;
                 MasterEvent::State { robot, s }
             }
@@ -441,6 +460,41 @@ impl MasterControl {
                     }
                 }
             }
+            // It held our order and, cancelled or back in a new session, reports none: the
+            // cancel deleted it, or it restarted.
+            Err(StateRejection::OtherOrder(id))
+                if id.is_empty()
+                    && (vehicle.cancel.is_some()
+                        || vehicle.order_lost.is_some()
+                        || vehicle.new_session) =>
+            {
+                match serde_json::from_str::<VehicleState>(text) {
+                    Ok(state) => {
+                        self.counters.states += 1;
+                        vehicle.take(&state, now_ns);
+                        let at = state.agv_position.map(|p| [p.x, p.y]);
+                        if let Some(cancel) = vehicle.cancel.as_mut() {
+                            cancel.done = true;
+                        } else if let Some(lost) = vehicle.order_lost.as_mut() {
+                            lost.at = at;
+                        } else {
+                            self.counters.restarts += 1;
+                            self.notices.push(format!(
+                                "{robot}: reports no order (it restarted): a new one follows once it stands on its path"
+                            ));
+                            vehicle.order_lost = Some(OrderLost { at, noticed: false });
+                        }
+                        MasterEvent::Idle { robot }
+                    }
+                    Err(e) => {
+                        self.counters.rejected_states += 1;
+                        MasterEvent::Rejected {
+                            robot,
+                            reason: StateRejection::Malformed(e.to_string()),
+                        }
+                    }
+                }
+            }
             Err(reason) => {
                 self.counters.rejected_states += 1;
                 MasterEvent::Rejected { robot, reason }
@@ -459,6 +513,7 @@ impl MasterControl {
             if vehicle.connection != Some(ConnectionState::Online) {
                 vehicle.online_since_ns = Some(now_ns);
                 vehicle.factsheet_requested = false;
+                vehicle.new_session = vehicle.holds_update.is_some();
             }
         } else {
             vehicle.online_since_ns = None;
@@ -563,19 +618,42 @@ impl MasterControl {
         Some(message)
     }
 
-    /// Once a cancelled vehicle reports the cancel done, no fault, and stands: a new order
-    /// (a new `orderId`) whose first node is a temporary node where it stands (VDA 5050
-    /// 6.6.3.1), on the route and stop lines of the running schedule.
+    /// Once a cancelled vehicle reports the cancel done, or a restarted one stands on its
+    /// path, with no fault: a new order (a new `orderId`) whose first node is a temporary
+    /// node where it stands (VDA 5050 6.6.3.1), on the route and stop lines of the running
+    /// schedule.
     fn reorder_when_ready(&mut self, i: usize, now_ns: u64) {
         let fresh = self.vehicles[i]
             .last_state_ns
             .is_some_and(|t| now_ns.saturating_sub(t) <= self.config.state_timeout_ns);
-        let v = &mut self.vehicles[i];
-        if !v.cancel.as_ref().is_some_and(|c| c.done) || v.faulted || v.driving || !fresh {
+        let v = &self.vehicles[i];
+        if v.faulted || v.driving || !fresh {
             return;
         }
+        let start_s = if v.cancel.as_ref().is_some_and(|c| c.done) {
+            v.progress.s
+        } else if let Some(lost) = &v.order_lost {
+            match self.where_on_path(i, lost.at) {
+                Ok(s) => s,
+                Err(off) => {
+                    if let Some(lost) = self.vehicles[i].order_lost.as_mut()
+                        && !lost.noticed
+                    {
+                        lost.noticed = true;
+                        self.notices.push(format!(
+                            "{}: restarted {off:.3} m from its path: no new order",
+                            self.vehicles[i].serial
+                        ));
+                    }
+                    return;
+                }
+            }
+        } else {
+            return;
+        };
+        let v = &mut self.vehicles[i];
         v.reorders += 1;
-        v.start_s = v.progress.s;
+        v.start_s = start_s;
         v.order_id = format!("{}-s{}-c{}", v.serial, self.plan.schedule_id, v.reorders);
         let nodes = route(&self.plan.robots[i], &v.stop_lines, v.start_s, &self.config).nodes();
         v.node_s = nodes.iter().map(|n| n.1).collect();
@@ -586,11 +664,43 @@ impl MasterControl {
         v.last_node = 0;
         v.horizon_stale = false;
         v.cancel = None;
+        v.order_lost = None;
         self.counters.reorders += 1;
         self.notices.push(format!(
-            "{}: fault cleared: new order {} from {:.3} m, where it stands",
+            "{}: new order {} from {:.3} m, where it stands",
             v.serial, v.order_id, v.start_s
         ));
+    }
+
+    /// The arc length of vehicle `i`'s path nearest to `at` (its reported position), between
+    /// its last known progress and its base's end, or how far off it is when that is more
+    /// than the allowed deviation (infinite with no position).
+    fn where_on_path(&self, i: usize, at: Option<[f64; 2]>) -> Result<f64, f64> {
+        const SEARCH_STEP: f64 = 0.005;
+        const SEARCH_BACK: f64 = 0.5;
+        let Some([x, y]) = at else {
+            return Err(f64::INFINITY);
+        };
+        let v = &self.vehicles[i];
+        let path = &self.plan.robots[i].path;
+        let lo = (v.progress.s - SEARCH_BACK).max(0.0);
+        let hi = (v.base_end() + SEARCH_STEP).min(path.length()).max(lo);
+        let steps = ((hi - lo) / SEARCH_STEP).ceil() as usize;
+        let (s, off) = (0..=steps)
+            .map(|k| {
+                let s = (lo + k as f64 * SEARCH_STEP).min(hi);
+                let p = path.pose_at(s);
+                (s, (p.x - x).hypot(p.y - y))
+            })
+            .fold(
+                (lo, f64::INFINITY),
+                |best, c| if c.1 < best.1 { c } else { best },
+            );
+        if off <= self.config.allowed_deviation {
+            Ok(s)
+        } else {
+            Err(off)
+        }
     }
 
     /// Whether vehicle `i` can take an order now.
@@ -608,6 +718,7 @@ impl MasterControl {
             && !v.faulted
             && !v.cancelled
             && v.cancel.is_none()
+            && v.order_lost.is_none()
             && checked
     }
 
@@ -895,6 +1006,8 @@ fn vehicle(plan: &ActivePlan, i: usize, config: &MasterConfig) -> Vehicle {
         horizon_stale: false,
         cancelled: false,
         cancel: None,
+        order_lost: None,
+        new_session: false,
         reorders: 0,
         driving: false,
         idle_header: None,

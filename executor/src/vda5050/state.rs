@@ -44,6 +44,19 @@ pub struct VehicleState {
     /// The states of its actions (instant actions among them).
     #[serde(default)]
     pub action_states: Vec<ActionState>,
+    /// Where it is on the map, when it knows.
+    #[serde(default)]
+    pub agv_position: Option<AgvPosition>,
+}
+
+/// A vehicle's position on the map.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(rename_all = "camelCase")]
+pub struct AgvPosition {
+    /// m.
+    pub x: f64,
+    /// m.
+    pub y: f64,
 }
 
 /// The state of one action a vehicle reports.
@@ -167,11 +180,13 @@ impl Progress {
         self.nodes = nodes;
     }
 
-    /// Takes a new order `order_id` on `nodes` (after a cancelled one): states of the old
-    /// order are another order's from now on. The newest header and arc length carry over.
+    /// Takes a new order `order_id` on `nodes` (after a cancelled or lost one): states of the
+    /// old order are another order's from now on, so header ids count anew (a restarted
+    /// vehicle starts them again). The arc length carries over.
     pub fn renew(&mut self, order_id: &str, nodes: Vec<(String, f64)>) {
         self.order_id = order_id.to_string();
         self.nodes = nodes;
+        self.newest = None;
     }
 
     /// Reads one message of the vehicle's `state` topic: the state and the arc length it

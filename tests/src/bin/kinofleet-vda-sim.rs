@@ -58,6 +58,11 @@ struct Cli {
     /// control sees) for D s from T s after its first order (vehicle time).
     #[arg(long, value_parser = robot_window)]
     e_stop: Vec<(String, f64, f64)>,
+    /// Restart a vehicle: at ROBOT@T+D, T s after its first order, it brakes to a stop, drops
+    /// its connection (the broker sends its last will) and comes back D s later with no order
+    /// and its header ids counting from 1 again, where it stopped.
+    #[arg(long, value_parser = robot_window)]
+    restart: Vec<(String, f64, f64)>,
     /// Drop a vehicle's MQTT connection (no DISCONNECT: the broker sends its last will) at
     /// ROBOT@T+D, T s after its first order, reconnecting D s later; it drives on meanwhile.
     #[arg(long, value_parser = robot_window)]
@@ -113,6 +118,9 @@ struct Sim {
     elapsed: Option<f64>,
     stall: Option<(f64, f64)>,
     e_stop: Option<(f64, f64)>,
+    /// A restart due, and once it brakes for it, the restart's downtime, s.
+    restart: Option<(f64, f64)>,
+    restarting: Option<f64>,
     drop: Option<(f64, f64)>,
     /// Vehicle time the connection came back (or is due to), s.
     reconnect_at: Option<f64>,
@@ -179,6 +187,8 @@ impl Sim {
         Sim {
             stall: window(&cli.stall),
             e_stop: window(&cli.e_stop),
+            restart: window(&cli.restart),
+            restarting: None,
             drop: window(&cli.drop_connection),
             reconnect_at: None,
             vehicle,
@@ -266,6 +276,25 @@ impl Sim {
         {
             self.vehicle.emergency_stop(seconds);
             self.e_stop = None;
+        }
+        if let Some((at, seconds)) = self.restart
+            && t >= at
+        {
+            // It brakes first (held as by a stall), then goes down.
+            self.vehicle.stall(f64::INFINITY);
+            self.restarting = Some(seconds);
+            self.restart = None;
+        }
+        if let Some(seconds) = self.restarting
+            && self.vehicle.standing()
+        {
+            if let Some(link) = self.link.take() {
+                link.drop_connection();
+            }
+            eprintln!("kinofleet-vda-sim {}: restarting", self.vehicle.serial);
+            self.vehicle.restart();
+            self.reconnect_at = Some(t + seconds);
+            self.restarting = None;
         }
         if let Some((at, seconds)) = self.drop
             && t >= at
