@@ -152,6 +152,17 @@ enum Command {
         /// A vehicle silent this long is lost, ms: the vehicles ordered after it wait.
         #[arg(long, default_value_t = 2000.0, value_parser = positive)]
         state_timeout_ms: f64,
+        /// Nodes between the stop lines at most this far apart, m.
+        #[arg(long, default_value_t = kinofleet_executor::vda5050::master::DEFAULT_NODE_SPACING, value_parser = positive)]
+        node_spacing: f64,
+        /// A base reaches no further than the vehicle's braking distance plus what it drives
+        /// at top speed in this many seconds (and its minOrderInterval) plus a node spacing.
+        #[arg(long, default_value_t = kinofleet_executor::vda5050::master::DEFAULT_BASE_LOOKAHEAD_S, value_parser = positive)]
+        base_lookahead_s: f64,
+        /// Release every base to the next stop line whose gate has not released (no
+        /// lookahead): fewer order updates, but a route can change only after it.
+        #[arg(long)]
+        long_bases: bool,
         /// Schedule seconds per real second (the planner's; moving obstacles' gates run on it).
         #[arg(long, default_value_t = 1.0, value_parser = positive)]
         time_scale: f64,
@@ -231,6 +242,9 @@ fn main() -> ExitCode {
             map_id,
             allowed_deviation,
             state_timeout_ms,
+            node_spacing,
+            base_lookahead_s,
+            long_bases,
             time_scale,
             exit_when_done,
         } => {
@@ -241,6 +255,8 @@ fn main() -> ExitCode {
                     map_id,
                     allowed_deviation,
                     state_timeout_ns: (state_timeout_ms * 1e6).round() as u64,
+                    node_spacing,
+                    base_lookahead_s: (!long_bases).then_some(base_lookahead_s),
                     ..MasterConfig::new(&manufacturer)
                 },
                 time_scale,

@@ -199,6 +199,7 @@ fn route_of<'a>(
     profiles: &'a [Profile],
     lines: &'a [Vec<f64>],
     i: usize,
+    node_spacing: f64,
 ) -> Route<'a> {
     let robot = &fleet.robots[i];
     Route {
@@ -207,6 +208,7 @@ fn route_of<'a>(
         profile: &profiles[i],
         start_s: 0.0,
         stop_lines: &lines[i],
+        node_spacing,
         allowed_deviation: 0.05,
         map_id: &fleet.name,
     }
@@ -232,59 +234,75 @@ fn orders_follow_the_schema_and_the_spec_and_updates_stitch_at_the_decision_poin
     {
         let (profiles, lines) = routes_of(&fleet);
         for (i, robot) in fleet.robots.iter().enumerate() {
-            let route = route_of(&fleet, &profiles, &lines, i);
-            let nodes = route.node_positions();
-            // Nothing released yet: the base ends at the first stop line.
-            let mut released = vec![false; lines[i].len()];
-            let mut decision = route.decision_point(&released);
-            let mut order = route.order(&ids(0), 0, decision);
-            assert_valid(&validator, &order);
-            assert_eq!(order.edges.len(), order.nodes.len() - 1);
-            for (k, node) in order.nodes.iter().enumerate() {
-                assert_eq!(node.sequence_id, 2 * k as u32);
-                assert_eq!(node.released, k <= decision);
-            }
-            for (k, edge) in order.edges.iter().enumerate() {
-                assert_eq!(edge.sequence_id, 2 * k as u32 + 1);
-                assert_eq!(edge.released, k < decision, "{name} {}", robot.body.id);
-                assert_eq!(edge.start_node_id, order.nodes[k].node_id);
-                assert_eq!(edge.end_node_id, order.nodes[k + 1].node_id);
-                let top = edge.max_speed.expect("max speed");
+            for spacing in [f64::INFINITY, 1.0] {
+                let route = route_of(&fleet, &profiles, &lines, i, spacing);
+                let nodes = route.node_positions();
+                // Nodes at most `spacing` apart, every stop line among them.
                 assert!(
-                    top > 0.0 && top <= robot.dynamics.limits.v_max + 1e-9,
-                    "{name} {} edge {k}: {top} m/s, v_max {}",
-                    robot.body.id,
-                    robot.dynamics.limits.v_max
+                    nodes
+                        .windows(2)
+                        .all(|w| w[1] - w[0] <= spacing + 1e-9 && w[1] > w[0])
                 );
-            }
-            if let Some(first) = lines[i].iter().copied().reduce(f64::min)
-                && first > 0.02
-            {
-                assert!(
-                    (nodes[decision] - first).abs() <= 0.01,
-                    "{name}: base ends at the first line"
-                );
-            }
-            // Release the gates one by one, nearest first: each update stitches.
-            let mut order_of_lines: Vec<usize> = (0..lines[i].len()).collect();
-            order_of_lines.sort_by(|&a, &b| lines[i][a].total_cmp(&lines[i][b]));
-            for (update, g) in order_of_lines.into_iter().enumerate() {
-                released[g] = true;
-                let next = route.decision_point(&released);
-                assert!(next >= decision, "the base never shrinks");
-                if next == decision {
-                    continue;
+                let length = robot.body.path.length();
+                for &line in lines[i].iter().filter(|&&l| l > 0.02 && l < length - 0.02) {
+                    assert!(
+                        nodes.iter().any(|n| (n - line).abs() <= 0.01),
+                        "{name}: line {line}"
+                    );
                 }
-                let update = route.order(&ids(update as u32 + 1), decision, next);
-                assert_valid(&validator, &update);
-                let stitch = &update.nodes[0];
-                let before = &order.nodes[decision - order.nodes[0].sequence_id as usize / 2];
-                assert_eq!(stitch, before, "the stitching node is unchanged");
-                assert!(update.nodes.iter().take_while(|n| n.released).count() >= 2);
-                order = update;
-                decision = next;
+                // Nothing released yet: the base ends at the first stop line.
+                let mut released = vec![false; lines[i].len()];
+                let mut decision = route.decision_point(&released);
+                let elements = route.elements();
+                let mut order = elements.order(&ids(0), 0, decision);
+                assert_valid(&validator, &order);
+                assert_eq!(order.edges.len(), order.nodes.len() - 1);
+                for (k, node) in order.nodes.iter().enumerate() {
+                    assert_eq!(node.sequence_id, 2 * k as u32);
+                    assert_eq!(node.released, k <= decision);
+                }
+                for (k, edge) in order.edges.iter().enumerate() {
+                    assert_eq!(edge.sequence_id, 2 * k as u32 + 1);
+                    assert_eq!(edge.released, k < decision, "{name} {}", robot.body.id);
+                    assert_eq!(edge.start_node_id, order.nodes[k].node_id);
+                    assert_eq!(edge.end_node_id, order.nodes[k + 1].node_id);
+                    let top = edge.max_speed.expect("max speed");
+                    assert!(
+                        top > 0.0 && top <= robot.dynamics.limits.v_max + 1e-9,
+                        "{name} {} edge {k}: {top} m/s, v_max {}",
+                        robot.body.id,
+                        robot.dynamics.limits.v_max
+                    );
+                }
+                if let Some(first) = lines[i].iter().copied().reduce(f64::min)
+                    && first > 0.02
+                {
+                    assert!(
+                        (nodes[decision] - first).abs() <= 0.01,
+                        "{name}: base ends at the first line"
+                    );
+                }
+                // Release the gates one by one, nearest first: each update stitches.
+                let mut order_of_lines: Vec<usize> = (0..lines[i].len()).collect();
+                order_of_lines.sort_by(|&a, &b| lines[i][a].total_cmp(&lines[i][b]));
+                for (update, g) in order_of_lines.into_iter().enumerate() {
+                    released[g] = true;
+                    let next = route.decision_point(&released);
+                    assert!(next >= decision, "the base never shrinks");
+                    if next == decision {
+                        continue;
+                    }
+                    let update = elements.order(&ids(update as u32 + 1), decision, next);
+                    assert_valid(&validator, &update);
+                    let stitch = &update.nodes[0];
+                    let before = &order.nodes[decision - order.nodes[0].sequence_id as usize / 2];
+                    assert_eq!(stitch, before, "the stitching node is unchanged");
+                    assert!(update.nodes.iter().take_while(|n| n.released).count() >= 2);
+                    order = update;
+                    decision = next;
+                }
+                assert_eq!(decision, nodes.len() - 1, "all released: the goal");
             }
-            assert_eq!(decision, nodes.len() - 1, "all released: the goal");
         }
     }
 }
@@ -303,7 +321,7 @@ fn the_schema_catches_a_malformed_order() {
     let validator = order_schema();
     let fleet = scenario("cross5");
     let (profiles, lines) = routes_of(&fleet);
-    let route = route_of(&fleet, &profiles, &lines, 0);
+    let route = route_of(&fleet, &profiles, &lines, 0, f64::INFINITY);
     let order = route.order(&ids(0), 0, 1);
     let good = serde_json::to_value(&order).expect("serialises");
     assert!(validator.is_valid(&good));
@@ -345,7 +363,7 @@ fn cross5_route_nodes() -> (Vec<(String, f64)>, f64) {
         .max_by_key(|&i| lines[i].len())
         .expect("robots");
     let robot = &fleet.robots[i];
-    let route = route_of(&fleet, &profiles, &lines, i);
+    let route = route_of(&fleet, &profiles, &lines, i, f64::INFINITY);
     (route.nodes(), robot.body.path.length())
 }
 

@@ -207,9 +207,14 @@ impl VdaVehicle {
         }
     }
 
-    /// Drops the order's unreached part beyond the next node (the vehicle stops there).
+    /// Drops the order's unreached part beyond the next node it can brake for (it stops
+    /// there; never past its base's end, which it always can brake for).
     fn cancel(&mut self) {
-        let next = (self.last_node + 1).min(self.nodes.len().saturating_sub(1));
+        let stops_at = self.s + self.v * self.v / (2.0 * self.limits.d_max);
+        let next = (self.last_node + 1..self.nodes.len())
+            .find(|&k| self.nodes[k].s >= stops_at - 1e-9)
+            .unwrap_or(self.nodes.len().saturating_sub(1))
+            .min(self.base_end());
         for node in self.nodes.iter_mut().skip(next + 1) {
             node.released = false;
         }

@@ -42,6 +42,8 @@ struct Faults {
     replan: Option<(f64, Arc<ActivePlan>)>,
     /// The vehicles' factsheet `minOrderInterval`, s.
     min_order_interval: f64,
+    /// Every base to the next stop line whose gate has not released (no lookahead).
+    long_bases: bool,
 }
 
 struct Run {
@@ -54,6 +56,8 @@ struct Run {
     orders: Vec<(String, Order, [f64; 3])>,
     /// Every instant action message sent, with its robot.
     actions: Vec<(String, InstantActions)>,
+    /// Per robot, the farthest its released base reached ahead of it, m.
+    base_ahead: Vec<f64>,
 }
 
 fn connection(serial: &str) -> Incoming {
@@ -97,7 +101,11 @@ fn deliver(vehicle: &mut VdaVehicle, message: &Outgoing) {
 /// Runs `prepared` with vehicles on their scenario limits until all arrive or `seconds`.
 fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
     let plan = prepared.plan.clone();
-    let mut master = MasterControl::new(plan.clone(), MasterConfig::new(MANUFACTURER));
+    let mut config = MasterConfig::new(MANUFACTURER);
+    if faults.long_bases {
+        config.base_lookahead_s = None;
+    }
+    let mut master = MasterControl::new(plan.clone(), config);
     let mut vehicles: Vec<VdaVehicle> = plan
         .robots
         .iter()
@@ -132,6 +140,7 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
     let mut orders = Vec::new();
     let mut actions = Vec::new();
     let mut restarting = false;
+    let mut base_ahead = vec![0.0; plan.robots.len()];
     let end = plan.takes_over_ns + (seconds * 1e9) as u64;
     let mut tick = 0u64;
     let mut replan = faults.replan.clone();
@@ -141,6 +150,9 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
             && let Some((_, next)) = replan.take()
         {
             master.offer(next);
+        }
+        for (ahead, status) in base_ahead.iter_mut().zip(master.vehicles(now)) {
+            *ahead = f64::max(*ahead, status.base_end - status.s);
         }
         for message in master.poll(now, 0) {
             let (_, serial, _) = Topic::parse(&message.topic).expect("a VDA 5050 topic");
@@ -237,6 +249,7 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
         order_times,
         orders,
         actions,
+        base_ahead,
     }
 }
 
@@ -421,6 +434,61 @@ fn a_restarted_vehicle_gets_a_new_order_from_where_it_stands() {
     );
 }
 
+/// A base reaches no further ahead of its vehicle than its lookahead (braking distance, plus
+/// a second at top speed, plus a node spacing, its end snapped to a node within
+/// `NODE_MERGE`), so a route can change close ahead of it; with
+/// no lookahead the bases of cross12 reach much further (the bound has teeth).
+#[test]
+fn a_base_reaches_no_further_than_its_lookahead() {
+    use kinofleet_executor::vda5050::master::{DEFAULT_BASE_LOOKAHEAD_S, DEFAULT_NODE_SPACING};
+    use kinofleet_executor::vda5050::order::NODE_MERGE;
+    let prepared = prepare_bundled("cross12").expect("plans");
+    let bound: Vec<f64> = prepared
+        .plan
+        .robots
+        .iter()
+        .map(|r| {
+            let l = r.limits;
+            // The factsheet's minOrderInterval is 0 here.
+            l.v_max * l.v_max / (2.0 * l.d_max)
+                + l.v_max * DEFAULT_BASE_LOOKAHEAD_S
+                + DEFAULT_NODE_SPACING
+                + NODE_MERGE
+        })
+        .collect();
+    let short = run(
+        &prepared,
+        &Faults::default(),
+        prepared.makespan * 2.0 + 30.0,
+    );
+    assert_valid(&prepared, &short);
+    for (i, (ahead, bound)) in short.base_ahead.iter().zip(&bound).enumerate() {
+        assert!(
+            ahead <= bound,
+            "robot {i}: its base reached {ahead:.3} m ahead, over {bound:.3} m"
+        );
+    }
+    let long = run(
+        &prepared,
+        &Faults {
+            long_bases: true,
+            ..Faults::default()
+        },
+        prepared.makespan * 2.0 + 30.0,
+    );
+    let over = long
+        .base_ahead
+        .iter()
+        .zip(&bound)
+        .filter(|(a, b)| a > b)
+        .count();
+    assert!(
+        over > prepared.plan.robots.len() / 2,
+        "{:?}",
+        long.base_ahead
+    );
+}
+
 #[test]
 fn a_vehicle_too_slow_for_the_scenario_gets_no_order() {
     let prepared = prepare_bundled("cross5").expect("plans");
@@ -529,10 +597,11 @@ fn a_replanned_schedule_that_would_cut_a_released_base_is_refused_and_the_fleet_
     let prepared = prepare_bundled("cross8").expect("plans");
     let (j, first, k) = held_and_free(&prepared);
     let k_length = prepared.plan.robots[k].path.length();
-    // A stop line inside j's base (which ends at its first stop line).
+    // A stop line inside j's base (which, with no lookahead, ends at its first stop line).
     let next = replanned(&prepared, 0.2, Some((j, first * 0.5, k, k_length - 0.05)));
     let faults = Faults {
         replan: Some((0.1, next)),
+        long_bases: true,
         ..Faults::default()
     };
     let run = run(&prepared, &faults, prepared.makespan * 2.0 + 30.0);

@@ -21,7 +21,7 @@ use super::messages::{
     PROTOCOL_VERSION, START_PAUSE, STOP_PAUSE, iso8601,
 };
 use super::mqtt::{Incoming, Outgoing};
-use super::order::{OrderIds, Route};
+use super::order::{OrderIds, Route, RouteElements};
 use super::state::{Progress, StateRejection, VehicleState};
 use super::topics::Topic;
 use crate::gating::GateBook;
@@ -36,6 +36,10 @@ pub const DEFAULT_RESEND_NS: u64 = 1_000_000_000;
 /// Default wait for a factsheet after a vehicle comes online, ns: a 2.0 vehicle may have
 /// none, and then gets its orders without the check.
 pub const DEFAULT_FACTSHEET_WAIT_NS: u64 = 2_000_000_000;
+/// Default largest distance between two nodes of a route, m.
+pub const DEFAULT_NODE_SPACING: f64 = 1.0;
+/// Default time a base's lookahead leaves for an update to reach its vehicle, s.
+pub const DEFAULT_BASE_LOOKAHEAD_S: f64 = 1.0;
 
 /// Settings of the master control.
 #[derive(Debug, Clone, PartialEq)]
@@ -56,6 +60,14 @@ pub struct MasterConfig {
     /// Cancel a faulted vehicle's order (`cancelOrder`) and give it a new one from where it
     /// stands once the fault has cleared.
     pub cancel_on_fault: bool,
+    /// Nodes between the stop lines at most this far apart, m ([`Route::node_spacing`]).
+    pub node_spacing: f64,
+    /// A base reaches no further ahead of its vehicle than its braking distance, plus what it
+    /// drives at top speed in its factsheet's `minOrderInterval` and this many seconds (an
+    /// update's round trip, with room), plus [`MasterConfig::node_spacing`]; infinite
+    /// (`None`): every base to the next stop line whose gate has not released. Short bases
+    /// keep a vehicle's route open to changes close ahead of it.
+    pub base_lookahead_s: Option<f64>,
 }
 
 impl MasterConfig {
@@ -69,6 +81,8 @@ impl MasterConfig {
             resend_ns: DEFAULT_RESEND_NS,
             factsheet_wait_ns: DEFAULT_FACTSHEET_WAIT_NS,
             cancel_on_fault: true,
+            node_spacing: DEFAULT_NODE_SPACING,
+            base_lookahead_s: Some(DEFAULT_BASE_LOOKAHEAD_S),
         }
     }
 
@@ -142,6 +156,9 @@ struct Vehicle {
     /// A replanned schedule changed its route after its base: an update is due even if the
     /// base does not grow.
     horizon_stale: bool,
+    /// Its route's nodes and edges, built at its first order (and again when the route
+    /// changes).
+    elements: Option<RouteElements>,
     /// Its order was cancelled by an operator: it gets no further one.
     cancelled: bool,
     /// Its order was cancelled for a fault: a new one follows once the fault has cleared.
@@ -657,6 +674,7 @@ impl MasterControl {
         v.order_id = format!("{}-s{}-c{}", v.serial, self.plan.schedule_id, v.reorders);
         let nodes = route(&self.plan.robots[i], &v.stop_lines, v.start_s, &self.config).nodes();
         v.node_s = nodes.iter().map(|n| n.1).collect();
+        v.elements = None;
         v.progress.renew(&v.order_id, nodes);
         v.sent = None;
         v.holds_update = None;
@@ -728,7 +746,11 @@ impl MasterControl {
         if now_ns < self.plan.takes_over_ns || !self.reachable(i, now_ns) {
             return None;
         }
-        let next_stop = self.book.next_stop(&self.plan, i).min(cap);
+        let next_stop = self
+            .book
+            .next_stop(&self.plan, i)
+            .min(cap)
+            .min(self.lookahead_end(i));
         let v = &self.vehicles[i];
         let decision = Route::node_at_or_before(&v.node_s, next_stop);
         let interval = match v.factsheet {
@@ -781,7 +803,6 @@ impl MasterControl {
         v.sent = Some(order);
         v.horizon_stale = false;
         v.order_header += 1;
-        let route = route(track, &v.stop_lines, v.start_s, &self.config);
         let ids = OrderIds {
             header_id: v.order_header,
             timestamp: iso8601(unix_ms),
@@ -790,13 +811,31 @@ impl MasterControl {
             order_id: v.order_id.clone(),
             order_update_id: order.update_id,
         };
-        let message = route.order(&ids, order.first, order.decision);
+        let elements = v
+            .elements
+            .get_or_insert_with(|| route(track, &v.stop_lines, v.start_s, &self.config).elements());
+        let message = elements.order(&ids, order.first, order.decision);
         Outgoing {
             topic: Topic::Order.of(&self.config.manufacturer, &v.serial),
             payload: serde_json::to_vec(&message).unwrap_or_default(),
             qos: Topic::Order.qos(),
             retain: false,
         }
+    }
+
+    /// How far ahead vehicle `i`'s base may reach now ([`MasterConfig::base_lookahead_s`]).
+    fn lookahead_end(&self, i: usize) -> f64 {
+        let Some(margin) = self.config.base_lookahead_s else {
+            return f64::INFINITY;
+        };
+        let v = &self.vehicles[i];
+        let limits = &self.plan.robots[i].limits;
+        let interval = match v.factsheet {
+            FactsheetStatus::Accepted(ns) => ns as f64 * 1e-9,
+            _ => 1.0,
+        };
+        let braking = limits.v_max * limits.v_max / (2.0 * limits.d_max);
+        v.progress.s + braking + limits.v_max * (interval + margin) + self.config.node_spacing
     }
 
     /// Takes a replanned schedule: it takes over at its switch time (a later one offered
@@ -950,9 +989,12 @@ impl MasterControl {
     fn vehicle_status(&self, i: usize, now_ns: u64) -> VehicleStatus {
         let v = &self.vehicles[i];
         let last = v.node_s.len() - 1;
+        // Held: standing at the end of its base, which is a gate's stop line (not the end of
+        // its lookahead, where it waits only for an update).
+        let at_gate = v.base_end() >= self.book.next_stop(&self.plan, i) - super::order::NODE_MERGE;
         let at_base_end = v
             .sent
-            .is_some_and(|s| s.decision < last && v.last_node == s.decision);
+            .is_some_and(|s| s.decision < last && v.last_node == s.decision && at_gate);
         VehicleStatus {
             s: v.progress.s,
             length: self.plan.robots[i].path.length(),
@@ -1004,6 +1046,7 @@ fn vehicle(plan: &ActivePlan, i: usize, config: &MasterConfig) -> Vehicle {
         last_state_ns: None,
         faulted: false,
         horizon_stale: false,
+        elements: None,
         cancelled: false,
         cancel: None,
         order_lost: None,
@@ -1034,6 +1077,7 @@ fn route<'a>(
         profile: &track.profile,
         start_s,
         stop_lines,
+        node_spacing: config.node_spacing,
         allowed_deviation: config.allowed_deviation,
         map_id: &config.map_id,
     }
@@ -1094,6 +1138,7 @@ impl Vehicle {
         let route = route(track, &self.stop_lines, self.start_s, config);
         let nodes = route.nodes();
         self.node_s = nodes.iter().map(|n| n.1).collect();
+        self.elements = None;
         self.progress.reroute(nodes);
         self.horizon_stale = self.sent.is_some();
     }

@@ -36,10 +36,54 @@ pub struct Route<'a> {
     pub start_s: f64,
     /// The stop lines of its gates, m along its path, in any order.
     pub stop_lines: &'a [f64],
+    /// Nodes between the stop lines at most this far apart, m (infinite: nodes only at the
+    /// start, the stop lines and the goal), so a base can end short of the next stop line.
+    pub node_spacing: f64,
     /// How far from a node it may be and still count as on it, m (its tracking margin).
     pub allowed_deviation: f64,
     /// The map the coordinates refer to.
     pub map_id: &'a str,
+}
+
+/// Every node and edge of a route, unreleased ([`Route::elements`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RouteElements {
+    nodes: Vec<Node>,
+    edges: Vec<Edge>,
+}
+
+impl RouteElements {
+    /// The order message from node `first` on (0: a new order; otherwise the previous
+    /// decision point, the stitching node), released up to node `decision`.
+    pub fn order(&self, ids: &OrderIds, first: usize, decision: usize) -> Order {
+        let last = self.nodes.len() - 1;
+        let first = first.min(last);
+        let nodes = (first..=last)
+            .map(|k| Node {
+                released: k <= decision,
+                ..self.nodes[k].clone()
+            })
+            .collect();
+        let edges = (first..last)
+            .map(|k| Edge {
+                released: k < decision,
+                ..self.edges[k].clone()
+            })
+            .collect();
+        Order {
+            header: Header {
+                header_id: ids.header_id,
+                timestamp: ids.timestamp.clone(),
+                version: PROTOCOL_VERSION.to_string(),
+                manufacturer: ids.manufacturer.clone(),
+                serial_number: ids.serial_number.clone(),
+            },
+            order_id: ids.order_id.clone(),
+            order_update_id: ids.order_update_id,
+            nodes,
+            edges,
+        }
+    }
 }
 
 /// The identity of one order message.
@@ -82,6 +126,22 @@ impl Route<'_> {
         if length - start > NODE_MERGE {
             nodes.push(length);
         }
+        self.with_spacing(nodes)
+    }
+
+    /// `keys` (increasing) with nodes spread evenly between each two that are more than
+    /// [`Route::node_spacing`] apart.
+    fn with_spacing(&self, keys: Vec<f64>) -> Vec<f64> {
+        if !(self.node_spacing.is_finite() && self.node_spacing > NODE_MERGE) {
+            return keys;
+        }
+        let mut nodes = Vec::with_capacity(keys.len());
+        for pair in keys.windows(2) {
+            let (a, b) = (pair[0], pair[1]);
+            let parts = ((b - a) / self.node_spacing).ceil().max(1.0) as usize;
+            nodes.extend((0..parts).map(|k| a + (b - a) * k as f64 / parts as f64));
+        }
+        nodes.extend(keys.last());
         nodes
     }
 
@@ -123,27 +183,22 @@ impl Route<'_> {
     /// The order message from node `first` on (0: a new order; otherwise the previous
     /// decision point, the stitching node), released up to node `decision`.
     pub fn order(&self, ids: &OrderIds, first: usize, decision: usize) -> Order {
+        self.elements().order(ids, first, decision)
+    }
+
+    /// Every node and edge of the route, unreleased: built once per route (the edges' NURBS
+    /// and top speeds are the costly part), then each order takes its part
+    /// ([`RouteElements::order`]).
+    pub fn elements(&self) -> RouteElements {
         let positions = self.node_positions();
         let last = positions.len() - 1;
-        let first = first.min(last);
-        let nodes = (first..=last)
-            .map(|k| self.node(k, positions[k], k <= decision))
-            .collect();
-        let edges = (first..last)
-            .map(|k| self.edge(k, positions[k], positions[k + 1], k < decision))
-            .collect();
-        Order {
-            header: Header {
-                header_id: ids.header_id,
-                timestamp: ids.timestamp.clone(),
-                version: PROTOCOL_VERSION.to_string(),
-                manufacturer: ids.manufacturer.clone(),
-                serial_number: ids.serial_number.clone(),
-            },
-            order_id: ids.order_id.clone(),
-            order_update_id: ids.order_update_id,
-            nodes,
-            edges,
+        RouteElements {
+            nodes: (0..=last)
+                .map(|k| self.node(k, positions[k], false))
+                .collect(),
+            edges: (0..last)
+                .map(|k| self.edge(k, positions[k], positions[k + 1], false))
+                .collect(),
         }
     }
 
@@ -196,14 +251,20 @@ impl Route<'_> {
         }
     }
 
-    /// The schedule's highest speed between arc lengths `from` and `to`, m/s.
+    /// The schedule's highest speed between arc lengths `from` and `to`, m/s; never 0 on an
+    /// edge the robot drives (a vehicle would stand on it for good): where the schedule gives
+    /// no speed, its top speed anywhere.
     fn top_speed(&self, from: f64, to: f64) -> f64 {
+        // The profile ends where the path does, to rounding: a replanned robot's joined path
+        // may be a few nanometres longer, and nothing would reach beyond the profile's end.
+        let end = self.profile.phases().last().map_or(0.0, |p| p.s);
+        let (from, to) = (from.min(end), to.min(end));
         // From reaching the edge's start to reaching its end (a goal is never left).
         let (t0, t1) = (
             self.profile.time_reaching(from),
             self.profile.time_reaching(to),
         );
-        (0..=SPEED_SAMPLES)
+        let top = (0..=SPEED_SAMPLES)
             .map(|k| {
                 let t = t0 + (t1 - t0) * k as f64 / SPEED_SAMPLES as f64;
                 self.profile.state_at(t).v
@@ -215,6 +276,15 @@ impl Route<'_> {
                     .filter(|p| p.s >= from && p.s <= to)
                     .map(|p| p.v),
             )
+            .filter(|v| v.is_finite())
+            .fold(0.0, f64::max);
+        if top > 0.0 {
+            return top;
+        }
+        self.profile
+            .phases()
+            .iter()
+            .map(|p| p.v)
             .fold(0.0, f64::max)
     }
 }
