@@ -1,13 +1,15 @@
-//! A robot's schedule as VDA 5050 orders: nodes at its start, at every stop line its gates put
-//! on its path and at its goal; edges between them carrying the exact path
+//! A robot's schedule as VDA 5050 orders: nodes at its start (or where it stands, after a
+//! cancelled order), at every stop line its gates put on its path, at its goal, and between
+//! them at most [`Route::node_spacing`] apart; edges between them carrying the exact path
 //! ([`super::nurbs`]) and the schedule's top speed on them. The base (released nodes and
-//! edges) ends at the decision point: the node at the first stop line whose gate has not
-//! released, which the vehicle's own braking stops it at, the same rule as the executor's
-//! gating. When a gate releases, an update (`orderUpdateId` + 1) starts at the old decision
-//! point (the stitching node, unchanged) and releases up to the next one.
+//! edges) ends at the decision point, at the latest the node at the first stop line whose
+//! gate has not released, which the vehicle's own braking stops it at, the same rule as the
+//! executor's gating (the master control may end it sooner). An update (`orderUpdateId` + 1)
+//! starts at the old decision point (the stitching node, unchanged) and releases up to the
+//! next one.
 //!
-//! Sequence ids as the spec defines them: node `k` of the robot's route is `2 k`, the edge
-//! after it `2 k + 1`, fixed over every update.
+//! Sequence ids as the spec defines them: node `k` of the route is `2 k`, the edge after it
+//! `2 k + 1`, fixed over every update; a new order's route starts again at node 0.
 
 use super::messages::{
     ControlPoint, Edge, Header, Node, NodePosition, Order, PROTOCOL_VERSION, Trajectory,
