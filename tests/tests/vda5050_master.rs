@@ -253,6 +253,34 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
     }
 }
 
+/// Runs bundled scenario `name` with `faults`: no collision, and every vehicle arrives.
+fn run_to_arrival(name: &str, faults: &Faults) -> Run {
+    let prepared = prepare_bundled(name).expect("plans");
+    let run = run(&prepared, faults, prepared.makespan * 2.0 + 30.0);
+    assert_valid(&prepared, &run);
+    let report = check_trace(&prepared.fleet, &run.trace, &TraceCheckConfig::default());
+    assert!(report.makespan().is_some(), "every vehicle arrives");
+    run
+}
+
+/// Robot `robot`'s second order id (it had exactly two): its first update and the vehicle's
+/// pose when it arrived.
+fn renewed_order<'a>(run: &'a Run, robot: &str) -> (&'a Order, [f64; 3]) {
+    let mut ids: Vec<&str> = Vec::new();
+    for (r, order, _) in &run.orders {
+        if r == robot && !ids.contains(&order.order_id.as_str()) {
+            ids.push(&order.order_id);
+        }
+    }
+    assert_eq!(ids.len(), 2, "the first order, then a new one: {ids:?}");
+    let (_, renewed, pose) = run
+        .orders
+        .iter()
+        .find(|(r, o, _)| r == robot && o.order_id == ids[1])
+        .expect("the new order");
+    (renewed, *pose)
+}
+
 fn assert_valid(prepared: &Prepared, run: &Run) {
     let report = check_trace(&prepared.fleet, &run.trace, &TraceCheckConfig::default());
     assert!(
@@ -334,15 +362,13 @@ fn a_silent_vehicle_holds_the_vehicles_ordered_after_it_at_their_gates() {
 
 #[test]
 fn a_stalled_vehicle_delays_but_never_endangers_the_fleet() {
-    let prepared = prepare_bundled("cross12").expect("plans");
-    let faults = Faults {
-        stall: Some((3, 5.0, 8.0)),
-        ..Faults::default()
-    };
-    let run = run(&prepared, &faults, prepared.makespan * 2.0 + 30.0);
-    assert_valid(&prepared, &run);
-    let report = check_trace(&prepared.fleet, &run.trace, &TraceCheckConfig::default());
-    assert!(report.makespan().is_some(), "every vehicle arrives");
+    run_to_arrival(
+        "cross12",
+        &Faults {
+            stall: Some((3, 5.0, 8.0)),
+            ..Faults::default()
+        },
+    );
 }
 
 /// VDA 5050 6.6.3: a vehicle reporting a fault (here an emergency stop, `eStop` AUTOACK, for
@@ -352,15 +378,13 @@ fn a_stalled_vehicle_delays_but_never_endangers_the_fleet() {
 #[test]
 fn an_emergency_stopped_vehicle_is_cancelled_and_reordered_from_where_it_stands() {
     use kinofleet_executor::vda5050::messages::CANCEL_ORDER;
-    let prepared = prepare_bundled("cross12").expect("plans");
-    let faults = Faults {
-        e_stop: Some((3, 5.0, 4.0)),
-        ..Faults::default()
-    };
-    let run = run(&prepared, &faults, prepared.makespan * 2.0 + 30.0);
-    assert_valid(&prepared, &run);
-    let report = check_trace(&prepared.fleet, &run.trace, &TraceCheckConfig::default());
-    assert!(report.makespan().is_some(), "every vehicle arrives");
+    let run = run_to_arrival(
+        "cross12",
+        &Faults {
+            e_stop: Some((3, 5.0, 4.0)),
+            ..Faults::default()
+        },
+    );
     let cancels = run
         .actions
         .iter()
@@ -376,18 +400,7 @@ fn an_emergency_stopped_vehicle_is_cancelled_and_reordered_from_where_it_stands(
                 || a.actions.iter().all(|x| x.action_type != CANCEL_ORDER)),
         "nobody else is cancelled"
     );
-    let mut ids: Vec<&str> = Vec::new();
-    for (robot, order, _) in &run.orders {
-        if robot == "r03" && !ids.contains(&order.order_id.as_str()) {
-            ids.push(&order.order_id);
-        }
-    }
-    assert_eq!(ids.len(), 2, "the first order, then a new one: {ids:?}");
-    let (_, renewed, pose) = run
-        .orders
-        .iter()
-        .find(|(robot, o, _)| robot == "r03" && o.order_id == ids[1])
-        .expect("the new order");
+    let (renewed, pose) = renewed_order(&run, "r03");
     assert_eq!(renewed.order_update_id, 0);
     assert_eq!(renewed.nodes[0].sequence_id, 0);
     let at = renewed.nodes[0].node_position.as_ref().expect("a position");
@@ -403,27 +416,14 @@ fn an_emergency_stopped_vehicle_is_cancelled_and_reordered_from_where_it_stands(
 /// where it stands (found from its `agvPosition` on its path), and the fleet arrives.
 #[test]
 fn a_restarted_vehicle_gets_a_new_order_from_where_it_stands() {
-    let prepared = prepare_bundled("cross12").expect("plans");
-    let faults = Faults {
-        restart: Some((3, 6.0)),
-        ..Faults::default()
-    };
-    let run = run(&prepared, &faults, prepared.makespan * 2.0 + 30.0);
-    assert_valid(&prepared, &run);
-    let report = check_trace(&prepared.fleet, &run.trace, &TraceCheckConfig::default());
-    assert!(report.makespan().is_some(), "every vehicle arrives");
-    let mut ids: Vec<&str> = Vec::new();
-    for (robot, order, _) in &run.orders {
-        if robot == "r03" && !ids.contains(&order.order_id.as_str()) {
-            ids.push(&order.order_id);
-        }
-    }
-    assert_eq!(ids.len(), 2, "the first order, then a new one: {ids:?}");
-    let (_, renewed, pose) = run
-        .orders
-        .iter()
-        .find(|(robot, o, _)| robot == "r03" && o.order_id == ids[1])
-        .expect("the new order");
+    let run = run_to_arrival(
+        "cross12",
+        &Faults {
+            restart: Some((3, 6.0)),
+            ..Faults::default()
+        },
+    );
+    let (renewed, pose) = renewed_order(&run, "r03");
     let at = renewed.nodes[0].node_position.as_ref().expect("a position");
     let off = (at.x - pose[0]).hypot(at.y - pose[1]);
     assert!(off < 0.01, "its first node is {off} m from where it stands");

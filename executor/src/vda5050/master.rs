@@ -453,14 +453,11 @@ impl MasterControl {
             Err(StateRejection::OtherOrder(_)) if vehicle.holds_update.is_none() => {
                 match serde_json::from_str::<VehicleState>(text) {
                     Ok(state) if vehicle.idle_header.is_some_and(|h| state.header_id <= h) => {
-                        self.counters.rejected_states += 1;
-                        MasterEvent::Rejected {
-                            robot,
-                            reason: StateRejection::Stale {
-                                header_id: state.header_id,
-                                newest: vehicle.idle_header.unwrap_or(0),
-                            },
-                        }
+                        let reason = StateRejection::Stale {
+                            header_id: state.header_id,
+                            newest: vehicle.idle_header.unwrap_or(0),
+                        };
+                        rejected(&mut self.counters, robot, reason)
                     }
                     Ok(state) => {
                         self.counters.states += 1;
@@ -468,13 +465,11 @@ impl MasterControl {
                         vehicle.take(&state, now_ns);
                         MasterEvent::Idle { robot }
                     }
-                    Err(e) => {
-                        self.counters.rejected_states += 1;
-                        MasterEvent::Rejected {
-                            robot,
-                            reason: StateRejection::Malformed(e.to_string()),
-                        }
-                    }
+                    Err(e) => rejected(
+                        &mut self.counters,
+                        robot,
+                        StateRejection::Malformed(e.to_string()),
+                    ),
                 }
             }
             // It held our order and, cancelled or back in a new session, reports none: the
@@ -503,19 +498,14 @@ impl MasterControl {
                         }
                         MasterEvent::Idle { robot }
                     }
-                    Err(e) => {
-                        self.counters.rejected_states += 1;
-                        MasterEvent::Rejected {
-                            robot,
-                            reason: StateRejection::Malformed(e.to_string()),
-                        }
-                    }
+                    Err(e) => rejected(
+                        &mut self.counters,
+                        robot,
+                        StateRejection::Malformed(e.to_string()),
+                    ),
                 }
             }
-            Err(reason) => {
-                self.counters.rejected_states += 1;
-                MasterEvent::Rejected { robot, reason }
-            }
+            Err(reason) => rejected(&mut self.counters, robot, reason),
         }
     }
 
@@ -1022,6 +1012,12 @@ impl MasterControl {
             })
             .collect()
     }
+}
+
+/// Counts a rejected state message of `robot` and says why.
+fn rejected(counters: &mut MasterCounters, robot: String, reason: StateRejection) -> MasterEvent {
+    counters.rejected_states += 1;
+    MasterEvent::Rejected { robot, reason }
 }
 
 /// Vehicle `i` of `plan`, before any message.
