@@ -254,12 +254,7 @@ impl Server {
         self.refused = refused;
         let position = self.published.iter().position(|p| p.id == refused)?;
         let kept = self.published.get(position.checked_sub(1)?)?.clone();
-        // A later request's path for a robot replaces an earlier one's.
-        let mut lost: Vec<PathChange> = Vec::new();
-        for c in self.published.range(position..).flat_map(|p| &p.changes) {
-            lost.retain(|m| m.robot != c.robot);
-            lost.push(c.clone());
-        }
+        let lost = merge_changes(self.published.range(position..).flat_map(|p| &p.changes));
         let retries = self.published[position].retries;
         let given_up = if lost.is_empty() || retries < TAKEOVER_RETRIES {
             String::new()
@@ -561,6 +556,16 @@ impl Server {
     }
 }
 
+/// `changes` in order as one set: a later path for a robot replaces an earlier one.
+fn merge_changes<'a>(changes: impl Iterator<Item = &'a PathChange>) -> Vec<PathChange> {
+    let mut merged: Vec<PathChange> = Vec::new();
+    for c in changes {
+        merged.retain(|m| m.robot != c.robot);
+        merged.push(c.clone());
+    }
+    merged
+}
+
 /// Parses a request's changes (path JSON into `shared/FORMATS.md` path objects).
 fn parse_changes(
     msg: &kinofleet_shared::ipc::replan::ReplanRequestMsg,
@@ -704,14 +709,7 @@ pub fn serve(
                 }
             }
         }
-        // Merge: a later request's path for a robot replaces an earlier one's.
-        let mut merged: Vec<PathChange> = Vec::new();
-        for (_, _, changes) in &valid {
-            for c in changes {
-                merged.retain(|m| m.robot != c.robot);
-                merged.push(c.clone());
-            }
-        }
+        let merged = merge_changes(valid.iter().flat_map(|(_, _, changes)| changes));
         let together = if valid.len() > 1 {
             server.attempt(&merged, &publisher, received).ok()
         } else {

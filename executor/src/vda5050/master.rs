@@ -630,9 +630,7 @@ impl MasterControl {
     /// node where it stands (VDA 5050 6.6.3.1), on the route and stop lines of the running
     /// schedule.
     fn reorder_when_ready(&mut self, i: usize, now_ns: u64) {
-        let fresh = self.vehicles[i]
-            .last_state_ns
-            .is_some_and(|t| now_ns.saturating_sub(t) <= self.config.state_timeout_ns);
+        let fresh = self.fresh(i, now_ns);
         let v = &self.vehicles[i];
         if v.faulted || v.driving || !fresh {
             return;
@@ -711,12 +709,17 @@ impl MasterControl {
         }
     }
 
+    /// Whether vehicle `i` reported a state within [`MasterConfig::state_timeout_ns`].
+    fn fresh(&self, i: usize, now_ns: u64) -> bool {
+        self.vehicles[i]
+            .last_state_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) <= self.config.state_timeout_ns)
+    }
+
     /// Whether vehicle `i` can take an order now.
     fn reachable(&self, i: usize, now_ns: u64) -> bool {
+        let fresh = self.fresh(i, now_ns);
         let v = &self.vehicles[i];
-        let fresh = v
-            .last_state_ns
-            .is_some_and(|t| now_ns.saturating_sub(t) <= self.config.state_timeout_ns);
         let checked = matches!(
             v.factsheet,
             FactsheetStatus::Accepted(_) | FactsheetStatus::Absent
