@@ -291,14 +291,43 @@ pub fn plan_with_zones(
     times.zones = started.elapsed();
 
     let setpoint = CoordinationProblem::new(fleet, &segments, TimingModel::Setpoint)?;
-    let chosen = choose_order(
-        fleet, &segments, &setpoint, keep, config, progress, &mut times,
-    )?;
-
-    progress(Stage::Bound);
+    progress(Stage::Heuristic);
     let started = Instant::now();
-    let (bound, structural_bound) = prove_bound(fleet, &segments, &chosen.timed, config)?;
-    times.bound = started.elapsed();
+    // A replan's order search needs neither a horizon nor a MIP start.
+    let heuristic = match keep {
+        Some(_) => None,
+        None => greedy_schedule(&setpoint),
+    };
+    times.heuristic = started.elapsed();
+    // The bound does not depend on the order chosen: given a schedule to start from, it is
+    // proven on the other core while the order is searched.
+    let (chosen, bound) = std::thread::scope(|scope| {
+        let beside = heuristic
+            .as_ref()
+            .map(|h| scope.spawn(|| timed_bound(fleet, &segments, h, config)));
+        let chosen = choose_order(
+            fleet,
+            &segments,
+            &setpoint,
+            heuristic.as_ref(),
+            keep,
+            config,
+            progress,
+            &mut times,
+        );
+        progress(Stage::Bound);
+        let bound = match (beside, &chosen) {
+            (Some(handle), _) => handle
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
+            (None, Ok(c)) => timed_bound(fleet, &segments, &c.timed, config),
+            (None, Err(_)) => Ok(Default::default()),
+        };
+        (chosen, bound)
+    });
+    let chosen = chosen?;
+    let ((bound, structural_bound), bound_time) = bound?;
+    times.bound = bound_time;
 
     progress(Stage::Profiles);
     let started = Instant::now();
@@ -426,31 +455,23 @@ struct ChosenOrder {
     search: Option<OrderSearch>,
 }
 
-/// Stages heuristic and order: a heuristic schedule (from scratch only: it gives the MILP its
-/// horizon and start), then the order of `config.model` (`solve_order`), re-timed so every
-/// robot moves as early as it can.
+/// Stage order: the order of `config.model` (`solve_order`) from the heuristic schedule (from
+/// scratch only: it gives the MILP its horizon and start), re-timed so every robot moves as
+/// early as it can.
+#[allow(clippy::too_many_arguments)]
 fn choose_order(
     fleet: &Fleet,
     segments: &Segmentation,
     setpoint: &CoordinationProblem,
+    heuristic: Option<&Assignment>,
     keep: Option<(Vec<Option<bool>>, Duration)>,
     config: &PlanConfig,
     progress: &(dyn Fn(Stage) + Sync),
     times: &mut StageTimes,
 ) -> Result<ChosenOrder, PlanError> {
-    progress(Stage::Heuristic);
-    let started = Instant::now();
-    // A replan's order search needs neither a horizon nor a MIP start.
-    let heuristic = match keep {
-        Some(_) => None,
-        None => greedy_schedule(setpoint),
-    };
-    times.heuristic = started.elapsed();
     // Without a heuristic schedule (moving obstacles, or robots that start moving, can defeat
     // it) the horizon is a generous guess.
-    let horizon = heuristic
-        .as_ref()
-        .map_or_else(|| setpoint.sequential_horizon(), Assignment::makespan);
+    let horizon = heuristic.map_or_else(|| setpoint.sequential_horizon(), Assignment::makespan);
     let keep = keep.map(|(k, improve)| (PartialOrder::from_zone_orders(setpoint, &k), improve));
 
     progress(Stage::Order);
@@ -459,10 +480,7 @@ fn choose_order(
     // busiest shared core) is optimal: nothing for the MILP to find. Its own timing is kept:
     // each robot waits at its start, then drives its fastest, where the earliest re-timing of
     // its order would have followers brake and speed up again at every piece of a lane.
-    if let Some(h) = heuristic
-        .as_ref()
-        .filter(|h| h.makespan() <= setpoint.structural_bound() + 1e-9)
-    {
+    if let Some(h) = heuristic.filter(|h| h.makespan() <= setpoint.structural_bound() + 1e-9) {
         times.order = started.elapsed();
         return Ok(ChosenOrder {
             solution: CoordinationSolution {
@@ -483,7 +501,7 @@ fn choose_order(
         segments,
         setpoint,
         horizon,
-        heuristic.as_ref(),
+        heuristic,
         keep.as_ref().map(|(k, improve)| (k, *improve)),
         config,
     )
@@ -504,9 +522,21 @@ fn choose_order(
     Ok(ChosenOrder {
         solution,
         timed,
-        heuristic_makespan: heuristic.as_ref().map(Assignment::makespan),
+        heuristic_makespan: heuristic.map(Assignment::makespan),
         search,
     })
+}
+
+/// [`prove_bound`] from `start`, with its wall time.
+fn timed_bound(
+    fleet: &Fleet,
+    segments: &Segmentation,
+    start: &Assignment,
+    config: &PlanConfig,
+) -> Result<((Option<CoordinationSolution>, f64), Duration), PlanError> {
+    let started = Instant::now();
+    let bound = prove_bound(fleet, segments, start, config)?;
+    Ok((bound, started.elapsed()))
 }
 
 /// Stage bound: the lower-bound program of `config.bound`, solved exactly within the time

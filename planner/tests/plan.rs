@@ -18,7 +18,7 @@ use std::time::Duration;
 
 fn config() -> PlanConfig {
     let mut c = PlanConfig::default();
-    // hub12 does not prove optimality quickly; the tests only need a valid schedule from it.
+    // hub16 does not prove optimality quickly; the tests only need a valid schedule from it.
     c.solver.time_limit = Duration::from_secs(5);
     c
 }

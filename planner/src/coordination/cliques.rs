@@ -16,6 +16,10 @@ pub struct CoreClique {
     pub members: Vec<(usize, SegmentRange)>,
     /// For members `x < y` (positions in `members`): the pair zone whose box holds both cores.
     pub zone_of: Vec<Vec<Option<usize>>>,
+    /// For members `x, y`: the shortest time between one leaving its core and the other
+    /// reaching its own, whoever goes first (their zone is larger than both cores); 0 where
+    /// unknown. Filled by [`CoordinationProblem::new`] from the segment windows.
+    pub changeover: Vec<Vec<f64>>,
 }
 
 impl CoordinationProblem {
@@ -29,24 +33,86 @@ impl CoordinationProblem {
             .fold(solo, f64::max)
     }
 
-    /// Earliest core entry + all core times + shortest core-exit-to-arrival time of a clique.
+    /// The one-machine bound of a clique from the robots' shortest times to their cores
+    /// ([`CoordinationProblem::machine_bound_with_heads`] at the earliest departures).
     pub(super) fn machine_bound(&self, clique: &CoreClique) -> f64 {
-        let release = clique
+        self.machine_bound_with_heads(clique, |r, boundary| self.robots[r].head(boundary), true)
+    }
+
+    /// Every clique's changeover times ([`CoreClique::changeover`]).
+    pub(super) fn fill_changeovers(&mut self) {
+        let changeovers: Vec<Vec<Vec<f64>>> =
+            self.cliques.iter().map(|c| self.changeovers(c)).collect();
+        for (clique, changeover) in self.cliques.iter_mut().zip(changeovers) {
+            clique.changeover = changeover;
+        }
+    }
+
+    /// A clique's changeover times: member `x` first in their zone leaves it at least its
+    /// core-exit-to-zone-exit time after leaving its core, and `y` needs its
+    /// zone-entry-to-core-entry time after entering it.
+    fn changeovers(&self, clique: &CoreClique) -> Vec<Vec<f64>> {
+        let n = clique.members.len();
+        (0..n)
+            .map(|x| (0..n).map(|y| self.changeover(clique, x, y)).collect())
+            .collect()
+    }
+
+    /// The changeover between members `x` and `y` of a clique (0 for `x == y` or without a
+    /// zone holding both cores).
+    fn changeover(&self, clique: &CoreClique, x: usize, y: usize) -> f64 {
+        let Some(z) = clique.zone_of[x.min(y)][x.max(y)].filter(|_| x != y) else {
+            return 0.0;
+        };
+        let pz = &self.pairs[z];
+        let margins = |(r, core): (usize, SegmentRange)| {
+            let zone = if pz.a == r { pz.on_a } else { pz.on_b };
+            let time = |segments: std::ops::Range<usize>| -> f64 {
+                self.robots[r].segments[segments]
+                    .iter()
+                    .map(|w| w.min)
+                    .sum()
+            };
+            (
+                time(zone.first..core.first),
+                time(core.last + 1..zone.last + 1),
+            )
+        };
+        let (x_in, x_out) = margins(clique.members[x]);
+        let (y_in, y_out) = margins(clique.members[y]);
+        (x_out + y_in).min(y_out + x_in)
+    }
+
+    /// The one-machine bound of a clique whose member `r` reaches its core (boundary
+    /// `range.first`) no earlier than `head(r, range.first)`: the core passages are jobs on one
+    /// machine with heads, processing times (the core times) and tails (the shortest time from
+    /// core exit to arrival): [`one_machine_bound`], with the clique's changeovers when
+    /// `with_changeovers`.
+    ///
+    /// When to use: with the earliest departures and changeovers it is the structural bound;
+    /// with a search node's earliest schedule as heads it bounds every completion of the node
+    /// (there without changeovers: their spanning trees cost more per node than they prune).
+    pub(crate) fn machine_bound_with_heads(
+        &self,
+        clique: &CoreClique,
+        head: impl Fn(usize, usize) -> f64,
+        with_changeovers: bool,
+    ) -> f64 {
+        let jobs: Vec<Job> = clique
             .members
             .iter()
-            .map(|&(r, range)| self.robots[r].head(range.first))
-            .fold(f64::INFINITY, f64::min);
-        let tail = clique
-            .members
-            .iter()
-            .map(|&(r, range)| self.robots[r].tail(range.last + 1))
-            .fold(f64::INFINITY, f64::min);
-        let total: f64 = clique
-            .members
-            .iter()
-            .map(|&(r, range)| self.core_time(r, range))
-            .sum();
-        release + total + tail
+            .map(|&(r, range)| Job {
+                head: head(r, range.first),
+                processing: self.core_time(r, range),
+                tail: self.robots[r].tail(range.last + 1),
+            })
+            .collect();
+        let changeover: &[Vec<f64>] = if with_changeovers {
+            &clique.changeover
+        } else {
+            &[]
+        };
+        one_machine_bound(&jobs, changeover)
     }
 
     /// Shortest time robot `r` needs for the segments of `range`.
@@ -56,6 +122,79 @@ impl CoordinationProblem {
             .map(|w| w.min)
             .sum()
     }
+}
+
+/// A job on one machine: it cannot start before `head`, occupies the machine for
+/// `processing`, and the schedule ends at least `tail` after it leaves.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Job {
+    /// Earliest start, s.
+    pub head: f64,
+    /// Time on the machine, s.
+    pub processing: f64,
+    /// Shortest time from leaving the machine to the end, s.
+    pub tail: f64,
+}
+
+/// A lower bound on the end of any schedule that runs `jobs` one at a time on one machine,
+/// with at least `changeover[x][y]` (symmetric) between jobs `x` and `y` whenever both run, in
+/// either order and whatever runs between them:
+/// `max over job sets S (min head + sum of processing + MST of S + min tail)`. Without
+/// changeovers it is the preemptive optimum (Carlier); with them, the sequence of `S` is a
+/// path through `S`, never lighter than a minimum spanning tree of `S`. The largest sets are
+/// those of a head and a tail threshold; all of them are tried. `-inf` without jobs.
+///
+/// When to use: bounding robots that pass one shared core one after another; the spanning
+/// tree counts only for sets of at most [`MAX_TREE_JOBS`] jobs.
+pub fn one_machine_bound(jobs: &[Job], changeover: &[Vec<f64>]) -> f64 {
+    // Latest head first: a sweep adds the jobs of ever lower head thresholds.
+    let mut by_head: Vec<usize> = (0..jobs.len()).collect();
+    by_head.sort_by(|&x, &y| jobs[y].head.total_cmp(&jobs[x].head));
+    let mut bound = f64::NEG_INFINITY;
+    let mut members = Vec::with_capacity(jobs.len());
+    for threshold in jobs.iter().map(|j| j.tail) {
+        members.clear();
+        let mut work = 0.0;
+        for &k in by_head.iter().filter(|&&k| jobs[k].tail >= threshold) {
+            members.push(k);
+            work += jobs[k].processing;
+            let tree = spanning_tree_weight(&members, changeover);
+            bound = bound.max(jobs[k].head + work + tree + threshold);
+        }
+    }
+    bound
+}
+
+/// Sets larger than this get no spanning-tree term (its cost grows with the cube of the set).
+pub const MAX_TREE_JOBS: usize = 24;
+
+/// The weight of a minimum spanning tree of `members` under `weight` (Prim); 0 for sets
+/// larger than [`MAX_TREE_JOBS`] or without weights.
+fn spanning_tree_weight(members: &[usize], weight: &[Vec<f64>]) -> f64 {
+    if members.len() < 2 || members.len() > MAX_TREE_JOBS || weight.is_empty() {
+        return 0.0;
+    }
+    let mut nearest: Vec<f64> = members.iter().map(|&m| weight[members[0]][m]).collect();
+    let mut in_tree = vec![false; members.len()];
+    in_tree[0] = true;
+    let mut total = 0.0;
+    for _ in 1..members.len() {
+        let Some((next, cost)) = nearest
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| !in_tree[*k])
+            .min_by(|x, y| x.1.total_cmp(y.1))
+            .map(|(k, c)| (k, *c))
+        else {
+            break;
+        };
+        in_tree[next] = true;
+        total += cost;
+        for (k, &m) in members.iter().enumerate() {
+            nearest[k] = nearest[k].min(weight[members[next]][m]);
+        }
+    }
+    total
 }
 
 /// A pair zone as (zone index, range on the lower robot, range on the higher robot).
@@ -146,8 +285,101 @@ pub(super) fn find_core_cliques(pairs: &[PairZone], robots: usize) -> Vec<CoreCl
             }
         }
         if complete {
-            cliques.push(CoreClique { members, zone_of });
+            cliques.push(CoreClique {
+                members,
+                zone_of,
+                changeover: Vec::new(),
+            });
         }
     }
     cliques
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The end of the best sequence, by trying every order; a job starts no earlier than
+    /// every earlier job's end plus their changeover.
+    fn best_sequence(jobs: &[Job], changeover: &[Vec<f64>]) -> f64 {
+        fn go(jobs: &[Job], c: &[Vec<f64>], done: &mut Vec<(usize, f64)>, end: f64) -> f64 {
+            if done.len() == jobs.len() {
+                return end;
+            }
+            let mut best = f64::INFINITY;
+            for k in 0..jobs.len() {
+                if done.iter().all(|(d, _)| *d != k) {
+                    let start = done
+                        .iter()
+                        .map(|&(d, finish)| finish + c[d][k])
+                        .fold(jobs[k].head, f64::max);
+                    let finish = start + jobs[k].processing;
+                    done.push((k, finish));
+                    best = best.min(go(jobs, c, done, end.max(finish + jobs[k].tail)));
+                    done.pop();
+                }
+            }
+            best
+        }
+        go(jobs, changeover, &mut Vec::new(), f64::NEG_INFINITY)
+    }
+
+    /// Random instances of up to six jobs, with and without changeovers: the bound never
+    /// exceeds the best sequence, is at least the bound of all jobs together and of every job
+    /// alone, and is reached when the jobs are all alike.
+    #[test]
+    fn the_one_machine_bound_lies_below_every_sequence() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut uniform = |lo: f64, hi: f64| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            lo + (hi - lo) * (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for case in 0..20_000 {
+            let n = 1 + case % 6;
+            let jobs: Vec<Job> = (0..n)
+                .map(|_| Job {
+                    head: uniform(0.0, 10.0),
+                    processing: uniform(0.1, 4.0),
+                    tail: uniform(0.0, 10.0),
+                })
+                .collect();
+            let drawn: Vec<f64> = (0..n * n).map(|_| uniform(0.0, 1.0)).collect();
+            let changeover: Vec<Vec<f64>> = (0..n)
+                .map(|x| {
+                    (0..n)
+                        .map(|y| match case % 2 == 1 && x != y {
+                            true => drawn[x.min(y) * n + x.max(y)],
+                            false => 0.0,
+                        })
+                        .collect()
+                })
+                .collect();
+            let bound = one_machine_bound(&jobs, &changeover);
+            let best = best_sequence(&jobs, &changeover);
+            assert!(bound <= best + 1e-9, "{jobs:?}: bound {bound} above {best}");
+            let min_head = jobs.iter().map(|j| j.head).fold(f64::INFINITY, f64::min);
+            let min_tail = jobs.iter().map(|j| j.tail).fold(f64::INFINITY, f64::min);
+            let total: f64 = jobs.iter().map(|j| j.processing).sum();
+            assert!(bound >= min_head + total + min_tail - 1e-9, "{jobs:?}");
+            for j in &jobs {
+                assert!(bound >= j.head + j.processing + j.tail - 1e-9, "{jobs:?}");
+            }
+        }
+        let alike = vec![
+            Job {
+                head: 1.0,
+                processing: 2.0,
+                tail: 3.0,
+            };
+            5
+        ];
+        let apart = vec![vec![0.5; 5]; 5];
+        let none = vec![vec![0.0; 5]; 5];
+        // Alike jobs in a row: 1 + 5 * 2 + 3, plus 4 changeovers of 0.5 when they count.
+        assert!((one_machine_bound(&alike, &none) - 14.0).abs() < 1e-12);
+        assert!((one_machine_bound(&alike, &apart) - 16.0).abs() < 1e-12);
+        assert!((best_sequence(&alike, &apart) - 16.0).abs() < 1e-12);
+    }
 }

@@ -26,7 +26,7 @@ pub mod problem;
 pub mod program;
 pub mod strategy;
 
-pub use cliques::CoreClique;
+pub use cliques::{CoreClique, Job, one_machine_bound};
 pub use problem::{
     Assignment, CoordinationProblem, ObstacleZone, Order, PairZone, PartialOrder, ProblemError,
     RobotTiming, SegmentWindow, TimingModel,

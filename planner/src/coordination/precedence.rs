@@ -46,6 +46,8 @@ struct Graph<'a> {
     base: Vec<Edge>,
     /// The zone decisions among `base`, with their edges.
     decided: Vec<(ZoneRef, Edge)>,
+    /// Per node, the indices in `base` of the edges leaving it.
+    out: Vec<Vec<usize>>,
 }
 
 impl<'a> Graph<'a> {
@@ -63,6 +65,7 @@ impl<'a> Graph<'a> {
             nodes,
             base: Vec::new(),
             decided: Vec::new(),
+            out: Vec::new(),
         };
         for (i, r) in problem.robots.iter().enumerate() {
             let start = graph.node(i, 0);
@@ -109,6 +112,10 @@ impl<'a> Graph<'a> {
             let e = graph.edge(d);
             graph.base.push(e);
             graph.decided.push((d, e));
+        }
+        graph.out = vec![Vec::new(); graph.nodes];
+        for (k, e) in graph.base.iter().enumerate() {
+            graph.out[e.from].push(k);
         }
         graph
     }
@@ -182,30 +189,88 @@ impl<'a> Graph<'a> {
         }
     }
 
-    /// Longest paths from the origin, starting from lower bounds `times` (all zeros, or a
-    /// parent's times when constraints were only added). `false` if there is no schedule (a
-    /// positive cycle, or the origin pushed off time 0) or none with every time below `cap`.
-    fn relax(&self, extra: &[Edge], times: &mut [f64], cap: f64) -> bool {
-        for _ in 0..=self.nodes {
-            let mut changed = false;
-            for e in self.base.iter().chain(extra) {
-                let t = times[e.from] + e.weight;
+    /// The earliest schedule of the graph alone (longest paths from the origin), `None` if
+    /// there is none (a positive cycle, or the origin pushed off time 0).
+    fn earliest(&self) -> Option<Vec<f64>> {
+        let mut times = vec![0.0; self.nodes];
+        let every_node: Vec<usize> = (0..self.nodes).collect();
+        self.propagate(&[], &every_node, &mut times, f64::INFINITY)
+            .then_some(times)
+    }
+
+    /// The earliest schedule with `extra` edges added, from `times` that already keep every
+    /// edge but `extra[added..]` (a parent's times: its child only adds constraints). `false`
+    /// if there is no schedule, or none with every time below `cap`.
+    fn relax(&self, extra: &[Edge], added: usize, times: &mut [f64], cap: f64) -> bool {
+        let seeds: Vec<usize> = extra[added..].iter().map(|e| e.from).collect();
+        self.propagate(extra, &seeds, times, cap)
+    }
+
+    /// Longest paths from lower bounds `times` that keep every edge leaving a node other than
+    /// `seeds` ([`Graph::relax`]'s contract).
+    ///
+    /// A work list (Bellman-Ford-Moore): only the nodes whose times changed are looked at
+    /// again, so a child of a search node costs what its new decisions move.
+    fn propagate(&self, extra: &[Edge], seeds: &[usize], times: &mut [f64], cap: f64) -> bool {
+        let mut extra_by_from: Vec<&Edge> = extra.iter().collect();
+        extra_by_from.sort_by_key(|e| e.from);
+        let mut queued = vec![false; self.nodes];
+        let mut visits = vec![0usize; self.nodes];
+        let mut queue = std::collections::VecDeque::with_capacity(seeds.len());
+        for &u in seeds {
+            if !queued[u] {
+                queued[u] = true;
+                queue.push_back(u);
+            }
+        }
+        while let Some(u) = queue.pop_front() {
+            queued[u] = false;
+            visits[u] += 1;
+            // A node improved more often than there are nodes lies on a positive cycle.
+            if visits[u] > self.nodes {
+                return false;
+            }
+            let first = extra_by_from.partition_point(|e| e.from < u);
+            let leaving_extra = extra_by_from[first..]
+                .iter()
+                .take_while(|e| e.from == u)
+                .copied();
+            for e in self.out[u]
+                .iter()
+                .map(|&k| &self.base[k])
+                .chain(leaving_extra)
+            {
+                let t = times[u] + e.weight;
                 if t > times[e.to] + TIME_TOLERANCE {
-                    if t > cap {
+                    if t > cap || (e.to == 0 && t > TIME_TOLERANCE) {
                         return false;
                     }
                     times[e.to] = t;
-                    changed = true;
+                    if !queued[e.to] {
+                        queued[e.to] = true;
+                        queue.push_back(e.to);
+                    }
                 }
             }
-            if times[0] > TIME_TOLERANCE {
-                return false;
-            }
-            if !changed {
-                return true;
-            }
         }
-        false
+        times[0] <= TIME_TOLERANCE
+    }
+
+    /// The largest one-machine bound of the problem's core cliques with the earliest entries
+    /// of `times` (this graph's earliest schedule, or any node's): no schedule keeping the
+    /// node's decisions ends before it.
+    fn machine_bound(&self, times: &[f64]) -> f64 {
+        self.problem
+            .cliques
+            .iter()
+            .map(|c| {
+                self.problem.machine_bound_with_heads(
+                    c,
+                    |r, boundary| times[self.node(r, boundary)],
+                    false,
+                )
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
     }
 
     /// The search's objective: the makespan, then the sum of arrival times (so robots off the
@@ -362,10 +427,9 @@ impl<'a> Graph<'a> {
 pub fn earliest_schedule(problem: &CoordinationProblem, order: &Order) -> Option<Assignment> {
     let fixed = PartialOrder::all(order);
     let graph = Graph::new(problem, &fixed);
-    let mut times = vec![0.0; graph.nodes];
     graph
-        .relax(&[], &mut times, f64::INFINITY)
-        .then(|| graph.assignment(&fixed, &times))
+        .earliest()
+        .map(|times| graph.assignment(&fixed, &times))
 }
 
 /// Whether objective `a` is better than `b`: a shorter makespan, or as short with a smaller
@@ -412,14 +476,13 @@ fn search(
     let open_obstacles: Vec<usize> = (0..problem.obstacles.len())
         .filter(|&z| problem.obstacle_decided(z, Some(keep)).is_none())
         .collect();
-    let mut root = vec![0.0; graph.nodes];
-    if !graph.relax(&[], &mut root, f64::INFINITY) {
+    let Some(root) = graph.earliest() else {
         return FreeZoneSearch {
             best: None,
             complete: true,
             nodes: 1,
         };
-    }
+    };
     let mut best: Option<((f64, f64), Vec<f64>)> = None;
     let mut stack: Vec<(Vec<Edge>, Vec<f64>)> = vec![(Vec::new(), root)];
     let (mut nodes, mut complete) = (0usize, true);
@@ -431,7 +494,9 @@ fn search(
         }
         let value = graph.objective(&times);
         let to_beat = best.as_ref().map(|(b, _)| *b).or(beat);
-        if to_beat.is_some_and(|b| !improves(value, b)) {
+        if to_beat.is_some_and(|b| {
+            !improves(value, b) || graph.machine_bound(&times) > b.0 + TIME_TOLERANCE
+        }) {
             continue;
         }
         let Some((try_first, alternative)) =
@@ -447,7 +512,7 @@ fn search(
             let mut child_decisions = decisions.clone();
             child_decisions.extend(graph.region_edges(decision));
             let mut child = times.clone();
-            if graph.relax(&child_decisions, &mut child, cap) {
+            if graph.relax(&child_decisions, decisions.len(), &mut child, cap) {
                 stack.push((child_decisions, child));
             }
         }
@@ -501,10 +566,9 @@ pub fn improve_critical_path(
     'restart: while Instant::now() < deadline {
         let order = PartialOrder::all(&best.order);
         let graph = Graph::new(problem, &order);
-        let mut times = vec![0.0; graph.nodes];
-        if !graph.relax(&[], &mut times, f64::INFINITY) {
+        let Some(times) = graph.earliest() else {
             break;
-        }
+        };
         let mut members = vec![false; n];
         for zone in graph.critical_zones(&times) {
             match zone {

@@ -459,7 +459,7 @@ impl CoordinationProblem {
                 (Other::Robot(_), None) => unreachable!("robot zones always have segment ranges"),
             }
         }
-        let problem = CoordinationProblem {
+        let mut problem = CoordinationProblem {
             model,
             robots,
             speeds: (model == TimingModel::Setpoint).then_some(speeds),
@@ -467,6 +467,7 @@ impl CoordinationProblem {
             pairs,
             obstacles,
         };
+        problem.fill_changeovers();
         Ok(problem)
     }
 
