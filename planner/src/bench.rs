@@ -1,7 +1,7 @@
 //! `kinofleet-planner bench`: the planning pipeline on many scenarios, repeated, reported as a
 //! table of medians (and maxima) per stage. Benchmarks, not tests: nothing here asserts a time.
 
-use crate::schedule::{PlanConfig, plan};
+use crate::schedule::{Plan, PlanConfig, Progress, plan};
 use kinofleet_shared::Fleet;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -11,6 +11,15 @@ use std::time::{Duration, Instant};
 fn median_max(mut xs: Vec<Duration>) -> (Duration, Duration) {
     xs.sort();
     (xs[xs.len() / 2], xs[xs.len() - 1])
+}
+
+/// Median and largest, in seconds, as table text; `-` without any.
+fn median_max_text(xs: Vec<Duration>) -> String {
+    if xs.is_empty() {
+        return "-".to_string();
+    }
+    let (m, x) = median_max(xs);
+    format!("{:.3} / {:.3}", m.as_secs_f64(), x.as_secs_f64())
 }
 
 /// A short description of this machine: CPU model and core count.
@@ -27,12 +36,45 @@ pub fn machine() -> String {
     format!("{cpu}, {cores} cores visible")
 }
 
+/// When a plan's valid schedules came: the first, and the first within 1 % of the plan's final
+/// lower bound (`None` if none was).
+#[derive(Debug, Clone, Copy)]
+struct Anytime {
+    first: Option<Duration>,
+    within_1_percent: Option<Duration>,
+}
+
+/// Plans `fleet` once, timing every schedule the planner reports from the start of the call.
+fn plan_timed(fleet: &Fleet, config: &PlanConfig) -> Result<(Plan, Duration, Anytime), String> {
+    let started = Instant::now();
+    let schedules = std::sync::Mutex::new(Vec::new());
+    let p = plan(fleet, config, &|event| {
+        if let Progress::Schedule(makespan) = event {
+            let mut found = schedules
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            found.push((started.elapsed(), makespan));
+        }
+    })
+    .map_err(|e| format!("{}: {e}", fleet.name))?;
+    let wall = started.elapsed();
+    let schedules = schedules
+        .into_inner()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let good = p.lower_bound * 1.01 + 1e-9;
+    let anytime = Anytime {
+        first: schedules.first().map(|(t, _)| *t),
+        within_1_percent: schedules.iter().find(|(_, m)| *m <= good).map(|(t, _)| *t),
+    };
+    Ok((p, wall, anytime))
+}
+
 /// Plans every scenario `repeat` times and returns a Markdown table.
 pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<String, String> {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "backend {}, time limit {:.0} s per MILP, {} repeats (median / max), {}\n",
+        "backend {}, time limit {:.0} s per MILP, {} repeats (median / max), {}. First schedule and within 1 %: wall time from the start of planning to the first valid schedule and to the first within 1 % of the final lower bound (-: none was).\n",
         config.solver.backend.name(),
         config.solver.time_limit.as_secs_f64(),
         repeat,
@@ -40,11 +82,11 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
     );
     let _ = writeln!(
         out,
-        "| scenario | robots | zones | binaries | zones ms | first schedule s | lower-bound solve s | setpoint solve s | plan wall s | makespan s | first makespan s | lower bound s | gap % | setpoint status |"
+        "| scenario | robots | zones | binaries | zones ms | first schedule s | within 1 % s | lower-bound solve s | setpoint solve s | plan wall s | makespan s | first makespan s | lower bound s | gap % | setpoint status |"
     );
     let _ = writeln!(
         out,
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for path in scenarios {
         let fleet = Fleet::load(path).map_err(|e| e.to_string())?;
@@ -52,15 +94,15 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
         let mut bound = Vec::new();
         let mut order = Vec::new();
         let mut first = Vec::new();
+        let mut good = Vec::new();
         let mut wall = Vec::new();
         let mut last = None;
         for _ in 0..repeat.max(1) {
-            let started = Instant::now();
-            let p =
-                plan(&fleet, config, &|_| {}).map_err(|e| format!("{}: {e}", path.display()))?;
-            wall.push(started.elapsed());
-            // The heuristic's schedule is the first valid one (a feasible setpoint timing).
-            first.push(p.times.zones + p.times.heuristic);
+            let (p, elapsed, anytime) =
+                plan_timed(&fleet, config).map_err(|e| format!("{}: {e}", path.display()))?;
+            wall.push(elapsed);
+            first.extend(anytime.first);
+            good.extend(anytime.within_1_percent);
             zones.push(p.times.zones);
             bound.push(p.times.bound);
             order.push(p.times.order);
@@ -69,21 +111,23 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
         let Some(p) = last else { continue };
         let ((zm, zx), (bm, bx), (om, ox)) =
             (median_max(zones), median_max(bound), median_max(order));
-        let ((fm, fx), (wm, wx)) = (median_max(first), median_max(wall));
+        let (first, good, (wm, wx)) = (
+            median_max_text(first),
+            median_max_text(good),
+            median_max(wall),
+        );
         let first_makespan = p
             .heuristic_makespan
             .map_or_else(|| "-".to_string(), |h| format!("{h:.3}"));
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {:.1} / {:.1} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} | {first_makespan} | {:.3} | {:.2} | {} |",
+            "| {} | {} | {} | {} | {:.1} / {:.1} | {first} | {good} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} | {first_makespan} | {:.3} | {:.2} | {} |",
             fleet.name,
             fleet.robots.len(),
             p.zones.zones.len(),
             p.order.binaries,
             zm.as_secs_f64() * 1e3,
             zx.as_secs_f64() * 1e3,
-            fm.as_secs_f64(),
-            fx.as_secs_f64(),
             bm.as_secs_f64(),
             bx.as_secs_f64(),
             om.as_secs_f64(),

@@ -7,7 +7,7 @@ use kinofleet_planner::check::{DEFAULT_TIME_STEP, check};
 use kinofleet_planner::coordination::lp::{Backend, SolveSettings};
 use kinofleet_planner::replan::{self, OrderBudget};
 use kinofleet_planner::schedule::{
-    BoundModel, OrderModel, Plan, PlanConfig, PlanError, Stage, plan, prove_order_bound,
+    BoundModel, OrderModel, Plan, PlanConfig, PlanError, Progress, Stage, plan, prove_order_bound,
 };
 use kinofleet_planner::serve::{self, ServeOptions};
 use kinofleet_planner::zones::ZoneConfig;
@@ -584,14 +584,59 @@ fn plan_with_progress(fleet: &Fleet, config: &PlanConfig) -> Result<Plan, PlanEr
             }
         });
         let label = spinner.clone();
-        let progress =
-            move |stage: Stage| label.set_message(format!("planning: {}", stage.label()));
+        let state = std::sync::Mutex::new(ProgressLine::default());
+        let progress = move |event: Progress| {
+            let mut line = state
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            line.update(event);
+            label.set_message(line.to_string());
+        };
         let result = plan(fleet, config, &progress);
         drop(done);
         spinner.finish_and_clear();
         let _ = watcher.join();
         result
     })
+}
+
+/// The progress spinner's message: the stage, the best schedule so far and the best bound.
+#[derive(Debug, Default)]
+struct ProgressLine {
+    stage: Option<Stage>,
+    makespan: Option<f64>,
+    bound: Option<f64>,
+}
+
+impl ProgressLine {
+    /// Takes in one progress event.
+    fn update(&mut self, event: Progress) {
+        match event {
+            Progress::Stage(stage) => self.stage = Some(stage),
+            Progress::Schedule(m) => self.makespan = Some(self.makespan.map_or(m, |b| b.min(m))),
+            Progress::Bound(b) => self.bound = Some(self.bound.map_or(b, |x| x.max(b))),
+        }
+    }
+}
+
+impl std::fmt::Display for ProgressLine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "planning: {}",
+            self.stage.map_or("starting", Stage::label)
+        )?;
+        if let Some(m) = self.makespan {
+            write!(f, ", best makespan {m:.3} s")?;
+        }
+        if let Some(b) = self.bound {
+            write!(f, ", lower bound {b:.3} s")?;
+            if let Some(m) = self.makespan.filter(|m| *m > 0.0) {
+                write!(f, " (gap {:.2} %)", 100.0 * (m - b).max(0.0) / m)?;
+            }
+        }
+        Ok(())
+    }
 }
 
 /// How a planning failure ends the command: an infeasible scenario exits 1 with its reason,

@@ -109,6 +109,19 @@ impl Stage {
     }
 }
 
+/// What planning reports as it goes, to a progress callback.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Progress {
+    /// A stage starts.
+    Stage(Stage),
+    /// A valid (setpoint-model) schedule better than any before: its makespan, s. The
+    /// heuristic's comes first, then each the order search improves on.
+    Schedule(f64),
+    /// A proven lower bound on the makespan, s: the structural one first, the program's when
+    /// it is solved.
+    Bound(f64),
+}
+
 /// Why planning failed.
 #[derive(Debug, thiserror::Error)]
 pub enum PlanError {
@@ -257,11 +270,12 @@ pub struct OrderSearch {
     pub proven_optimal: bool,
 }
 
-/// Plans `fleet`. `progress` is told when each stage starts.
+/// Plans `fleet`. `progress` is told when each stage starts, of every better schedule and of
+/// every bound.
 pub fn plan(
     fleet: &Fleet,
     config: &PlanConfig,
-    progress: &(dyn Fn(Stage) + Sync),
+    progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Plan, PlanError> {
     plan_with_zones(fleet, config, progress, None)
 }
@@ -276,12 +290,12 @@ pub fn plan(
 pub fn plan_with_zones(
     fleet: &Fleet,
     config: &PlanConfig,
-    progress: &(dyn Fn(Stage) + Sync),
+    progress: &(dyn Fn(Progress) + Sync),
     warm: Option<WarmStart>,
 ) -> Result<Plan, PlanError> {
     let fleet = &planning_fleet(fleet, config)?;
     let mut times = StageTimes::default();
-    progress(Stage::Zones);
+    progress(Progress::Stage(Stage::Zones));
     let started = Instant::now();
     let (zones, keep, committed) = match warm {
         Some(w) => (w.zones, Some((w.keep, w.improve)), w.committed),
@@ -291,7 +305,7 @@ pub fn plan_with_zones(
     times.zones = started.elapsed();
 
     let setpoint = CoordinationProblem::new(fleet, &segments, TimingModel::Setpoint)?;
-    progress(Stage::Heuristic);
+    progress(Progress::Stage(Stage::Heuristic));
     let started = Instant::now();
     // A replan's order search needs neither a horizon nor a MIP start.
     let heuristic = match keep {
@@ -299,12 +313,15 @@ pub fn plan_with_zones(
         None => greedy_schedule(&setpoint),
     };
     times.heuristic = started.elapsed();
+    if let Some(h) = &heuristic {
+        progress(Progress::Schedule(h.makespan()));
+    }
     // The bound does not depend on the order chosen: given a schedule to start from, it is
     // proven on the other core while the order is searched.
     let (chosen, bound) = std::thread::scope(|scope| {
         let beside = heuristic
             .as_ref()
-            .map(|h| scope.spawn(|| timed_bound(fleet, &segments, h, config)));
+            .map(|h| scope.spawn(|| timed_bound(fleet, &segments, h, config, progress)));
         let chosen = choose_order(
             fleet,
             &segments,
@@ -315,12 +332,12 @@ pub fn plan_with_zones(
             progress,
             &mut times,
         );
-        progress(Stage::Bound);
+        progress(Progress::Stage(Stage::Bound));
         let bound = match (beside, &chosen) {
             (Some(handle), _) => handle
                 .join()
                 .unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
-            (None, Ok(c)) => timed_bound(fleet, &segments, &c.timed, config),
+            (None, Ok(c)) => timed_bound(fleet, &segments, &c.timed, config, progress),
             (None, Err(_)) => Ok(Default::default()),
         };
         (chosen, bound)
@@ -329,7 +346,7 @@ pub fn plan_with_zones(
     let ((bound, structural_bound), bound_time) = bound?;
     times.bound = bound_time;
 
-    progress(Stage::Profiles);
+    progress(Progress::Stage(Stage::Profiles));
     let started = Instant::now();
     let robots = synthesize_all(fleet, &setpoint, &segments, &chosen.timed)?;
     times.synthesis = started.elapsed();
@@ -466,7 +483,7 @@ fn choose_order(
     heuristic: Option<&Assignment>,
     keep: Option<(Vec<Option<bool>>, Duration)>,
     config: &PlanConfig,
-    progress: &(dyn Fn(Stage) + Sync),
+    progress: &(dyn Fn(Progress) + Sync),
     times: &mut StageTimes,
 ) -> Result<ChosenOrder, PlanError> {
     // Without a heuristic schedule (moving obstacles, or robots that start moving, can defeat
@@ -474,7 +491,7 @@ fn choose_order(
     let horizon = heuristic.map_or_else(|| setpoint.sequential_horizon(), Assignment::makespan);
     let keep = keep.map(|(k, improve)| (PartialOrder::from_zone_orders(setpoint, &k), improve));
 
-    progress(Stage::Order);
+    progress(Progress::Stage(Stage::Order));
     let started = Instant::now();
     // A heuristic schedule as short as the structural bound (the slowest robot alone, the
     // busiest shared core) is optimal: nothing for the MILP to find. Its own timing is kept:
@@ -504,6 +521,7 @@ fn choose_order(
         heuristic,
         keep.as_ref().map(|(k, improve)| (k, *improve)),
         config,
+        &|makespan| progress(Progress::Schedule(makespan)),
     )
     .map_err(|e| match setpoint.forced_cycle_error(fleet) {
         Some(cycle) if heuristic.is_none() => PlanError::Infeasible(cycle),
@@ -533,9 +551,10 @@ fn timed_bound(
     segments: &Segmentation,
     start: &Assignment,
     config: &PlanConfig,
+    progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<((Option<CoordinationSolution>, f64), Duration), PlanError> {
     let started = Instant::now();
-    let bound = prove_bound(fleet, segments, start, config)?;
+    let bound = prove_bound(fleet, segments, start, config, progress)?;
     Ok((bound, started.elapsed()))
 }
 
@@ -547,6 +566,7 @@ fn prove_bound(
     segments: &Segmentation,
     timed: &Assignment,
     config: &PlanConfig,
+    progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<(Option<CoordinationSolution>, f64), PlanError> {
     let bound_model = match config.bound {
         BoundModel::Ceiling => TimingModel::Ceiling,
@@ -555,11 +575,24 @@ fn prove_bound(
     };
     let problem = CoordinationProblem::new(fleet, segments, bound_model)?;
     let structural = problem.structural_bound();
+    progress(Progress::Bound(structural));
     // A schedule as short as the structural bound needs no program to prove it.
     let bound = (config.bound != BoundModel::StructuralOnly
         && timed.makespan() > structural + 1e-9)
-        .then(|| solve_exactly(&problem, timed.makespan(), Some(timed), &config.solver).ok())
+        .then(|| {
+            solve_exactly(
+                &problem,
+                timed.makespan(),
+                Some(timed),
+                &config.solver,
+                &|_| {},
+            )
+            .ok()
+        })
         .flatten();
+    if let Some(proven) = bound.as_ref().and_then(|b| b.best_bound) {
+        progress(Progress::Bound(proven.max(structural)));
+    }
     Ok((bound, structural))
 }
 
@@ -644,6 +677,7 @@ fn search_order(
 /// first, the MILP if it is not exhausted); for the instantaneous model its order is then timed
 /// with the setpoint windows. With a kept running order (replanning) the setpoint search starts
 /// from it.
+#[allow(clippy::too_many_arguments)]
 fn solve_order(
     fleet: &Fleet,
     segments: &Segmentation,
@@ -652,13 +686,14 @@ fn solve_order(
     heuristic: Option<&Assignment>,
     keep: Option<(&PartialOrder, Duration)>,
     config: &PlanConfig,
+    on_schedule: &(dyn Fn(f64) + Sync),
 ) -> Result<(CoordinationSolution, Option<OrderSearch>), PlanError> {
     if let Some((keep, improve)) = keep.filter(|_| config.model == OrderModel::Setpoint) {
         return search_order(fleet, setpoint, keep, improve, config)
             .map(|(solution, report)| (solution, Some(report)));
     }
     let setpoint_milp = || {
-        solve_exactly(setpoint, horizon, heuristic, &config.solver)
+        solve_exactly(setpoint, horizon, heuristic, &config.solver, on_schedule)
             .or_else(|error| match (error, heuristic) {
                 // Out of time before the solver had its own solution: the heuristic's
                 // schedule is feasible, keep it (replanning runs on a deadline).

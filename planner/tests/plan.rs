@@ -8,7 +8,9 @@ use common::{all_scenarios, scenario};
 use kinofleet_planner::check::{DEFAULT_TIME_STEP, Violation, check};
 use kinofleet_planner::coordination::ProblemError;
 use kinofleet_planner::coordination::lp::SolveStatus;
-use kinofleet_planner::schedule::{BoundModel, OrderModel, Plan, PlanConfig, PlanError, plan};
+use kinofleet_planner::schedule::{
+    BoundModel, OrderModel, Plan, PlanConfig, PlanError, Progress, Stage, plan,
+};
 use kinofleet_planner::zones::Other;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::{Phase, ScheduleDoc};
@@ -521,4 +523,72 @@ fn core_clique_cuts_never_cut_off_a_feasible_schedule() {
         }
     }
     assert!(checked > 200, "only {checked} schedules checked");
+}
+
+/// The progress a plan reports is what it found: the stages in order, schedules ever shorter
+/// from the heuristic's to the order found, bounds never above the final makespan and the
+/// last one the plan's bound.
+#[test]
+fn progress_reports_ever_shorter_schedules_and_valid_bounds() {
+    for name in ["cross12", "hub12", "radial12"] {
+        let fleet = scenario(name);
+        let events = std::sync::Mutex::new(Vec::new());
+        let p = plan(&fleet, &config(), &|e| events.lock().expect("lock").push(e))
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        let events = events.into_inner().expect("lock");
+        let stages: Vec<Stage> = events
+            .iter()
+            .filter_map(|e| match e {
+                Progress::Stage(s) => Some(*s),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            stages,
+            [
+                Stage::Zones,
+                Stage::Heuristic,
+                Stage::Order,
+                Stage::Bound,
+                Stage::Profiles
+            ],
+            "{name}"
+        );
+        let schedules: Vec<f64> = events
+            .iter()
+            .filter_map(|e| match e {
+                Progress::Schedule(m) => Some(*m),
+                _ => None,
+            })
+            .collect();
+        assert!(schedules.len() >= 2, "{name}: {schedules:?}");
+        assert_eq!(Some(schedules[0]), p.heuristic_makespan, "{name}");
+        assert!(
+            schedules.windows(2).all(|w| w[1] < w[0]),
+            "{name}: {schedules:?}"
+        );
+        let last = schedules[schedules.len() - 1];
+        assert!(
+            (last - p.order.makespan).abs() < 1e-6,
+            "{name}: {last} vs {}",
+            p.order.makespan
+        );
+        let bounds: Vec<f64> = events
+            .iter()
+            .filter_map(|e| match e {
+                Progress::Bound(b) => Some(*b),
+                _ => None,
+            })
+            .collect();
+        assert!(!bounds.is_empty(), "{name}");
+        assert!(
+            bounds.iter().all(|b| *b <= p.schedule.makespan + 1e-6),
+            "{name}"
+        );
+        assert!(
+            (bounds[bounds.len() - 1] - p.lower_bound).abs() < 1e-6,
+            "{name}: {bounds:?} vs {}",
+            p.lower_bound
+        );
+    }
 }

@@ -459,7 +459,20 @@ pub fn search_free_zones(
     keep: &PartialOrder,
     deadline: Instant,
 ) -> FreeZoneSearch {
-    search(problem, keep, deadline, None)
+    search(problem, keep, deadline, None, &|_| {})
+}
+
+/// [`search_free_zones`] for schedules better than `start` (when given; `best` is then `None`
+/// if there is none), telling `on_better` the makespan of every schedule shorter than the ones
+/// before (a progress display, the time to a good schedule).
+pub fn search_free_zones_reporting(
+    problem: &CoordinationProblem,
+    keep: &PartialOrder,
+    deadline: Instant,
+    start: Option<&Assignment>,
+    on_better: &(dyn Fn(f64) + Sync),
+) -> FreeZoneSearch {
+    search(problem, keep, deadline, start.map(objective_of), on_better)
 }
 
 /// [`search_free_zones`], finding only schedules better than `beat` when given.
@@ -468,6 +481,7 @@ fn search(
     keep: &PartialOrder,
     deadline: Instant,
     beat: Option<(f64, f64)>,
+    on_better: &(dyn Fn(f64) + Sync),
 ) -> FreeZoneSearch {
     let graph = Graph::new(problem, keep);
     let open_pairs: Vec<usize> = (0..problem.pairs.len())
@@ -502,6 +516,9 @@ fn search(
         let Some((try_first, alternative)) =
             graph.first_conflict(&open_pairs, &open_obstacles, &times)
         else {
+            if to_beat.is_none_or(|b| value.0 < b.0 - TIME_TOLERANCE) {
+                on_better(value.0);
+            }
             best = Some((value, times));
             continue;
         };
@@ -597,7 +614,7 @@ pub fn improve_critical_path(
                 }
             }
             let current = objective_of(&best);
-            let outcome = search(problem, &open, deadline, Some(current));
+            let outcome = search(problem, &open, deadline, Some(current), &|_| {});
             if let Some(assignment) = outcome.best {
                 best = assignment;
                 steps += 1;

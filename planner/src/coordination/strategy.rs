@@ -2,7 +2,7 @@
 //! the MILP takes over when the search is not exhausted.
 
 use super::lp::{SolveError, SolveSettings, SolveStatus};
-use super::precedence::search_free_zones;
+use super::precedence::search_free_zones_reporting;
 use super::{Assignment, CoordinationProblem, CoordinationSolution, PartialOrder};
 use std::time::Instant;
 
@@ -11,18 +11,22 @@ use std::time::Instant;
 /// the MILP, exactly, without a solver; an exhausted search proves its optimum, or that there
 /// is none); if it is not exhausted by then, the MILP for the rest of the time, started from
 /// the best schedule found so far (or `start`) with its makespan as the horizon. Same contract
-/// as [`CoordinationProblem::solve`].
+/// as [`CoordinationProblem::solve`]; `on_schedule` is told the makespan of every better
+/// schedule the search finds, and of the MILP's when it beats them.
 pub fn solve_exactly(
     problem: &CoordinationProblem,
     horizon: f64,
     start: Option<&Assignment>,
     settings: &SolveSettings,
+    on_schedule: &(dyn Fn(f64) + Sync),
 ) -> Result<CoordinationSolution, SolveError> {
     let started = Instant::now();
-    let found = search_free_zones(
+    let found = search_free_zones_reporting(
         problem,
         &PartialOrder::open(problem),
         started + settings.time_limit / 2,
+        start,
+        on_schedule,
     );
     let binaries = problem.free_zone_count();
     let incumbent = match (found.best, start) {
@@ -37,7 +41,18 @@ pub fn solve_exactly(
                 binaries,
             });
         }
-        (None, _) if found.complete => return Err(SolveError::Infeasible),
+        // Nothing beats the start: it is optimal.
+        (None, Some(s)) if found.complete => {
+            return Ok(CoordinationSolution {
+                makespan: s.makespan(),
+                assignment: s.clone(),
+                status: SolveStatus::Optimal,
+                best_bound: Some(s.makespan()),
+                elapsed: started.elapsed(),
+                binaries,
+            });
+        }
+        (None, None) if found.complete => return Err(SolveError::Infeasible),
         (Some(best), Some(s)) if s.makespan() < best.makespan() => Some(s.clone()),
         (Some(best), _) => Some(best),
         (None, s) => s.cloned(),
@@ -61,10 +76,15 @@ pub fn solve_exactly(
     ) {
         // The MILP may end worse than the search's schedule (a start it did not use).
         (Ok(milp), Some(a)) if milp.makespan > a.makespan() + 1e-9 => Ok(kept(a, milp.best_bound)),
-        (Ok(milp), _) => Ok(CoordinationSolution {
-            elapsed: started.elapsed(),
-            ..milp
-        }),
+        (Ok(milp), incumbent) => {
+            if incumbent.is_none_or(|a| milp.makespan < a.makespan() - 1e-9) {
+                on_schedule(milp.makespan);
+            }
+            Ok(CoordinationSolution {
+                elapsed: started.elapsed(),
+                ..milp
+            })
+        }
         (Err(SolveError::NoSolutionInTime), Some(a)) => Ok(kept(a, None)),
         (Err(e), _) => Err(e),
     }
