@@ -143,19 +143,55 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
     Ok(out)
 }
 
+/// Request `k` of `count` in the replanning benchmark: its switch time (spread over `horizon`
+/// from 2 s on) and its path changes, sideways detours of one robot (every third request
+/// three) from where each is just before the switch; empty if none has a straight stretch
+/// ahead to detour along.
+pub fn replan_request(
+    running: &crate::replan::RunningPlan,
+    k: usize,
+    count: usize,
+    horizon: f64,
+) -> (f64, Vec<crate::replan::PathChange>) {
+    use crate::replan::PathChange;
+    use crate::synthetic::{DetourShape, detour_path};
+    let n = running.fleet.robots.len();
+    let t_s = 2.0 + horizon * k as f64 / count as f64;
+    let picks: Vec<usize> = if k % 3 == 2 {
+        vec![k % n, (k + 4) % n, (k + 8) % n]
+    } else {
+        vec![(k * 5) % n]
+    };
+    let changes = picks
+        .iter()
+        .filter_map(|&i| {
+            let robot = &running.fleet.robots[i];
+            let s = running.state_at(i, t_s - 0.1).s;
+            let angle = if k.is_multiple_of(2) { 0.3 } else { -0.3 };
+            let shape = DetourShape::for_robot(robot, angle);
+            (0..60)
+                .find_map(|j| detour_path(&robot.body.path, s, 2.5 + 0.5 * j as f64, &shape))
+                .map(|path| PathChange {
+                    robot: robot.body.id.clone(),
+                    path,
+                })
+        })
+        .collect();
+    (t_s, changes)
+}
+
 /// The replanning benchmark: for each scenario, `count` path changes (sideways detours of one
 /// or three robots from where they are, at spread-out switch times, each joined to the
 /// previous result), timed in process. Prints per-stage medians and percentiles of accepted
 /// replans, how many the model refused, and the final makespan against a from-scratch plan
-/// of the same final paths.
+/// of the same final paths, and how many replans needed robots planned ready to stop.
 pub fn run_replan(
     scenarios: &[PathBuf],
     count: usize,
     budget: crate::replan::OrderBudget,
     config: &PlanConfig,
 ) -> Result<String, String> {
-    use crate::replan::{PathChange, RunningPlan, replan};
-    use crate::synthetic::{DetourShape, detour_path};
+    use crate::replan::{RunningPlan, replan};
     let mut out = String::new();
     let _ = writeln!(
         out,
@@ -166,46 +202,23 @@ pub fn run_replan(
     );
     let _ = writeln!(
         out,
-        "| scenario | accepted | refused | total p50 | p90 | max | zones p50 | order p50 | order max | check p50 | running order kept | won back by local search | makespan replanned | from scratch |"
+        "| scenario | accepted | refused | total p50 | p90 | max | zones p50 | order p50 | order max | check p50 | running order kept | won back by local search | ready to stop | makespan replanned | from scratch |"
     );
     let _ = writeln!(
         out,
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for path in scenarios {
         let fleet = Fleet::load(path).map_err(|e| e.to_string())?;
         let plan = crate::schedule::plan(&fleet, config, &|_| {}).map_err(|e| e.to_string())?;
         let mut running = RunningPlan::new(fleet.clone(), &plan, config.clone());
-        let n = fleet.robots.len();
         let (mut totals, mut zones, mut orders, mut checks) = (vec![], vec![], vec![], vec![]);
         let mut refused = 0;
-        let (mut kept, mut won_back, mut proven) = (0, 0.0, 0);
+        let (mut kept, mut won_back, mut proven, mut ready) = (0, 0.0, 0, 0);
         let mut reasons: std::collections::BTreeMap<String, usize> = Default::default();
         let horizon = plan.schedule.makespan * 0.6;
         for k in 0..count {
-            let t_s = 2.0 + horizon * k as f64 / count as f64;
-            let picks: Vec<usize> = if k % 3 == 2 {
-                vec![k % n, (k + 4) % n, (k + 8) % n]
-            } else {
-                vec![(k * 5) % n]
-            };
-            let changes: Vec<PathChange> = picks
-                .iter()
-                .filter_map(|&i| {
-                    let robot = &running.fleet.robots[i];
-                    let s = running.state_at(i, t_s - 0.1).s;
-                    let angle = if k % 2 == 0 { 0.3 } else { -0.3 };
-                    let shape = DetourShape::for_robot(robot, angle);
-                    (0..60)
-                        .find_map(|j| {
-                            detour_path(&robot.body.path, s, 2.5 + 0.5 * j as f64, &shape)
-                        })
-                        .map(|path| PathChange {
-                            robot: robot.body.id.clone(),
-                            path,
-                        })
-                })
-                .collect();
+            let (t_s, changes) = replan_request(&running, k, count, horizon);
             if changes.is_empty() {
                 continue;
             }
@@ -216,6 +229,7 @@ pub fn run_replan(
                     zones.push(done.times.zones.as_secs_f64() * 1e3);
                     orders.push(done.times.order.as_secs_f64() * 1e3);
                     checks.push(done.times.check.as_secs_f64() * 1e3);
+                    ready += usize::from(!done.ready_to_stop.is_empty());
                     if let Some(search) = done.order_search {
                         kept += usize::from(search.kept_running_order);
                         won_back += search.first_makespan - search.improved_makespan;
@@ -250,7 +264,7 @@ pub fn run_replan(
             .map_or(String::new(), |s| s.to_string_lossy().into_owned());
         let _ = writeln!(
             out,
-            "| {name} | {accepted} | {refused} | {:.1} ms | {:.1} ms | {:.1} ms | {:.1} ms | {:.2} ms | {:.2} ms | {:.1} ms | {kept} of {accepted} | {won_back:.3} s in all; {proven} of {accepted} proven optimal | {:.3} s | {scratch} |",
+            "| {name} | {accepted} | {refused} | {:.1} ms | {:.1} ms | {:.1} ms | {:.1} ms | {:.2} ms | {:.2} ms | {:.1} ms | {kept} of {accepted} | {won_back:.3} s in all; {proven} of {accepted} proven optimal | {ready} of {accepted} | {:.3} s | {scratch} |",
             q(&mut totals, 0.5),
             q(&mut totals, 0.9),
             q(&mut totals, 1.0),

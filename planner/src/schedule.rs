@@ -249,6 +249,9 @@ pub struct WarmStart {
     /// Per robot, the arc length it will pass whatever the schedule says
     /// ([`Segmentation::committed`]; empty: none).
     pub committed: Vec<f64>,
+    /// Per robot, whether its setpoint windows come from
+    /// [`crate::timing::ready_to_stop_speeds`] (empty: none does).
+    pub ready_to_stop: Vec<bool>,
 }
 
 /// How a replan's order search went.
@@ -297,14 +300,29 @@ pub fn plan_with_zones(
     let mut times = StageTimes::default();
     progress(Progress::Stage(Stage::Zones));
     let started = Instant::now();
-    let (zones, keep, committed) = match warm {
-        Some(w) => (w.zones, Some((w.keep, w.improve)), w.committed),
-        None => (compute_zones(fleet, &config.zones), None, Vec::new()),
+    let (zones, keep, committed, ready_to_stop) = match warm {
+        Some(w) => (
+            w.zones,
+            Some((w.keep, w.improve)),
+            w.committed,
+            w.ready_to_stop,
+        ),
+        None => (
+            compute_zones(fleet, &config.zones),
+            None,
+            Vec::new(),
+            Vec::new(),
+        ),
     };
     let segments = Segmentation::committed(fleet, &zones, &committed);
     times.zones = started.elapsed();
 
-    let setpoint = CoordinationProblem::new(fleet, &segments, TimingModel::Setpoint)?;
+    let setpoint = CoordinationProblem::ready_to_stop(
+        fleet,
+        &segments,
+        TimingModel::Setpoint,
+        &ready_to_stop,
+    )?;
     progress(Progress::Stage(Stage::Heuristic));
     let started = Instant::now();
     // A replan's order search needs neither a horizon nor a MIP start.

@@ -7,6 +7,7 @@
 
 mod common;
 
+use kinofleet_planner::bench::replan_request;
 use kinofleet_planner::check::{check, check_from};
 use kinofleet_planner::replan::{
     Measured, OrderBudget, PathChange, ReplanError, RunningPlan, replan, replan_measured,
@@ -491,4 +492,33 @@ fn a_rerouted_robot_keeps_its_zones_on_the_path_it_keeps() {
             "{name}: zones before the detour at {kept:.2} m"
         );
     }
+}
+
+/// The replanning benchmark's thirty requests on radial12, each joined to the last: with the
+/// largest boundary speeds alone, four of them had no schedule (a robot moving at the switch
+/// with no segment to wait in before the zone it had to yield at). Now every one is accepted,
+/// some by planning a moving robot ready to stop, and every joined schedule keeps the past,
+/// is continuous at the switch and passes the independent check.
+#[test]
+fn a_moving_robot_that_cannot_wait_at_full_speed_is_planned_ready_to_stop() {
+    let mut run = running("radial12");
+    let count = 30;
+    let horizon = run.schedule.makespan * 0.6;
+    let mut ready = Vec::new();
+    for k in 0..count {
+        let (t_s, changes) = replan_request(&run, k, count, horizon);
+        if changes.is_empty() {
+            continue;
+        }
+        let done = replan(&run, &changes, t_s, budget())
+            .unwrap_or_else(|e| panic!("request {k} at t = {t_s:.2}: {e}"));
+        assert_joined(&run, &done.running, t_s);
+        ready.extend(done.ready_to_stop.iter().map(|id| (k, id.clone())));
+        run = done.running;
+    }
+    assert!(
+        !ready.is_empty(),
+        "no request needed the fallback: the test lost its case"
+    );
+    eprintln!("planned ready to stop: {ready:?}");
 }

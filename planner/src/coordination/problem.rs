@@ -13,7 +13,8 @@ use super::lp::SolveError;
 use super::precedence;
 use crate::segments::{ForcedOrder, SegmentRange, Segmentation};
 use crate::timing::{
-    Limits, MaxTime, ceiling_time, max_boundary_speeds, min_time, traversal_times,
+    Limits, MaxTime, ceiling_time, max_boundary_speeds, min_time, ready_to_stop_speeds,
+    traversal_times,
 };
 use crate::zones::Other;
 use kinofleet_shared::Fleet;
@@ -329,6 +330,18 @@ impl CoordinationProblem {
         segments: &Segmentation,
         model: TimingModel,
     ) -> Result<CoordinationProblem, ProblemError> {
+        Self::ready_to_stop(fleet, segments, model, &[])
+    }
+
+    /// [`CoordinationProblem::new`], with the setpoint windows of every robot `ready[i]` names
+    /// from [`ready_to_stop_speeds`] (a robot moving at a replan's switch that must be able to
+    /// wait); other models ignore `ready`.
+    pub fn ready_to_stop(
+        fleet: &Fleet,
+        segments: &Segmentation,
+        model: TimingModel,
+        ready: &[bool],
+    ) -> Result<CoordinationProblem, ProblemError> {
         let mut speeds = Vec::new();
         for (robot, segs) in fleet.robots.iter().zip(&segments.robots) {
             let v = max_boundary_speeds(segs.cuts(), &robot.dynamics.limits, robot.start_speed);
@@ -344,12 +357,17 @@ impl CoordinationProblem {
             .robots
             .iter()
             .zip(&segments.robots)
-            .map(|(robot, segs)| {
+            .enumerate()
+            .map(|(i, (robot, segs))| {
                 let l = &robot.dynamics.limits;
                 let cuts = segs.cuts();
                 let length = robot.body.path.length();
                 let n = segs.count();
-                let v = max_boundary_speeds(cuts, l, robot.start_speed);
+                let v = if model == TimingModel::Setpoint && ready.get(i) == Some(&true) {
+                    ready_to_stop_speeds(cuts, l, robot.start_speed)
+                } else {
+                    max_boundary_speeds(cuts, l, robot.start_speed)
+                };
                 // The ceiling models assume a start at rest; a moving start keeps only the
                 // always-valid v_max bound.
                 let moving = robot.start_speed > 0.0;

@@ -264,6 +264,10 @@ pub struct Replanned {
     pub zones_recomputed: usize,
     /// How the order search went, makespans in schedule time.
     pub order_search: Option<OrderSearch>,
+    /// Robots moving at the switch that the schedule has ready to stop before the zones ahead
+    /// (the fallback when no crossing order admits a schedule at their largest speeds; empty
+    /// otherwise).
+    pub ready_to_stop: Vec<String>,
 }
 
 /// Where a robot will be at the switch, from the executor's status (its commanded progress),
@@ -370,8 +374,9 @@ pub fn replan_measured(
         keep,
         improve: budget.improve,
         committed: remainder.committed(committed),
+        ready_to_stop: Vec::new(),
     };
-    let plan = plan_remainder(running, &remainder, warm, budget)?;
+    let (plan, ready_to_stop) = plan_remainder_or_stop(running, &remainder, warm, budget)?;
     times.order = plan.times.heuristic + plan.times.order + plan.times.bound;
     times.synthesis = plan.times.synthesis;
 
@@ -397,12 +402,77 @@ pub fn replan_measured(
         },
         switch_time: t_s,
         times,
+        ready_to_stop: ready_to_stop
+            .iter()
+            .map(|&i| remainder.fleet.robots[i].body.id.clone())
+            .collect(),
         order_search: plan.order_search.map(|k| OrderSearch {
             first_makespan: k.first_makespan + t_s,
             improved_makespan: k.improved_makespan + t_s,
             ..k
         }),
     })
+}
+
+/// Stage 4 with its fallback. If no crossing order admits a schedule, a robot moving at the
+/// switch may be what prevents one: at its largest speeds it has no segment to wait in before
+/// a zone it must yield at. Each moving robot is then planned ready to stop
+/// ([`crate::timing::ready_to_stop_speeds`]) alone, and the shortest schedule is kept; if none
+/// alone helps, all of them at once, then as few as still have a schedule (each dropped in
+/// turn while one remains). The fallback has the order search's budget once more.
+/// Returns the plan and the robots planned ready to stop (remainder indices).
+fn plan_remainder_or_stop(
+    running: &RunningPlan,
+    remainder: &remainder::Remainder,
+    warm: WarmStart,
+    budget: OrderBudget,
+) -> Result<(Plan, Vec<usize>), PlanError> {
+    // No order found; the start/goal rules' cycle is then only the likeliest explanation.
+    let refusal = match plan_remainder(running, remainder, warm.clone(), budget) {
+        Err(e @ (PlanError::NoCrossingOrder | PlanError::Infeasible(_))) => e,
+        other => return other.map(|p| (p, Vec::new())),
+    };
+    let deadline = Instant::now() + budget.search;
+    let robots = &remainder.fleet.robots;
+    let moving: Vec<usize> = (0..robots.len())
+        .filter(|&i| robots[i].start_speed > 0.0)
+        .collect();
+    let attempt = |ready: &[usize]| {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let mut warm = warm.clone();
+        warm.ready_to_stop = (0..robots.len()).map(|i| ready.contains(&i)).collect();
+        let budget = OrderBudget {
+            search: left,
+            ..budget
+        };
+        (!left.is_zero())
+            .then(|| plan_remainder(running, remainder, warm, budget).ok())
+            .flatten()
+    };
+    let mut best: Option<(Plan, Vec<usize>)> = None;
+    for &i in &moving {
+        if let Some(p) = attempt(&[i])
+            && best
+                .as_ref()
+                .is_none_or(|(b, _)| p.schedule.makespan < b.schedule.makespan)
+        {
+            best = Some((p, vec![i]));
+        }
+    }
+    if best.is_none() && moving.len() > 1 {
+        best = attempt(&moving).map(|plan| {
+            // Every robot ready to stop stops: keep only those the schedule needs.
+            let (mut plan, mut ready) = (plan, moving.clone());
+            for &r in &moving {
+                let fewer: Vec<usize> = ready.iter().copied().filter(|&x| x != r).collect();
+                if let Some(p) = attempt(&fewer) {
+                    (plan, ready) = (p, fewer);
+                }
+            }
+            (plan, ready)
+        });
+    }
+    best.ok_or(refusal)
 }
 
 /// Stage 4: the remainder planned by the planner's pipeline from the reused zones and the

@@ -13,7 +13,7 @@ pub mod synthesis;
 
 pub use bounds::{MaxTime, TimingError, TraversalTimes, max_time, min_time, traversal_times};
 pub use kinofleet_shared::dynamics::Limits;
-pub use speeds::{ceiling_time, max_boundary_speeds};
+pub use speeds::{ceiling_time, max_boundary_speeds, ready_to_stop_speeds};
 pub use synthesis::{CheckError, SegmentProfile, SynthesisError, check_profile, synthesize};
 
 /// Relative tolerance of feasibility tests and profile checks.

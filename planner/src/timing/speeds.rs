@@ -26,6 +26,35 @@ pub fn max_boundary_speeds(cuts: &[f64], l: &Limits, start_speed: f64) -> Vec<f6
     v
 }
 
+/// [`max_boundary_speeds`] lowered so that a robot starting at `start_speed` can stop at the
+/// first cut past its braking distance: speed 0 there, the braking curve to it before (and
+/// the forward pass again after). The segment ending at that cut then has no upper time
+/// limit: the robot can wait there as long as it must.
+///
+/// When to use: for a robot moving at a replan's switch that the largest speeds leave no way
+/// to be late enough for a zone ahead (every segment it drives before the zone too short to
+/// stop and start again in). It costs that robot a stop, so it is a fallback, not the default.
+pub fn ready_to_stop_speeds(cuts: &[f64], l: &Limits, start_speed: f64) -> Vec<f64> {
+    let mut v = max_boundary_speeds(cuts, l, start_speed);
+    let braking = start_speed * start_speed / (2.0 * l.d_max);
+    let Some(stop) = cuts
+        .iter()
+        .position(|&c| c >= braking - 1e-9)
+        .filter(|&k| k > 0)
+    else {
+        return v;
+    };
+    for k in 1..=stop {
+        let curve = (2.0 * l.d_max * (cuts[stop] - cuts[k])).max(0.0).sqrt();
+        v[k] = v[k].min(curve);
+    }
+    for k in stop + 1..cuts.len() {
+        let reach = (v[k - 1] * v[k - 1] + 2.0 * l.a_max * (cuts[k] - cuts[k - 1])).sqrt();
+        v[k] = v[k].min(reach);
+    }
+    v
+}
+
 /// Traversal time of `[s0, s1]` at the single-robot speed ceiling
 /// `vbar(s) = min(v_max, sqrt(2 a s), sqrt(2 d (L - s)))`: a valid lower bound on the time any
 /// schedule spends there (`planner/METHOD.md`, the tighter lower-bound model). Integrated in closed form.
@@ -105,6 +134,41 @@ mod tests {
             // additive over a split
             let split = ceiling_time(0.0, 3.3, length, &l) + ceiling_time(3.3, length, length, &l);
             assert!((split - whole).abs() < 1e-9);
+        }
+    }
+
+    /// A robot at full speed on a path cut every 0.4 m (shorter than it needs to stop and
+    /// start again) can wait in no segment at the largest speeds; ready to stop, it stops at
+    /// the first cut past its braking distance, every segment stays feasible and the one
+    /// ending there has no upper time limit.
+    #[test]
+    fn a_robot_ready_to_stop_can_wait_at_the_first_cut_past_its_braking_distance() {
+        use crate::timing::{MaxTime, traversal_times};
+        let l = Limits {
+            v_max: 1.0,
+            a_max: 0.5,
+            d_max: 0.5,
+        };
+        let cuts: Vec<f64> = (0..=25).map(|k| 0.4 * k as f64).collect();
+        let fast = max_boundary_speeds(&cuts, &l, 1.0);
+        let ready = ready_to_stop_speeds(&cuts, &l, 1.0);
+        let unbounded = |v: &[f64]| -> Vec<usize> {
+            (0..cuts.len() - 1)
+                .filter(|&k| {
+                    let t = traversal_times(cuts[k + 1] - cuts[k], v[k], v[k + 1], &l)
+                        .expect("feasible segment");
+                    t.max == MaxTime::Unbounded
+                })
+                .collect()
+        };
+        // Only the last segment (ending at rest at the goal) lets the fast robot wait.
+        assert_eq!(unbounded(&fast), vec![cuts.len() - 2]);
+        // Braking distance 1 m: the stop is the cut at 1.2 m.
+        assert_eq!(ready[3], 0.0);
+        assert_eq!(unbounded(&ready)[0], 2);
+        assert_eq!(ready[0], 1.0);
+        for (r, f) in ready.iter().zip(&fast) {
+            assert!(r <= f);
         }
     }
 
