@@ -528,6 +528,7 @@ impl Server {
         self.schedule_id = id;
         self.last_switch_ns = switch_ns;
         self.running = done.running;
+        let ready_to_stop = done.ready_to_stop;
         self.remember(id, changes);
         let mut stage_ns = [0u64; 8];
         let ns = |d: Duration| d.as_nanos() as u64;
@@ -538,6 +539,14 @@ impl Server {
         stage_ns[ReplanStage::Check as usize] = ns(done.times.check);
         stage_ns[ReplanStage::Publish as usize] = ns(published);
         stage_ns[ReplanStage::Total as usize] = ns(received.elapsed());
+        let note = if ready_to_stop.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "robots planned ready to stop (no crossing order at their largest speeds): {}",
+                ready_to_stop.join(", ")
+            )
+        };
         Ok(ReplanResponseMsg {
             version: MESSAGE_VERSION,
             outcome: REPLAN_ACCEPTED,
@@ -552,7 +561,8 @@ impl Server {
             merged: changes.len() as u32,
             reason_len: 0,
             reason: [0; MAX_REASON],
-        })
+        }
+        .with_reason(&note))
     }
 }
 

@@ -82,7 +82,7 @@ pub fn describe_answer(answer: &ReplanResponseMsg) -> String {
     let ms = |stage: ReplanStage| answer.stage_ns[stage as usize] as f64 / 1e6;
     if answer.outcome == REPLAN_ACCEPTED {
         format!(
-            "replan accepted: schedule {} takes over at t = {:.3} s (monotonic {} ns), makespan {:.3} s; {} request(s) merged; zones {} reused, {} recomputed; prepare {:.1} ms, zones {:.1} ms, order {:.1} ms, profiles {:.1} ms, check {:.1} ms, publish {:.1} ms, total {:.1} ms",
+            "replan accepted: schedule {} takes over at t = {:.3} s (monotonic {} ns), makespan {:.3} s; {} request(s) merged; zones {} reused, {} recomputed; prepare {:.1} ms, zones {:.1} ms, order {:.1} ms, profiles {:.1} ms, check {:.1} ms, publish {:.1} ms, total {:.1} ms{}",
             answer.schedule_id,
             answer.switch_time,
             answer.switch_ns,
@@ -97,6 +97,10 @@ pub fn describe_answer(answer: &ReplanResponseMsg) -> String {
             ms(ReplanStage::Check),
             ms(ReplanStage::Publish),
             ms(ReplanStage::Total),
+            match answer.reason() {
+                "" => String::new(),
+                note => format!("; {note}"),
+            }
         )
     } else {
         format!(

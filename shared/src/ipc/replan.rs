@@ -95,14 +95,15 @@ pub struct ReplanResponseMsg {
     pub merged: u32,
     /// Used bytes of `reason`.
     pub reason_len: u32,
-    /// Why it was refused (UTF-8), or empty.
+    /// Why it was refused (UTF-8); on an accepted replan a note for the operator (robots
+    /// planned ready to stop), or empty.
     pub reason: [u8; MAX_REASON],
 }
 
 impl ReplanResponseMsg {
     /// A refusal of `request_id` for `reason` (cut at [`MAX_REASON`] bytes on a char boundary).
     pub fn refused(request_id: u64, makespan: f64, reason: &str) -> ReplanResponseMsg {
-        let mut msg = ReplanResponseMsg {
+        ReplanResponseMsg {
             version: MESSAGE_VERSION,
             outcome: REPLAN_REFUSED,
             request_id,
@@ -116,14 +117,20 @@ impl ReplanResponseMsg {
             merged: 1,
             reason_len: 0,
             reason: [0; MAX_REASON],
-        };
+        }
+        .with_reason(reason)
+    }
+
+    /// This answer with `reason` as its text (cut at [`MAX_REASON`] bytes on a char boundary).
+    pub fn with_reason(mut self, reason: &str) -> ReplanResponseMsg {
         let mut end = reason.len().min(MAX_REASON);
         while !reason.is_char_boundary(end) {
             end -= 1;
         }
-        msg.reason[..end].copy_from_slice(&reason.as_bytes()[..end]);
-        msg.reason_len = end as u32;
-        msg
+        self.reason = [0; MAX_REASON];
+        self.reason[..end].copy_from_slice(&reason.as_bytes()[..end]);
+        self.reason_len = end as u32;
+        self
     }
 
     /// The refusal reason as text.
