@@ -26,34 +26,46 @@ pub fn max_boundary_speeds(cuts: &[f64], l: &Limits, start_speed: f64) -> Vec<f6
     v
 }
 
-/// [`max_boundary_speeds`] lowered so that a robot starting at `start_speed` can stop at the
-/// first cut past its braking distance: speed 0 there, the braking curve to it before (and
-/// the forward pass again after). The segment ending at that cut then has no upper time
-/// limit: the robot can wait there as long as it must.
+/// [`max_boundary_speeds`] lowered so that a robot starting at `start_speed` can stop before
+/// the first cut `c` past its braking distance `b`, and wait there: it brakes as hard as it may
+/// from the start (the braking curve `v^2 = v0^2 - 2 d s` at every cut before `c`), stops at
+/// `b` if it must wait, and passes `c` at no more than `sqrt(STOP_MARGIN * 2 a (c - b))` (what it
+/// can reach again from rest at `b`); the forward pass after `c` again. The segment ending at
+/// `c` then has no upper time limit.
 ///
 /// When to use: for a robot moving at a replan's switch that the largest speeds leave no way
 /// to be late enough for a zone ahead (every segment it drives before the zone too short to
-/// stop and start again in). It costs that robot a stop, so it is a fallback, not the default.
+/// stop and start again in). It costs that robot time, so it is a fallback, not the default.
 pub fn ready_to_stop_speeds(cuts: &[f64], l: &Limits, start_speed: f64) -> Vec<f64> {
     let mut v = max_boundary_speeds(cuts, l, start_speed);
     let braking = start_speed * start_speed / (2.0 * l.d_max);
-    let Some(stop) = cuts
+    let Some(k) = cuts
         .iter()
         .position(|&c| c >= braking - 1e-9)
         .filter(|&k| k > 0)
     else {
         return v;
     };
-    for k in 1..=stop {
-        let curve = (2.0 * l.d_max * (cuts[stop] - cuts[k])).max(0.0).sqrt();
-        v[k] = v[k].min(curve);
+    for j in 1..k {
+        let curve = (start_speed * start_speed - 2.0 * l.d_max * cuts[j])
+            .max(0.0)
+            .sqrt();
+        v[j] = v[j].min(curve);
     }
-    for k in stop + 1..cuts.len() {
-        let reach = (v[k - 1] * v[k - 1] + 2.0 * l.a_max * (cuts[k] - cuts[k - 1])).sqrt();
-        v[k] = v[k].min(reach);
+    let restart = (STOP_MARGIN * 2.0 * l.a_max * (cuts[k] - braking))
+        .max(0.0)
+        .sqrt();
+    v[k] = v[k].min(restart);
+    for j in k + 1..cuts.len() {
+        let reach = (v[j - 1] * v[j - 1] + 2.0 * l.a_max * (cuts[j] - cuts[j - 1])).sqrt();
+        v[j] = v[j].min(reach);
     }
     v
 }
+
+/// The share of the room past its braking distance a robot ready to stop counts on for
+/// starting again: a little slack, so the stop fits whatever the rounding.
+const STOP_MARGIN: f64 = 0.99;
 
 /// Traversal time of `[s0, s1]` at the single-robot speed ceiling
 /// `vbar(s) = min(v_max, sqrt(2 a s), sqrt(2 d (L - s)))`: a valid lower bound on the time any
@@ -138,11 +150,11 @@ mod tests {
     }
 
     /// A robot at full speed on a path cut every 0.4 m (shorter than it needs to stop and
-    /// start again) can wait in no segment at the largest speeds; ready to stop, it stops at
-    /// the first cut past its braking distance, every segment stays feasible and the one
-    /// ending there has no upper time limit.
+    /// start again) can wait in no segment at the largest speeds; ready to stop, it can in the
+    /// segment ending at the first cut past its braking distance, and every segment stays
+    /// feasible.
     #[test]
-    fn a_robot_ready_to_stop_can_wait_at_the_first_cut_past_its_braking_distance() {
+    fn a_robot_ready_to_stop_can_wait_before_the_first_cut_past_its_braking_distance() {
         use crate::timing::{MaxTime, traversal_times};
         let l = Limits {
             v_max: 1.0,
@@ -163,10 +175,15 @@ mod tests {
         };
         // Only the last segment (ending at rest at the goal) lets the fast robot wait.
         assert_eq!(unbounded(&fast), vec![cuts.len() - 2]);
-        // Braking distance 1 m: the stop is the cut at 1.2 m.
-        assert_eq!(ready[3], 0.0);
+        // Braking distance 1 m, the next cut at 1.2 m: braking hard from the start (at 0.4 m
+        // and 0.8 m on the braking curve), it can stop at 1 m and still pass 1.2 m at
+        // sqrt(0.99 * 2 * 0.5 * 0.2) m/s; it can wait in [0.8, 1.2] m.
+        assert!((ready[1] - 0.6_f64.sqrt()).abs() < 1e-12);
+        assert!((ready[2] - 0.2_f64.sqrt()).abs() < 1e-12);
+        assert!((ready[3] - (0.99_f64 * 0.2).sqrt()).abs() < 1e-12);
         assert_eq!(unbounded(&ready)[0], 2);
         assert_eq!(ready[0], 1.0);
+        assert_eq!(ready[10], 1.0);
         for (r, f) in ready.iter().zip(&fast) {
             assert!(r <= f);
         }
