@@ -26,5 +26,7 @@ pub mod segments;
 pub mod serve;
 pub mod svg;
 pub mod synthetic;
+#[cfg(test)]
+mod test_support;
 pub mod timing;
 pub mod zones;

@@ -536,13 +536,14 @@ fn progress_reports_ever_shorter_schedules_and_valid_bounds() {
         let p = plan(&fleet, &config(), &|e| events.lock().expect("lock").push(e))
             .unwrap_or_else(|e| panic!("{name}: {e}"));
         let events = events.into_inner().expect("lock");
-        let stages: Vec<Stage> = events
-            .iter()
-            .filter_map(|e| match e {
-                Progress::Stage(s) => Some(*s),
-                _ => None,
-            })
-            .collect();
+        let (mut stages, mut schedules, mut bounds) = (Vec::new(), Vec::new(), Vec::new());
+        for event in &events {
+            match *event {
+                Progress::Stage(s) => stages.push(s),
+                Progress::Schedule(m) => schedules.push(m),
+                Progress::Bound(b) => bounds.push(b),
+            }
+        }
         assert_eq!(
             stages,
             [
@@ -554,13 +555,6 @@ fn progress_reports_ever_shorter_schedules_and_valid_bounds() {
             ],
             "{name}"
         );
-        let schedules: Vec<f64> = events
-            .iter()
-            .filter_map(|e| match e {
-                Progress::Schedule(m) => Some(*m),
-                _ => None,
-            })
-            .collect();
         assert!(schedules.len() >= 2, "{name}: {schedules:?}");
         assert_eq!(Some(schedules[0]), p.heuristic_makespan, "{name}");
         assert!(
@@ -573,13 +567,6 @@ fn progress_reports_ever_shorter_schedules_and_valid_bounds() {
             "{name}: {last} vs {}",
             p.order.makespan
         );
-        let bounds: Vec<f64> = events
-            .iter()
-            .filter_map(|e| match e {
-                Progress::Bound(b) => Some(*b),
-                _ => None,
-            })
-            .collect();
         assert!(!bounds.is_empty(), "{name}");
         assert!(
             bounds.iter().all(|b| *b <= p.schedule.makespan + 1e-6),

@@ -329,13 +329,8 @@ mod tests {
     /// alone, and is reached when the jobs are all alike.
     #[test]
     fn the_one_machine_bound_lies_below_every_sequence() {
-        let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
-        let mut uniform = |lo: f64, hi: f64| {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            lo + (hi - lo) * (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::test_support::Uniform(0x9e37_79b9_7f4a_7c15_u64);
+        let mut uniform = |lo: f64, hi: f64| rng.next(lo, hi);
         for case in 0..20_000 {
             let n = 1 + case % 6;
             let jobs: Vec<Job> = (0..n)

@@ -467,13 +467,8 @@ mod tests {
     /// constant-acceleration time, and its tangents stay below it.
     #[test]
     fn t_min_is_convex_in_the_squared_end_speeds() {
-        let mut seed = 0x2545_f491_4f6c_dd1d_u64;
-        let mut uniform = |lo: f64, hi: f64| {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            lo + (hi - lo) * (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::test_support::Uniform(0x2545_f491_4f6c_dd1d_u64);
+        let mut uniform = |lo: f64, hi: f64| rng.next(lo, hi);
         for _ in 0..200_000 {
             let l = Limits {
                 v_max: uniform(0.3, 3.0),
