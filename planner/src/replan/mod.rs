@@ -376,7 +376,13 @@ pub fn replan_measured(
         committed: remainder.committed(committed),
         ready_to_stop: Vec::new(),
     };
-    let (plan, ready_to_stop) = plan_remainder_or_stop(running, &remainder, warm, budget)?;
+    // A held robot (measured standing) may be released before the switch; a schedule that
+    // needs others ready to stop around it then fails at its take-over, so the fallback is
+    // kept for fleets where no robot is held.
+    let held = measured
+        .iter()
+        .any(|m| matches!(m, Some(Measured::Standing { .. })));
+    let (plan, ready_to_stop) = plan_remainder_or_stop(running, &remainder, warm, budget, !held)?;
     times.order = plan.times.heuristic + plan.times.order + plan.times.bound;
     times.synthesis = plan.times.synthesis;
 
@@ -420,18 +426,23 @@ pub fn replan_measured(
 /// ([`crate::timing::ready_to_stop_speeds`]) alone, and the shortest schedule is kept; if none
 /// alone helps, all of them at once, then as few as still have a schedule (each dropped in
 /// turn while one remains). The fallback has the order search's budget once more.
-/// Returns the plan and the robots planned ready to stop (remainder indices).
+/// Returns the plan and the robots planned ready to stop (remainder indices); without
+/// `fallback`, only the first plan.
 fn plan_remainder_or_stop(
     running: &RunningPlan,
     remainder: &remainder::Remainder,
     warm: WarmStart,
     budget: OrderBudget,
+    fallback: bool,
 ) -> Result<(Plan, Vec<usize>), PlanError> {
     // No order found; the start/goal rules' cycle is then only the likeliest explanation.
     let refusal = match plan_remainder(running, remainder, warm.clone(), budget) {
         Err(e @ (PlanError::NoCrossingOrder | PlanError::Infeasible(_))) => e,
         other => return other.map(|p| (p, Vec::new())),
     };
+    if !fallback {
+        return Err(refusal);
+    }
     let deadline = Instant::now() + budget.search;
     let robots = &remainder.fleet.robots;
     let moving: Vec<usize> = (0..robots.len())
