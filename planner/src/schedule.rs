@@ -323,46 +323,9 @@ pub fn plan_with_zones(
         TimingModel::Setpoint,
         &ready_to_stop,
     )?;
-    progress(Progress::Stage(Stage::Heuristic));
-    let started = Instant::now();
-    // A replan's order search needs neither a horizon nor a MIP start.
-    let heuristic = match keep {
-        Some(_) => None,
-        None => greedy_schedule(&setpoint),
-    };
-    times.heuristic = started.elapsed();
-    if let Some(h) = &heuristic {
-        progress(Progress::Schedule(h.makespan()));
-    }
-    // The bound does not depend on the order chosen: given a schedule to start from, it is
-    // proven on the other core while the order is searched.
-    let (chosen, bound) = std::thread::scope(|scope| {
-        let beside = heuristic
-            .as_ref()
-            .map(|h| scope.spawn(|| timed_bound(fleet, &segments, h, config, progress)));
-        let chosen = choose_order(
-            fleet,
-            &segments,
-            &setpoint,
-            heuristic.as_ref(),
-            keep,
-            config,
-            progress,
-            &mut times,
-        );
-        progress(Progress::Stage(Stage::Bound));
-        let bound = match (beside, &chosen) {
-            (Some(handle), _) => handle
-                .join()
-                .unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
-            (None, Ok(c)) => timed_bound(fleet, &segments, &c.timed, config, progress),
-            (None, Err(_)) => Ok(Default::default()),
-        };
-        (chosen, bound)
-    });
-    let chosen = chosen?;
-    let ((bound, structural_bound), bound_time) = bound?;
-    times.bound = bound_time;
+    let (chosen, (bound, structural_bound)) = order_and_bound(
+        fleet, &segments, &setpoint, keep, config, progress, &mut times,
+    )?;
 
     progress(Progress::Stage(Stage::Profiles));
     let started = Instant::now();
@@ -561,6 +524,59 @@ fn choose_order(
         heuristic_makespan: heuristic.map(Assignment::makespan),
         search,
     })
+}
+
+/// Stages heuristic, order and bound. The heuristic schedule comes first (from scratch only:
+/// a replan's order search needs neither a horizon nor a MIP start). The bound does not depend
+/// on the order chosen, so given that schedule to start from it is proven on the other core
+/// while the order is searched.
+fn order_and_bound(
+    fleet: &Fleet,
+    segments: &Segmentation,
+    setpoint: &CoordinationProblem,
+    keep: Option<(Vec<Option<bool>>, Duration)>,
+    config: &PlanConfig,
+    progress: &(dyn Fn(Progress) + Sync),
+    times: &mut StageTimes,
+) -> Result<(ChosenOrder, (Option<CoordinationSolution>, f64)), PlanError> {
+    progress(Progress::Stage(Stage::Heuristic));
+    let started = Instant::now();
+    let heuristic = match keep {
+        Some(_) => None,
+        None => greedy_schedule(setpoint),
+    };
+    times.heuristic = started.elapsed();
+    if let Some(h) = &heuristic {
+        progress(Progress::Schedule(h.makespan()));
+    }
+    let (chosen, bound) = std::thread::scope(|scope| {
+        let beside = heuristic
+            .as_ref()
+            .map(|h| scope.spawn(|| timed_bound(fleet, segments, h, config, progress)));
+        let chosen = choose_order(
+            fleet,
+            segments,
+            setpoint,
+            heuristic.as_ref(),
+            keep,
+            config,
+            progress,
+            times,
+        );
+        progress(Progress::Stage(Stage::Bound));
+        let bound = match (beside, &chosen) {
+            (Some(handle), _) => handle
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
+            (None, Ok(c)) => timed_bound(fleet, segments, &c.timed, config, progress),
+            (None, Err(_)) => Ok(Default::default()),
+        };
+        (chosen, bound)
+    });
+    let chosen = chosen?;
+    let (bound, bound_time) = bound?;
+    times.bound = bound_time;
+    Ok((chosen, bound))
 }
 
 /// [`prove_bound`] from `start`, with its wall time.

@@ -472,7 +472,7 @@ fn plan_remainder_or_stop(
     }
     if best.is_none() && moving.len() > 1 {
         best = attempt(&moving).map(|plan| {
-            // Every robot ready to stop stops: keep only those the schedule needs.
+            // Every robot ready to stop slows down: keep only those the schedule needs.
             let (mut plan, mut ready) = (plan, moving.clone());
             for &r in &moving {
                 let fewer: Vec<usize> = ready.iter().copied().filter(|&x| x != r).collect();
