@@ -462,17 +462,19 @@ pub fn search_free_zones(
     search(problem, keep, deadline, None, &|_| {})
 }
 
-/// [`search_free_zones`] for schedules better than `start` (when given; `best` is then `None`
-/// if there is none), telling `on_better` the makespan of every schedule shorter than the ones
-/// before (a progress display, the time to a good schedule).
+/// [`search_free_zones`] among schedules no longer than `within` (a known schedule's makespan:
+/// everything longer is pruned, and the result is the same as without it if such a schedule
+/// exists), telling `on_better` the makespan of every schedule shorter than the ones before
+/// and than `within` (a progress display, the time to a good schedule).
 pub fn search_free_zones_reporting(
     problem: &CoordinationProblem,
     keep: &PartialOrder,
     deadline: Instant,
-    start: Option<&Assignment>,
+    within: Option<f64>,
     on_better: &(dyn Fn(f64) + Sync),
 ) -> FreeZoneSearch {
-    search(problem, keep, deadline, start.map(objective_of), on_better)
+    let beat = within.map(|makespan| (makespan, f64::INFINITY));
+    search(problem, keep, deadline, beat, on_better)
 }
 
 /// [`search_free_zones`], finding only schedules better than `beat` when given.

@@ -25,7 +25,7 @@ pub fn solve_exactly(
         problem,
         &PartialOrder::open(problem),
         started + settings.time_limit / 2,
-        start,
+        start.map(Assignment::makespan),
         on_schedule,
     );
     let binaries = problem.free_zone_count();
@@ -41,7 +41,7 @@ pub fn solve_exactly(
                 binaries,
             });
         }
-        // Nothing beats the start: it is optimal.
+        // Nothing within the start's makespan but the start itself (a rounding edge).
         (None, Some(s)) if found.complete => {
             return Ok(CoordinationSolution {
                 makespan: s.makespan(),
