@@ -15,7 +15,7 @@ use kinofleet_shared::Fleet;
 use kinofleet_shared::document::{SCHEDULE_FORMAT, ScheduleDoc};
 use kinofleet_shared::geometry::{Footprint, Placement};
 use kinofleet_shared::profile::{Profile, ProfileError};
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::fmt;
 
 pub mod trace;
@@ -354,81 +354,218 @@ type Placed = (Placement, [f64; 4], f64, [f64; 2]);
 /// robot. A pair is only tested where it can touch: while their bounding circles (radius
 /// around each reference point) are `gap` apart, the pair cannot meet for `gap / (v_a + v_b)`
 /// (the speed bounds of their reference points), so samples in that window are skipped; the
-/// result is the same as testing every sample.
+/// result is the same as testing every sample. Each pair waits in the calendar bucket of the
+/// first sample it must be tested at, so a sample costs the pairs due then, not every pair.
 fn sweep(movers: &[Mover<'_>], time_step: f64, from: f64) -> (Vec<Violation>, usize, f64) {
     let until = movers.iter().map(|m| m.motion.ends()).fold(0.0, f64::max);
     let from = from.clamp(0.0, until);
     let steps = ((until - from) / time_step).ceil() as usize + 1;
+    let calendar = Calendar {
+        from,
+        until,
+        time_step,
+        steps,
+    };
     let n = movers.len();
     let speeds: Vec<f64> = movers.iter().map(|m| m.motion.max_speed()).collect();
-    // Per pair `(i, j)` at `i * n + j`: its open overlap episode, and when to test it next.
-    let mut open: Vec<Option<Violation>> = vec![None; n * n];
-    let mut wake = vec![f64::NEG_INFINITY; n * n];
+    // Open overlap episodes by pair (ordered: the report is the same on every run).
+    let mut open: BTreeMap<(usize, usize), Violation> = BTreeMap::new();
+    let mut due: Vec<Vec<(usize, usize)>> = vec![Vec::new(); steps];
+    // Obstacles' fixed motions are the scenario's business, not the schedule's.
+    due[0] = (0..n)
+        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+        .filter(|&(i, j)| movers[i].is_robot || movers[j].is_robot)
+        .collect();
     let mut episodes = Vec::new();
     let mut placed: Vec<Option<Placed>> = vec![None; n];
     for step in 0..steps {
-        let t = (from + step as f64 * time_step).min(until);
+        let t = calendar.time(step);
         placed.iter_mut().for_each(|p| *p = None);
-        for i in 0..n {
-            for j in i + 1..n {
-                // Obstacles' fixed motions are the scenario's business, not the schedule's.
-                if (!movers[i].is_robot && !movers[j].is_robot) || t < wake[i * n + j] {
-                    continue;
-                }
-                let mut place = |k: usize| {
-                    *placed[k].get_or_insert_with(|| {
-                        let (pose, s) = movers[k].motion.place(t);
-                        let aabb = movers[k].footprint.world_aabb(&pose);
-                        (Placement::at(&pose), aabb, s, [pose.x, pose.y])
-                    })
-                };
-                let (pa, ba, sa, ca) = place(i);
-                let (pb, bb, sb, cb) = place(j);
-                let gap = (ca[0] - cb[0]).hypot(ca[1] - cb[1])
-                    - movers[i].footprint.radius()
-                    - movers[j].footprint.radius();
-                if gap > 0.0 {
-                    wake[i * n + j] = t + gap / (speeds[i] + speeds[j]);
-                }
-                let boxes_meet = ba[0] < bb[2] && bb[0] < ba[2] && ba[1] < bb[3] && bb[1] < ba[3];
-                let overlapping = gap <= 0.0
-                    && boxes_meet
-                    && Footprint::overlaps(movers[i].footprint, &pa, movers[j].footprint, &pb);
-                if overlapping {
-                    let depth =
-                        -Footprint::separation(movers[i].footprint, &pa, movers[j].footprint, &pb);
-                    let entry = open[i * n + j].get_or_insert_with(|| Violation::Overlap {
-                        a: movers[i].name.clone(),
-                        b: movers[j].name.clone(),
-                        from: t,
-                        until: t,
-                        depth,
-                        at: (sa, sb),
-                    });
-                    if let Violation::Overlap {
-                        until,
-                        depth: d,
-                        at,
-                        ..
-                    } = entry
-                    {
-                        *until = t;
-                        if depth > *d {
-                            *d = depth;
-                            *at = (sa, sb);
-                        }
+        for (i, j) in std::mem::take(&mut due[step]) {
+            let mut place = |k: usize| {
+                *placed[k].get_or_insert_with(|| {
+                    let (pose, s) = movers[k].motion.place(t);
+                    let aabb = movers[k].footprint.world_aabb(&pose);
+                    (Placement::at(&pose), aabb, s, [pose.x, pose.y])
+                })
+            };
+            let (pa, ba, sa, ca) = place(i);
+            let (pb, bb, sb, cb) = place(j);
+            let gap = (ca[0] - cb[0]).hypot(ca[1] - cb[1])
+                - movers[i].footprint.radius()
+                - movers[j].footprint.radius();
+            let wake = if gap > 0.0 {
+                t + gap / (speeds[i] + speeds[j])
+            } else {
+                t
+            };
+            if let Some(next) = calendar.first_step_at(wake, step + 1) {
+                due[next].push((i, j));
+            }
+            let boxes_meet = ba[0] < bb[2] && bb[0] < ba[2] && ba[1] < bb[3] && bb[1] < ba[3];
+            let overlapping = gap <= 0.0
+                && boxes_meet
+                && Footprint::overlaps(movers[i].footprint, &pa, movers[j].footprint, &pb);
+            if overlapping {
+                let depth =
+                    -Footprint::separation(movers[i].footprint, &pa, movers[j].footprint, &pb);
+                let entry = open.entry((i, j)).or_insert_with(|| Violation::Overlap {
+                    a: movers[i].name.clone(),
+                    b: movers[j].name.clone(),
+                    from: t,
+                    until: t,
+                    depth,
+                    at: (sa, sb),
+                });
+                if let Violation::Overlap {
+                    until,
+                    depth: d,
+                    at,
+                    ..
+                } = entry
+                {
+                    *until = t;
+                    if depth > *d {
+                        *d = depth;
+                        *at = (sa, sb);
                     }
-                } else if let Some(done) = open[i * n + j].take() {
-                    episodes.push(done);
                 }
+            } else if let Some(done) = open.remove(&(i, j)) {
+                episodes.push(done);
             }
         }
     }
-    episodes.extend(open.into_iter().flatten());
+    episodes.extend(open.into_values());
     episodes.sort_by(|x, y| match (x, y) {
         (Violation::Overlap { from: a, .. }, Violation::Overlap { from: b, .. }) => a.total_cmp(b),
         _ => std::cmp::Ordering::Equal,
     });
     episodes.truncate(MAX_EPISODES);
     (episodes, steps, until)
+}
+
+/// The sample times of a sweep: `from + k time_step`, the last one clamped to `until`.
+struct Calendar {
+    from: f64,
+    until: f64,
+    time_step: f64,
+    steps: usize,
+}
+
+impl Calendar {
+    /// The time of sample `step`.
+    fn time(&self, step: usize) -> f64 {
+        (self.from + step as f64 * self.time_step).min(self.until)
+    }
+
+    /// The first sample from `earliest` on whose time is at least `wake`, if any.
+    fn first_step_at(&self, wake: f64, earliest: usize) -> Option<usize> {
+        if wake.is_nan() || wake > self.until {
+            return None;
+        }
+        // The division's rounding is off by a sample at most; the loops settle it.
+        let guess = ((wake - self.from) / self.time_step).ceil().max(0.0) as usize;
+        let mut step = guess.clamp(earliest, self.steps);
+        while step < self.steps && self.time(step) < wake {
+            step += 1;
+        }
+        while step > earliest && self.time(step - 1) >= wake {
+            step -= 1;
+        }
+        (step < self.steps).then_some(step)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every pair with a robot at every sample, no skipping and no broad phase: the overlap
+    /// episodes as `(a, b, from, until)`.
+    fn every_sample(movers: &[Mover<'_>], calendar: &Calendar) -> Vec<(String, String, f64, f64)> {
+        let mut open: BTreeMap<(usize, usize), (f64, f64)> = BTreeMap::new();
+        let mut episodes = Vec::new();
+        for step in 0..calendar.steps {
+            let t = calendar.time(step);
+            let placed: Vec<Placement> = movers
+                .iter()
+                .map(|m| Placement::at(&m.motion.place(t).0))
+                .collect();
+            for i in 0..movers.len() {
+                for j in i + 1..movers.len() {
+                    let (a, b) = (&movers[i], &movers[j]);
+                    if !a.is_robot && !b.is_robot {
+                        continue;
+                    }
+                    if Footprint::overlaps(a.footprint, &placed[i], b.footprint, &placed[j]) {
+                        open.entry((i, j)).or_insert((t, t)).1 = t;
+                    } else if let Some((from, until)) = open.remove(&(i, j)) {
+                        episodes.push((i, j, from, until));
+                    }
+                }
+            }
+        }
+        episodes.extend(open.into_iter().map(|((i, j), (f, u))| (i, j, f, u)));
+        episodes.sort_by(|x, y| x.2.total_cmp(&y.2));
+        episodes
+            .into_iter()
+            .map(|(i, j, f, u)| (movers[i].name.clone(), movers[j].name.clone(), f, u))
+            .collect()
+    }
+
+    /// Robots of bundled bottleneck scenarios released at once at random fractions of their
+    /// top speed collide in many episodes; skipping the samples where a pair cannot touch,
+    /// through the calendar, finds exactly the episodes of testing every pair at every sample.
+    #[test]
+    fn skipping_pairs_that_cannot_touch_finds_every_overlap_episode() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenarios");
+        let mut rng = crate::test_support::Uniform(0x2545_f491_4f6c_dd1d);
+        let mut compared = 0;
+        for name in ["cross5", "radial8", "hub12"] {
+            let fleet = Fleet::load(dir.join(format!("{name}.json"))).expect("bundled scenario");
+            for _ in 0..4 {
+                let movers: Vec<Mover<'_>> = fleet
+                    .robots
+                    .iter()
+                    .map(|r| {
+                        let limits = kinofleet_shared::dynamics::Limits {
+                            v_max: r.dynamics.limits.v_max * rng.next(0.3, 1.0),
+                            ..r.dynamics.limits
+                        };
+                        Mover {
+                            name: r.body.id.clone(),
+                            is_robot: true,
+                            footprint: &r.body.footprint,
+                            motion: Motion::Planned {
+                                path: &r.body.path,
+                                profile: Profile::fastest_alone(r.body.path.length(), &limits),
+                            },
+                        }
+                    })
+                    .collect();
+                let (found, steps, until) = sweep(&movers, 0.01, 0.0);
+                let calendar = Calendar {
+                    from: 0.0,
+                    until,
+                    time_step: 0.01,
+                    steps,
+                };
+                let mut expected = every_sample(&movers, &calendar);
+                expected.truncate(MAX_EPISODES);
+                let found: Vec<(String, String, f64, f64)> = found
+                    .into_iter()
+                    .map(|v| match v {
+                        Violation::Overlap {
+                            a, b, from, until, ..
+                        } => (a, b, from, until),
+                        other => panic!("{name}: not an overlap: {other}"),
+                    })
+                    .collect();
+                assert_eq!(found, expected, "{name}");
+                compared += found.len();
+            }
+        }
+        println!("{compared} episodes compared");
+        assert!(compared > 12, "only {compared} episodes compared");
+    }
 }
