@@ -88,7 +88,7 @@ class State(ctypes.Structure):
 
 
 class ExecutorStatus(ctypes.Structure):
-    """The executor's status, a few times per second (`kinofleet::ExecutorStatusV6`)."""
+    """The executor's status, a few times per second (`kinofleet::ExecutorStatusV7`)."""
 
     _fields_ = [
         ("version", _u32),
@@ -115,12 +115,13 @@ class ExecutorStatus(ctypes.Structure):
         ("held_mask", _u64),
         ("lost_mask", _u64),
         ("rest_s", _f32 * MAX_ROBOTS),
+        ("off_schedule_mask", _u64),
     ]
 
     @staticmethod
     def type_name():
         """The iceoryx2 type name of the Rust message."""
-        return "kinofleet::ExecutorStatusV6"
+        return "kinofleet::ExecutorStatusV7"
 
 
 MESSAGES = (Setpoint, State, ExecutorStatus)

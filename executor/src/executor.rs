@@ -62,9 +62,7 @@ pub const TAKEOVER_POSITION_TOLERANCE: f64 = 0.025;
 /// Largest speed difference there, m/s.
 pub const TAKEOVER_SPEED_TOLERANCE: f64 = 0.05;
 
-/// Farthest a governed robot's command may trail the new plan at the robot's clock when the
-/// plan takes over, m: it rejoins from behind within its limits, its clock slowed meanwhile.
-pub const TAKEOVER_TRAIL: f64 = 0.5;
+pub use kinofleet_shared::ipc::TAKEOVER_TRAIL;
 
 /// Why a plan could not take over: the robot (index in the new plan) whose command could
 /// not continue on it, the `REFUSED_*` code of `kinofleet_shared::ipc`, and by how much
@@ -387,6 +385,7 @@ impl Executor {
             held_mask: 0,
             lost_mask: 0,
             rest_s: [0.0; MAX_ROBOTS],
+            off_schedule_mask: 0,
         };
         if let Some(plan) = &self.current {
             let t = plan.schedule_time(now_ns);
@@ -398,6 +397,7 @@ impl Executor {
                 status.holds[i] = g.holds;
                 status.held_mask |= u64::from(g.held) << i;
                 status.lost_mask |= u64::from(g.lost || !g.known) << i;
+                status.off_schedule_mask |= u64::from(!g.locked) << i;
                 status.rest_s[i] = stopping_point(&g.command, robot.limits.d_max)
                     .min(self.book.next_stop(plan, i)) as f32;
             }

@@ -338,6 +338,7 @@ fn a_stalled_robot_and_the_robots_it_holds_are_replanned_from_their_measured_sta
     for (i, m) in measured.iter().enumerate() {
         let expected = match m {
             Some(Measured::Standing { s }) => (*s, 0.0),
+            Some(Measured::Moving { s, v }) => (*s, *v),
             Some(Measured::Behind { lag }) => {
                 let st = run.state_at(i, t_s - lag);
                 (st.s, st.v)
@@ -521,4 +522,52 @@ fn a_moving_robot_that_cannot_wait_at_full_speed_is_planned_ready_to_stop() {
         "no request needed the fallback: the test lost its case"
     );
     eprintln!("planned ready to stop: {ready:?}");
+}
+
+/// The first delay replan of `kinofleet-demo tests/scenarios/cross12.json --time-scale 2
+/// --stall r03:18:5`, as the executor's status put it at schedule time 21.33 s: r03 stalled
+/// with its command standing at 17.927 m (its clock 2.01 s behind), r09 braking for the gate
+/// r03 keeps closed (its command at 11.727 m comes to rest at 11.894 m), the others late by
+/// their delays and committed to their rests. Taken on their schedules by their delays, r09
+/// was too fast to stop before its zone with r03 and no crossing order had a schedule; from
+/// their commands the remainder is planned, starts where they are and is valid.
+#[test]
+fn the_stall_demos_first_delay_replan_starts_robots_off_their_schedules_from_their_commands() {
+    let run = running("cross12");
+    let t_s = 21.330;
+    let lags = [
+        1.218, 0.763, 0.510, 2.012, 0.495, 0.541, 0.822, 0.0, 1.036, 1.043, 0.0, 0.554,
+    ];
+    let committed = [
+        14.128, 16.690, 11.970, 17.914, 18.718, 17.188, 9.122, 19.418, 11.074, 11.888, 21.224,
+        19.932,
+    ];
+    let by_delay: Vec<Option<Measured>> = lags
+        .iter()
+        .map(|&lag| (lag > 0.0).then_some(Measured::Behind { lag }))
+        .collect();
+    let refused = replan_measured(&run, &[], t_s, budget(), &by_delay, &committed);
+    assert!(
+        matches!(refused, Err(ReplanError::Plan(_))),
+        "moving on their schedules they have an order again: {:?}",
+        refused.map(|d| d.running.schedule.makespan)
+    );
+    let mut measured = by_delay;
+    measured[3] = Some(Measured::Standing { s: 17.927 });
+    // At 11.727 m coming to rest at 11.894 m: 0.409 m/s, 94 ms before the switch.
+    measured[9] = Some(Measured::Moving {
+        s: 11.765,
+        v: 0.409,
+    });
+    let done = replan_measured(&run, &[], t_s, budget(), &measured, &committed)
+        .expect("planned from the commands");
+    for (i, (s, v)) in [(3, (17.927, 0.0)), (9, (11.765, 0.409))] {
+        let at = profile(&done.running, i).state_at(t_s + 1e-9);
+        assert!(
+            (at.s - s).abs() < 1e-6 && (at.v - v).abs() < 1e-6,
+            "robot {i}: {at:?}"
+        );
+    }
+    let report = check_from(&done.running.fleet, &done.running.schedule, 1e-3, t_s);
+    assert!(report.is_valid(), "{}", report.first_violations(3));
 }

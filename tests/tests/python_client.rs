@@ -93,7 +93,7 @@ fn the_python_layouts_match_the_rust_messages_field_for_field() {
         ),
         layout!(
             ExecutorStatusMsg,
-            "kinofleet::ExecutorStatusV6",
+            "kinofleet::ExecutorStatusV7",
             [
                 version,
                 robot_count,
@@ -119,6 +119,7 @@ fn the_python_layouts_match_the_rust_messages_field_for_field() {
                 held_mask,
                 lost_mask,
                 rest_s,
+                off_schedule_mask,
             ]
         ),
     ];

@@ -5,6 +5,7 @@
 use super::remainder::Remainder;
 use super::{Measured, ReplanError, RunningPlan};
 use crate::check::{DEFAULT_TIME_STEP, check_from};
+use crate::timing::{min_time, synthesize};
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::{Phase, RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
 use kinofleet_shared::dynamics::Limits;
@@ -107,9 +108,9 @@ fn check_step(fleet: &Fleet, margin: f64) -> f64 {
 }
 
 /// A robot's motion before the switch as it really went: its phases before `t_s`, shifted
-/// later by its lag (a rest at the start in front), or, for a robot standing at `s`, the
-/// fastest motion from its start to rest at `s` ending at `t_s`. Either ends at the state the
-/// remainder starts from.
+/// later by its lag (a rest at the start in front), or, for a robot standing at `s` (moving
+/// at `v` there), the fastest motion from its start to rest at `s` (to `v` at `s`) ending at
+/// `t_s`. Either ends at the state the remainder starts from.
 fn past_phases(
     phases: &[Phase],
     measured: Option<&Measured>,
@@ -123,6 +124,15 @@ fn past_phases(
             let approach = Profile::fastest_alone(*s, limits);
             let lag = (t_s - approach.arrival_time()).max(0.0);
             (approach.phases().to_vec(), lag)
+        }
+        Some(Measured::Moving { s, v }) => {
+            // `serve` never measures a speed the robot could not reach from rest by `s`.
+            let approach = min_time(*s, 0.0, *v, limits)
+                .ok()
+                .and_then(|t| synthesize(*s, 0.0, *v, t, limits).ok());
+            approach.map_or((Vec::new(), t_s), |p| {
+                (p.phases, (t_s - p.duration).max(0.0))
+            })
         }
     };
     let rest = Phase {

@@ -285,6 +285,15 @@ pub enum Measured {
         /// Arc length, m.
         s: f64,
     },
+    /// Off its schedule (its command slowed for a late robot ahead, braking for a gate that
+    /// stays closed, or held back by its stalled robot), so its clock no longer says where it
+    /// is: at the switch at arc length `s`, moving at `v`.
+    Moving {
+        /// Arc length, m.
+        s: f64,
+        /// Speed, m/s.
+        v: f64,
+    },
 }
 
 impl Measured {
@@ -301,6 +310,11 @@ impl Measured {
             Some(Measured::Standing { s }) => MotionState {
                 s: *s,
                 v: 0.0,
+                a: 0.0,
+            },
+            Some(Measured::Moving { s, v }) => MotionState {
+                s: *s,
+                v: *v,
                 a: 0.0,
             },
         }
@@ -377,12 +391,18 @@ pub fn replan_measured(
         ready_to_stop: Vec::new(),
     };
     // A held robot (measured standing) may be released before the switch; a schedule that
-    // needs others ready to stop around it then fails at its take-over, so the fallback is
-    // kept for fleets where no robot is held.
+    // needs others ready to stop around it then fails at its take-over, so while one is held
+    // the fallback only has robots whose commands are off their schedules (slowing already).
     let held = measured
         .iter()
         .any(|m| matches!(m, Some(Measured::Standing { .. })));
-    let (plan, ready_to_stop) = plan_remainder_or_stop(running, &remainder, warm, budget, !held)?;
+    let may_stop: Vec<bool> = remainder
+        .robot_index
+        .iter()
+        .map(|&i| !held || matches!(measured.get(i), Some(Some(Measured::Moving { .. }))))
+        .collect();
+    let (plan, ready_to_stop) =
+        plan_remainder_or_stop(running, &remainder, warm, budget, &may_stop)?;
     times.order = plan.times.heuristic + plan.times.order + plan.times.bound;
     times.synthesis = plan.times.synthesis;
 
@@ -426,27 +446,24 @@ pub fn replan_measured(
 /// ([`crate::timing::ready_to_stop_speeds`]) alone, and the shortest schedule is kept; if none
 /// alone helps, all of them at once, then as few as still have a schedule (each dropped in
 /// turn while one remains). The fallback has the order search's budget once more.
-/// Returns the plan and the robots planned ready to stop (remainder indices); without
-/// `fallback`, only the first plan.
+/// Only robots `may_stop` names (per remainder robot) are planned ready to stop. Returns the
+/// plan and the robots planned ready to stop (remainder indices).
 fn plan_remainder_or_stop(
     running: &RunningPlan,
     remainder: &remainder::Remainder,
     warm: WarmStart,
     budget: OrderBudget,
-    fallback: bool,
+    may_stop: &[bool],
 ) -> Result<(Plan, Vec<usize>), PlanError> {
     // No order found; the start/goal rules' cycle is then only the likeliest explanation.
     let refusal = match plan_remainder(running, remainder, warm.clone(), budget) {
         Err(e @ (PlanError::NoCrossingOrder | PlanError::Infeasible(_))) => e,
         other => return other.map(|p| (p, Vec::new())),
     };
-    if !fallback {
-        return Err(refusal);
-    }
     let deadline = Instant::now() + budget.search;
     let robots = &remainder.fleet.robots;
     let moving: Vec<usize> = (0..robots.len())
-        .filter(|&i| robots[i].start_speed > 0.0)
+        .filter(|&i| robots[i].start_speed > 0.0 && may_stop[i])
         .collect();
     let attempt = |ready: &[usize]| {
         let left = deadline.saturating_duration_since(Instant::now());

@@ -198,7 +198,7 @@ pub struct SetpointMsg {
 
 /// The executor's status, published a few times per second.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::ExecutorStatusV6")]
+#[type_name("kinofleet::ExecutorStatusV7")]
 #[repr(C)]
 pub struct ExecutorStatusMsg {
     /// [`MESSAGE_VERSION`].
@@ -254,7 +254,16 @@ pub struct ExecutorStatusMsg {
     /// at its braking limit, at most its nearest unreleased stop line (a held robot's rest,
     /// what a replan from the robots' states starts a standing robot from).
     pub rest_s: [f32; MAX_ROBOTS],
+    /// Bit `i`: robot `i`'s command is off its schedule at its own clock (slowed for a late
+    /// robot ahead, braking for an unreleased gate, rejoining after a hold or a take-over):
+    /// its delay then does not say where it is, `progress` and `rest_s` do.
+    pub off_schedule_mask: u64,
 }
+
+/// Farthest a command off its schedule ([`ExecutorStatusMsg::off_schedule_mask`]) may trail a
+/// new plan at the robot's clock when the plan takes over, m: it rejoins from behind within
+/// its limits, its clock slowed meanwhile (a replan may start it from where it comes to rest).
+pub const TAKEOVER_TRAIL: f64 = 0.5;
 
 /// [`ExecutorStatusMsg::last_refusal`]: the robot's command is not on its new path.
 pub const REFUSED_OFF_PATH: u32 = 1;

@@ -47,7 +47,7 @@ pub use messages::{
     MESSAGE_VERSION, PhaseMsg, PieceKind, PieceMsg, PlannerStatusMsg, REFUSED_CANNOT_STOP,
     REFUSED_OFF_PATH, REFUSED_OFF_PLAN_POSITION, REFUSED_OFF_PLAN_SPEED, RobotPlanMsg,
     SCHEDULE_RESETS_CLOCKS, SETPOINT_HELD, STATE_ARRIVED, STATE_FAULT, ScheduleMsg, SetpointMsg,
-    StateMsg, refusal_reason,
+    StateMsg, TAKEOVER_TRAIL, refusal_reason,
 };
 pub use node::{CONFIG_ENV, iceoryx_config, open_node};
 pub use schedule_codec::{
