@@ -287,10 +287,9 @@ impl Server {
     }
 
     /// Where the executor's latest status puts each robot at schedule time `t_switch`, when
-    /// the status is fresh and reports the schedule this plan continues: behind its schedule
-    /// by its delay as it will be then (a late clock skips the rests it meets:
-    /// `Profile::late_clock`), standing where a held robot's command is, or where a lost
-    /// robot's command comes to rest (its clock then stands still until the switch). Empty
+    /// the status is fresh and reports the schedule this plan continues ([`measure_robots`]:
+    /// behind its schedule by its delay, from its command when that is off its schedule,
+    /// standing when held or lost). Empty
     /// without such a status: the running schedule predicts. In particular while the newest
     /// schedule waits for its take-over, the status measures the one before it, whose delays
     /// the newest already plans for (it resets the clocks at its switch): counting them again
