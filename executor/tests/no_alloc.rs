@@ -1,7 +1,9 @@
 //! The executor's loop path never allocates or frees: a counting global allocator watches
 //! thousands of closed-loop ticks (robot states in, gates holding and releasing, a pause and
-//! a resume), including a plan take-over. (Its own test binary, so no other test's
-//! allocations are counted.)
+//! a resume), including a plan take-over. Only the thread running the loop is counted: the
+//! test harness's own thread allocates when it pleases (counting every thread failed about
+//! 1 run in 30 on a loaded machine with 2 to 4 allocations and no frees, never with the
+//! harness on the test's thread, `--test-threads=1`).
 
 mod support;
 
@@ -14,6 +16,7 @@ use kinofleet_executor::stats::LoopStats;
 use kinofleet_shared::gating::{Gate, Release};
 use kinofleet_shared::ipc::{MAX_ROBOTS, SetpointMsg};
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
@@ -22,17 +25,30 @@ struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 static FREES: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Whether this thread's allocations are counted (constant-initialised and without a
+    /// destructor, so reading it never allocates).
+    static WATCHED: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Counts one event in `counter` if the calling thread is watched.
+fn count(counter: &AtomicUsize) {
+    if WATCHED.try_with(Cell::get).unwrap_or(false) {
+        counter.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
 // The workspace denies unsafe code; implementing GlobalAlloc requires it, in this test only.
 #[allow(unsafe_code)]
 // SAFETY: forwards every call unchanged to the system allocator, only counting them.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count(&ALLOCATIONS);
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        FREES.fetch_add(1, Ordering::Relaxed);
+        count(&FREES);
         // SAFETY: same contract as the caller's.
         unsafe { System.dealloc(ptr, layout) }
     }
@@ -133,6 +149,7 @@ fn ticks_neither_allocate_nor_free() {
         ALLOCATIONS.load(Ordering::SeqCst),
         FREES.load(Ordering::SeqCst),
     );
+    WATCHED.set(true);
     run(
         &clock,
         LoopConfig {
@@ -147,6 +164,7 @@ fn ticks_neither_allocate_nor_free() {
         &mut stats,
         &stop,
     );
+    WATCHED.set(false);
     let (a1, f1) = (
         ALLOCATIONS.load(Ordering::SeqCst),
         FREES.load(Ordering::SeqCst),
