@@ -88,7 +88,7 @@ class State(ctypes.Structure):
 
 
 class ExecutorStatus(ctypes.Structure):
-    """The executor's status, a few times per second (`kinofleet::ExecutorStatusV7`)."""
+    """The executor's status, a few times per second (`kinofleet::ExecutorStatusV8`)."""
 
     _fields_ = [
         ("version", _u32),
@@ -116,12 +116,13 @@ class ExecutorStatus(ctypes.Structure):
         ("lost_mask", _u64),
         ("rest_s", _f32 * MAX_ROBOTS),
         ("off_schedule_mask", _u64),
+        ("held_back_mask", _u64),
     ]
 
     @staticmethod
     def type_name():
         """The iceoryx2 type name of the Rust message."""
-        return "kinofleet::ExecutorStatusV7"
+        return "kinofleet::ExecutorStatusV8"
 
 
 MESSAGES = (Setpoint, State, ExecutorStatus)

@@ -386,6 +386,7 @@ impl Executor {
             lost_mask: 0,
             rest_s: [0.0; MAX_ROBOTS],
             off_schedule_mask: 0,
+            held_back_mask: 0,
         };
         if let Some(plan) = &self.current {
             let t = plan.schedule_time(now_ns);
@@ -398,6 +399,7 @@ impl Executor {
                 status.held_mask |= u64::from(g.held) << i;
                 status.lost_mask |= u64::from(g.lost || !g.known) << i;
                 status.off_schedule_mask |= u64::from(!g.locked) << i;
+                status.held_back_mask |= u64::from(!g.locked && g.held_back) << i;
                 status.rest_s[i] = stopping_point(&g.command, robot.limits.d_max)
                     .min(self.book.next_stop(plan, i)) as f32;
             }

@@ -9,6 +9,7 @@
 //! if a merged batch fails, each of its requests is retried alone.
 
 use crate::gates::gates;
+use crate::replan::measure::measure_robots;
 use crate::replan::{
     Measured, OrderBudget, PathChange, ReplanError, Replanned, RunningPlan, replan_measured,
 };
@@ -17,7 +18,6 @@ use iceoryx2::port::update_connections::UpdateConnections as _;
 use iceoryx2::prelude::*;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::PathSpec;
-use kinofleet_shared::dynamics::Limits;
 use kinofleet_shared::ipc::replan::{
     MAX_REASON, REPLAN_ACCEPTED, ReplanResponseMsg, ReplanStage, decode_replan,
 };
@@ -182,10 +182,6 @@ enum AttemptError {
 
 /// An executor status older than this is not used to predict the robots, ns.
 const STATUS_FRESH_NS: u64 = 500_000_000;
-/// A delay below this (schedule s) counts as on time.
-const MEASURED_DELAY: f64 = 1e-3;
-/// A command off its schedule slower than this stands, m/s.
-const STANDING_SPEED: f64 = 1e-3;
 /// Shortest schedule time between two replans started by accumulated delay, s.
 const DELAY_REPLAN_GAP: f64 = 10.0;
 
@@ -727,140 +723,4 @@ pub fn serve(
         }
     }
     Ok(())
-}
-
-/// Where a robot whose command is off its schedule, at `at` and coming to rest at `rest` (its
-/// stopping point at its braking limit: the speed follows), will be `ahead` seconds later: on
-/// at that speed, which never puts it behind its command if it brakes (the executor lets a
-/// command off its schedule rejoin a new plan from behind), short of its rest; standing at
-/// its rest if it stands or gets there by then. Never faster than its top speed, nor than it
-/// could be from rest at the start of its path.
-fn off_schedule(at: f64, rest: f64, limits: &Limits, ahead: f64) -> Measured {
-    let v = (2.0 * limits.d_max * (rest - at).max(0.0))
-        .sqrt()
-        .min((2.0 * limits.a_max * at.max(0.0)).sqrt())
-        .min(limits.v_max);
-    let s = at + v * ahead.max(0.0);
-    if v < STANDING_SPEED || s >= rest {
-        Measured::Standing { s: rest.max(at) }
-    } else {
-        Measured::Moving { s, v }
-    }
-}
-
-/// Where `status` (stamped at schedule time `t_status`) puts each robot of `running` at
-/// schedule time `t_switch` (`Server::measured`):
-/// - held: standing where its command is; lost: standing where its command comes to rest;
-/// - off its schedule (slowed, braking for a gate that stays closed, or stalled with its
-///   robot): from its command ([`off_schedule`]), since its clock no longer says where it is;
-/// - otherwise behind its schedule by its delay as it will be then (a late clock skips the
-///   rests it meets: `Profile::late_clock`), or on time.
-fn measure_robots(
-    running: &RunningPlan,
-    status: &ExecutorStatusMsg,
-    t_status: f64,
-    t_switch: f64,
-) -> Vec<Option<Measured>> {
-    let bit = |mask: u64, i: usize| mask >> i & 1 == 1;
-    running
-        .fleet
-        .robots
-        .iter()
-        .enumerate()
-        .map(|(i, robot)| {
-            let length = robot.body.path.length();
-            let at = f64::from(status.progress[i]) * length;
-            let rest = f64::from(status.rest_s[i]);
-            let delay = f64::from(status.delay[i]);
-            let standing_at = |s: f64| Some(Measured::Standing { s: s.min(length) });
-            if bit(status.lost_mask, i) {
-                standing_at(rest)
-            } else if bit(status.held_mask, i) {
-                standing_at(at)
-            } else if bit(status.off_schedule_mask, i) {
-                Some(off_schedule(
-                    at,
-                    rest,
-                    &robot.dynamics.limits,
-                    t_switch - t_status,
-                ))
-            } else if delay > MEASURED_DELAY {
-                let clock = running.profile(i).map_or(t_switch - delay, |p| {
-                    p.late_clock(t_status - delay, t_status, t_switch)
-                });
-                let lag = t_switch - clock;
-                (lag > MEASURED_DELAY).then_some(Measured::Behind { lag })
-            } else {
-                None
-            }
-        })
-        .collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use kinofleet_shared::ipc::zeroed::zeroed_in_place;
-    use std::mem::MaybeUninit;
-
-    fn cross5() -> RunningPlan {
-        let path =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenarios/cross5.json");
-        let fleet = Fleet::load(path).expect("bundled scenario");
-        let config = PlanConfig::default();
-        let plan = crate::schedule::plan(&fleet, &config, &|_| {}).expect("plans");
-        RunningPlan::new(fleet, &plan, config)
-    }
-
-    /// The executor's status of the stall demo's first delay replan, in miniature: a robot
-    /// whose command stands still (stalled with its robot) or brakes for a gate that stays
-    /// closed while its clock runs on is planned from its command, not on its schedule by its
-    /// delay (in cross12 that had it moving too fast to stop before a zone start, and no
-    /// crossing order was found); held and lost robots stand, a locked one is behind.
-    #[test]
-    fn a_command_off_its_schedule_is_planned_from_where_it_is() {
-        let running = cross5();
-        let length = |i: usize| running.fleet.robots[i].body.path.length();
-        let limits = running.fleet.robots[0].dynamics.limits;
-        let mut slot = MaybeUninit::uninit();
-        let mut status: ExecutorStatusMsg = *zeroed_in_place(&mut slot);
-        let at = [4.0, 3.0, 5.0, 6.0, 2.0];
-        let rest = [4.3, 3.0, 5.0, 6.8, 2.9];
-        for i in 0..5 {
-            status.progress[i] = (at[i] / length(i)) as f32;
-            status.rest_s[i] = rest[i] as f32;
-            status.delay[i] = 1.5;
-        }
-        // 0 braking and 1 standing off their schedules, 2 held, 3 lost, 4 locked.
-        status.off_schedule_mask = 0b00011;
-        status.held_mask = 0b00100;
-        status.lost_mask = 0b01000;
-        let measured = measure_robots(&running, &status, 10.0, 10.1);
-        let braking = (2.0 * limits.d_max * 0.3).sqrt();
-        match measured[0] {
-            Some(Measured::Moving { s, v }) => {
-                assert!((v - braking).abs() < 1e-5, "speed {v}, not {braking}");
-                assert!((s - (4.0 + 0.1 * braking)).abs() < 1e-5, "at {s}");
-            }
-            other => panic!("robot 0: {other:?}, not moving"),
-        }
-        let standing = |i: usize| match measured[i] {
-            Some(Measured::Standing { s }) => s,
-            other => panic!("robot {i}: {other:?}, not standing"),
-        };
-        for (i, s) in [(1, 3.0), (2, 5.0), (3, 6.8)] {
-            assert!(
-                (standing(i) - s).abs() < 1e-5,
-                "robot {i} at {}",
-                standing(i)
-            );
-        }
-        match measured[4] {
-            Some(Measured::Behind { lag }) => assert!(lag > 1.0, "lag {lag}"),
-            other => panic!("robot 4: {other:?}, not behind"),
-        }
-        // On time and on its schedule: the running schedule predicts it.
-        status.delay[4] = 0.0;
-        assert_eq!(measure_robots(&running, &status, 10.0, 10.1)[4], None);
-    }
 }

@@ -23,6 +23,7 @@ use kinofleet_executor::executor::{DEFAULT_SETPOINT_HORIZON_NS, Executor};
 use kinofleet_executor::gating::{GatingConfig, Report};
 use kinofleet_executor::plan::ActivePlan;
 use kinofleet_planner::gates::gates;
+use kinofleet_planner::replan::RunningPlan;
 use kinofleet_planner::schedule::{PlanConfig, plan};
 use kinofleet_shared::Fleet;
 use kinofleet_shared::dynamics::Limits;
@@ -34,7 +35,7 @@ use kinofleet_shared::path::Pose;
 use std::sync::Arc;
 
 /// Monotonic instant of schedule time 0 in every simulated run, ns.
-const START_NS: u64 = 1_000_000_000_000;
+pub const START_NS: u64 = 1_000_000_000_000;
 /// Schedule time the simulated loop starts at, s (robots rest before the start).
 const LEAD_IN: f64 = 0.5;
 /// Distance and speed within which a robot at its goal counts as arrived.
@@ -85,6 +86,9 @@ pub struct Prepared {
     pub plan: Arc<ActivePlan>,
     /// Planned makespan, s.
     pub makespan: f64,
+    /// The same plan as the planner keeps it running (what a replan continues, and predicts
+    /// the robots from).
+    pub running: RunningPlan,
 }
 
 /// Plans `fleet` with footprints grown by `margin` and builds the executor's plan from the
@@ -105,6 +109,7 @@ pub fn prepare(fleet: &Fleet, margin: f64) -> Result<Prepared, String> {
         fleet: fleet.clone(),
         plan,
         makespan: planned.schedule.makespan,
+        running: RunningPlan::new(fleet.clone(), &planned, config),
     })
 }
 

@@ -93,7 +93,7 @@ fn the_python_layouts_match_the_rust_messages_field_for_field() {
         ),
         layout!(
             ExecutorStatusMsg,
-            "kinofleet::ExecutorStatusV7",
+            "kinofleet::ExecutorStatusV8",
             [
                 version,
                 robot_count,
@@ -120,6 +120,7 @@ fn the_python_layouts_match_the_rust_messages_field_for_field() {
                 lost_mask,
                 rest_s,
                 off_schedule_mask,
+                held_back_mask,
             ]
         ),
     ];

@@ -255,6 +255,7 @@ fn a_change_refused_at_its_take_over_is_planned_again_until_it_is_given_up() {
         lost_mask: 0,
         rest_s: [0.0; MAX_ROBOTS],
         off_schedule_mask: 0,
+        held_back_mask: 0,
     };
     // The planner runs and the watchdog has not fired.
     let still_waiting = |planner: &mut kinofleet_tests::fleet_run::Proc| {

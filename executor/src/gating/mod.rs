@@ -19,10 +19,12 @@
 //!
 //! All of it is allocation-free per tick; memory is sized when a plan is prepared.
 
-pub mod envelope;
+pub use kinofleet_shared::gating::envelope;
+pub use kinofleet_shared::gating::rejoin::{REJOIN_GAIN, WARP_DISTANCE};
 
 use crate::plan::ActivePlan;
 use envelope::{Command, stopping_point};
+use kinofleet_shared::gating::rejoin::{RejoinBounds, rejoin_step};
 use kinofleet_shared::gating::{MAX_GATES, Release};
 use kinofleet_shared::ipc::MAX_ROBOTS;
 use kinofleet_shared::ipc::{STATE_FAULT, StateMsg};
@@ -36,11 +38,6 @@ pub const DEFAULT_LEAD_LIMIT: f64 = 0.03;
 /// How fast the command may pull away from a robot that is behind it, 1/s: the speed cap is
 /// the robot's speed plus this times the lead still allowed.
 pub const LEAD_GAIN: f64 = 10.0;
-/// Trailing distance at which a governed robot's schedule clock stops, m: the clock's rate is
-/// `1 - gap / WARP_DISTANCE`.
-pub const WARP_DISTANCE: f64 = 0.3;
-/// Gain pulling a governed command onto its schedule, 1/s.
-pub const REJOIN_GAIN: f64 = 2.0;
 /// A governed command within this distance (m) and a tenth of it in speed (m/s) of its
 /// schedule locks onto it again.
 pub const LOCK_TOLERANCE: f64 = 1e-3;
@@ -335,6 +332,12 @@ pub struct Governor {
     pub known: bool,
     /// Whether an unreleased gate binds the command now.
     pub held: bool,
+    /// Whether something besides its schedule holds the command back now: a stop line, its
+    /// robot lagging behind it (the lead limit), a pause or a lost robot (the speed bound),
+    /// or late robots ahead of it in the order (anticipation). A command off its schedule
+    /// that is not held back rejoins it by the law alone
+    /// ([`kinofleet_shared::gating::rejoin`]), which the planner can run ahead.
+    pub held_back: bool,
     /// Times a gate has started to bind.
     pub holds: u32,
     /// Whether the robot is lost or faulty now.
@@ -402,28 +405,35 @@ impl Governor {
                         a: next.a,
                     },
                     tau,
+                    held_back: false,
                     ..*self
                 };
                 return false;
             }
             self.locked = false;
         }
-        let profile = &track.profile;
-        let gap = profile.state_at(self.tau).s - self.command.s;
         // Never slower than ANTICIPATION_FLOOR: a robot stops only at stop lines, where it
         // blocks nobody (slowed to a halt it could stand inside a zone it holds).
         let anticipation = (1.0 - cap.behind.max(0.0) / ANTICIPATION_TIME).max(ANTICIPATION_FLOOR);
-        let rate = (1.0 - gap / WARP_DISTANCE)
-            .min(anticipation)
-            .clamp(0.0, 1.0);
-        let tau = (self.tau + rate * dt).min(t.max(self.tau));
-        let reference = profile.state_at(tau);
-        let target =
-            (reference.v * rate + REJOIN_GAIN * (reference.s - self.command.s)).min(cap.speed);
+        let bounds = RejoinBounds {
+            limit: cap.limit,
+            speed: cap.speed,
+            rate: anticipation,
+        };
         let from_v = self.command.v;
-        let (next, bound) = envelope::step(&self.command, target, cap.limit, &track.limits, dt);
+        let step = rejoin_step(
+            &self.command,
+            self.tau,
+            &track.profile,
+            &track.limits,
+            bounds,
+            t,
+            dt,
+        );
+        let (next, bound, reference) = (step.command, step.bound, step.reference);
         self.command = next;
-        self.tau = tau;
+        self.tau = step.tau;
+        self.held_back = bound || step.capped || cap.behind > ANTICIPATION_SLACK;
         // Locking moves the command onto the schedule: only forwards, never back.
         let close = (0.0..=LOCK_TOLERANCE).contains(&(reference.s - next.s))
             && (reference.v - next.v).abs() <= LOCK_TOLERANCE / 10.0;

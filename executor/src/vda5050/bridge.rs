@@ -352,6 +352,7 @@ fn status_message(
         rest_s: [0.0; MAX_ROBOTS],
         // A vehicle drives its released base on its own: no schedule clock to be off.
         off_schedule_mask: 0,
+        held_back_mask: 0,
     };
     if let Some((robot, code, by)) = master.last_refusal.as_ref().and_then(|r| r.1.status_code()) {
         msg.last_refusal = code;

@@ -22,9 +22,13 @@
 //! 4. planning the remainder from the kept order (order, profiles: the planner's pipeline);
 //! 5. `join`: past and remainder joined into one schedule;
 //! 6. `join`: the joined schedule checked from the switch on (check).
+//!
+//! A replan from the robots' real states takes their [`Measured`] states from an executor
+//! status ([`measure`]).
 
 mod client;
 mod join;
+pub mod measure;
 mod remainder;
 mod validate;
 mod zone_reuse;
@@ -298,7 +302,7 @@ pub enum Measured {
 
 impl Measured {
     /// Robot `i`'s state at schedule time `t_s` given this measurement (`None`: on time).
-    pub(crate) fn state(
+    pub fn state(
         measured: Option<&Measured>,
         running: &RunningPlan,
         i: usize,

@@ -198,7 +198,7 @@ pub struct SetpointMsg {
 
 /// The executor's status, published a few times per second.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::ExecutorStatusV7")]
+#[type_name("kinofleet::ExecutorStatusV8")]
 #[repr(C)]
 pub struct ExecutorStatusMsg {
     /// [`MESSAGE_VERSION`].
@@ -256,8 +256,14 @@ pub struct ExecutorStatusMsg {
     pub rest_s: [f32; MAX_ROBOTS],
     /// Bit `i`: robot `i`'s command is off its schedule at its own clock (slowed for a late
     /// robot ahead, braking for an unreleased gate, rejoining after a hold or a take-over):
-    /// its delay then does not say where it is, `progress` and `rest_s` do.
+    /// its delay alone does not say where it will be.
     pub off_schedule_mask: u64,
+    /// Bit `i`: robot `i`'s command is off its schedule and something besides the schedule
+    /// holds it back now (a stop line, its robot lagging behind it, a pause, late robots
+    /// ahead of it): `progress` and `rest_s` say where it is. A command off its schedule and
+    /// not held back rejoins it by [`crate::gating::rejoin`] alone, from `progress`, the
+    /// speed `rest_s` implies, and its clock (`delay`).
+    pub held_back_mask: u64,
 }
 
 /// Farthest a command off its schedule ([`ExecutorStatusMsg::off_schedule_mask`]) may trail a

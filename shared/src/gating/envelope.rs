@@ -5,7 +5,7 @@
 //! any target speed; speed stays in `[0, v_max]`, acceleration in `[-d_max, a_max]`, and
 //! position and speed are continuous (exact integration of a constant acceleration).
 
-use kinofleet_shared::dynamics::Limits;
+use crate::dynamics::Limits;
 
 /// A commanded motion state along a path.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

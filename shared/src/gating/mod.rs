@@ -10,6 +10,14 @@
 //! When to use: the planner derives gates from its zones and schedule
 //! (`kinofleet_planner::gates`); the executor enforces them every tick
 //! (`kinofleet_executor::gating`). They travel inside the schedule message.
+//!
+//! - [`envelope`]: one tick of a commanded double integrator that can always stop before
+//!   its next unreleased stop line.
+//! - [`rejoin`]: how a command that has left its schedule follows it again (the executor
+//!   runs it every tick; the planner runs it ahead to predict where the command will be).
+
+pub mod envelope;
+pub mod rejoin;
 
 /// Most gates one schedule carries.
 pub const MAX_GATES: usize = 4096;

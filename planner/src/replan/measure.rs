@@ -1,0 +1,300 @@
+//! Where an executor status puts each robot when a new schedule takes over: the measured
+//! side of a replan from the robots' real states.
+//!
+//! A status is a few ticks old and the switch is a lead ahead, so each robot's command is
+//! carried forward by what the executor will do with it meanwhile:
+//! - lost, or the fleet paused: standing where its command comes to rest (it brakes at its
+//!   limit); held at a stop line: standing there;
+//! - held back by something besides its schedule (late robots ahead, its robot lagging
+//!   behind it, a pause): from its command ([`held_back`]), since neither its clock nor the
+//!   law says where it will be;
+//! - off its schedule but free: rejoining it by the executor's own law, run ahead
+//!   ([`rejoining`]);
+//! - on its schedule: behind it by its delay as it will be then (a late clock skips the rests
+//!   it meets: `Profile::late_clock`), or on time.
+//!
+//! What the executor accepts at the take-over bounds the error allowed: a command off its
+//! schedule may trail its new plan by up to [`TAKEOVER_TRAIL`] but not run ahead of it, so a
+//! prediction errs forwards.
+//!
+//! [`TAKEOVER_TRAIL`]: kinofleet_shared::ipc::TAKEOVER_TRAIL
+
+use super::{Measured, RunningPlan};
+use kinofleet_shared::dynamics::Limits;
+use kinofleet_shared::gating::envelope::Command;
+use kinofleet_shared::gating::rejoin::{RejoinBounds, rejoin_step};
+use kinofleet_shared::ipc::{EXECUTOR_PAUSED, ExecutorStatusMsg};
+use kinofleet_shared::profile::Profile;
+
+/// A delay below this (schedule s) counts as on time.
+const MEASURED_DELAY: f64 = 1e-3;
+/// A command off its schedule slower than this stands, m/s.
+const STANDING_SPEED: f64 = 1e-3;
+/// Step of the rejoining law run ahead, schedule s (the executor ticks at 5-20 ms).
+const REJOIN_PREDICTION_STEP: f64 = 0.01;
+/// A rejoining command this close to its schedule's state (m, and m/s) has caught up: it
+/// follows its schedule from then on.
+const CAUGHT_UP: f64 = 1e-3;
+
+/// Where `status` (stamped at schedule time `t_status`) puts each robot of `running` at
+/// schedule time `t_switch` (`None`: on time and on its schedule); the module says how.
+pub fn measure_robots(
+    running: &RunningPlan,
+    status: &ExecutorStatusMsg,
+    t_status: f64,
+    t_switch: f64,
+) -> Vec<Option<Measured>> {
+    let bit = |mask: u64, i: usize| mask >> i & 1 == 1;
+    let paused = status.flags & EXECUTOR_PAUSED != 0;
+    running
+        .fleet
+        .robots
+        .iter()
+        .enumerate()
+        .map(|(i, robot)| {
+            let length = robot.body.path.length();
+            let limits = &robot.dynamics.limits;
+            let at = f64::from(status.progress[i]) * length;
+            let rest = f64::from(status.rest_s[i]);
+            let delay = f64::from(status.delay[i]);
+            let standing_at = |s: f64| Some(Measured::Standing { s: s.min(length) });
+            let profile = running.profile(i);
+            if bit(status.lost_mask, i) || paused {
+                standing_at(rest)
+            } else if bit(status.held_mask, i) {
+                standing_at(at)
+            } else if bit(status.held_back_mask, i) {
+                Some(held_back(at, rest, limits, t_switch - t_status))
+            } else if let (true, Some(p)) = (bit(status.off_schedule_mask, i), &profile) {
+                let command = Command {
+                    s: at,
+                    v: speed_to_rest(at, rest, limits),
+                    a: 0.0,
+                };
+                rejoining(
+                    command,
+                    t_status - delay,
+                    p,
+                    limits,
+                    length,
+                    (t_status, t_switch),
+                )
+            } else if delay > MEASURED_DELAY {
+                let clock = profile.map_or(t_switch - delay, |p| {
+                    p.late_clock(t_status - delay, t_status, t_switch)
+                });
+                behind(t_switch - clock)
+            } else {
+                None
+            }
+        })
+        .collect()
+}
+
+/// Following its schedule `lag` seconds late (`None`: on time).
+fn behind(lag: f64) -> Option<Measured> {
+    (lag > MEASURED_DELAY).then_some(Measured::Behind { lag })
+}
+
+/// The speed of a command at `at` whose stopping point at its braking limit is `rest`: never
+/// faster than its top speed, nor than it could be from rest at the start of its path.
+fn speed_to_rest(at: f64, rest: f64, limits: &Limits) -> f64 {
+    (2.0 * limits.d_max * (rest - at).max(0.0))
+        .sqrt()
+        .min((2.0 * limits.a_max * at.max(0.0)).sqrt())
+        .min(limits.v_max)
+}
+
+/// Where a command held back from its schedule, at `at` and coming to rest at `rest` (its
+/// stopping point at its braking limit: the speed follows), will be `ahead` seconds later: on
+/// at that speed, which never puts it behind its command if it brakes (the executor lets a
+/// command off its schedule rejoin a new plan from behind); standing at its rest if it
+/// stands. What holds it back (late robots ahead, its own robot lagging) slows it but does
+/// not stop it, so its rest is no bound.
+///
+/// Regression (CI, `ten_changes_in_a_row_leave_a_consistent_fleet` under load): a command
+/// reined in by its lagging robot was predicted standing at its stopping point, 0.8 m short
+/// of where it drove on to by the switch; the executor refused the take-over.
+fn held_back(at: f64, rest: f64, limits: &Limits, ahead: f64) -> Measured {
+    let v = speed_to_rest(at, rest, limits);
+    if v < STANDING_SPEED {
+        Measured::Standing { s: rest.max(at) }
+    } else {
+        Measured::Moving {
+            s: at + v * ahead.max(0.0),
+            v,
+        }
+    }
+}
+
+/// Where a command off its schedule and free to rejoin it (`command`, with its clock at
+/// `tau`, at schedule time `span.0`) will be at `span.1`: the executor's rejoining law
+/// ([`rejoin_step`]) run ahead with nothing but its path's end to stop at. Once it has caught
+/// up it follows its schedule, late by what its clock lost. A stop line it meets meanwhile
+/// only holds it back, which the executor's take-over allows (it may trail its new plan).
+///
+/// Regression (CI, `ten_changes_in_a_row_leave_a_consistent_fleet` under load): such a
+/// command was predicted coasting at its speed to its stopping point and standing there; it
+/// ran on, 0.79 m ahead of its new plan at the take-over, which the executor refused.
+fn rejoining(
+    mut command: Command,
+    mut tau: f64,
+    profile: &Profile,
+    limits: &Limits,
+    length: f64,
+    span: (f64, f64),
+) -> Option<Measured> {
+    let (mut t, t_switch) = span;
+    let bounds = RejoinBounds::free(length, limits);
+    while t < t_switch {
+        let reference = profile.state_at(tau);
+        if (reference.s - command.s).abs() <= CAUGHT_UP
+            && (reference.v - command.v).abs() <= CAUGHT_UP
+        {
+            let clock = profile.late_clock(tau, t, t_switch);
+            return behind(t_switch - clock);
+        }
+        let dt = REJOIN_PREDICTION_STEP.min(t_switch - t);
+        t += dt;
+        let step = rejoin_step(&command, tau, profile, limits, bounds, t, dt);
+        (command, tau) = (step.command, step.tau);
+    }
+    Some(if command.v < STANDING_SPEED {
+        Measured::Standing { s: command.s }
+    } else {
+        Measured::Moving {
+            s: command.s,
+            v: command.v,
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::schedule::PlanConfig;
+    use kinofleet_shared::Fleet;
+    use kinofleet_shared::gating::rejoin::WARP_DISTANCE;
+    use kinofleet_shared::ipc::zeroed::zeroed_in_place;
+    use std::mem::MaybeUninit;
+
+    fn cross5() -> RunningPlan {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenarios/cross5.json");
+        let fleet = Fleet::load(path).expect("bundled scenario");
+        let config = PlanConfig::default();
+        let plan = crate::schedule::plan(&fleet, &config, &|_| {}).expect("plans");
+        RunningPlan::new(fleet, &plan, config)
+    }
+
+    /// The executor's status of the stall demo's first delay replan, in miniature: a robot
+    /// whose command is held back (stands still, stalled with its robot, or slows for late
+    /// robots ahead) while its clock runs on is planned from its command, not on its schedule by its
+    /// delay (in cross12 that had it moving too fast to stop before a zone start, and no
+    /// crossing order was found); held and lost robots stand, a locked one is behind.
+    #[test]
+    fn a_command_held_back_off_its_schedule_is_planned_from_where_it_is() {
+        let running = cross5();
+        let length = |i: usize| running.fleet.robots[i].body.path.length();
+        let limits = running.fleet.robots[0].dynamics.limits;
+        let mut slot = MaybeUninit::uninit();
+        let mut status: ExecutorStatusMsg = *zeroed_in_place(&mut slot);
+        let at = [4.0, 3.0, 5.0, 6.0, 2.0];
+        let rest = [4.3, 3.0, 5.0, 6.8, 2.9];
+        for i in 0..5 {
+            status.progress[i] = (at[i] / length(i)) as f32;
+            status.rest_s[i] = rest[i] as f32;
+            status.delay[i] = 1.5;
+        }
+        // 0 braking and 1 standing, held back off their schedules, 2 held, 3 lost, 4 locked.
+        status.off_schedule_mask = 0b00011;
+        status.held_back_mask = 0b00011;
+        status.held_mask = 0b00100;
+        status.lost_mask = 0b01000;
+        let measured = measure_robots(&running, &status, 10.0, 10.1);
+        let braking = (2.0 * limits.d_max * 0.3).sqrt();
+        match measured[0] {
+            Some(Measured::Moving { s, v }) => {
+                assert!((v - braking).abs() < 1e-5, "speed {v}, not {braking}");
+                assert!((s - (4.0 + 0.1 * braking)).abs() < 1e-5, "at {s}");
+            }
+            other => panic!("robot 0: {other:?}, not moving"),
+        }
+        let standing = |i: usize| match measured[i] {
+            Some(Measured::Standing { s }) => s,
+            other => panic!("robot {i}: {other:?}, not standing"),
+        };
+        for (i, s) in [(1, 3.0), (2, 5.0), (3, 6.8)] {
+            assert!(
+                (standing(i) - s).abs() < 1e-5,
+                "robot {i} at {}",
+                standing(i)
+            );
+        }
+        match measured[4] {
+            Some(Measured::Behind { lag }) => assert!(lag > 1.0, "lag {lag}"),
+            other => panic!("robot 4: {other:?}, not behind"),
+        }
+        // On time and on its schedule: the running schedule predicts it.
+        status.delay[4] = 0.0;
+        assert_eq!(measure_robots(&running, &status, 10.0, 10.1)[4], None);
+    }
+
+    /// Where robot 0 of cross5 is at schedule time `t` with its clock `delay` late, and its
+    /// status then (off its schedule, `gap` behind that state, at its speed).
+    fn rejoining_status(
+        running: &RunningPlan,
+        t: f64,
+        delay: f64,
+        gap: f64,
+    ) -> (ExecutorStatusMsg, f64, f64) {
+        let length = running.fleet.robots[0].body.path.length();
+        let d_max = running.fleet.robots[0].dynamics.limits.d_max;
+        let reference = running
+            .profile(0)
+            .expect("robot 0 runs")
+            .state_at(t - delay);
+        let (at, v) = (reference.s - gap, reference.v);
+        let mut slot = MaybeUninit::uninit();
+        let mut status: ExecutorStatusMsg = *zeroed_in_place(&mut slot);
+        status.progress[0] = (at / length) as f32;
+        status.rest_s[0] = (at + v * v / (2.0 * d_max)) as f32;
+        status.delay[0] = delay as f32;
+        status.off_schedule_mask = 1;
+        (status, at, v)
+    }
+
+    /// Regression (CI, `ten_changes_in_a_row_leave_a_consistent_fleet` under load): a command
+    /// off its schedule that nothing holds back was predicted coasting to its stopping point
+    /// and standing there, while the executor had it rejoin its schedule; 1.7 s later it was
+    /// 0.79 m ahead of the new plan, and the take-over was refused. Run ahead by the law, it
+    /// is where its schedule is at its clock or a little behind (the executor lets it trail
+    /// a new plan, not lead it), and far past its stopping point.
+    #[test]
+    fn a_command_rejoining_its_schedule_is_predicted_catching_up_not_standing_at_its_stopping_point()
+     {
+        let running = cross5();
+        let profile = running.profile(0).expect("robot 0 runs");
+        let (t, delay, ahead) = (6.0, 0.4, 1.7);
+        for gap in [0.0, 0.05, 0.2] {
+            let (status, at, v) = rejoining_status(&running, t, delay, gap);
+            assert!(v > 0.5, "robot 0 cruises at {t} s ({v} m/s)");
+            let measured = measure_robots(&running, &status, t, t + ahead);
+            let predicted = Measured::state(measured[0].as_ref(), &running, 0, t + ahead);
+            let schedule = profile.state_at(t + ahead - delay);
+            let stopping_point = f64::from(status.rest_s[0]);
+            assert!(
+                predicted.s > stopping_point + 0.5,
+                "gap {gap}: predicted at {:.3}, its stopping point {stopping_point:.3}",
+                predicted.s
+            );
+            assert!(
+                predicted.s <= schedule.s + 1e-6 && predicted.s >= schedule.s - WARP_DISTANCE,
+                "gap {gap}: predicted at {:.3}, its schedule at its clock at {:.3}",
+                predicted.s,
+                schedule.s
+            );
+            assert!(predicted.s >= at + v * ahead - gap - 1e-6);
+        }
+    }
+}
