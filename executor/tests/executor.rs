@@ -454,3 +454,40 @@ fn a_held_robots_status_says_where_its_command_comes_to_rest() {
         "no setpoint's validity was cut short before the stop line"
     );
 }
+
+/// Regression (`kinofleet-demo tests/scenarios/hub12.json` with 18 replans, `check-trace`: a
+/// setpoint speed change of 0.0050 m/s in a 10 ms tick against 0.0050 allowed): a command
+/// stays locked across a take-over when the new plan's speed at its clock is within the lock
+/// tolerance (1e-4 m/s), and the next locked tick took the plan's speed whatever the command
+/// had, so the command's speed changed by up to a_max dt + 1e-4. A locked command now leaves
+/// its schedule (and rejoins it within its limits) when following it would break them.
+#[test]
+fn a_locked_command_never_changes_speed_faster_than_its_limits_allow() {
+    use kinofleet_executor::gating::{Cap, Governor};
+    let fleet = scenario("cross5");
+    let plan = plan(&fleet, &fastest_schedule(&fleet), 1, START, 0);
+    let track = &plan.robots[0];
+    let (tau, dt) = (0.5, 0.01);
+    let planned = track.profile.state_at(tau);
+    assert!(
+        (planned.a - track.limits.a_max).abs() < 1e-9,
+        "robot 0 accelerates at its limit at {tau} s: {planned:?}"
+    );
+    for offset in [-5e-5, 0.0, 5e-5] {
+        let mut state = planned;
+        state.v += offset;
+        let mut g = Governor::at_schedule(state, tau);
+        let cap = Cap {
+            limit: track.path.length(),
+            speed: track.limits.v_max,
+            behind: 0.0,
+        };
+        let _ = g.advance(&plan, 0, tau + dt, dt, cap);
+        let change = g.command.v - state.v;
+        assert!(
+            change <= track.limits.a_max * dt + 1e-9 && -change <= track.limits.d_max * dt + 1e-9,
+            "speed offset {offset}: the command's speed changed by {change} in {dt} s"
+        );
+        assert!(g.command.s > state.s, "it moves on");
+    }
+}

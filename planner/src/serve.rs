@@ -174,11 +174,17 @@ const SWITCH_GAP_NS: u64 = 20_000_000;
 
 /// Why one replanning attempt failed.
 enum AttemptError {
-    /// Planning ran out of its budget or missed the switch: worth a longer lead.
-    OutOfTime(String),
+    /// Planning ran out of its budget or missed the switch after planning this long: worth a
+    /// longer lead.
+    OutOfTime(String, Duration),
     /// Anything else: refused.
     Other(String),
 }
+
+/// Replanning times `serve` remembers for its lead.
+const PLANNING_HISTORY: usize = 9;
+/// Attempts of one request, each with a longer lead when the one before ran out of time.
+const ATTEMPTS: usize = 3;
 
 /// An executor status older than this is not used to predict the robots, ns.
 const STATUS_FRESH_NS: u64 = 500_000_000;
@@ -221,8 +227,8 @@ struct Server {
     schedule_id: u64,
     start_ns: u64,
     last_switch_ns: u64,
-    /// Smoothed replanning time.
-    planning: Duration,
+    /// The latest replanning times, oldest first (their median sets the lead).
+    planning: std::collections::VecDeque<Duration>,
     options: ServeOptions,
 }
 
@@ -421,16 +427,44 @@ impl Server {
         received: Instant,
     ) -> Result<ReplanResponseMsg, String> {
         let mut result = Err(AttemptError::Other(String::new()));
-        for stretch in [1, 3, 9] {
-            result = self.attempt_once(changes, publisher, received, stretch);
+        let mut lead = self.lead(Duration::ZERO);
+        for _ in 0..ATTEMPTS {
+            result = self.attempt_once(changes, publisher, received, lead);
             match &result {
-                Err(AttemptError::OutOfTime(_)) => continue,
+                // Long enough for what the attempt took, and for twice its search.
+                Err(AttemptError::OutOfTime(_, planned)) => {
+                    lead = self.lead(*planned).max(lead * 2)
+                }
                 _ => break,
             }
         }
         result.map_err(|e| match e {
-            AttemptError::OutOfTime(reason) | AttemptError::Other(reason) => reason,
+            AttemptError::OutOfTime(reason, _) | AttemptError::Other(reason) => reason,
         })
+    }
+
+    /// The lead from a request to its switch: at least `--min-lead-ms`, and room for one and
+    /// a half times the typical replanning time (the median of the latest, so one slow
+    /// replan, say one that needed the ready-to-stop fallback, does not lengthen the leads of
+    /// those after it) or `at_least`'s, plus a margin.
+    fn lead(&self, at_least: Duration) -> Duration {
+        let mut recent: Vec<Duration> = self.planning.iter().copied().collect();
+        recent.sort();
+        let typical = recent
+            .get(recent.len() / 2)
+            .copied()
+            .unwrap_or(INITIAL_PLANNING_ESTIMATE);
+        self.options
+            .min_lead
+            .max(typical.max(at_least) * 3 / 2 + Duration::from_millis(15))
+    }
+
+    /// Remembers how long a completed replan took.
+    fn learn_planning(&mut self, planned: Duration) {
+        if self.planning.len() == PLANNING_HISTORY {
+            self.planning.pop_front();
+        }
+        self.planning.push_back(planned);
     }
 
     fn attempt_once(
@@ -438,13 +472,8 @@ impl Server {
         changes: &[PathChange],
         publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, ScheduleMsg, ()>,
         received: Instant,
-        stretch: u32,
+        lead: Duration,
     ) -> Result<ReplanResponseMsg, AttemptError> {
-        let lead = self
-            .options
-            .min_lead
-            .max(self.planning * 3 / 2 + Duration::from_millis(15))
-            * stretch;
         let now = monotonic_now_ns();
         let switch_ns = (now + lead.as_nanos() as u64)
             .max(self.last_switch_ns + SWITCH_GAP_NS)
@@ -475,19 +504,24 @@ impl Server {
                 "internal error: replanning panicked ({what}); please report"
             ))
         })?;
+        let planned = planning_started.elapsed();
         let done: Replanned = outcome.map_err(|e| match e {
-            ReplanError::Plan(PlanError::OutOfTime(_)) => AttemptError::OutOfTime(e.to_string()),
+            ReplanError::Plan(PlanError::OutOfTime(_)) => {
+                AttemptError::OutOfTime(e.to_string(), planned)
+            }
             e => AttemptError::Other(e.to_string()),
         })?;
-        let planned = planning_started.elapsed();
         // Learn from every completed replan, so the next lead is long enough.
-        self.planning = (self.planning + planned) / 2;
+        self.learn_planning(planned);
         if monotonic_now_ns() + DELIVERY_MARGIN.as_nanos() as u64 > switch_ns {
-            return Err(AttemptError::OutOfTime(format!(
-                "too late: planning took {:.1} ms but the switch was due {:.1} ms after the request; the running schedule continues (the next lead will be longer)",
-                planned.as_secs_f64() * 1e3,
-                lead.as_secs_f64() * 1e3
-            )));
+            return Err(AttemptError::OutOfTime(
+                format!(
+                    "too late: planning took {:.1} ms but the switch was due {:.1} ms after the request; the running schedule continues (the next lead will be longer)",
+                    planned.as_secs_f64() * 1e3,
+                    lead.as_secs_f64() * 1e3
+                ),
+                planned,
+            ));
         }
         let publish_started = Instant::now();
         let id = self.schedule_id + 1;
@@ -634,7 +668,7 @@ pub fn serve(
         last_switch_ns: start_ns,
         // A first guess; every replan updates it (and a replan that would miss its switch
         // is retried with a longer lead, never published late).
-        planning: INITIAL_PLANNING_ESTIMATE,
+        planning: std::collections::VecDeque::with_capacity(PLANNING_HISTORY),
         options,
     };
     on_published(Served {

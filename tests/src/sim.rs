@@ -25,7 +25,7 @@ use kinofleet_shared::ipc::{
 };
 use kinofleet_shared::path::{Path, Pose};
 use kinofleet_shared::time::ScheduleClock;
-use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
 use std::time::Duration;
 
 /// Settings of a simulation run.
@@ -480,8 +480,13 @@ impl KnownPaths {
         }
     }
 
-    /// Takes every new schedule from `subscriber`; malformed ones are logged and ignored.
-    fn receive(&mut self, subscriber: &Subscriber<ipc::Service, ScheduleMsg, ()>) {
+    /// Takes every new schedule from `subscriber`; malformed ones are logged and ignored. The
+    /// schedules `in_use` (that robots track) are kept, whatever came after them.
+    fn receive(
+        &mut self,
+        subscriber: &Subscriber<ipc::Service, ScheduleMsg, ()>,
+        in_use: &BTreeSet<u64>,
+    ) {
         while let Ok(Some(sample)) = subscriber.receive() {
             match decode_schedule(&sample) {
                 Ok(decoded) => {
@@ -496,12 +501,27 @@ impl KnownPaths {
                     self.makespans.insert(decoded.schedule_id, makespan);
                     let paths = decoded.robots.into_iter().map(|r| (r.id, r.path)).collect();
                     self.paths.insert(decoded.schedule_id, paths);
-                    while self.paths.len() > KNOWN_SCHEDULES {
-                        self.paths.pop_first();
-                    }
+                    self.forget_old(in_use);
                 }
                 Err(e) => eprintln!("kinofleet-sim: ignored a malformed schedule: {e}"),
             }
+        }
+    }
+
+    /// Forgets the oldest schedules beyond [`KNOWN_SCHEDULES`] that no robot tracks.
+    ///
+    /// Regression: the oldest were forgotten whatever ran. An executor keeps running its
+    /// schedule while newer ones are published and refused at their take-overs; after eight
+    /// such, the endpoint no longer knew the running schedule, rejected its setpoints, and
+    /// every vehicle braked blind until a newer schedule took over, then jumped on to its
+    /// setpoints (`check-trace` flagged it in a replan demo with many refused take-overs).
+    fn forget_old(&mut self, in_use: &BTreeSet<u64>) {
+        while self.paths.len() > KNOWN_SCHEDULES {
+            let Some(&oldest) = self.paths.keys().find(|id| !in_use.contains(id)) else {
+                break;
+            };
+            self.paths.remove(&oldest);
+            self.makespans.remove(&oldest);
         }
     }
 
@@ -705,7 +725,11 @@ pub fn run_sim(fleet: &Fleet, config: &SimConfig) -> Result<SimOutcome, SimError
     let mut next_step = last_step + config.step_ns;
     let mut last_record = f64::NEG_INFINITY;
     loop {
-        known.receive(&schedules);
+        let in_use: BTreeSet<u64> = robots
+            .iter()
+            .filter_map(|r| r.path.as_ref().map(|(id, _)| *id))
+            .collect();
+        known.receive(&schedules, &in_use);
         let now = clock.now_ns();
         for robot in &mut robots {
             while let Ok(Some(sample)) = robot.subscriber.receive() {
@@ -887,6 +911,21 @@ mod tests {
             a_max: 0.5,
             d_max: 0.5,
         }
+    }
+
+    #[test]
+    fn the_schedule_robots_track_is_kept_however_many_newer_ones_arrive() {
+        let mut known = KnownPaths::new(1.0);
+        let in_use = BTreeSet::from([3]);
+        for id in 1..=20 {
+            known.paths.insert(id, HashMap::new());
+            known.makespans.insert(id, 1.0);
+            known.forget_old(&in_use);
+        }
+        let kept: Vec<u64> = known.paths.keys().copied().collect();
+        assert_eq!(kept, [3, 14, 15, 16, 17, 18, 19, 20]);
+        assert_eq!(known.latest_makespan(), Some(1.0));
+        assert_eq!(known.makespans.len(), KNOWN_SCHEDULES);
     }
 
     #[test]

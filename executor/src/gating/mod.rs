@@ -395,8 +395,13 @@ impl Governor {
         if self.locked {
             let tau = self.catch_up(plan, i, t, dt);
             let next = track.profile.state_at(tau);
+            // Within its limits from the command before, too: across a take-over the new
+            // plan's speed may differ from the command by the lock tolerance.
+            let change = next.v - self.command.v;
             let fits = next.v <= cap.speed + ROUNDING
-                && next.s + next.v * next.v / (2.0 * d_max) <= cap.limit + ROUNDING;
+                && next.s + next.v * next.v / (2.0 * d_max) <= cap.limit + ROUNDING
+                && change <= track.limits.a_max * dt + ROUNDING
+                && -change <= d_max * dt + ROUNDING;
             if fits {
                 *self = Governor {
                     command: Command {

@@ -449,7 +449,13 @@ pub fn replan_measured(
 /// a zone it must yield at. Each moving robot is then planned ready to stop
 /// ([`crate::timing::ready_to_stop_speeds`]) alone, and the shortest schedule is kept; if none
 /// alone helps, all of them at once, then as few as still have a schedule (each dropped in
-/// turn while one remains). The fallback has the order search's budget once more.
+/// turn while one remains). The fallback's attempts have no local search, and the search and
+/// the attempts share one deadline: the order search's and the local search's budgets.
+///
+/// Regression (`kinofleet-demo tests/scenarios/hub12.json` with 18 replans): the fallback had
+/// the search's budget once more and each attempt its own local search, so a replan that
+/// needed it missed its switch and was planned again with a lead three times as long
+/// (request to take-over 298 ms).
 /// Only robots `may_stop` names (per remainder robot) are planned ready to stop. Returns the
 /// plan and the robots planned ready to stop (remainder indices).
 fn plan_remainder_or_stop(
@@ -459,12 +465,14 @@ fn plan_remainder_or_stop(
     budget: OrderBudget,
     may_stop: &[bool],
 ) -> Result<(Plan, Vec<usize>), PlanError> {
+    // The fallback's attempts share what the order stage may take in all (the failed search
+    // used no local search), so a replan that needs them still fits its lead.
+    let deadline = Instant::now() + budget.search + budget.improve;
     // No order found; the start/goal rules' cycle is then only the likeliest explanation.
     let refusal = match plan_remainder(running, remainder, warm.clone(), budget) {
         Err(e @ (PlanError::NoCrossingOrder | PlanError::Infeasible(_))) => e,
         other => return other.map(|p| (p, Vec::new())),
     };
-    let deadline = Instant::now() + budget.search;
     let robots = &remainder.fleet.robots;
     let moving: Vec<usize> = (0..robots.len())
         .filter(|&i| robots[i].start_speed > 0.0 && may_stop[i])
@@ -473,9 +481,10 @@ fn plan_remainder_or_stop(
         let left = deadline.saturating_duration_since(Instant::now());
         let mut warm = warm.clone();
         warm.ready_to_stop = (0..robots.len()).map(|i| ready.contains(&i)).collect();
+        warm.improve = Duration::ZERO;
         let budget = OrderBudget {
             search: left,
-            ..budget
+            improve: Duration::ZERO,
         };
         (!left.is_zero())
             .then(|| plan_remainder(running, remainder, warm, budget).ok())
