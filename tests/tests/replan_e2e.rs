@@ -2,7 +2,10 @@
 //! path changes requested over iceoryx2 while the fleet moves.
 //!
 //! Asserted for every run: accepted changes take over in the executor, never before their
-//! switch time (the robots' first setpoint from them), every robot still arrives, the recorded trajectories never overlap
+//! switch time (the robots' first setpoint from them), or the executor refuses them at their
+//! take-over and says so in its status (a robot is not where the planner predicted it, say a
+//! gate released it meanwhile: the running schedule continues); none vanishes silently.
+//! Every robot still arrives, the recorded trajectories never overlap
 //! and setpoint speeds stay continuous across every switch (`check_trace`), and nothing is
 //! left in /dev/shm. Refused requests leave the running schedule to complete unharmed.
 
@@ -40,24 +43,34 @@ fn run(config: &FleetRunConfig) -> FleetRunSummary {
     assert!(summary.check.arrivals.iter().all(|(_, a)| a.is_some()));
     // Every accepted schedule takes over in the executor (switches are at least 20 ms
     // apart, so each runs for at least one tick) and never before its switch time: the
-    // robots' first setpoint from it was published at or after the switch.
+    // robots' first setpoint from it was published at or after the switch. Or the executor
+    // refused it at its take-over and reported that in its status. How well the planner
+    // predicts the robots is `prediction.rs`'s to judge, in simulated time; here the
+    // processes share two cores with their lead, and a gate can release a robot meanwhile.
     for r in &summary.replans {
         if let Ok(answer) = &r.answer
             && answer.outcome == REPLAN_ACCEPTED
         {
             assert!(answer.switch_ns > r.sent_ns && answer.switch_ns >= r.answered_ns);
             let id = answer.schedule_id;
-            let takeover = summary
-                .trace
-                .takeovers
-                .iter()
-                .find(|t| t.schedule_id == id)
-                .unwrap_or_else(|| {
-                    panic!(
-                        "schedule {id} was accepted but no robot got a setpoint from it: {:?}",
-                        summary.trace.takeovers
-                    )
-                });
+            let Some(takeover) = summary.trace.takeovers.iter().find(|t| t.schedule_id == id)
+            else {
+                let refusal = summary
+                    .statuses
+                    .iter()
+                    .find(|s| s.last_refused_schedule == id)
+                    .unwrap_or_else(|| {
+                        panic!(
+                            "schedule {id} was accepted but neither did a robot get a setpoint from it nor did the executor report refusing it: {:?}",
+                            summary.trace.takeovers
+                        )
+                    });
+                eprintln!(
+                    "schedule {id} was refused at its take-over: robot {}, reason {}, by {:.3}",
+                    refusal.last_refusal_robot, refusal.last_refusal, refusal.last_refusal_by
+                );
+                continue;
+            };
             assert!(
                 takeover.first_setpoint_ns >= answer.switch_ns,
                 "schedule {id} took over {} ns before its switch",
