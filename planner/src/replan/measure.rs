@@ -64,7 +64,7 @@ pub fn measure_robots(
             } else if bit(status.held_mask, i) {
                 standing_at(at)
             } else if bit(status.held_back_mask, i) {
-                Some(held_back(at, rest, limits, t_switch - t_status))
+                Some(held_back(at, rest, limits, length, t_switch - t_status))
             } else if let (true, Some(p)) = (bit(status.off_schedule_mask, i), &profile) {
                 let command = Command {
                     s: at,
@@ -110,20 +110,26 @@ fn speed_to_rest(at: f64, rest: f64, limits: &Limits) -> f64 {
 /// at that speed, which never puts it behind its command if it brakes (the executor lets a
 /// command off its schedule rejoin a new plan from behind); standing at its rest if it
 /// stands. What holds it back (late robots ahead, its own robot lagging) slows it but does
-/// not stop it, so its rest is no bound.
+/// not stop it, so its rest is no bound; its path's end does (standing there once it gets
+/// there).
 ///
 /// Regression (CI, `ten_changes_in_a_row_leave_a_consistent_fleet` under load): a command
 /// reined in by its lagging robot was predicted standing at its stopping point, 0.8 m short
 /// of where it drove on to by the switch; the executor refused the take-over.
-fn held_back(at: f64, rest: f64, limits: &Limits, ahead: f64) -> Measured {
+fn held_back(at: f64, rest: f64, limits: &Limits, length: f64, ahead: f64) -> Measured {
     let v = speed_to_rest(at, rest, limits);
     if v < STANDING_SPEED {
-        Measured::Standing { s: rest.max(at) }
+        return Measured::Standing {
+            s: rest.max(at).min(length),
+        };
+    }
+    // Its path's end stops it: never past it, and never faster than it can still stop by it.
+    let s = (at + v * ahead.max(0.0)).min(length);
+    let v = v.min((2.0 * limits.d_max * (length - s)).sqrt());
+    if v < STANDING_SPEED {
+        Measured::Standing { s: length }
     } else {
-        Measured::Moving {
-            s: at + v * ahead.max(0.0),
-            v,
-        }
+        Measured::Moving { s, v }
     }
 }
 
@@ -238,6 +244,39 @@ mod tests {
         // On time and on its schedule: the running schedule predicts it.
         status.delay[4] = 0.0;
         assert_eq!(measure_robots(&running, &status, 10.0, 10.1)[4], None);
+    }
+
+    /// Regression (stop-27 review): a command held back near its path's end was carried on at
+    /// its speed past the end; it stands at the end once it gets there, and is never faster
+    /// than it can still stop by it.
+    #[test]
+    fn a_held_back_command_near_its_goal_is_predicted_standing_at_its_goal_not_past_it() {
+        let running = cross5();
+        let limits = running.fleet.robots[0].dynamics.limits;
+        let length = running.fleet.robots[0].body.path.length();
+        let (at, v) = (length - 0.3, 0.5_f64.min(limits.v_max));
+        let rest = at + v * v / (2.0 * limits.d_max);
+        for ahead in [0.1, 0.5, 2.0, 10.0] {
+            match held_back(at, rest, &limits, length, ahead) {
+                Measured::Standing { s } => assert_eq!(s, length, "{ahead} s ahead"),
+                Measured::Moving { s, v: speed } => {
+                    assert!(
+                        s < length,
+                        "{ahead} s ahead: at {s}, its path ends at {length}"
+                    );
+                    let can_stop = (2.0 * limits.d_max * (length - s)).sqrt();
+                    assert!(
+                        speed <= can_stop + 1e-12,
+                        "{ahead} s ahead: {speed} m/s at {s}"
+                    );
+                }
+                other => panic!("{ahead} s ahead: {other:?}"),
+            }
+        }
+        assert_eq!(
+            held_back(at, rest, &limits, length, 10.0),
+            Measured::Standing { s: length }
+        );
     }
 
     /// Where robot 0 of cross5 is at schedule time `t` with its clock `delay` late, and its
