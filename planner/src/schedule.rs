@@ -11,7 +11,8 @@ use crate::coordination::lp::{Backend, SolveError, SolveSettings, SolveStatus};
 use crate::coordination::precedence::{improve_critical_path, search_free_zones};
 use crate::coordination::strategy::solve_exactly;
 use crate::coordination::{
-    Assignment, CoordinationProblem, CoordinationSolution, PartialOrder, ProblemError, TimingModel,
+    Assignment, CoordinationProblem, CoordinationSolution, PartialOrder, ProblemError,
+    RemainderStarts, TimingModel,
 };
 use crate::segments::Segmentation;
 use crate::timing::{SynthesisError, synthesize};
@@ -249,9 +250,8 @@ pub struct WarmStart {
     /// Per robot, the arc length it will pass whatever the schedule says
     /// ([`Segmentation::committed`]; empty: none).
     pub committed: Vec<f64>,
-    /// Per robot, whether its setpoint windows come from
-    /// [`crate::timing::ready_to_stop_speeds`] (empty: none does).
-    pub ready_to_stop: Vec<bool>,
+    /// How the remainder's robots start: ready to stop, or standing a while first.
+    pub starts: RemainderStarts,
 }
 
 /// How a replan's order search went.
@@ -300,29 +300,20 @@ pub fn plan_with_zones(
     let mut times = StageTimes::default();
     progress(Progress::Stage(Stage::Zones));
     let started = Instant::now();
-    let (zones, keep, committed, ready_to_stop) = match warm {
-        Some(w) => (
-            w.zones,
-            Some((w.keep, w.improve)),
-            w.committed,
-            w.ready_to_stop,
-        ),
+    let (zones, keep, committed, starts) = match warm {
+        Some(w) => (w.zones, Some((w.keep, w.improve)), w.committed, w.starts),
         None => (
             compute_zones(fleet, &config.zones),
             None,
             Vec::new(),
-            Vec::new(),
+            RemainderStarts::default(),
         ),
     };
     let segments = Segmentation::committed(fleet, &zones, &committed);
     times.zones = started.elapsed();
 
-    let setpoint = CoordinationProblem::ready_to_stop(
-        fleet,
-        &segments,
-        TimingModel::Setpoint,
-        &ready_to_stop,
-    )?;
+    let setpoint =
+        CoordinationProblem::for_remainder(fleet, &segments, TimingModel::Setpoint, &starts)?;
     let (chosen, (bound, structural_bound)) = order_and_bound(
         fleet, &segments, &setpoint, keep, config, progress, &mut times,
     )?;
@@ -797,11 +788,22 @@ fn synthesize_all(
             let cuts = segments.robots[i].cuts();
             let windows = &setpoint.robots[i].segments;
             let mut phases: Vec<Phase> = Vec::new();
-            let mut t = 0.0;
+            // A robot that stands at its start first: at rest until it leaves, then its
+            // first segment in what remains of that window.
+            let mut t = setpoint.departure.get(i).copied().unwrap_or(0.0);
+            if t > 0.0 {
+                phases.push(Phase {
+                    t: 0.0,
+                    s: cuts[0],
+                    v: 0.0,
+                    a: 0.0,
+                });
+            }
             for (k, w) in windows.iter().enumerate() {
                 // Solver tolerances: keep each duration inside its window.
                 let raw = a.times[i][k + 1] - a.times[i][k];
-                let duration = raw.max(w.min).min(w.max.unwrap_or(f64::INFINITY));
+                let standing = if k == 0 { t } else { 0.0 };
+                let duration = raw.max(w.min).min(w.max.unwrap_or(f64::INFINITY)) - standing;
                 let profile = synthesize(
                     cuts[k + 1] - cuts[k],
                     speeds[i][k],

@@ -242,6 +242,7 @@ fn crossing(first_segment_max: Option<f64>) -> CoordinationProblem {
             },
         ],
         speeds: None,
+        departure: Vec::new(),
         pairs: vec![PairZone {
             zone: 0,
             a: 0,
@@ -349,6 +350,7 @@ fn random_problem(rng: &mut Rng) -> CoordinationProblem {
         model: TimingModel::Setpoint,
         robots,
         speeds: None,
+        departure: Vec::new(),
         pairs,
         obstacles,
         cliques: vec![],

@@ -337,7 +337,7 @@ fn a_stalled_robot_and_the_robots_it_holds_are_replanned_from_their_measured_sta
     let new = &done.running;
     for (i, m) in measured.iter().enumerate() {
         let expected = match m {
-            Some(Measured::Standing { s }) => (*s, 0.0),
+            Some(Measured::Standing { s } | Measured::Stopping { s, .. }) => (*s, 0.0),
             Some(Measured::Moving { s, v }) => (*s, *v),
             Some(Measured::Behind { lag }) => {
                 let st = run.state_at(i, t_s - lag);
@@ -380,6 +380,64 @@ fn a_stalled_robot_and_the_robots_it_holds_are_replanned_from_their_measured_sta
         "held {held}, makespan {:.3} -> {:.3} s",
         run.schedule.makespan, new.schedule.makespan
     );
+}
+
+/// Regression (`kinofleet-demo cross12` with 18 replans, "internal error: the joined schedule
+/// fails its check"): a robot held at a gate while still braking at the switch was planned
+/// standing where it would stop, which no motion from its start reaches by the switch. Now
+/// it is stopping there: the joined schedule has it brake at its limit until it stands, and
+/// leave no earlier; position and speed stay continuous and the schedule passes its check.
+#[test]
+fn a_robot_still_braking_at_the_switch_is_joined_braking_to_its_rest_and_leaves_no_earlier() {
+    let run = running("cross12");
+    let robot = 3;
+    let limits = run.fleet.robots[robot].dynamics.limits;
+    let mut joined = 0;
+    for t_brake in [5.0, 7.0, 9.0, 11.0, 13.0, 15.0, 17.0] {
+        let t_s = t_brake + 0.05;
+        let before = run.state_at(robot, t_brake);
+        assert!(
+            (before.v - limits.v_max).abs() < 1e-9 && before.a == 0.0,
+            "r03 cruises at {t_brake} s"
+        );
+        let (rest, until) = (
+            before.s + before.v * before.v / (2.0 * limits.d_max),
+            t_brake + before.v / limits.d_max,
+        );
+        let mut measured = vec![None; run.fleet.robots.len()];
+        measured[robot] = Some(Measured::Stopping { s: rest, until });
+        let done = match replan_measured(&run, &[], t_s, budget(), &measured, &[]) {
+            Ok(done) => done,
+            // Standing there, r03 may block another robot's goal that blocks its own way.
+            Err(ReplanError::Plan(e)) => {
+                eprintln!("braking at {t_brake} s: {e}");
+                continue;
+            }
+            Err(e) => panic!("braking at {t_brake} s: {e}"),
+        };
+        let new = profile(&done.running, robot);
+        let braked = t_s - t_brake;
+        let at_switch = new.state_at(t_s);
+        let expected_s = before.s + before.v * braked - limits.d_max * braked * braked / 2.0;
+        assert!(
+            (at_switch.s - expected_s).abs() < 1e-6
+                && (at_switch.v - (before.v - limits.d_max * braked)).abs() < 1e-6,
+            "braking at {t_brake} s: at the switch r03 is at {at_switch:?}, not braking from {before:?}"
+        );
+        let stopped = new.state_at(until);
+        assert!(
+            (stopped.s - rest).abs() < 1e-6 && stopped.v.abs() < 1e-9,
+            "braking at {t_brake} s: {stopped:?} at {until} s"
+        );
+        for k in 0..=100 {
+            let t = t_s + (until - t_s) * f64::from(k) / 100.0;
+            assert!(new.state_at(t).s <= rest + 1e-9, "past its rest at {t} s");
+        }
+        let report = check_from(&done.running.fleet, &done.running.schedule, 1e-3, t_s);
+        assert!(report.is_valid(), "{}", report.first_violations(3));
+        joined += 1;
+    }
+    assert!(joined >= 3, "only {joined} of 7 replans joined");
 }
 
 /// A VDA 5050 vehicle released past a stop line cannot be held there any more: a replan given

@@ -29,6 +29,6 @@ pub mod strategy;
 pub use cliques::{CoreClique, Job, one_machine_bound};
 pub use problem::{
     Assignment, CoordinationProblem, ObstacleZone, Order, PairZone, PartialOrder, ProblemError,
-    RobotTiming, SegmentWindow, TimingModel,
+    RemainderStarts, RobotTiming, SegmentWindow, TimingModel,
 };
 pub use program::CoordinationSolution;

@@ -286,12 +286,26 @@ pub struct CoordinationProblem {
     pub robots: Vec<RobotTiming>,
     /// Per robot, its boundary speeds (setpoint model only).
     pub speeds: Option<Vec<Vec<f64>>>,
+    /// Per robot, how long it stands at its start before it leaves, s (included in its first
+    /// window; empty: none does).
+    pub departure: Vec<f64>,
     /// Robot-robot zones.
     pub pairs: Vec<PairZone>,
     /// Robot-obstacle zones.
     pub obstacles: Vec<ObstacleZone>,
     /// Core cliques found among the pair zones (at least three robots each).
     pub cliques: Vec<CoreClique>,
+}
+
+/// How the robots of a replan's remainder may start (empty: each at its largest speeds,
+/// leaving at once).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RemainderStarts {
+    /// Per robot, whether its setpoint windows come from [`ready_to_stop_speeds`].
+    pub ready_to_stop: Vec<bool>,
+    /// Per robot, how long it must stand at its start before it may leave, s: a robot still
+    /// braking to its rest at the switch.
+    pub departure: Vec<f64>,
 }
 
 /// Segment time of the paper's improved model, kept valid on short first/last segments.
@@ -330,18 +344,21 @@ impl CoordinationProblem {
         segments: &Segmentation,
         model: TimingModel,
     ) -> Result<CoordinationProblem, ProblemError> {
-        Self::ready_to_stop(fleet, segments, model, &[])
+        Self::for_remainder(fleet, segments, model, &RemainderStarts::default())
     }
 
-    /// [`CoordinationProblem::new`], with the setpoint windows of every robot `ready[i]` names
-    /// from [`ready_to_stop_speeds`] (a robot moving at a replan's switch that must be able to
-    /// wait); other models ignore `ready`.
-    pub fn ready_to_stop(
+    /// [`CoordinationProblem::new`] for a replan's remainder, whose robots may start as
+    /// `starts` says: the setpoint windows of every robot it names ready to stop from
+    /// [`ready_to_stop_speeds`] (a robot moving at a replan's switch that must be able to
+    /// wait; other models ignore it), and the first window of every robot with a departure
+    /// delay that much later (it stands at its start until then, in every model).
+    pub fn for_remainder(
         fleet: &Fleet,
         segments: &Segmentation,
         model: TimingModel,
-        ready: &[bool],
+        starts: &RemainderStarts,
     ) -> Result<CoordinationProblem, ProblemError> {
+        let ready = &starts.ready_to_stop;
         let mut speeds = Vec::new();
         for (robot, segs) in fleet.robots.iter().zip(&segments.robots) {
             let v = max_boundary_speeds(segs.cuts(), &robot.dynamics.limits, robot.start_speed);
@@ -414,6 +431,12 @@ impl CoordinationProblem {
                     })
                     .collect();
                 speeds.push(v);
+                let mut windows: Vec<SegmentWindow> = windows;
+                if let (Some(&delay), Some(first)) = (starts.departure.get(i), windows.first_mut())
+                {
+                    first.min += delay;
+                    first.max = first.max.map(|m| m + delay);
+                }
                 RobotTiming { segments: windows }
             })
             .collect();
@@ -480,6 +503,7 @@ impl CoordinationProblem {
         let mut problem = CoordinationProblem {
             model,
             robots,
+            departure: starts.departure.clone(),
             speeds: (model == TimingModel::Setpoint).then_some(speeds),
             cliques: find_core_cliques(&pairs, fleet.robots.len()),
             pairs,

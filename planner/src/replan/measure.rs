@@ -4,7 +4,8 @@
 //! A status is a few ticks old and the switch is a lead ahead, so each robot's command is
 //! carried forward by what the executor will do with it meanwhile:
 //! - lost, or the fleet paused: standing where its command comes to rest (it brakes at its
-//!   limit); held at a stop line: standing there;
+//!   limit); held at a stop line: standing there; still braking at the switch: stopping
+//!   there, at rest from when its braking ends ([`coming_to_rest`]);
 //! - held back by something besides its schedule (late robots ahead, its robot lagging
 //!   behind it, a pause): from its command ([`held_back`]), since neither its clock nor the
 //!   law says where it will be;
@@ -57,12 +58,14 @@ pub fn measure_robots(
             let at = f64::from(status.progress[i]) * length;
             let rest = f64::from(status.rest_s[i]);
             let delay = f64::from(status.delay[i]);
-            let standing_at = |s: f64| Some(Measured::Standing { s: s.min(length) });
             let profile = running.profile(i);
-            if bit(status.lost_mask, i) || paused {
-                standing_at(rest)
-            } else if bit(status.held_mask, i) {
-                standing_at(at)
+            if bit(status.lost_mask, i) || paused || bit(status.held_mask, i) {
+                Some(coming_to_rest(
+                    at,
+                    rest.min(length),
+                    limits,
+                    (t_status, t_switch),
+                ))
             } else if bit(status.held_back_mask, i) {
                 Some(held_back(at, rest, limits, length, t_switch - t_status))
             } else if let (true, Some(p)) = (bit(status.off_schedule_mask, i), &profile) {
@@ -89,6 +92,24 @@ pub fn measure_robots(
             }
         })
         .collect()
+}
+
+/// Where a command at `at` (schedule time `span.0`) braking at its limit to rest at `rest`
+/// will be at the switch `span.1`: standing at `rest`, or still stopping there until its
+/// braking ends.
+///
+/// Regression (`kinofleet-demo cross12` with 18 replans): a robot held at a gate while still
+/// braking was planned standing where its command was at the status, 0.19 m short of where
+/// it came to rest; no motion from its start reaches rest there by the switch, and the joined
+/// schedule failed its own check ("internal error").
+fn coming_to_rest(at: f64, rest: f64, limits: &Limits, span: (f64, f64)) -> Measured {
+    let s = rest.max(at);
+    let until = span.0 + speed_to_rest(at, rest, limits) / limits.d_max;
+    if until > span.1 {
+        Measured::Stopping { s, until }
+    } else {
+        Measured::Standing { s }
+    }
 }
 
 /// Following its schedule `lag` seconds late (`None`: on time).
@@ -226,10 +247,12 @@ mod tests {
             }
             other => panic!("robot 0: {other:?}, not moving"),
         }
+        // Robot 3 brakes 0.8 m to its rest: still stopping 0.1 s later.
         let standing = |i: usize| match measured[i] {
-            Some(Measured::Standing { s }) => s,
+            Some(Measured::Standing { s } | Measured::Stopping { s, .. }) => s,
             other => panic!("robot {i}: {other:?}, not standing"),
         };
+        assert!(matches!(measured[3], Some(Measured::Stopping { .. })));
         for (i, s) in [(1, 3.0), (2, 5.0), (3, 6.8)] {
             assert!(
                 (standing(i) - s).abs() < 1e-5,
@@ -244,6 +267,36 @@ mod tests {
         // On time and on its schedule: the running schedule predicts it.
         status.delay[4] = 0.0;
         assert_eq!(measure_robots(&running, &status, 10.0, 10.1)[4], None);
+    }
+
+    /// Regression (`kinofleet-demo cross12` with 18 replans): a held command still braking at
+    /// the switch was predicted standing where it was at the status; it is stopping at its
+    /// rest until its braking ends, and standing there once it has.
+    #[test]
+    fn a_held_command_still_braking_is_stopping_at_its_rest_until_its_braking_ends() {
+        let running = cross5();
+        let limits = running.fleet.robots[0].dynamics.limits;
+        let length = running.fleet.robots[0].body.path.length();
+        let mut slot = MaybeUninit::uninit();
+        let mut status: ExecutorStatusMsg = *zeroed_in_place(&mut slot);
+        let (at, rest) = (4.0_f32, 4.5_f32);
+        status.progress[0] = at / length as f32;
+        status.rest_s[0] = rest;
+        status.held_mask = 1;
+        status.off_schedule_mask = 1;
+        let speed = (2.0 * limits.d_max * f64::from(rest - at)).sqrt();
+        let braking = speed / limits.d_max;
+        match measure_robots(&running, &status, 10.0, 10.1)[0] {
+            Some(Measured::Stopping { s, until }) => {
+                assert!((s - f64::from(rest)).abs() < 1e-5, "stopping at {s}");
+                assert!((until - (10.0 + braking)).abs() < 1e-4, "until {until}");
+            }
+            other => panic!("{other:?}, not stopping"),
+        }
+        match measure_robots(&running, &status, 10.0, 10.0 + braking + 0.01)[0] {
+            Some(Measured::Standing { s }) => assert!((s - f64::from(rest)).abs() < 1e-5),
+            other => panic!("{other:?}, not standing"),
+        }
     }
 
     /// Regression (stop-27 review): a command held back near its path's end was carried on at

@@ -35,6 +35,7 @@ mod zone_reuse;
 
 pub use client::{RequestError, describe_answer, request_replan};
 
+use crate::coordination::RemainderStarts;
 use crate::schedule::{
     BoundModel, OrderSearch, Plan, PlanConfig, PlanError, WarmStart, plan_with_zones,
 };
@@ -289,6 +290,16 @@ pub enum Measured {
         /// Arc length, m.
         s: f64,
     },
+    /// Held, lost or paused, and still braking at the switch: commanded to rest at arc
+    /// length `s`, which it reaches at schedule time `until` (after the switch). Planned from
+    /// rest there like [`Measured::Standing`]; the joined schedule has it brake until then and
+    /// leave no earlier.
+    Stopping {
+        /// Arc length, m.
+        s: f64,
+        /// Schedule time it comes to rest, s.
+        until: f64,
+    },
     /// Off its schedule (its command slowed for a late robot ahead, braking for a gate that
     /// stays closed, or held back by its stalled robot), so its clock no longer says where it
     /// is: at the switch at arc length `s`, moving at `v`.
@@ -311,7 +322,7 @@ impl Measured {
         match measured {
             None => running.state_at(i, t_s),
             Some(Measured::Behind { lag }) => running.state_at(i, t_s - lag.max(0.0)),
-            Some(Measured::Standing { s }) => MotionState {
+            Some(Measured::Standing { s } | Measured::Stopping { s, .. }) => MotionState {
                 s: *s,
                 v: 0.0,
                 a: 0.0,
@@ -392,14 +403,20 @@ pub fn replan_measured(
         keep,
         improve: budget.improve,
         committed: remainder.committed(committed),
-        ready_to_stop: Vec::new(),
+        starts: RemainderStarts {
+            ready_to_stop: Vec::new(),
+            departure: remainder.departures(measured, t_s),
+        },
     };
     // A held robot (measured standing) may be released before the switch; a schedule that
     // needs others ready to stop around it then fails at its take-over, so while one is held
     // the fallback only has robots whose commands are off their schedules (slowing already).
-    let held = measured
-        .iter()
-        .any(|m| matches!(m, Some(Measured::Standing { .. })));
+    let held = measured.iter().any(|m| {
+        matches!(
+            m,
+            Some(Measured::Standing { .. } | Measured::Stopping { .. })
+        )
+    });
     let may_stop: Vec<bool> = remainder
         .robot_index
         .iter()
@@ -450,12 +467,14 @@ pub fn replan_measured(
 /// ([`crate::timing::ready_to_stop_speeds`]) alone, and the shortest schedule is kept; if none
 /// alone helps, all of them at once, then as few as still have a schedule (each dropped in
 /// turn while one remains). The fallback's attempts have no local search, and the search and
-/// the attempts share one deadline: the order search's and the local search's budgets.
+/// the attempts share one deadline: the order search's and the local search's budgets; each
+/// attempt's search gets an equal share of what is left for those still to run.
 ///
 /// Regression (`kinofleet-demo tests/scenarios/hub12.json` with 18 replans): the fallback had
 /// the search's budget once more and each attempt its own local search, so a replan that
 /// needed it missed its switch and was planned again with a lead three times as long
-/// (request to take-over 298 ms).
+/// (request to take-over 298 ms). Then the first attempt that found a schedule searched its
+/// order until the whole deadline (40 of 50 ms) and the rest had none: p90 125-134 ms.
 /// Only robots `may_stop` names (per remainder robot) are planned ready to stop. Returns the
 /// plan and the robots planned ready to stop (remainder indices).
 fn plan_remainder_or_stop(
@@ -477,13 +496,15 @@ fn plan_remainder_or_stop(
     let moving: Vec<usize> = (0..robots.len())
         .filter(|&i| robots[i].start_speed > 0.0 && may_stop[i])
         .collect();
-    let attempt = |ready: &[usize]| {
+    // An attempt's search runs until its time limit unless it proves its order optimal, so
+    // each gets its share of what is left: `share` attempts, this one included, still to run.
+    let attempt = |ready: &[usize], share: usize| {
         let left = deadline.saturating_duration_since(Instant::now());
         let mut warm = warm.clone();
-        warm.ready_to_stop = (0..robots.len()).map(|i| ready.contains(&i)).collect();
+        warm.starts.ready_to_stop = (0..robots.len()).map(|i| ready.contains(&i)).collect();
         warm.improve = Duration::ZERO;
         let budget = OrderBudget {
-            search: left,
+            search: left / u32::try_from(share.max(1)).unwrap_or(u32::MAX),
             improve: Duration::ZERO,
         };
         (!left.is_zero())
@@ -491,8 +512,8 @@ fn plan_remainder_or_stop(
             .flatten()
     };
     let mut best: Option<(Plan, Vec<usize>)> = None;
-    for &i in &moving {
-        if let Some(p) = attempt(&[i])
+    for (k, &i) in moving.iter().enumerate() {
+        if let Some(p) = attempt(&[i], moving.len() - k)
             && best
                 .as_ref()
                 .is_none_or(|(b, _)| p.schedule.makespan < b.schedule.makespan)
@@ -501,12 +522,12 @@ fn plan_remainder_or_stop(
         }
     }
     if best.is_none() && moving.len() > 1 {
-        best = attempt(&moving).map(|plan| {
+        best = attempt(&moving, moving.len() + 1).map(|plan| {
             // Every robot ready to stop slows down: keep only those the schedule needs.
             let (mut plan, mut ready) = (plan, moving.clone());
-            for &r in &moving {
+            for (k, &r) in moving.iter().enumerate() {
                 let fewer: Vec<usize> = ready.iter().copied().filter(|&x| x != r).collect();
-                if let Some(p) = attempt(&fewer) {
+                if let Some(p) = attempt(&fewer, moving.len() - k) {
                     (plan, ready) = (p, fewer);
                 }
             }

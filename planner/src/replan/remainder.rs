@@ -42,6 +42,18 @@ impl Remainder {
         self.robot_index.iter().position(|&q| q == i)
     }
 
+    /// Per remainder robot, how long after the switch `t_s` it stands before it may leave:
+    /// until a robot still braking at the switch ([`Measured::Stopping`]) has come to rest.
+    pub fn departures(&self, measured: &[Option<Measured>], t_s: f64) -> Vec<f64> {
+        self.robot_index
+            .iter()
+            .map(|&i| match measured.get(i) {
+                Some(Some(Measured::Stopping { until, .. })) => (until - t_s).max(0.0),
+                _ => 0.0,
+            })
+            .collect()
+    }
+
     /// Per remainder robot, how far into its remainder it is committed to go: `committed`
     /// (per running robot, arc length of its running path) less where its remainder starts,
     /// 0 where that is not ahead.
