@@ -171,8 +171,10 @@ enum Command {
         replan_delay: f64,
     },
     /// Changes robots' paths while the fleet moves: sends a path change request to a running
-    /// `serve` and prints its answer. Exit status: 0 accepted, 1 refused, 2 unusable input or
-    /// no planner answering.
+    /// `serve`, prints its answer, then follows the accepted schedule until the executor takes
+    /// it (or the planner's retry of it) over. Exit status: 0 taken over (with --no-wait:
+    /// accepted), 1 refused at planning or given up after refusals at take-over, 2 unusable
+    /// input, no planner answering, or no executor running it in time.
     Replan {
         /// Robot to re-route (repeat with --path for several robots at once).
         #[arg(long = "robot", required = true)]
@@ -184,9 +186,13 @@ enum Command {
         /// Service prefix of the running planner.
         #[arg(long, default_value = "default")]
         prefix: String,
-        /// Seconds to wait for the answer.
+        /// Seconds to wait for the answer, and again for the take-over.
         #[arg(long, default_value_t = 10.0, value_parser = positive)]
         timeout: f64,
+        /// Return with the planner's answer, without waiting for the executor to take the
+        /// new schedule over (an accepted schedule can still be refused at its take-over).
+        #[arg(long)]
+        no_wait: bool,
     },
     /// Plans scenarios repeatedly and prints a table of stage times, bounds and gaps.
     Bench {
@@ -407,7 +413,14 @@ fn run(command: Command) -> Result<ExitCode, CliError> {
             paths,
             prefix,
             timeout,
-        } => run_replan(&robots, &paths, &prefix, Duration::from_secs_f64(timeout)),
+            no_wait,
+        } => run_replan(
+            &robots,
+            &paths,
+            &prefix,
+            Duration::from_secs_f64(timeout),
+            !no_wait,
+        ),
         Command::Bench {
             scenarios,
             repeat,
@@ -826,6 +839,7 @@ fn run_replan(
     paths: &[PathBuf],
     prefix: &str,
     timeout: Duration,
+    wait: bool,
 ) -> Result<ExitCode, CliError> {
     if robots.len() != paths.len() {
         return Err(CliError::bad_input(format!(
@@ -843,10 +857,19 @@ fn run_replan(
     // No answer (no planner, timeout, iceoryx2, unencodable request): unusable input.
     let answer = replan::request_replan(&names, &changes, timeout).map_err(CliError::bad_input)?;
     println!("{}", replan::describe_answer(&answer));
-    Ok(if answer.outcome == REPLAN_ACCEPTED {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(EXIT_INVALID)
+    if answer.outcome != REPLAN_ACCEPTED {
+        return Ok(ExitCode::from(EXIT_INVALID));
+    }
+    if !wait {
+        return Ok(ExitCode::SUCCESS);
+    }
+    // Neither a take-over nor a refusal (no executor, timeout): unusable, like no answer.
+    let takeover = replan::follow_takeover(&names, answer.schedule_id, timeout)
+        .map_err(CliError::bad_input)?;
+    println!("{}", replan::describe_takeover(&takeover));
+    Ok(match takeover {
+        replan::Takeover::TookOver { .. } => ExitCode::SUCCESS,
+        replan::Takeover::GivenUp { .. } => ExitCode::from(EXIT_INVALID),
     })
 }
 

@@ -28,8 +28,9 @@ use kinofleet_shared::ipc::zeroed::PublishError;
 use kinofleet_shared::ipc::zeroed::publish_in_place;
 use kinofleet_shared::ipc::{
     EXECUTOR_FINAL, EXECUTOR_PAUSED, EncodeError, ExecutorStatusMsg, IpcSetupError,
-    MESSAGE_VERSION, PlannerStatusMsg, SCHEDULE_RESETS_CLOCKS, ScheduleMsg, ServiceNames,
-    encode_gates, encode_schedule,
+    MAX_TAKEOVER_REFUSALS, MESSAGE_VERSION, PlannerStatusMsg, REFUSAL_GIVEN_UP,
+    REFUSAL_NOTHING_TO_REDO, REFUSAL_REPLANNED, REFUSAL_REPLANNING, SCHEDULE_RESETS_CLOCKS,
+    ScheduleMsg, ServiceNames, TakeoverRefusalMsg, encode_gates, encode_schedule,
 };
 use kinofleet_shared::time::{ScheduleClock, monotonic_now_ns};
 use std::time::{Duration, Instant};
@@ -220,6 +221,11 @@ struct Server {
     retrying: u32,
     /// The last schedule the executor reported refusing at its take-over (0: none).
     refused: u64,
+    /// Schedules refused at their take-overs since the start.
+    takeover_refusals: u64,
+    /// The latest of them, oldest first, with what became of their path changes (what the
+    /// status reports, so an operator told "accepted" learns the change did not happen so).
+    refusals: std::collections::VecDeque<TakeoverRefusalMsg>,
     /// The executor's latest status (the robots' delays, who is held or lost).
     executor: Option<ExecutorStatusMsg>,
     /// Schedule time of the last replan started by accumulated delay.
@@ -271,6 +277,22 @@ impl Server {
                 retries + 1
             )
         };
+        let outcome = if lost.is_empty() {
+            REFUSAL_NOTHING_TO_REDO
+        } else if retries < TAKEOVER_RETRIES {
+            REFUSAL_REPLANNING
+        } else {
+            REFUSAL_GIVEN_UP
+        };
+        self.takeover_refusals += 1;
+        let never_ran: Vec<u64> = self.published.range(position..).map(|p| p.id).collect();
+        for id in never_ran {
+            self.record_refusal(TakeoverRefusalMsg {
+                schedule_id: id,
+                outcome,
+                ..TakeoverRefusalMsg::default()
+            });
+        }
         self.retry = (!lost.is_empty() && retries < TAKEOVER_RETRIES).then(|| (lost, retries + 1));
         let robot = self.published[position]
             .plan
@@ -286,6 +308,33 @@ impl Server {
             kinofleet_shared::ipc::refusal_reason(status.last_refusal),
             status.last_refusal_by
         ))
+    }
+
+    /// Keeps `refusal` for the status, forgetting the oldest beyond what a status holds.
+    fn record_refusal(&mut self, refusal: TakeoverRefusalMsg) {
+        self.refusals
+            .retain(|r| r.schedule_id != refusal.schedule_id);
+        self.refusals.push_back(refusal);
+        while self.refusals.len() > MAX_TAKEOVER_REFUSALS {
+            self.refusals.pop_front();
+        }
+    }
+
+    /// Settles every refusal whose changes were being planned again: carried by schedule
+    /// `replanned_as` (0: given up).
+    fn settle_refusals(&mut self, replanned_as: u64) {
+        for r in self
+            .refusals
+            .iter_mut()
+            .filter(|r| r.outcome == REFUSAL_REPLANNING)
+        {
+            r.replanned_as = replanned_as;
+            r.outcome = if replanned_as == 0 {
+                REFUSAL_GIVEN_UP
+            } else {
+                REFUSAL_REPLANNED
+            };
+        }
     }
 
     /// Where the executor's latest status puts each robot at schedule time `t_switch`, when
@@ -361,13 +410,18 @@ impl Server {
     }
 
     fn status(&self, lower_bound: f64) -> PlannerStatusMsg {
-        PlannerStatusMsg::new(
+        let mut status = PlannerStatusMsg::new(
             self.schedule_id,
             self.running.fleet.robots.len(),
             self.start_ns,
             self.running.schedule.makespan,
             lower_bound,
-        )
+        );
+        status.takeover_refusals = self.takeover_refusals;
+        for (slot, refusal) in status.refusals.iter_mut().zip(&self.refusals) {
+            *slot = *refusal;
+        }
+        status
     }
 
     /// Replans the remainder, paths unchanged, from where the robots are (their delays spread
@@ -403,6 +457,7 @@ impl Server {
         self.retrying = retries;
         let outcome = self.attempt(&changes, publisher, Instant::now());
         self.retrying = 0;
+        self.settle_refusals(outcome.as_ref().map_or(0, |answer| answer.schedule_id));
         match outcome {
             Ok(answer) => eprintln!(
                 "kinofleet-planner: planned the refused change of {} again (retry {retries}): schedule {} takes over at t = {:.3} s",
@@ -660,6 +715,8 @@ pub fn serve(
         retry: None,
         retrying: 0,
         refused: 0,
+        takeover_refusals: 0,
+        refusals: std::collections::VecDeque::with_capacity(MAX_TAKEOVER_REFUSALS),
         executor: None,
         last_delay_replan: f64::NEG_INFINITY,
         running,

@@ -205,113 +205,201 @@ fn an_infeasible_request_is_refused_and_the_old_schedule_completes() {
     );
 }
 
+/// The executor's place in the take-over refusal tests: a real `kinofleet-planner serve`,
+/// with the test publishing the executor's status (robots on time, and the refusal it
+/// chooses) and reading every schedule published, as the executor would validate it.
+struct StandInExecutor {
+    c: FleetRunConfig,
+    fleet: kinofleet_shared::Fleet,
+    schedules: iceoryx2::port::subscriber::Subscriber<
+        iceoryx2::prelude::ipc::Service,
+        kinofleet_shared::ipc::ScheduleMsg,
+        (),
+    >,
+    status: iceoryx2::port::publisher::Publisher<
+        iceoryx2::prelude::ipc::Service,
+        kinofleet_shared::ipc::ExecutorStatusMsg,
+        (),
+    >,
+    planner: kinofleet_tests::fleet_run::Proc,
+    watchdog: std::time::Instant,
+    // Declared last: the ports above close before their node.
+    _node: iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+}
+
+impl StandInExecutor {
+    fn start(tag: &str) -> StandInExecutor {
+        use kinofleet_shared::ipc::services::{executor_status_service, schedule_service};
+        let mut c = config("cross5", vec![]);
+        c.prefix = format!("{tag}-{}", std::process::id());
+        let fleet = kinofleet_shared::Fleet::load(&c.scenario).expect("scenario");
+        let names = kinofleet_shared::ipc::ServiceNames::new(&c.prefix).expect("prefix");
+        let node = kinofleet_shared::ipc::open_node().expect("node");
+        let schedules = schedule_service(&node, &names)
+            .expect("service")
+            .subscriber_builder()
+            .create()
+            .expect("subscriber");
+        let status = executor_status_service(&node, &names)
+            .expect("service")
+            .publisher_builder()
+            .create()
+            .expect("publisher");
+        let planner = kinofleet_tests::fleet_run::Proc::start(
+            "kinofleet-planner",
+            &c.bin_dir,
+            &kinofleet_tests::fleet_run::planner_args(&c),
+        )
+        .expect("the planner starts");
+        let watchdog = std::time::Instant::now() + c.timeout;
+        StandInExecutor {
+            c,
+            fleet,
+            schedules,
+            status,
+            planner,
+            watchdog,
+            _node: node,
+        }
+    }
+
+    /// The executor's status: robots on time, running `running`, and the refusal of
+    /// `refused` (0: none).
+    fn report(&self, running: u64, refused: u64) -> kinofleet_shared::ipc::ExecutorStatusMsg {
+        use kinofleet_shared::ipc::{ExecutorStatusMsg, MAX_ROBOTS, MESSAGE_VERSION};
+        ExecutorStatusMsg {
+            version: MESSAGE_VERSION,
+            robot_count: self.fleet.robots.len() as u32,
+            schedule_id: running,
+            ticks: 1,
+            stamp_ns: kinofleet_shared::time::monotonic_now_ns(),
+            progress: [0.0; MAX_ROBOTS],
+            jitter_ns: [0; 4],
+            compute_ns: [0; 4],
+            overruns: 0,
+            skipped: 0,
+            period_ns: 100_000_000,
+            rejected_schedules: 0,
+            unsent_setpoints: 0,
+            refused_takeovers: u64::from(refused != 0),
+            last_refused_schedule: refused,
+            last_refusal: kinofleet_shared::ipc::REFUSED_CANNOT_STOP,
+            last_refusal_robot: 1,
+            last_refusal_by: 0.25,
+            flags: 0,
+            delay: [0.0; MAX_ROBOTS],
+            holds: [0; MAX_ROBOTS],
+            held_mask: 0,
+            lost_mask: 0,
+            rest_s: [0.0; MAX_ROBOTS],
+            off_schedule_mask: 0,
+            held_back_mask: 0,
+        }
+    }
+
+    /// Reports `running` and `refused` once.
+    fn send(&self, running: u64, refused: u64) {
+        self.status
+            .send_copy(self.report(running, refused))
+            .expect("status");
+    }
+
+    /// Fails the test if the planner exited or the watchdog fired.
+    fn still_waiting(&mut self) {
+        let log = self.planner.stderr_so_far();
+        assert!(self.planner.exited().is_none(), "the planner exited: {log}");
+        assert!(std::time::Instant::now() < self.watchdog, "watchdog: {log}");
+    }
+
+    /// The next schedule published, reporting `running` and `refused` meanwhile.
+    fn next_schedule(
+        &mut self,
+        running: u64,
+        refused: u64,
+    ) -> std::sync::Arc<kinofleet_executor::plan::ActivePlan> {
+        loop {
+            self.send(running, refused);
+            if let Some(sample) = self.schedules.receive().expect("receive") {
+                return kinofleet_executor::plan::ActivePlan::from_message(
+                    &sample,
+                    self.c.time_scale,
+                )
+                .expect("a valid schedule");
+            }
+            self.still_waiting();
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Reports `running` and `refused` until the planner's log says `what`.
+    fn until_logged(&mut self, running: u64, refused: u64, what: &str) {
+        while !self.planner.stderr_so_far().contains(what) {
+            self.send(running, refused);
+            self.still_waiting();
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Robot r01's detour ahead of where it starts, written where the CLI can read it.
+    fn detour_file(&self) -> std::path::PathBuf {
+        let robot = &self.fleet.robots[1];
+        let spec = (0..40)
+            .find_map(|k| {
+                kinofleet_planner::synthetic::detour_path(
+                    &robot.body.path,
+                    0.0,
+                    4.0 + 0.5 * k as f64,
+                    &kinofleet_planner::synthetic::DetourShape::for_robot(robot, 0.4),
+                )
+            })
+            .expect("a straight stretch");
+        let file = std::env::temp_dir().join(format!("{}-r01.json", self.c.prefix));
+        std::fs::write(&file, serde_json::to_string(&spec).expect("json")).expect("temp file");
+        file
+    }
+
+    /// `kinofleet-planner replan` for r01's detour, as an operator runs it (it waits for the
+    /// take-over).
+    fn request_detour(&self) -> std::process::Child {
+        let file = self.detour_file();
+        Command::new(self.c.bin_dir.join("kinofleet-planner"))
+            .args(["replan", "--robot", "r01", "--path"])
+            .arg(&file)
+            .args(["--prefix", &self.c.prefix, "--timeout", "60"])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("replan runs")
+    }
+}
+
+/// What `kinofleet-planner replan` printed and how it ended.
+fn finished(child: std::process::Child) -> (Option<i32>, String) {
+    let out = child.wait_with_output().expect("replan ends");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.code(), text)
+}
+
 /// The planner's side of a take-over refusal, with the test in the executor's place (a real
 /// `kinofleet-planner serve`, typed services only): a schedule the executor refuses never
 /// ran, so the planner falls back to the one before and plans the refused path change again,
 /// from the executor's newest status; a change refused at every one of its take-overs is
-/// given up after three retries, and the log says so.
+/// given up after three retries, and the log says so. The operator's `replan`, answered
+/// "accepted" before the first refusal, follows the change through the planner's status and
+/// ends saying it was not executed (exit 1).
 #[test]
 fn a_change_refused_at_its_take_over_is_planned_again_until_it_is_given_up() {
-    use kinofleet_executor::plan::ActivePlan;
-    use kinofleet_shared::ipc::replan::DecodedChange;
-    use kinofleet_shared::ipc::services::{executor_status_service, schedule_service};
-    use kinofleet_shared::ipc::{ExecutorStatusMsg, MAX_ROBOTS, MESSAGE_VERSION, ServiceNames};
-    use kinofleet_shared::time::monotonic_now_ns;
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let before = iceoryx_resources();
-    let mut c = config("cross5", vec![]);
-    c.prefix = format!("retry-{}", std::process::id());
-    let fleet = kinofleet_shared::Fleet::load(&c.scenario).expect("scenario");
-    let names = ServiceNames::new(&c.prefix).expect("prefix");
-    let node = kinofleet_shared::ipc::open_node().expect("node");
-    let schedules = schedule_service(&node, &names)
-        .expect("service")
-        .subscriber_builder()
-        .create()
-        .expect("subscriber");
-    let status = executor_status_service(&node, &names)
-        .expect("service")
-        .publisher_builder()
-        .create()
-        .expect("publisher");
-    let mut planner = kinofleet_tests::fleet_run::Proc::start(
-        "kinofleet-planner",
-        &c.bin_dir,
-        &kinofleet_tests::fleet_run::planner_args(&c),
-    )
-    .expect("the planner starts");
-    let watchdog = std::time::Instant::now() + c.timeout;
-    // The executor's status: robots on time, and the refusal of `refused` (0: none).
-    let report = |running: u64, refused: u64| ExecutorStatusMsg {
-        version: MESSAGE_VERSION,
-        robot_count: fleet.robots.len() as u32,
-        schedule_id: running,
-        ticks: 1,
-        stamp_ns: monotonic_now_ns(),
-        progress: [0.0; MAX_ROBOTS],
-        jitter_ns: [0; 4],
-        compute_ns: [0; 4],
-        overruns: 0,
-        skipped: 0,
-        period_ns: 100_000_000,
-        rejected_schedules: 0,
-        unsent_setpoints: 0,
-        refused_takeovers: u64::from(refused != 0),
-        last_refused_schedule: refused,
-        last_refusal: kinofleet_shared::ipc::REFUSED_CANNOT_STOP,
-        last_refusal_robot: 1,
-        last_refusal_by: 0.25,
-        flags: 0,
-        delay: [0.0; MAX_ROBOTS],
-        holds: [0; MAX_ROBOTS],
-        held_mask: 0,
-        lost_mask: 0,
-        rest_s: [0.0; MAX_ROBOTS],
-        off_schedule_mask: 0,
-        held_back_mask: 0,
-    };
-    // The planner runs and the watchdog has not fired.
-    let still_waiting = |planner: &mut kinofleet_tests::fleet_run::Proc| {
-        let log = planner.stderr_so_far();
-        assert!(planner.exited().is_none(), "the planner exited: {log}");
-        assert!(std::time::Instant::now() < watchdog, "watchdog: {log}");
-    };
-    // The next schedule published, as the executor would validate it.
-    let next_schedule =
-        |running: u64, refused: u64, planner: &mut kinofleet_tests::fleet_run::Proc| loop {
-            status.send_copy(report(running, refused)).expect("status");
-            if let Some(sample) = schedules.receive().expect("receive") {
-                return ActivePlan::from_message(&sample, c.time_scale).expect("a valid schedule");
-            }
-            still_waiting(planner);
-            std::thread::sleep(Duration::from_millis(20));
-        };
-    let first = next_schedule(0, 0, &mut planner);
-    // Robot r01 detours ahead of where it starts.
-    let robot = &fleet.robots[1];
-    let spec = (0..40)
-        .find_map(|k| {
-            kinofleet_planner::synthetic::detour_path(
-                &robot.body.path,
-                0.0,
-                4.0 + 0.5 * k as f64,
-                &kinofleet_planner::synthetic::DetourShape::for_robot(robot, 0.4),
-            )
-        })
-        .expect("a straight stretch");
-    let change = DecodedChange {
-        robot: robot.body.id.clone(),
-        path_json: serde_json::to_string(&spec).expect("json"),
-    };
-    status
-        .send_copy(report(first.schedule_id, 0))
-        .expect("status");
-    let answer =
-        kinofleet_planner::replan::request_replan(&names, &[change], Duration::from_secs(30))
-            .expect("the planner answers");
-    assert_eq!(answer.outcome, REPLAN_ACCEPTED, "{answer:?}");
-    let changed = next_schedule(first.schedule_id, 0, &mut planner);
-    assert_eq!(changed.schedule_id, answer.schedule_id);
+    let mut executor = StandInExecutor::start("retry");
+    let first = executor.next_schedule(0, 0);
+    executor.send(first.schedule_id, 0);
+    let operator = executor.request_detour();
+    let changed = executor.next_schedule(first.schedule_id, 0);
     let detoured = changed.robots[1].path.length();
     assert!(
         (detoured - first.robots[1].path.length()).abs() > 1e-3,
@@ -321,7 +409,7 @@ fn a_change_refused_at_its_take_over_is_planned_again_until_it_is_given_up() {
     // running, each time with r01's detour.
     let mut refused = changed.schedule_id;
     for retry in 1..=3 {
-        let again = next_schedule(first.schedule_id, refused, &mut planner);
+        let again = executor.next_schedule(first.schedule_id, refused);
         assert!(again.schedule_id > refused, "retry {retry}: a new schedule");
         assert!(
             (again.robots[1].path.length() - detoured).abs() < 1e-6,
@@ -330,20 +418,14 @@ fn a_change_refused_at_its_take_over_is_planned_again_until_it_is_given_up() {
         refused = again.schedule_id;
     }
     // The fourth refusal gives the change up.
-    while !planner.stderr_so_far().contains("is given up") {
-        status
-            .send_copy(report(first.schedule_id, refused))
-            .expect("status");
-        still_waiting(&mut planner);
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let log = planner.stderr_so_far();
+    executor.until_logged(first.schedule_id, refused, "is given up");
+    let log = executor.planner.stderr_so_far();
     assert!(
         log.contains("the change of r01 was refused 4 times and is given up"),
         "{log}"
     );
     assert!(
-        schedules.receive().expect("receive").is_none(),
+        executor.schedules.receive().expect("receive").is_none(),
         "no fifth schedule"
     );
     assert_eq!(
@@ -352,7 +434,59 @@ fn a_change_refused_at_its_take_over_is_planned_again_until_it_is_given_up() {
         3,
         "{log}"
     );
-    drop((planner, schedules, status, node));
+    let (code, text) = finished(operator);
+    assert!(text.contains("replan accepted"), "{text}");
+    assert!(
+        text.contains("not executed: the executor refused the change at 4 take-over(s)")
+            && text.contains(&format!("last schedule {refused}")),
+        "{text}"
+    );
+    assert_eq!(code, Some(1), "{text}");
+    drop(executor);
+    let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();
+    assert!(leftovers.is_empty(), "left behind {leftovers:?}");
+}
+
+/// The common case of a refused take-over: the planner's retry takes over. The operator's
+/// `replan` follows the change from the refused schedule to the retry and reports that the
+/// retry runs it (exit 0), not the schedule it was first answered with.
+#[test]
+fn a_change_refused_once_at_its_take_over_is_reported_taken_over_by_its_retry() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let before = iceoryx_resources();
+    let mut executor = StandInExecutor::start("retry-once");
+    let first = executor.next_schedule(0, 0);
+    executor.send(first.schedule_id, 0);
+    let operator = executor.request_detour();
+    let changed = executor.next_schedule(first.schedule_id, 0);
+    let retry = executor.next_schedule(first.schedule_id, changed.schedule_id);
+    assert!(retry.schedule_id > changed.schedule_id);
+    // The retry takes over.
+    let watchdog = std::time::Instant::now() + Duration::from_secs(60);
+    let mut operator = operator;
+    while operator.try_wait().expect("replan runs").is_none() {
+        executor.send(retry.schedule_id, changed.schedule_id);
+        executor.still_waiting();
+        assert!(std::time::Instant::now() < watchdog, "replan never ended");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (code, text) = finished(operator);
+    assert!(
+        text.contains(&format!(
+            "replan accepted: schedule {}",
+            changed.schedule_id
+        )),
+        "{text}"
+    );
+    assert!(
+        text.contains(&format!(
+            "took over: schedule {} runs the change, after the executor refused 1 earlier take-over(s)",
+            retry.schedule_id
+        )),
+        "{text}"
+    );
+    assert_eq!(code, Some(0), "{text}");
+    drop(executor);
     let leftovers: Vec<_> = iceoryx_resources().difference(&before).cloned().collect();
     assert!(leftovers.is_empty(), "left behind {leftovers:?}");
 }

@@ -33,7 +33,10 @@ mod remainder;
 mod validate;
 mod zone_reuse;
 
-pub use client::{RequestError, describe_answer, request_replan};
+pub use client::{
+    FollowError, RequestError, Takeover, describe_answer, describe_takeover, follow_takeover,
+    request_replan,
+};
 
 use crate::coordination::RemainderStarts;
 use crate::schedule::{

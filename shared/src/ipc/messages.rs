@@ -300,9 +300,41 @@ pub const EXECUTOR_FINAL: u64 = 1;
 /// [`ExecutorStatusMsg::flags`] bit: the fleet is paused by an operator.
 pub const EXECUTOR_PAUSED: u64 = 2;
 
+/// How many take-over refusals a [`PlannerStatusMsg`] keeps, newest last.
+pub const MAX_TAKEOVER_REFUSALS: usize = 8;
+
+/// [`TakeoverRefusalMsg::outcome`]: its path changes are being planned again.
+pub const REFUSAL_REPLANNING: u32 = 1;
+/// [`TakeoverRefusalMsg::outcome`]: its path changes are in the schedule
+/// [`TakeoverRefusalMsg::replanned_as`] names.
+pub const REFUSAL_REPLANNED: u32 = 2;
+/// [`TakeoverRefusalMsg::outcome`]: its path changes were given up; the schedule the executor
+/// kept continues without them.
+pub const REFUSAL_GIVEN_UP: u32 = 3;
+/// [`TakeoverRefusalMsg::outcome`]: it changed no path (a re-timing); the schedule the
+/// executor kept continues.
+pub const REFUSAL_NOTHING_TO_REDO: u32 = 4;
+
+/// A published schedule the executor refused at its take-over, and what the planner did with
+/// its path changes: what tells the operator whose request was answered "accepted" that the
+/// change did not happen as answered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("kinofleet::TakeoverRefusalV1")]
+#[repr(C)]
+pub struct TakeoverRefusalMsg {
+    /// The refused schedule (0: an unused slot).
+    pub schedule_id: u64,
+    /// The schedule that carries its path changes again ([`REFUSAL_REPLANNED`]; 0 otherwise).
+    pub replanned_as: u64,
+    /// One of the `REFUSAL_*` codes.
+    pub outcome: u32,
+    /// Zero.
+    pub reserved: u32,
+}
+
 /// The answer to a planner status request.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("kinofleet::PlannerStatusV2")]
+#[type_name("kinofleet::PlannerStatusV3")]
 #[repr(C)]
 pub struct PlannerStatusMsg {
     /// [`MESSAGE_VERSION`].
@@ -317,10 +349,14 @@ pub struct PlannerStatusMsg {
     pub makespan: f64,
     /// Its proven lower bound, s.
     pub lower_bound: f64,
+    /// Schedules the executor refused at their take-overs since the planner started.
+    pub takeover_refusals: u64,
+    /// The latest of them, oldest first (unused slots zero).
+    pub refusals: [TakeoverRefusalMsg; MAX_TAKEOVER_REFUSALS],
 }
 
 impl PlannerStatusMsg {
-    /// A status for a published schedule.
+    /// A status for a published schedule, with no take-over refused.
     pub fn new(
         schedule_id: u64,
         robot_count: usize,
@@ -335,7 +371,18 @@ impl PlannerStatusMsg {
             start_ns,
             makespan,
             lower_bound,
+            takeover_refusals: 0,
+            refusals: [TakeoverRefusalMsg::default(); MAX_TAKEOVER_REFUSALS],
         }
+    }
+
+    /// What the planner reports about schedule `id`'s refusal at its take-over (`None`: it
+    /// reports none, or has forgotten it).
+    pub fn refusal_of(&self, id: u64) -> Option<TakeoverRefusalMsg> {
+        (id != 0)
+            .then(|| self.refusals.iter().rev().find(|r| r.schedule_id == id))
+            .flatten()
+            .copied()
     }
 }
 

@@ -44,10 +44,11 @@ pub use error::{IpcSetupError, ServiceError, ServiceOpenCause};
 pub use messages::{
     COMMAND_PAUSE, COMMAND_RESUME, EXECUTOR_FINAL, EXECUTOR_PAUSED, ExecutorCommandMsg,
     ExecutorStatusMsg, GATE_OBSTACLE, GATE_ROBOT, GateMsg, MAX_PHASES, MAX_PIECES, MAX_ROBOTS,
-    MESSAGE_VERSION, PhaseMsg, PieceKind, PieceMsg, PlannerStatusMsg, REFUSED_CANNOT_STOP,
-    REFUSED_OFF_PATH, REFUSED_OFF_PLAN_POSITION, REFUSED_OFF_PLAN_SPEED, RobotPlanMsg,
-    SCHEDULE_RESETS_CLOCKS, SETPOINT_HELD, STATE_ARRIVED, STATE_FAULT, ScheduleMsg, SetpointMsg,
-    StateMsg, TAKEOVER_TRAIL, refusal_reason,
+    MAX_TAKEOVER_REFUSALS, MESSAGE_VERSION, PhaseMsg, PieceKind, PieceMsg, PlannerStatusMsg,
+    REFUSAL_GIVEN_UP, REFUSAL_NOTHING_TO_REDO, REFUSAL_REPLANNED, REFUSAL_REPLANNING,
+    REFUSED_CANNOT_STOP, REFUSED_OFF_PATH, REFUSED_OFF_PLAN_POSITION, REFUSED_OFF_PLAN_SPEED,
+    RobotPlanMsg, SCHEDULE_RESETS_CLOCKS, SETPOINT_HELD, STATE_ARRIVED, STATE_FAULT, ScheduleMsg,
+    SetpointMsg, StateMsg, TAKEOVER_TRAIL, TakeoverRefusalMsg, refusal_reason,
 };
 pub use node::{CONFIG_ENV, iceoryx_config, open_node};
 pub use schedule_codec::{
