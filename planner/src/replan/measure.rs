@@ -21,6 +21,7 @@
 //! [`TAKEOVER_TRAIL`]: kinofleet_shared::ipc::TAKEOVER_TRAIL
 
 use super::{Measured, RunningPlan};
+use crate::timing::min_time;
 use kinofleet_shared::dynamics::Limits;
 use kinofleet_shared::gating::envelope::Command;
 use kinofleet_shared::gating::rejoin::{RejoinBounds, rejoin_step};
@@ -67,7 +68,8 @@ pub fn measure_robots(
                     (t_status, t_switch),
                 ))
             } else if bit(status.held_back_mask, i) {
-                Some(held_back(at, rest, limits, length, t_switch - t_status))
+                let moving = held_back(at, rest, limits, length, t_switch - t_status);
+                Some(within_reach(moving, limits, t_switch))
             } else if let (true, Some(p)) = (bit(status.off_schedule_mask, i), &profile) {
                 let command = Command {
                     s: at,
@@ -82,6 +84,7 @@ pub fn measure_robots(
                     length,
                     (t_status, t_switch),
                 )
+                .map(|m| within_reach(m, limits, t_switch))
             } else if delay > MEASURED_DELAY {
                 let clock = profile.map_or(t_switch - delay, |p| {
                     p.late_clock(t_status - delay, t_status, t_switch)
@@ -110,6 +113,35 @@ fn coming_to_rest(at: f64, rest: f64, limits: &Limits, span: (f64, f64)) -> Meas
     } else {
         Measured::Standing { s }
     }
+}
+
+/// `measured`, moved back where it is moving at its speed if no motion from the start of its
+/// path (at rest at schedule time 0) gets there by `t_switch`: the status is rounded to
+/// `f32`, and a command on its fastest motion carried forward from it can lie a few
+/// hundredths of a millimetre beyond reach. The joined schedule's past must reach the state
+/// the remainder starts from.
+///
+/// Regression (`kinofleet-demo scc12` with 18 replans, "internal error: … phases[3].s =
+/// 15.822652 but the previous phase reaches 15.822625526755768"): the past fell 27 um short.
+fn within_reach(measured: Measured, limits: &Limits, t_switch: f64) -> Measured {
+    let Measured::Moving { s, v } = measured else {
+        return measured;
+    };
+    let reaches = |s: f64| min_time(s, 0.0, v, limits).is_ok_and(|t| t <= t_switch);
+    let nearest = v * v / (2.0 * limits.a_max);
+    if reaches(s) || !reaches(nearest) {
+        return measured;
+    }
+    let (mut lo, mut hi) = (nearest, s);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if reaches(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Measured::Moving { s: lo, v }
 }
 
 /// Following its schedule `lag` seconds late (`None`: on time).
@@ -296,6 +328,41 @@ mod tests {
         match measure_robots(&running, &status, 10.0, 10.0 + braking + 0.01)[0] {
             Some(Measured::Standing { s }) => assert!((s - f64::from(rest)).abs() < 1e-5),
             other => panic!("{other:?}, not standing"),
+        }
+    }
+
+    /// Regression (`kinofleet-demo scc12` with 18 replans): a command predicted a hair beyond
+    /// what any motion from its start reaches by the switch is moved back to within reach,
+    /// by no more than the excess; a reachable one is left alone.
+    #[test]
+    fn a_moving_prediction_beyond_reach_by_the_switch_is_moved_back_within_reach() {
+        let limits = Limits {
+            v_max: 1.0,
+            a_max: 0.5,
+            d_max: 0.5,
+        };
+        // Cruising at top speed since t = 2 s: at 1 + (t - 2) m at time t.
+        let t = 10.0;
+        let on_its_fastest = 1.0 + (t - 2.0);
+        let reachable = Measured::Moving {
+            s: on_its_fastest - 1e-3,
+            v: 1.0,
+        };
+        assert_eq!(within_reach(reachable, &limits, t), reachable);
+        let beyond = Measured::Moving {
+            s: on_its_fastest + 3e-5,
+            v: 1.0,
+        };
+        match within_reach(beyond, &limits, t) {
+            Measured::Moving { s, v } => {
+                assert_eq!(v, 1.0);
+                assert!(
+                    s <= on_its_fastest + 1e-9 && s >= on_its_fastest - 1e-9,
+                    "moved back to {s}, not to {on_its_fastest}"
+                );
+                assert!(min_time(s, 0.0, v, &limits).expect("feasible") <= t);
+            }
+            other => panic!("{other:?}"),
         }
     }
 
