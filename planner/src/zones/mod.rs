@@ -169,32 +169,9 @@ pub fn compute_zones_reusing(
         .collect();
     let reused_count = reused.len();
     let mut zones = reused;
-    let mut narrow_tests = 0;
-    for (i, other) in todo {
-        let b = match other {
-            Other::Robot(j) => robots[j].as_ref(),
-            Other::Obstacle(k) => obstacles[k].as_ref(),
-        };
-        let (Some(a), Some(b)) = (robots[i].as_ref(), b) else {
-            continue;
-        };
-        let (regions, tests) = pair_region_cells(a, b);
-        narrow_tests += tests;
-        for (region, cells) in regions.iter().enumerate() {
-            let pieces = pieces::staircase(cells, a.step, b.step, config.split_fill);
-            zones.extend(pieces.into_iter().map(|r| {
-                let (sa, ea) = a.cell_span(r.a.0, r.a.1);
-                let (sb, eb) = b.cell_span(r.b.0, r.b.1);
-                Zone {
-                    robot: i,
-                    other,
-                    on_robot: Interval { start: sa, end: ea },
-                    on_other: Interval { start: sb, end: eb },
-                    region: region as u32,
-                }
-            }));
-        }
-    }
+    let threads = std::thread::available_parallelism().map_or(1, usize::from);
+    let (computed, narrow_tests) = zones_of_pairs(&todo, &robots, &obstacles, config, threads);
+    zones.extend(computed);
     // A stable order (robot, other, position) whatever was reused.
     zones.sort_by(|x, y| {
         (x.robot, x.other)
@@ -228,6 +205,91 @@ pub fn compute_zones_reusing(
         },
         reused_count,
     )
+}
+
+/// Fewest pairs worth a second core: below, starting threads costs more than it saves (a
+/// replan's changed robot has a dozen pairs).
+const PARALLEL_PAIRS: usize = 64;
+
+/// The zones of every pair in `todo` (with the sampled bodies), in `todo`'s order, and the
+/// quadtree nodes tested. Many pairs run on `threads` threads (the cores the machine has),
+/// each taking the next pair when it is done with one (pairs differ in cost by orders of
+/// magnitude).
+fn zones_of_pairs(
+    todo: &[(usize, Other)],
+    robots: &[Option<SampledBody<'_>>],
+    obstacles: &[Option<SampledBody<'_>>],
+    config: &ZoneConfig,
+    threads: usize,
+) -> (Vec<Zone>, u64) {
+    let pair = |&(i, other): &(usize, Other)| {
+        let b = match other {
+            Other::Robot(j) => robots[j].as_ref(),
+            Other::Obstacle(k) => obstacles[k].as_ref(),
+        };
+        match (robots[i].as_ref(), b) {
+            (Some(a), Some(b)) => zones_of_pair(i, other, a, b, config),
+            _ => (Vec::new(), 0),
+        }
+    };
+    let mut results: Vec<(usize, (Vec<Zone>, u64))> = if threads < 2 || todo.len() < PARALLEL_PAIRS
+    {
+        todo.iter().map(pair).enumerate().collect()
+    } else {
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        std::thread::scope(|scope| {
+            let workers: Vec<_> = (0..threads)
+                .map(|_| {
+                    scope.spawn(|| {
+                        let mut done = Vec::new();
+                        loop {
+                            let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                            let Some(p) = todo.get(k) else { break done };
+                            done.push((k, pair(p)));
+                        }
+                    })
+                })
+                .collect();
+            workers
+                .into_iter()
+                .flat_map(|w| w.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+                .collect()
+        })
+    };
+    results.sort_unstable_by_key(|(k, _)| *k);
+    let tests = results.iter().map(|(_, (_, t))| t).sum();
+    (
+        results.into_iter().flat_map(|(_, (z, _))| z).collect(),
+        tests,
+    )
+}
+
+/// The zones of robot `i` with `other` (sampled as `a` and `b`), and the quadtree nodes
+/// tested: each connected region of colliding cells split into rectangles.
+fn zones_of_pair(
+    i: usize,
+    other: Other,
+    a: &SampledBody<'_>,
+    b: &SampledBody<'_>,
+    config: &ZoneConfig,
+) -> (Vec<Zone>, u64) {
+    let (regions, tests) = pair_region_cells(a, b);
+    let mut zones = Vec::new();
+    for (region, cells) in regions.iter().enumerate() {
+        let pieces = pieces::staircase(cells, a.step, b.step, config.split_fill);
+        zones.extend(pieces.into_iter().map(|r| {
+            let (sa, ea) = a.cell_span(r.a.0, r.a.1);
+            let (sb, eb) = b.cell_span(r.b.0, r.b.1);
+            Zone {
+                robot: i,
+                other,
+                on_robot: Interval { start: sa, end: ea },
+                on_other: Interval { start: sb, end: eb },
+                region: region as u32,
+            }
+        }));
+    }
+    (zones, tests)
 }
 
 /// What one configuration-space quadtree node test proved.
@@ -335,4 +397,36 @@ fn colliding_cells(a: &SampledBody<'_>, b: &SampledBody<'_>) -> (Vec<CellRect>, 
         }
     }
     (colliding, tests)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The pairs shared out between threads give exactly the zones, in the order, and the
+    /// node count of one thread doing them all (warehouse24: 276 pairs of L-routes).
+    #[test]
+    fn zones_computed_on_several_threads_are_those_of_one() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../tests/scenarios/warehouse24.json");
+        let fleet = Fleet::load(path).expect("bundled scenario");
+        let config = ZoneConfig::default();
+        let robots: Vec<Option<SampledBody>> = fleet
+            .robots
+            .iter()
+            .map(|r| Some(SampledBody::new(&r.body, config.step)))
+            .collect();
+        let n = robots.len();
+        let todo: Vec<(usize, Other)> = (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, Other::Robot(j))))
+            .collect();
+        assert!(todo.len() >= PARALLEL_PAIRS);
+        let (one, one_tests) = zones_of_pairs(&todo, &robots, &[], &config, 1);
+        assert!(!one.is_empty());
+        for threads in [2, 3, 8] {
+            let (many, many_tests) = zones_of_pairs(&todo, &robots, &[], &config, threads);
+            assert_eq!(many, one, "{threads} threads");
+            assert_eq!(many_tests, one_tests, "{threads} threads");
+        }
+    }
 }
