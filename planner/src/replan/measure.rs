@@ -8,7 +8,8 @@
 //!   there, at rest from when its braking ends ([`coming_to_rest`]);
 //! - held back by something besides its schedule (late robots ahead, its robot lagging
 //!   behind it, a pause): from its command ([`held_back`]), since neither its clock nor the
-//!   law says where it will be;
+//!   law says where it will be; but standing where its schedule rests, it waits on its
+//!   schedule and leaves with it, as a free command would ([`waiting_on`]);
 //! - off its schedule but free: rejoining it by the executor's own law, run ahead
 //!   ([`rejoining`]);
 //! - on its schedule: behind it by its delay as it will be then (a late clock skips the rests
@@ -34,6 +35,8 @@ const MEASURED_DELAY: f64 = 1e-3;
 const STANDING_SPEED: f64 = 1e-3;
 /// Step of the rejoining law run ahead, schedule s (the executor ticks at 5-20 ms).
 const REJOIN_PREDICTION_STEP: f64 = 0.01;
+/// A standing command this close to where its schedule rests waits on it, m.
+const WAITING_DISTANCE: f64 = 0.01;
 /// A rejoining command this close to its schedule's state (m, and m/s) has caught up: it
 /// follows its schedule from then on.
 const CAUGHT_UP: f64 = 1e-3;
@@ -67,10 +70,17 @@ pub fn measure_robots(
                     limits,
                     (t_status, t_switch),
                 ))
-            } else if bit(status.held_back_mask, i) {
+            } else if bit(status.held_back_mask, i)
+                && !profile
+                    .as_ref()
+                    .is_some_and(|p| waiting_on(p, t_status - delay, at))
+            {
                 let moving = held_back(at, rest, limits, length, t_switch - t_status);
                 Some(within_reach(moving, limits, t_switch))
-            } else if let (true, Some(p)) = (bit(status.off_schedule_mask, i), &profile) {
+            } else if let (true, Some(p)) = (
+                bit(status.off_schedule_mask, i) || bit(status.held_back_mask, i),
+                &profile,
+            ) {
                 let command = Command {
                     s: at,
                     v: speed_to_rest(at, rest, limits),
@@ -142,6 +152,20 @@ fn within_reach(measured: Measured, limits: &Limits, t_switch: f64) -> Measured 
         }
     }
     Measured::Moving { s: lo, v }
+}
+
+/// Whether a command standing at `at` stands where its schedule `profile`, at the command's
+/// clock `tau`, rests: it waits on its schedule (late, say, or slowed for late robots ahead
+/// meanwhile) and leaves when its schedule does, rather than being held back from a schedule
+/// that moves on.
+///
+/// Regression (`ten_changes_in_a_row_leave_a_consistent_fleet`, 5 of 5 runs): r01 stood at
+/// its planned wait, 0.18 s late and flagged held back, and was predicted standing there 1.75
+/// s later; its schedule left meanwhile and took the command 4 cm ahead of the new plan,
+/// which the executor refused (a change given up).
+fn waiting_on(profile: &Profile, tau: f64, at: f64) -> bool {
+    let planned = profile.state_at(tau);
+    planned.v < STANDING_SPEED && (planned.s - at).abs() <= WAITING_DISTANCE
 }
 
 /// Following its schedule `lag` seconds late (`None`: on time).
@@ -364,6 +388,62 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
+    }
+
+    /// Regression (`ten_changes_in_a_row_leave_a_consistent_fleet`): a command flagged held
+    /// back while it stands at a wait of its own schedule leaves with its schedule; predicted
+    /// standing, it was 4 cm ahead of its new plan at the take-over. One held back while its
+    /// schedule moves on (its robot stalled) still stands.
+    #[test]
+    fn a_held_back_command_waiting_on_its_schedule_leaves_with_it() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../tests/scenarios/cross12.json");
+        let fleet = Fleet::load(path).expect("bundled scenario");
+        let config = PlanConfig::default();
+        let plan = crate::schedule::plan(&fleet, &config, &|_| {}).expect("plans");
+        let running = RunningPlan::new(fleet, &plan, config);
+        // A wait mid-path: a rest phase followed by a departure.
+        let (i, wait, leave, s_wait) = (0..running.fleet.robots.len())
+            .find_map(|i| {
+                let p = running.profile(i)?;
+                p.phases().windows(2).find_map(|w| {
+                    (w[0].v == 0.0 && w[0].a == 0.0 && w[0].s > 0.0 && w[1].a > 0.0)
+                        .then_some((i, w[0].t, w[1].t, w[0].s))
+                })
+            })
+            .expect("cross12 has a robot waiting mid-path");
+        let length = running.fleet.robots[i].body.path.length();
+        let delay = 0.2;
+        let t_status = wait + delay + 0.01;
+        let t_switch = leave + delay + 1.0;
+        let mut slot = MaybeUninit::uninit();
+        let mut status: ExecutorStatusMsg = *zeroed_in_place(&mut slot);
+        status.robot_count = running.fleet.robots.len() as u32;
+        status.progress[i] = (s_wait / length) as f32;
+        status.rest_s[i] = s_wait as f32;
+        status.delay[i] = delay as f32;
+        status.off_schedule_mask = 1 << i;
+        status.held_back_mask = 1 << i;
+        let measured = measure_robots(&running, &status, t_status, t_switch);
+        let predicted = Measured::state(measured[i].as_ref(), &running, i, t_switch);
+        let late = running.state_at(i, t_switch - delay);
+        assert!(
+            predicted.s > s_wait + 0.1 && predicted.s >= late.s - 1e-6,
+            "robot {i} waits at {s_wait:.3} until {leave:.3} s: predicted at {:.3} ({:?}), its schedule {delay} s late at {:.3}",
+            predicted.s,
+            measured[i],
+            late.s
+        );
+        // Held back while its schedule has moved on (0.5 m ahead at its clock): it stands.
+        status.progress[i] = ((s_wait - 0.5) / length) as f32;
+        status.rest_s[i] = (s_wait - 0.5) as f32;
+        let measured = measure_robots(&running, &status, t_status, t_switch);
+        assert_eq!(
+            measured[i],
+            Some(Measured::Standing {
+                s: f64::from(status.rest_s[i])
+            })
+        );
     }
 
     /// Regression (stop-27 review): a command held back near its path's end was carried on at
