@@ -266,35 +266,20 @@ impl StandInExecutor {
     /// The executor's status: robots on time, running `running`, and the refusal of
     /// `refused` (0: none).
     fn report(&self, running: u64, refused: u64) -> kinofleet_shared::ipc::ExecutorStatusMsg {
-        use kinofleet_shared::ipc::{ExecutorStatusMsg, MAX_ROBOTS, MESSAGE_VERSION};
-        ExecutorStatusMsg {
-            version: MESSAGE_VERSION,
-            robot_count: self.fleet.robots.len() as u32,
-            schedule_id: running,
-            ticks: 1,
-            stamp_ns: kinofleet_shared::time::monotonic_now_ns(),
-            progress: [0.0; MAX_ROBOTS],
-            jitter_ns: [0; 4],
-            compute_ns: [0; 4],
-            overruns: 0,
-            skipped: 0,
-            period_ns: 100_000_000,
-            rejected_schedules: 0,
-            unsent_setpoints: 0,
-            refused_takeovers: u64::from(refused != 0),
-            last_refused_schedule: refused,
-            last_refusal: kinofleet_shared::ipc::REFUSED_CANNOT_STOP,
-            last_refusal_robot: 1,
-            last_refusal_by: 0.25,
-            flags: 0,
-            delay: [0.0; MAX_ROBOTS],
-            holds: [0; MAX_ROBOTS],
-            held_mask: 0,
-            lost_mask: 0,
-            rest_s: [0.0; MAX_ROBOTS],
-            off_schedule_mask: 0,
-            held_back_mask: 0,
-        }
+        let mut slot = std::mem::MaybeUninit::<kinofleet_shared::ipc::ExecutorStatusMsg>::uninit();
+        let status = kinofleet_shared::ipc::zeroed::zeroed_in_place(&mut slot);
+        status.version = kinofleet_shared::ipc::MESSAGE_VERSION;
+        status.robot_count = self.fleet.robots.len() as u32;
+        status.schedule_id = running;
+        status.ticks = 1;
+        status.stamp_ns = kinofleet_shared::time::monotonic_now_ns();
+        status.period_ns = 100_000_000;
+        status.refused_takeovers = u64::from(refused != 0);
+        status.last_refused_schedule = refused;
+        status.last_refusal = kinofleet_shared::ipc::REFUSED_CANNOT_STOP;
+        status.last_refusal_robot = 1;
+        status.last_refusal_by = 0.25;
+        *status
     }
 
     /// Reports `running` and `refused` once.
