@@ -36,11 +36,11 @@ pub fn machine() -> String {
     format!("{cpu}, {cores} cores visible")
 }
 
-/// When a plan's valid schedules came: the first, and the first within 1 % of the plan's final
-/// lower bound (`None` if none was).
+/// When a plan's valid schedules came: the first (and its makespan), and the first within 1 %
+/// of the plan's final lower bound (`None` if none was).
 #[derive(Debug, Clone, Copy)]
 struct Anytime {
-    first: Option<Duration>,
+    first: Option<(Duration, f64)>,
     within_1_percent: Option<Duration>,
 }
 
@@ -63,7 +63,7 @@ fn plan_timed(fleet: &Fleet, config: &PlanConfig) -> Result<(Plan, Duration, Any
         .unwrap_or_else(std::sync::PoisonError::into_inner);
     let good = p.lower_bound * 1.01 + 1e-9;
     let anytime = Anytime {
-        first: schedules.first().map(|(t, _)| *t),
+        first: schedules.first().copied(),
         within_1_percent: schedules.iter().find(|(_, m)| *m <= good).map(|(t, _)| *t),
     };
     Ok((p, wall, anytime))
@@ -97,11 +97,13 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
         let mut good = Vec::new();
         let mut wall = Vec::new();
         let mut last = None;
+        let mut first_makespan = None;
         for _ in 0..repeat.max(1) {
             let (p, elapsed, anytime) =
                 plan_timed(&fleet, config).map_err(|e| format!("{}: {e}", path.display()))?;
             wall.push(elapsed);
-            first.extend(anytime.first);
+            first.extend(anytime.first.map(|(t, _)| t));
+            first_makespan = anytime.first.map(|(_, m)| m);
             good.extend(anytime.within_1_percent);
             zones.push(p.times.zones);
             bound.push(p.times.bound);
@@ -116,9 +118,7 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
             median_max_text(good),
             median_max(wall),
         );
-        let first_makespan = p
-            .heuristic_makespan
-            .map_or_else(|| "-".to_string(), |h| format!("{h:.3}"));
+        let first_makespan = first_makespan.map_or_else(|| "-".to_string(), |m| format!("{m:.3}"));
         let _ = writeln!(
             out,
             "| {} | {} | {} | {} | {:.1} / {:.1} | {first} | {good} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} | {first_makespan} | {:.3} | {:.2} | {} |",

@@ -5,7 +5,7 @@
 //! reported as such, never output.
 
 use crate::check::{self, DEFAULT_TIME_STEP};
-use crate::coordination::heuristic::greedy_schedule;
+use crate::coordination::heuristic::{greedy_schedule, search_release_orders};
 use crate::coordination::kinodynamic::{self, KinodynamicBound, KinodynamicConfig, Orders};
 use crate::coordination::lp::{Backend, SolveError, SolveSettings, SolveStatus};
 use crate::coordination::precedence::{improve_critical_path, search_free_zones};
@@ -517,6 +517,12 @@ fn choose_order(
     })
 }
 
+/// The share of the time limit the release-order search may take before the order search.
+const RELEASE_SEARCH_SHARE: u32 = 20;
+
+/// The most time the release-order search takes, whatever the time limit.
+const MAX_RELEASE_SEARCH: Duration = Duration::from_millis(500);
+
 /// Stages heuristic, order and bound. The heuristic schedule comes first (from scratch only:
 /// a replan's order search needs neither a horizon nor a MIP start). The bound does not depend
 /// on the order chosen, so given that schedule to start from it is proven on the other core
@@ -536,10 +542,19 @@ fn order_and_bound(
         Some(_) => None,
         None => greedy_schedule(setpoint),
     };
-    times.heuristic = started.elapsed();
     if let Some(h) = &heuristic {
         progress(Progress::Schedule(h.makespan()));
     }
+    let heuristic = heuristic.map(|h| {
+        let budget = (config.solver.time_limit / RELEASE_SEARCH_SHARE).min(MAX_RELEASE_SEARCH);
+        let first = h.makespan();
+        let better = search_release_orders(setpoint, h, Instant::now() + budget);
+        if better.makespan() < first {
+            progress(Progress::Schedule(better.makespan()));
+        }
+        better.schedule
+    });
+    times.heuristic = started.elapsed();
     let (chosen, bound) = std::thread::scope(|scope| {
         let beside = heuristic
             .as_ref()

@@ -526,7 +526,7 @@ fn core_clique_cuts_never_cut_off_a_feasible_schedule() {
 }
 
 /// The progress a plan reports is what it found: the stages in order, schedules ever shorter
-/// from the heuristic's to the order found, bounds never above the final makespan and the
+/// from the greedy's through the heuristic stage's to the order found, bounds never above the final makespan and the
 /// last one the plan's bound.
 #[test]
 fn progress_reports_ever_shorter_schedules_and_valid_bounds() {
@@ -556,7 +556,10 @@ fn progress_reports_ever_shorter_schedules_and_valid_bounds() {
             "{name}"
         );
         assert!(schedules.len() >= 2, "{name}: {schedules:?}");
-        assert_eq!(Some(schedules[0]), p.heuristic_makespan, "{name}");
+        // The greedy's schedule first, then the release-order search's if shorter: the
+        // heuristic stage's schedule.
+        let heuristic = p.heuristic_makespan.expect("a heuristic ran");
+        assert!(schedules[..2].contains(&heuristic), "{name}: {schedules:?}");
         assert!(
             schedules.windows(2).all(|w| w[1] < w[0]),
             "{name}: {schedules:?}"

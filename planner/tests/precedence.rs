@@ -6,7 +6,9 @@
 mod common;
 
 use common::{Rng, all_scenarios, scenario};
-use kinofleet_planner::coordination::heuristic::release_in_order;
+use kinofleet_planner::coordination::heuristic::{
+    Released, greedy_schedule, release_in_order, search_release_orders,
+};
 use kinofleet_planner::coordination::lp::{Backend, SolveSettings, SolveStatus};
 use kinofleet_planner::coordination::precedence::{
     earliest_schedule, improve_critical_path, search_free_zones,
@@ -445,5 +447,94 @@ fn random_problems_earliest_schedules_equal_the_order_lp() {
                 l.is_ok()
             ),
         }
+    }
+}
+
+/// The release-order search's result is admissible, no longer than where it started, and the
+/// release of its own order.
+fn assert_release_search_sound(
+    problem: &CoordinationProblem,
+    start: &Released,
+    found: &Released,
+    case: &str,
+) {
+    assert!(
+        problem.violation(&found.schedule) < 1e-9,
+        "{case}: the searched schedule violates the program"
+    );
+    assert!(
+        found.makespan() <= start.makespan() + 1e-9,
+        "{case}: searched {} longer than its start {}",
+        found.makespan(),
+        start.makespan()
+    );
+    let again = release_in_order(problem, &found.order).expect("its own order releases");
+    assert!(
+        (again.makespan() - found.makespan()).abs() < 1e-9,
+        "{case}: its order releases to {} not {}",
+        again.makespan(),
+        found.makespan()
+    );
+}
+
+/// hub16: every robot crosses one hub, and robots of neighbouring headings (long zones) must
+/// pass several places apart in the sequence. The greedy's descent stops at 52.85 s; the
+/// plan's 10 s order search ended at 50.45-50.70 s before the beam; the beam's sequence takes
+/// 50.05 s, the best a simulated annealing of the sequence found in 160 runs.
+#[test]
+fn release_orders_through_the_hub_of_sixteen_space_neighbouring_headings_apart() {
+    let problem = setpoint_problem(&scenario("hub16"));
+    let start = greedy_schedule(&problem).expect("a hub at rest releases");
+    let found = search_release_orders(&problem, start.clone(), far_future());
+    assert_release_search_sound(&problem, &start, &found, "hub16");
+    assert!(
+        found.makespan() <= 50.05 + 1e-6,
+        "hub16 released in {} s (was 50.05 s)",
+        found.makespan()
+    );
+    assert!(
+        start.makespan() > found.makespan() + 1.0,
+        "the greedy already had it"
+    );
+}
+
+#[test]
+fn random_problems_the_release_order_search_is_admissible_and_never_longer() {
+    let (mut tried, mut improved) = (0, 0);
+    for case in 0..random_cases() {
+        let seed = 0xbea3_0000 + case;
+        let problem = random_problem(&mut Rng(seed));
+        // Within the release's contract: it passes each zone on its own (real regions'
+        // pieces overlap, so they are passed alike; random pieces of one region need not be)
+        // and takes start/goal rules as release orders (real ones agree with where the
+        // robots start and end; random ones may not).
+        if problem
+            .pairs
+            .iter()
+            .any(|p| p.lead != p.zone || p.order != ForcedOrder::Free)
+        {
+            continue;
+        }
+        let Some(start) = greedy_schedule(&problem) else {
+            continue;
+        };
+        tried += 1;
+        let found = search_release_orders(&problem, start.clone(), far_future());
+        assert_release_search_sound(&problem, &start, &found, &format!("seed {seed:#x}"));
+        improved += usize::from(found.makespan() < start.makespan() - 1e-9);
+    }
+    eprintln!("the release-order search shortened {improved} of {tried} greedy schedules");
+    assert!(tried * 20 >= random_cases(), "only {tried} problems tried");
+}
+
+#[test]
+fn on_every_bundled_scenario_the_release_order_search_is_admissible_and_never_longer() {
+    for (name, fleet) in all_scenarios() {
+        let problem = setpoint_problem(&fleet);
+        let Some(start) = greedy_schedule(&problem) else {
+            continue;
+        };
+        let found = search_release_orders(&problem, start.clone(), far_future());
+        assert_release_search_sound(&problem, &start, &found, &name);
     }
 }

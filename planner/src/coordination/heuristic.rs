@@ -3,9 +3,28 @@
 //! of every zone while the robots released before it (and the moving obstacles) are inside.
 //!
 //! Its makespan is the horizon of every big-M, and it is the MIP start. Several priority orders
-//! are tried (all respecting the start/goal rules); the best wins.
+//! are tried (all respecting the start/goal rules); the best wins ([`greedy_schedule`]), and
+//! a search over release orders improves it while time remains
+//! ([`search_release_orders`], a beam search).
 
 use super::{Assignment, CoordinationProblem, Order};
+use std::time::Instant;
+
+/// A release order and the schedule [`release_in_order`] makes of it.
+#[derive(Debug, Clone)]
+pub struct Released {
+    /// Robots in the order they are released.
+    pub order: Vec<usize>,
+    /// Their schedule.
+    pub schedule: Assignment,
+}
+
+impl Released {
+    /// The schedule's makespan, s.
+    pub fn makespan(&self) -> f64 {
+        self.schedule.makespan()
+    }
+}
 
 /// When a robot is inside a zone, relative to its departure delay `tau`: from `tau + enter`
 /// (or from time 0 when it starts inside) to `tau + leave` (or forever when it ends inside).
@@ -98,69 +117,83 @@ fn release_indexed(
     zones: &ZonesByRobot,
     priority: &[usize],
 ) -> Option<Assignment> {
-    let n = problem.robots.len();
-    let mut times: Vec<Option<Vec<f64>>> = vec![None; n];
+    let mut times: Vec<Option<Vec<f64>>> = vec![None; problem.robots.len()];
     for &j in priority {
-        let rj = &problem.robots[j];
-        let occupancy = |first: usize, last: usize| Occupancy {
-            enter: (first > 0).then(|| rj.head(first)),
-            leave: (last + 1 < rj.boundaries() - 1).then(|| rj.head(last + 1)),
-        };
-        let mut intervals = Vec::new();
-        for pz in zones.pairs[j].iter().map(|&z| &problem.pairs[z]) {
-            let (me, my_range, other, other_range) = if pz.a == j {
-                (pz.a, pz.on_a, pz.b, pz.on_b)
-            } else if pz.b == j {
-                (pz.b, pz.on_b, pz.a, pz.on_a)
-            } else {
-                continue;
-            };
-            debug_assert_eq!(me, j);
-            let Some(t_other) = &times[other] else {
-                continue;
-            };
-            let ro = &problem.robots[other];
-            let from = if other_range.first == 0 {
-                f64::NEG_INFINITY
-            } else {
-                t_other[other_range.first]
-            };
-            let until = if other_range.last + 1 == ro.boundaries() - 1 {
-                f64::INFINITY
-            } else {
-                t_other[other_range.last + 1]
-            };
-            intervals.extend(forbidden(
-                occupancy(my_range.first, my_range.last),
-                from,
-                until,
-            ));
-        }
-        for oz in zones.obstacles[j].iter().map(|&z| &problem.obstacles[z]) {
-            let from = if oz.enters <= 0.0 {
-                f64::NEG_INFINITY
-            } else {
-                oz.enters
-            };
-            intervals.extend(forbidden(
-                occupancy(oz.on_robot.first, oz.on_robot.last),
-                from,
-                oz.leaves,
-            ));
-        }
-        let tau = earliest_allowed(intervals);
-        // A robot that starts moving can only linger in its first segment as long as that
-        // segment's longest traversal allows.
-        let linger = rj
-            .segments
-            .first()
-            .and_then(|w| w.max.map(|max| max - w.min));
-        if !tau.is_finite() || linger.is_some_and(|l| tau > l + 1e-9) {
-            return None;
-        }
-        times[j] = Some(times_for(problem, j, tau));
+        times[j] = Some(release_one(problem, zones, &times, j)?);
     }
     let times: Vec<Vec<f64>> = times.into_iter().collect::<Option<_>>()?;
+    Some(assignment_of(problem, times))
+}
+
+/// The boundary times of robot `j` released after the robots `released` has times for: the
+/// shortest departure delay that keeps it out of every zone while they (and the moving
+/// obstacles) are inside; `None` if there is none.
+fn release_one(
+    problem: &CoordinationProblem,
+    zones: &ZonesByRobot,
+    released: &[Option<Vec<f64>>],
+    j: usize,
+) -> Option<Vec<f64>> {
+    let rj = &problem.robots[j];
+    let occupancy = |first: usize, last: usize| Occupancy {
+        enter: (first > 0).then(|| rj.head(first)),
+        leave: (last + 1 < rj.boundaries() - 1).then(|| rj.head(last + 1)),
+    };
+    let mut intervals = Vec::new();
+    for pz in zones.pairs[j].iter().map(|&z| &problem.pairs[z]) {
+        let (my_range, other, other_range) = if pz.a == j {
+            (pz.on_a, pz.b, pz.on_b)
+        } else {
+            (pz.on_b, pz.a, pz.on_a)
+        };
+        let Some(t_other) = &released[other] else {
+            continue;
+        };
+        let ro = &problem.robots[other];
+        let from = if other_range.first == 0 {
+            f64::NEG_INFINITY
+        } else {
+            t_other[other_range.first]
+        };
+        let until = if other_range.last + 1 == ro.boundaries() - 1 {
+            f64::INFINITY
+        } else {
+            t_other[other_range.last + 1]
+        };
+        intervals.extend(forbidden(
+            occupancy(my_range.first, my_range.last),
+            from,
+            until,
+        ));
+    }
+    for oz in zones.obstacles[j].iter().map(|&z| &problem.obstacles[z]) {
+        let from = if oz.enters <= 0.0 {
+            f64::NEG_INFINITY
+        } else {
+            oz.enters
+        };
+        intervals.extend(forbidden(
+            occupancy(oz.on_robot.first, oz.on_robot.last),
+            from,
+            oz.leaves,
+        ));
+    }
+    let tau = earliest_allowed(intervals);
+    // A robot that starts moving can only linger in its first segment as long as that
+    // segment's longest traversal allows.
+    let linger = rj
+        .segments
+        .first()
+        .and_then(|w| w.max.map(|max| max - w.min));
+    if !tau.is_finite() || linger.is_some_and(|l| tau > l + 1e-9) {
+        return None;
+    }
+    Some(times_for(problem, j, tau))
+}
+
+/// The assignment of released robots' times: each zone passed first by whoever leaves it
+/// before the other enters.
+fn assignment_of(problem: &CoordinationProblem, times: Vec<Vec<f64>>) -> Assignment {
     let a_first = problem
         .pairs
         .iter()
@@ -171,13 +204,13 @@ fn release_indexed(
         .iter()
         .map(|oz| times[oz.robot][oz.on_robot.last + 1] <= oz.enters + 1e-9)
         .collect();
-    Some(Assignment {
+    Assignment {
         times,
         order: Order {
             a_first,
             robot_first,
         },
-    })
+    }
 }
 
 /// Orders `0..n` by `key` (smaller first) subject to the forced precedences.
@@ -215,7 +248,7 @@ fn topological(
 ///
 /// Stops as soon as a schedule is as short as the problem's structural bound (nothing can be
 /// shorter): large aisle grids often reach it with the first order tried.
-pub fn greedy_schedule(problem: &CoordinationProblem) -> Option<Assignment> {
+pub fn greedy_schedule(problem: &CoordinationProblem) -> Option<Released> {
     let n = problem.robots.len();
     let zones = ZonesByRobot::new(problem);
     let target = problem.structural_bound() + 1e-9;
@@ -240,27 +273,27 @@ pub fn greedy_schedule(problem: &CoordinationProblem) -> Option<Assignment> {
     for _ in 0..5 {
         keys.push(random_keys());
     }
-    let mut best: Option<(Vec<usize>, Assignment)> = None;
+    let mut best: Option<Released> = None;
     for k in &keys {
         let Some(order) = topological(n, &precedences, &|i| k[i]) else {
             continue;
         };
-        let Some(a) = release_indexed(problem, &zones, &order) else {
+        let Some(schedule) = release_indexed(problem, &zones, &order) else {
             continue;
         };
         if best
             .as_ref()
-            .is_none_or(|(_, b)| a.makespan() < b.makespan())
+            .is_none_or(|b| schedule.makespan() < b.makespan())
         {
-            best = Some((order, a));
+            best = Some(Released { order, schedule });
         }
-        if best.as_ref().is_some_and(|(_, b)| b.makespan() <= target) {
+        if best.as_ref().is_some_and(|b| b.makespan() <= target) {
             break;
         }
     }
     let best = best?;
-    if best.1.makespan() <= target {
-        return Some(best.1);
+    if best.makespan() <= target {
+        return Some(best);
     }
     Some(improve_by_insertion(
         problem,
@@ -269,6 +302,177 @@ pub fn greedy_schedule(problem: &CoordinationProblem) -> Option<Assignment> {
         target,
         best,
     ))
+}
+
+/// Single-robot releases [`search_release_orders`] may spend: its beam keeps this many over
+/// `n^2` partial release orders at each length (`n` robots), within [`BEAM_WIDTHS`].
+const BEAM_RELEASES: usize = 1 << 17;
+
+/// The fewest and the most partial release orders the beam keeps at each length.
+const BEAM_WIDTHS: (usize, usize) = (8, 512);
+
+/// One partial release order of the beam: its robots' times so far.
+#[derive(Clone)]
+struct Prefix {
+    order: Vec<usize>,
+    times: Vec<Option<Vec<f64>>>,
+    /// Latest arrival and sum of arrivals of the released robots.
+    key: (f64, f64),
+    /// XOR of the released robots' marks: equal sets, equal marks.
+    set_mark: u64,
+}
+
+/// A beam search over release orders, then [`greedy_schedule`]'s insertion descent from its
+/// best; returns the shorter of that and `start`. Release orders grow one robot at a time;
+/// of all one-robot extensions of the kept prefixes, those with the earliest latest arrival
+/// (then the smallest sum of arrivals) are kept, at most one per set of robots and last
+/// three released, as many as [`BEAM_RELEASES`] allows. Stops at `deadline` (returning
+/// `start`).
+///
+/// When to use: after [`greedy_schedule`], when there is time before the order search. The
+/// greedy tries a few priority orders and descends from the best into the first local
+/// optimum; through a bottleneck every robot crosses (a hub) the release orders have many,
+/// and the robots that must pass far apart (those whose zones are long) are spaced only by
+/// looking several releases ahead.
+pub fn search_release_orders(
+    problem: &CoordinationProblem,
+    start: Released,
+    deadline: Instant,
+) -> Released {
+    let zones = ZonesByRobot::new(problem);
+    let target = problem.structural_bound() + 1e-9;
+    if start.makespan() <= target {
+        return start;
+    }
+    let Some(found) = beam_search(problem, &zones, deadline) else {
+        return start;
+    };
+    let precedences = problem.forced_precedences();
+    let found = improve_by_insertion(problem, &zones, &precedences, target, found);
+    if found.makespan() < start.makespan() - 1e-9 {
+        found
+    } else {
+        start
+    }
+}
+
+/// [`search_release_orders`]'s beam: the best complete release order, `None` if none was
+/// admissible or the deadline came first.
+fn beam_search(
+    problem: &CoordinationProblem,
+    zones: &ZonesByRobot,
+    deadline: Instant,
+) -> Option<Released> {
+    let n = problem.robots.len();
+    let width = (BEAM_RELEASES / (n * n).max(1)).clamp(BEAM_WIDTHS.0, BEAM_WIDTHS.1);
+    let mut before = vec![Vec::new(); n];
+    for (u, v) in problem.forced_precedences() {
+        before[v].push(u);
+    }
+    let mut random = 0x2545_F491_4F6C_DD1Du64;
+    let marks: Vec<u64> = (0..n)
+        .map(|_| {
+            random ^= random << 13;
+            random ^= random >> 7;
+            random ^= random << 17;
+            random
+        })
+        .collect();
+    let mut beam = vec![Prefix {
+        order: Vec::new(),
+        times: vec![None; n],
+        key: (0.0, 0.0),
+        set_mark: 0,
+    }];
+    for _ in 0..n {
+        if Instant::now() >= deadline {
+            return None;
+        }
+        let extensions = extensions_of(problem, zones, &beam, &before);
+        beam = best_extensions(&beam, extensions, &marks, width);
+    }
+    let best = beam.into_iter().next()?;
+    let times: Vec<Vec<f64>> = best.times.into_iter().collect::<Option<_>>()?;
+    Some(Released {
+        order: best.order,
+        schedule: assignment_of(problem, times),
+    })
+}
+
+/// A prefix of the beam with one more robot released.
+struct Extension {
+    /// The extended prefix's latest arrival and sum of arrivals.
+    key: (f64, f64),
+    /// Its prefix, by position in the beam.
+    parent: usize,
+    /// The robot released next, and its times.
+    robot: usize,
+    times: Vec<f64>,
+}
+
+/// Every admissible one-robot extension of the beam's prefixes, earliest key first. A robot
+/// under a start/goal rule is released only after the robots it must follow (`before`).
+fn extensions_of(
+    problem: &CoordinationProblem,
+    zones: &ZonesByRobot,
+    beam: &[Prefix],
+    before: &[Vec<usize>],
+) -> Vec<Extension> {
+    let mut extensions = Vec::new();
+    for (parent, prefix) in beam.iter().enumerate() {
+        for (robot, leaders) in before.iter().enumerate() {
+            if prefix.times[robot].is_some() || leaders.iter().any(|&u| prefix.times[u].is_none()) {
+                continue;
+            }
+            let Some(times) = release_one(problem, zones, &prefix.times, robot) else {
+                continue;
+            };
+            let arrival = times.last().copied().unwrap_or(0.0);
+            extensions.push(Extension {
+                key: (prefix.key.0.max(arrival), prefix.key.1 + arrival),
+                parent,
+                robot,
+                times,
+            });
+        }
+    }
+    extensions.sort_by(|x, y| {
+        x.key
+            .0
+            .total_cmp(&y.key.0)
+            .then(x.key.1.total_cmp(&y.key.1))
+    });
+    extensions
+}
+
+/// The next beam: the first `width` of `extensions` (sorted), at most one per set of robots
+/// and last three released (`marks`: one random mark per robot, XORed over a set).
+fn best_extensions(
+    beam: &[Prefix],
+    extensions: Vec<Extension>,
+    marks: &[u64],
+    width: usize,
+) -> Vec<Prefix> {
+    let mut seen = std::collections::HashSet::new();
+    let mut next = Vec::with_capacity(width);
+    for e in extensions {
+        let parent = &beam[e.parent];
+        let set_mark = parent.set_mark ^ marks[e.robot];
+        let recent: Vec<usize> = parent.order.iter().rev().take(2).copied().collect();
+        if !seen.insert((set_mark, e.robot, recent)) {
+            continue;
+        }
+        let mut prefix = parent.clone();
+        prefix.order.push(e.robot);
+        prefix.times[e.robot] = Some(e.times);
+        prefix.key = e.key;
+        prefix.set_mark = set_mark;
+        next.push(prefix);
+        if next.len() == width {
+            break;
+        }
+    }
+    next
 }
 
 /// Whether `order` lists every forced `(before, after)` pair in that order.
@@ -287,8 +491,11 @@ fn improve_by_insertion(
     zones: &ZonesByRobot,
     precedences: &[(usize, usize)],
     target: f64,
-    (mut order, mut best): (Vec<usize>, Assignment),
-) -> Assignment {
+    Released {
+        mut order,
+        schedule: mut best,
+    }: Released,
+) -> Released {
     const MAX_EVALUATIONS: usize = 4000;
     let n = order.len();
     let mut evaluations = 0;
@@ -321,7 +528,10 @@ fn improve_by_insertion(
             }
         }
     }
-    best
+    Released {
+        order,
+        schedule: best,
+    }
 }
 
 #[cfg(test)]
