@@ -88,7 +88,8 @@ fn area(r: &Region) -> usize {
 /// The region cut along `axis` (sample step `step` on that path) into strips ending at the
 /// samples next below the multiples of [`PIECE_LENGTH`] (so the cuts sit at the same arc
 /// lengths whatever the region and the step), each strip also holding the first column of the
-/// next; each strip bounded by the rectangles it meets.
+/// next; each strip bounded by the rectangles it meets. Each rectangle is looked at once,
+/// with the strips it spans (found by bisection): a long lane region has many of both.
 fn strips(region: &RegionCells, axis: Axis, step: f64) -> Vec<Region> {
     let along = |r: &CellRect| match axis {
         Axis::A => r.a,
@@ -98,23 +99,27 @@ fn strips(region: &RegionCells, axis: Axis, step: f64) -> Vec<Region> {
         Axis::A => r.b,
         Axis::B => r.a,
     };
-    let (first, last) = along(&region.bounds);
-    let mut pieces = Vec::new();
-    let mut lo = first;
-    while lo <= last {
-        let cut = ((lo as f64 * step / PIECE_LENGTH + 1e-9).floor() + 1.0) * PIECE_LENGTH;
-        let hi = ((cut / step + 1e-9).floor() as usize).max(lo + 1).min(last);
-        let mut extent: Option<(usize, usize)> = None;
-        for r in &region.rects {
-            let (r0, r1) = along(r);
-            if r0 <= hi && lo <= r1 {
-                let (c0, c1) = across(r);
-                let e = extent.get_or_insert((c0, c1));
-                *e = (e.0.min(c0), e.1.max(c1));
+    let spans = strip_spans(along(&region.bounds), step);
+    let mut extents: Vec<Option<(usize, usize)>> = vec![None; spans.len()];
+    for r in &region.rects {
+        let (r0, r1) = along(r);
+        let (c0, c1) = across(r);
+        // Both ends of the spans grow, so those meeting [r0, r1] are consecutive.
+        let first = spans.partition_point(|&(_, hi)| hi < r0);
+        for (span, extent) in spans[first..].iter().zip(&mut extents[first..]) {
+            if span.0 > r1 {
+                break;
             }
+            let e = extent.get_or_insert((c0, c1));
+            *e = (e.0.min(c0), e.1.max(c1));
         }
-        if let Some(cross) = extent {
-            pieces.push(match axis {
+    }
+    spans
+        .into_iter()
+        .zip(extents)
+        .filter_map(|((lo, hi), extent)| {
+            let cross = extent?;
+            Some(match axis {
                 Axis::A => Region {
                     a: (lo, hi),
                     b: cross,
@@ -123,14 +128,26 @@ fn strips(region: &RegionCells, axis: Axis, step: f64) -> Vec<Region> {
                     a: cross,
                     b: (lo, hi),
                 },
-            });
-        }
+            })
+        })
+        .collect()
+}
+
+/// The cell ranges of [`strips`] along `(first, last)`: each ends at the sample next below a
+/// multiple of [`PIECE_LENGTH`] (at least one cell on) and the next starts where it ends.
+fn strip_spans((first, last): (usize, usize), step: f64) -> Vec<(usize, usize)> {
+    let mut spans = Vec::new();
+    let mut lo = first;
+    while lo <= last {
+        let cut = ((lo as f64 * step / PIECE_LENGTH + 1e-9).floor() + 1.0) * PIECE_LENGTH;
+        let hi = ((cut / step + 1e-9).floor() as usize).max(lo + 1).min(last);
+        spans.push((lo, hi));
         if hi == last {
             break;
         }
         lo = hi;
     }
-    pieces
+    spans
 }
 
 #[cfg(test)]
