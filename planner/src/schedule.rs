@@ -518,10 +518,10 @@ fn choose_order(
 }
 
 /// The share of the time limit the release-order search may take before the order search.
-const RELEASE_SEARCH_SHARE: u32 = 20;
+const RELEASE_SEARCH_SHARE: u32 = 10;
 
 /// The most time the release-order search takes, whatever the time limit.
-const MAX_RELEASE_SEARCH: Duration = Duration::from_millis(500);
+const MAX_RELEASE_SEARCH: Duration = Duration::from_secs(2);
 
 /// Stages heuristic, order and bound. The heuristic schedule comes first (from scratch only:
 /// a replan's order search needs neither a horizon nor a MIP start). The bound does not depend

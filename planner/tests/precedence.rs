@@ -478,9 +478,10 @@ fn assert_release_search_sound(
 }
 
 /// hub16: every robot crosses one hub, and robots of neighbouring headings (long zones) must
-/// pass several places apart in the sequence. The greedy's descent stops at 52.85 s; the
-/// plan's 10 s order search ended at 50.45-50.70 s before the beam; the beam's sequence takes
-/// 50.05 s, the best a simulated annealing of the sequence found in 160 runs.
+/// pass several places apart in the sequence. The greedy's best order, descended by insertion,
+/// stops at 52.85 s, and the plan's 10 s order search from there ended at 50.45-50.75 s; the
+/// beam's sequence takes 50.05 s, the best a simulated annealing of the sequence found in 160
+/// runs.
 #[test]
 fn release_orders_through_the_hub_of_sixteen_space_neighbouring_headings_apart() {
     let problem = setpoint_problem(&scenario("hub16"));

@@ -5,7 +5,7 @@
 //! Its makespan is the horizon of every big-M, and it is the MIP start. Several priority orders
 //! are tried (all respecting the start/goal rules); the best wins ([`greedy_schedule`]), and
 //! a search over release orders improves it while time remains
-//! ([`search_release_orders`], a beam search).
+//! ([`search_release_orders`]: a beam search, then an insertion descent).
 
 use super::{Assignment, CoordinationProblem, Order};
 use std::time::Instant;
@@ -247,7 +247,8 @@ fn topological(
 /// fleets this often finds nothing and replanning starts from the running order instead.
 ///
 /// Stops as soon as a schedule is as short as the problem's structural bound (nothing can be
-/// shorter): large aisle grids often reach it with the first order tried.
+/// shorter): large aisle grids often reach it with the first order tried. It costs a few
+/// releases of the fleet, so it is the first schedule; [`search_release_orders`] improves it.
 pub fn greedy_schedule(problem: &CoordinationProblem) -> Option<Released> {
     let n = problem.robots.len();
     let zones = ZonesByRobot::new(problem);
@@ -291,17 +292,7 @@ pub fn greedy_schedule(problem: &CoordinationProblem) -> Option<Released> {
             break;
         }
     }
-    let best = best?;
-    if best.makespan() <= target {
-        return Some(best);
-    }
-    Some(improve_by_insertion(
-        problem,
-        &zones,
-        &precedences,
-        target,
-        best,
-    ))
+    best
 }
 
 /// Single-robot releases [`search_release_orders`] may spend: its beam keeps this many over
@@ -322,18 +313,21 @@ struct Prefix {
     set_mark: u64,
 }
 
-/// A beam search over release orders, then [`greedy_schedule`]'s insertion descent from its
-/// best; returns the shorter of that and `start`. Release orders grow one robot at a time;
-/// of all one-robot extensions of the kept prefixes, those with the earliest latest arrival
-/// (then the smallest sum of arrivals) are kept, at most one per set of robots and last
-/// three released, as many as [`BEAM_RELEASES`] allows. Stops at `deadline` (returning
-/// `start`).
+/// Improves a release order: an insertion descent from `start` (moving one robot to another
+/// place while that shortens the makespan, at most a few thousand releases), then, until
+/// `deadline`, a beam search over release orders and a descent from its best. The beam grows
+/// release orders one robot at a time; of all one-robot extensions of the kept prefixes,
+/// those with the earliest latest arrival (then the smallest sum of arrivals) are kept, at
+/// most one per set of robots and last three released, as many as [`BEAM_RELEASES`] allows.
+/// Returns the shorter result; stops as soon as a schedule is as short as the structural
+/// bound.
 ///
-/// When to use: after [`greedy_schedule`], when there is time before the order search. The
-/// greedy tries a few priority orders and descends from the best into the first local
-/// optimum; through a bottleneck every robot crosses (a hub) the release orders have many,
-/// and the robots that must pass far apart (those whose zones are long) are spaced only by
-/// looking several releases ahead.
+/// When to use: after [`greedy_schedule`], before the order search. A descent ends in the
+/// first local optimum; through a bottleneck every robot crosses (a hub) the release orders
+/// have many, and the robots that must pass far apart (those whose zones are long) are
+/// spaced only by looking several releases ahead. Neither start is always the better one
+/// (crossing50: the greedy's descends to a shorter schedule than the beam's), so both are
+/// descended.
 pub fn search_release_orders(
     problem: &CoordinationProblem,
     start: Released,
@@ -341,18 +335,25 @@ pub fn search_release_orders(
 ) -> Released {
     let zones = ZonesByRobot::new(problem);
     let target = problem.structural_bound() + 1e-9;
-    if start.makespan() <= target {
-        return start;
+    let precedences = problem.forced_precedences();
+    let descended = improve_by_insertion(problem, &zones, &precedences, (target, None), start);
+    if descended.makespan() <= target {
+        return descended;
     }
     let Some(found) = beam_search(problem, &zones, deadline) else {
-        return start;
+        return descended;
     };
-    let precedences = problem.forced_precedences();
-    let found = improve_by_insertion(problem, &zones, &precedences, target, found);
-    if found.makespan() < start.makespan() - 1e-9 {
+    let found = improve_by_insertion(
+        problem,
+        &zones,
+        &precedences,
+        (target, Some(deadline)),
+        found,
+    );
+    if found.makespan() < descended.makespan() - 1e-9 {
         found
     } else {
-        start
+        descended
     }
 }
 
@@ -485,12 +486,13 @@ fn respects(order: &[usize], precedences: &[(usize, usize)]) -> bool {
 }
 
 /// Local search: move one robot to another place in the release order while that shortens
-/// the makespan (first improvement, a bounded number of evaluations), until `target`.
+/// the makespan (first improvement, a bounded number of evaluations), until `target` or the
+/// deadline, if any.
 fn improve_by_insertion(
     problem: &CoordinationProblem,
     zones: &ZonesByRobot,
     precedences: &[(usize, usize)],
-    target: f64,
+    (target, deadline): (f64, Option<Instant>),
     Released {
         mut order,
         schedule: mut best,
@@ -500,7 +502,8 @@ fn improve_by_insertion(
     let n = order.len();
     let mut evaluations = 0;
     let mut improved = true;
-    while improved && evaluations < MAX_EVALUATIONS && best.makespan() > target {
+    let in_time = || deadline.is_none_or(|d| Instant::now() < d);
+    while improved && evaluations < MAX_EVALUATIONS && best.makespan() > target && in_time() {
         improved = false;
         'search: for from in 0..n {
             for to in 0..n {
@@ -522,7 +525,7 @@ fn improve_by_insertion(
                     improved = true;
                     break 'search;
                 }
-                if evaluations >= MAX_EVALUATIONS {
+                if evaluations >= MAX_EVALUATIONS || !in_time() {
                     break 'search;
                 }
             }
