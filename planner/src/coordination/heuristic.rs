@@ -305,7 +305,9 @@ const BEAM_WIDTHS: (usize, usize) = (8, 512);
 /// One partial release order of the beam: its robots' times so far.
 #[derive(Clone)]
 struct Prefix {
+    /// The robots released, in order.
     order: Vec<usize>,
+    /// Per robot, its boundary times once released.
     times: Vec<Option<Vec<f64>>>,
     /// Latest arrival and sum of arrivals of the released robots.
     key: (f64, f64),
@@ -406,8 +408,9 @@ struct Extension {
     key: (f64, f64),
     /// Its prefix, by position in the beam.
     parent: usize,
-    /// The robot released next, and its times.
+    /// The robot released next.
     robot: usize,
+    /// Its boundary times.
     times: Vec<f64>,
 }
 
