@@ -342,7 +342,7 @@ pub fn search_release_orders(
     if descended.makespan() <= target {
         return descended;
     }
-    let Some(found) = beam_search(problem, &zones, deadline) else {
+    let Some(found) = beam_search(problem, &zones, &precedences, deadline) else {
         return descended;
     };
     let found = improve_by_insertion(
@@ -359,17 +359,18 @@ pub fn search_release_orders(
     }
 }
 
-/// [`search_release_orders`]'s beam: the best complete release order, `None` if none was
-/// admissible or the deadline came first.
+/// [`search_release_orders`]'s beam: the best complete release order respecting the forced
+/// `precedences`, `None` if none was admissible or the deadline came first.
 fn beam_search(
     problem: &CoordinationProblem,
     zones: &ZonesByRobot,
+    precedences: &[(usize, usize)],
     deadline: Instant,
 ) -> Option<Released> {
     let n = problem.robots.len();
     let width = (BEAM_RELEASES / (n * n).max(1)).clamp(BEAM_WIDTHS.0, BEAM_WIDTHS.1);
     let mut before = vec![Vec::new(); n];
-    for (u, v) in problem.forced_precedences() {
+    for &(u, v) in precedences {
         before[v].push(u);
     }
     let mut random = 0x2545_F491_4F6C_DD1Du64;
