@@ -36,7 +36,7 @@ impl CoordinationProblem {
     /// The one-machine bound of a clique from the robots' shortest times to their cores
     /// ([`CoordinationProblem::machine_bound_with_heads`] at the earliest departures).
     pub(super) fn machine_bound(&self, clique: &CoreClique) -> f64 {
-        self.machine_bound_with_heads(clique, |r, boundary| self.robots[r].head(boundary), true)
+        self.machine_bound_with_heads(clique, |r, boundary| self.robots[r].head(boundary), None)
     }
 
     /// Every clique's changeover times ([`CoreClique::changeover`]).
@@ -86,17 +86,17 @@ impl CoordinationProblem {
     /// The one-machine bound of a clique whose member `r` reaches its core (boundary
     /// `range.first`) no earlier than `head(r, range.first)`: the core passages are jobs on one
     /// machine with heads, processing times (the core times) and tails (the shortest time from
-    /// core exit to arrival): [`one_machine_bound`], with the clique's changeovers when
-    /// `with_changeovers`.
+    /// core exit to arrival), and the clique's changeovers: [`one_machine_bound`], or with a
+    /// `cutoff`, [`one_machine_bound_above`] (exact only when above it).
     ///
-    /// When to use: with the earliest departures and changeovers it is the structural bound;
-    /// with a search node's earliest schedule as heads it bounds every completion of the node
-    /// (there without changeovers: their spanning trees cost more per node than they prune).
+    /// When to use: with the earliest departures it is the structural bound; with a search
+    /// node's earliest schedule as heads and its incumbent's makespan as `cutoff` it tells
+    /// whether any completion of the node can beat the incumbent.
     pub(crate) fn machine_bound_with_heads(
         &self,
         clique: &CoreClique,
         head: impl Fn(usize, usize) -> f64,
-        with_changeovers: bool,
+        cutoff: Option<f64>,
     ) -> f64 {
         let jobs: Vec<Job> = clique
             .members
@@ -107,12 +107,10 @@ impl CoordinationProblem {
                 tail: self.robots[r].tail(range.last + 1),
             })
             .collect();
-        let changeover: &[Vec<f64>] = if with_changeovers {
-            &clique.changeover
-        } else {
-            &[]
-        };
-        one_machine_bound(&jobs, changeover)
+        match cutoff {
+            Some(cutoff) => one_machine_bound_above(&jobs, &clique.changeover, cutoff),
+            None => one_machine_bound(&jobs, &clique.changeover),
+        }
     }
 
     /// Shortest time robot `r` needs for the segments of `range`.
@@ -147,19 +145,54 @@ pub struct Job {
 /// When to use: bounding robots that pass one shared core one after another; the spanning
 /// tree counts only for sets of at most [`MAX_TREE_JOBS`] jobs.
 pub fn one_machine_bound(jobs: &[Job], changeover: &[Vec<f64>]) -> f64 {
+    machine_sweep(jobs, changeover, None)
+}
+
+/// [`one_machine_bound`] where only whether it exceeds `cutoff` matters: a lower bound on every
+/// schedule's end that exceeds `cutoff` exactly when [`one_machine_bound`] does (then it may be
+/// below it: the sweep stops at the first set above `cutoff`).
+///
+/// When to use: pruning a branch and bound node against its incumbent. Sets that cannot beat
+/// `cutoff` or the best set so far even with the tree of the previous set plus the new job's
+/// cheapest changeover (the spanning tree grows by at most that) get no spanning tree, so most
+/// sets cost one pass over their members.
+pub fn one_machine_bound_above(jobs: &[Job], changeover: &[Vec<f64>], cutoff: f64) -> f64 {
+    machine_sweep(jobs, changeover, Some(cutoff))
+}
+
+/// The sweep of [`one_machine_bound`] (`cutoff` `None`) and [`one_machine_bound_above`].
+fn machine_sweep(jobs: &[Job], changeover: &[Vec<f64>], cutoff: Option<f64>) -> f64 {
+    let cutoff_or = |bound: f64| cutoff.map_or(bound, |c| bound.max(c));
     // Latest head first: a sweep adds the jobs of ever lower head thresholds.
     let mut by_head: Vec<usize> = (0..jobs.len()).collect();
     by_head.sort_by(|&x, &y| jobs[y].head.total_cmp(&jobs[x].head));
     let mut bound = f64::NEG_INFINITY;
     let mut members = Vec::with_capacity(jobs.len());
-    for threshold in jobs.iter().map(|j| j.tail) {
+    for (t, threshold) in jobs.iter().map(|j| j.tail).enumerate() {
+        // Equal thresholds give equal sets.
+        if jobs[..t].iter().any(|j| j.tail == threshold) {
+            continue;
+        }
         members.clear();
-        let mut work = 0.0;
+        let (mut work, mut tree_at_most) = (0.0, 0.0);
         for &k in by_head.iter().filter(|&&k| jobs[k].tail >= threshold) {
-            members.push(k);
             work += jobs[k].processing;
+            if !changeover.is_empty() {
+                if let Some(cheapest) = members.iter().map(|&m| changeover[k][m]).reduce(f64::min) {
+                    tree_at_most += cheapest;
+                }
+                members.push(k);
+            }
+            let fixed = jobs[k].head + work + threshold;
+            if fixed + tree_at_most <= cutoff_or(bound) {
+                continue;
+            }
             let tree = spanning_tree_weight(&members, changeover);
-            bound = bound.max(jobs[k].head + work + tree + threshold);
+            tree_at_most = tree;
+            bound = bound.max(fixed + tree);
+            if cutoff.is_some_and(|c| bound > c) {
+                return bound;
+            }
         }
     }
     bound
@@ -376,5 +409,89 @@ mod tests {
         assert!((one_machine_bound(&alike, &none) - 14.0).abs() < 1e-12);
         assert!((one_machine_bound(&alike, &apart) - 16.0).abs() < 1e-12);
         assert!((best_sequence(&alike, &apart) - 16.0).abs() < 1e-12);
+    }
+
+    /// The bound as its definition reads: every set of a head and a tail threshold, each with
+    /// its spanning tree.
+    fn bound_of_every_set(jobs: &[Job], changeover: &[Vec<f64>]) -> f64 {
+        let mut bound = f64::NEG_INFINITY;
+        for h in jobs.iter().map(|j| j.head) {
+            for q in jobs.iter().map(|j| j.tail) {
+                let set: Vec<usize> = (0..jobs.len())
+                    .filter(|&k| jobs[k].head >= h && jobs[k].tail >= q)
+                    .collect();
+                if set.is_empty() {
+                    continue;
+                }
+                let head = set
+                    .iter()
+                    .map(|&k| jobs[k].head)
+                    .fold(f64::INFINITY, f64::min);
+                let tail = set
+                    .iter()
+                    .map(|&k| jobs[k].tail)
+                    .fold(f64::INFINITY, f64::min);
+                let work: f64 = set.iter().map(|&k| jobs[k].processing).sum();
+                bound = bound.max(head + work + spanning_tree_weight(&set, changeover) + tail);
+            }
+        }
+        bound
+    }
+
+    /// Random instances of up to twelve jobs with changeovers: the sweep that skips sets
+    /// whose tree cannot matter gives the bound of every set, and with a cutoff it exceeds the
+    /// cutoff exactly when the bound does, never exceeding the bound.
+    #[test]
+    fn skipping_spanning_trees_keeps_the_one_machine_bound_and_its_cutoff_answer() {
+        let mut rng = crate::test_support::Uniform(0x2545_f491_4f6c_dd1d_u64);
+        let mut uniform = |lo: f64, hi: f64| rng.next(lo, hi);
+        let mut above = 0;
+        for case in 0..20_000 {
+            let n = 1 + case % 12;
+            let jobs: Vec<Job> = (0..n)
+                .map(|_| Job {
+                    head: uniform(0.0, 10.0),
+                    processing: uniform(0.1, 4.0),
+                    tail: uniform(0.0, 10.0),
+                })
+                .collect();
+            let drawn: Vec<f64> = (0..n * n).map(|_| uniform(0.0, 3.0)).collect();
+            let changeover: Vec<Vec<f64>> = (0..n)
+                .map(|x| {
+                    (0..n)
+                        .map(|y| {
+                            if x == y {
+                                0.0
+                            } else {
+                                drawn[x.min(y) * n + x.max(y)]
+                            }
+                        })
+                        .collect()
+                })
+                .collect();
+            let reference = bound_of_every_set(&jobs, &changeover);
+            let bound = one_machine_bound(&jobs, &changeover);
+            assert!(
+                (bound - reference).abs() <= 1e-9,
+                "{jobs:?}: {bound} vs {reference}"
+            );
+            let cutoff = reference + uniform(-2.0, 2.0);
+            let answer = one_machine_bound_above(&jobs, &changeover, cutoff);
+            assert_eq!(
+                answer > cutoff,
+                reference > cutoff,
+                "{jobs:?}, cutoff {cutoff}"
+            );
+            assert!(
+                answer <= reference + 1e-9,
+                "{jobs:?}: {answer} above {reference}"
+            );
+            above += usize::from(reference > cutoff);
+        }
+        // Both answers were asked for often.
+        assert!(
+            (5_000..15_000).contains(&above),
+            "{above} of 20000 above the cutoff"
+        );
     }
 }

@@ -46,8 +46,40 @@ struct Graph<'a> {
     base: Vec<Edge>,
     /// The zone decisions among `base`, with their edges.
     decided: Vec<(ZoneRef, Edge)>,
-    /// Per node, the indices in `base` of the edges leaving it.
-    out: Vec<Vec<usize>>,
+    /// `base` sorted by tail node (stable); the edges leaving node `u` are
+    /// `out[out_start[u]..out_start[u + 1]]`.
+    out: Vec<Edge>,
+    /// Where each node's edges start in `out`, and their end (`nodes + 1` entries).
+    out_start: Vec<usize>,
+    /// [`Graph::propagate`]'s buffers, kept between calls (a search propagates once per node).
+    scratch: std::cell::RefCell<WorkList>,
+}
+
+/// The work list of one propagation: which nodes are queued, how often each was improved.
+#[derive(Default)]
+struct WorkList {
+    queued: Vec<bool>,
+    visits: Vec<usize>,
+    queue: std::collections::VecDeque<usize>,
+}
+
+/// `sorted` (edges sorted by their tail node) with `added` merged in, still sorted; of edges
+/// with the same tail, those of `sorted` come first, then those of `added` in their order.
+fn with_edges(sorted: &[Edge], added: &[Edge]) -> Vec<Edge> {
+    let mut added = added.to_vec();
+    added.sort_by_key(|e| e.from);
+    let mut merged = Vec::with_capacity(sorted.len() + added.len());
+    let (mut i, mut j) = (0, 0);
+    while i < sorted.len() || j < added.len() {
+        if j == added.len() || (i < sorted.len() && sorted[i].from <= added[j].from) {
+            merged.push(sorted[i]);
+            i += 1;
+        } else {
+            merged.push(added[j]);
+            j += 1;
+        }
+    }
+    merged
 }
 
 impl<'a> Graph<'a> {
@@ -66,6 +98,8 @@ impl<'a> Graph<'a> {
             base: Vec::new(),
             decided: Vec::new(),
             out: Vec::new(),
+            out_start: Vec::new(),
+            scratch: Default::default(),
         };
         for (i, r) in problem.robots.iter().enumerate() {
             let start = graph.node(i, 0);
@@ -113,10 +147,10 @@ impl<'a> Graph<'a> {
             graph.base.push(e);
             graph.decided.push((d, e));
         }
-        graph.out = vec![Vec::new(); graph.nodes];
-        for (k, e) in graph.base.iter().enumerate() {
-            graph.out[e.from].push(k);
-        }
+        graph.out = with_edges(&[], &graph.base);
+        graph.out_start = (0..=graph.nodes)
+            .map(|u| graph.out.partition_point(|e| e.from < u))
+            .collect();
         graph
     }
 
@@ -198,25 +232,25 @@ impl<'a> Graph<'a> {
             .then_some(times)
     }
 
-    /// The earliest schedule with `extra` edges added, from `times` that already keep every
-    /// edge but `extra[added..]` (a parent's times: its child only adds constraints). `false`
-    /// if there is no schedule, or none with every time below `cap`.
-    fn relax(&self, extra: &[Edge], added: usize, times: &mut [f64], cap: f64) -> bool {
-        let seeds: Vec<usize> = extra[added..].iter().map(|e| e.from).collect();
-        self.propagate(extra, &seeds, times, cap)
-    }
-
-    /// Longest paths from lower bounds `times` that keep every edge leaving a node other than
-    /// `seeds` ([`Graph::relax`]'s contract).
+    /// The earliest schedule with the edges `extra` (sorted by their tail node,
+    /// [`with_edges`]) added, from `times` that already keep every edge but those leaving
+    /// `seeds` (a parent's times: its child only adds constraints). `false` if there is no
+    /// schedule, or none with every time below `cap`.
     ///
     /// A work list (Bellman-Ford-Moore): only the nodes whose times changed are looked at
     /// again, so a child of a search node costs what its new decisions move.
     fn propagate(&self, extra: &[Edge], seeds: &[usize], times: &mut [f64], cap: f64) -> bool {
-        let mut extra_by_from: Vec<&Edge> = extra.iter().collect();
-        extra_by_from.sort_by_key(|e| e.from);
-        let mut queued = vec![false; self.nodes];
-        let mut visits = vec![0usize; self.nodes];
-        let mut queue = std::collections::VecDeque::with_capacity(seeds.len());
+        let mut scratch = self.scratch.borrow_mut();
+        let WorkList {
+            queued,
+            visits,
+            queue,
+        } = &mut *scratch;
+        queued.clear();
+        queued.resize(self.nodes, false);
+        visits.clear();
+        visits.resize(self.nodes, 0);
+        queue.clear();
         for &u in seeds {
             if !queued[u] {
                 queued[u] = true;
@@ -230,14 +264,10 @@ impl<'a> Graph<'a> {
             if visits[u] > self.nodes {
                 return false;
             }
-            let first = extra_by_from.partition_point(|e| e.from < u);
-            let leaving_extra = extra_by_from[first..]
+            let first = extra.partition_point(|e| e.from < u);
+            let leaving_extra = extra[first..].iter().take_while(|e| e.from == u);
+            for e in self.out[self.out_start[u]..self.out_start[u + 1]]
                 .iter()
-                .take_while(|e| e.from == u)
-                .copied();
-            for e in self.out[u]
-                .iter()
-                .map(|&k| &self.base[k])
                 .chain(leaving_extra)
             {
                 let t = times[u] + e.weight;
@@ -256,21 +286,17 @@ impl<'a> Graph<'a> {
         times[0] <= TIME_TOLERANCE
     }
 
-    /// The largest one-machine bound of the problem's core cliques with the earliest entries
-    /// of `times` (this graph's earliest schedule, or any node's): no schedule keeping the
-    /// node's decisions ends before it.
-    fn machine_bound(&self, times: &[f64]) -> f64 {
-        self.problem
-            .cliques
-            .iter()
-            .map(|c| {
-                self.problem.machine_bound_with_heads(
-                    c,
-                    |r, boundary| times[self.node(r, boundary)],
-                    false,
-                )
-            })
-            .fold(f64::NEG_INFINITY, f64::max)
+    /// Whether a core clique's one-machine bound with the earliest entries of `times` (this
+    /// graph's earliest schedule, or any node's) exceeds `cutoff`: then no schedule keeping the
+    /// node's decisions ends by `cutoff`.
+    fn machine_bound_exceeds(&self, times: &[f64], cutoff: f64) -> bool {
+        self.problem.cliques.iter().any(|c| {
+            self.problem.machine_bound_with_heads(
+                c,
+                |r, boundary| times[self.node(r, boundary)],
+                Some(cutoff),
+            ) > cutoff
+        })
     }
 
     /// The search's objective: the makespan, then the sum of arrival times (so robots off the
@@ -477,6 +503,29 @@ pub fn search_free_zones_reporting(
     search(problem, keep, deadline, beat, on_better)
 }
 
+/// A node of [`search`]: the decisions it adds to the kept order and their earliest schedule.
+struct Node {
+    /// The constraints of its decisions, sorted by tail node ([`with_edges`]).
+    decisions: Vec<Edge>,
+    /// Its earliest schedule, per graph node.
+    times: Vec<f64>,
+}
+
+impl Node {
+    /// The child that also takes `decision`, `None` if it has no schedule with every time
+    /// below `cap`.
+    fn child(&self, graph: &Graph, decision: ZoneRef, cap: f64) -> Option<Node> {
+        let added: Vec<Edge> = graph.region_edges(decision).collect();
+        let decisions = with_edges(&self.decisions, &added);
+        let seeds: Vec<usize> = added.iter().map(|e| e.from).collect();
+        let mut times = self.times.clone();
+        if !graph.propagate(&decisions, &seeds, &mut times, cap) {
+            return None;
+        }
+        Some(Node { decisions, times })
+    }
+}
+
 /// [`search_free_zones`], finding only schedules better than `beat` when given.
 fn search(
     problem: &CoordinationProblem,
@@ -500,39 +549,39 @@ fn search(
         };
     };
     let mut best: Option<((f64, f64), Vec<f64>)> = None;
-    let mut stack: Vec<(Vec<Edge>, Vec<f64>)> = vec![(Vec::new(), root)];
+    let mut stack = vec![Node {
+        decisions: Vec::new(),
+        times: root,
+    }];
     let (mut nodes, mut complete) = (0usize, true);
-    while let Some((decisions, times)) = stack.pop() {
+    while let Some(node) = stack.pop() {
         nodes += 1;
         if nodes.is_multiple_of(64) && Instant::now() >= deadline {
             complete = false;
             break;
         }
-        let value = graph.objective(&times);
+        let value = graph.objective(&node.times);
         let to_beat = best.as_ref().map(|(b, _)| *b).or(beat);
         if to_beat.is_some_and(|b| {
-            !improves(value, b) || graph.machine_bound(&times) > b.0 + TIME_TOLERANCE
+            !improves(value, b) || graph.machine_bound_exceeds(&node.times, b.0 + TIME_TOLERANCE)
         }) {
             continue;
         }
         let Some((try_first, alternative)) =
-            graph.first_conflict(&open_pairs, &open_obstacles, &times)
+            graph.first_conflict(&open_pairs, &open_obstacles, &node.times)
         else {
             if to_beat.is_none_or(|b| value.0 < b.0 - TIME_TOLERANCE) {
                 on_better(value.0);
             }
-            best = Some((value, times));
+            best = Some((value, node.times));
             continue;
         };
         // A child is worth keeping only if it can beat the best schedule so far.
         let cap = to_beat.map_or(f64::INFINITY, |(m, _)| m + TIME_TOLERANCE);
         // Pushed last, explored first.
         for decision in [alternative, try_first] {
-            let mut child_decisions = decisions.clone();
-            child_decisions.extend(graph.region_edges(decision));
-            let mut child = times.clone();
-            if graph.relax(&child_decisions, decisions.len(), &mut child, cap) {
-                stack.push((child_decisions, child));
+            if let Some(child) = node.child(&graph, decision, cap) {
+                stack.push(child);
             }
         }
     }
