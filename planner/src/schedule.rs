@@ -8,8 +8,8 @@ use crate::check::{self, DEFAULT_TIME_STEP};
 use crate::coordination::heuristic::{greedy_schedule, search_release_orders};
 use crate::coordination::kinodynamic::{self, KinodynamicBound, KinodynamicConfig, Orders};
 use crate::coordination::lp::{Backend, SolveError, SolveSettings, SolveStatus};
-use crate::coordination::precedence::{improve_critical_path, search_free_zones};
-use crate::coordination::strategy::solve_exactly;
+use crate::coordination::precedence::{SearchObjective, improve_critical_path, search_free_zones};
+use crate::coordination::strategy::{SharedBound, solve_exactly};
 use crate::coordination::{
     Assignment, CoordinationProblem, CoordinationSolution, PartialOrder, ProblemError,
     RemainderStarts, TimingModel,
@@ -455,6 +455,7 @@ fn choose_order(
     heuristic: Option<&Assignment>,
     keep: Option<(Vec<Option<bool>>, Duration)>,
     config: &PlanConfig,
+    proven: Option<&SharedBound>,
     progress: &(dyn Fn(Progress) + Sync),
     times: &mut StageTimes,
 ) -> Result<ChosenOrder, PlanError> {
@@ -493,6 +494,7 @@ fn choose_order(
         heuristic,
         keep.as_ref().map(|(k, improve)| (k, *improve)),
         config,
+        proven,
         &|makespan| progress(Progress::Schedule(makespan)),
     )
     .map_err(|e| match setpoint.forced_cycle_error(fleet) {
@@ -555,10 +557,12 @@ fn order_and_bound(
         better.schedule
     });
     times.heuristic = started.elapsed();
+    // What the bound beside proves, for the order search to stop at.
+    let proven = SharedBound::new();
     let (chosen, bound) = std::thread::scope(|scope| {
-        let beside = heuristic
-            .as_ref()
-            .map(|h| scope.spawn(|| timed_bound(fleet, segments, h, config, progress)));
+        let beside = heuristic.as_ref().map(|h| {
+            scope.spawn(|| timed_bound(fleet, segments, h, config, Some(&proven), progress))
+        });
         let chosen = choose_order(
             fleet,
             segments,
@@ -566,6 +570,7 @@ fn order_and_bound(
             heuristic.as_ref(),
             keep,
             config,
+            beside.as_ref().map(|_| &proven),
             progress,
             times,
         );
@@ -574,7 +579,7 @@ fn order_and_bound(
             (Some(handle), _) => handle
                 .join()
                 .unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
-            (None, Ok(c)) => timed_bound(fleet, segments, &c.timed, config, progress),
+            (None, Ok(c)) => timed_bound(fleet, segments, &c.timed, config, None, progress),
             (None, Err(_)) => Ok(Default::default()),
         };
         (chosen, bound)
@@ -585,16 +590,23 @@ fn order_and_bound(
     Ok((chosen, bound))
 }
 
-/// [`prove_bound`] from `start`, with its wall time.
+/// [`prove_bound`] from `start`, with its wall time; the bound is also raised in `proven`.
 fn timed_bound(
     fleet: &Fleet,
     segments: &Segmentation,
     start: &Assignment,
     config: &PlanConfig,
+    proven: Option<&SharedBound>,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<((Option<CoordinationSolution>, f64), Duration), PlanError> {
     let started = Instant::now();
-    let bound = prove_bound(fleet, segments, start, config, progress)?;
+    let report = |bound: f64| {
+        if let Some(proven) = proven {
+            proven.raise(bound);
+        }
+        progress(Progress::Bound(bound));
+    };
+    let bound = prove_bound(fleet, segments, start, config, &report)?;
     Ok((bound, started.elapsed()))
 }
 
@@ -606,7 +618,7 @@ fn prove_bound(
     segments: &Segmentation,
     timed: &Assignment,
     config: &PlanConfig,
-    progress: &(dyn Fn(Progress) + Sync),
+    on_bound: &(dyn Fn(f64) + Sync),
 ) -> Result<(Option<CoordinationSolution>, f64), PlanError> {
     let bound_model = match config.bound {
         BoundModel::Ceiling => TimingModel::Ceiling,
@@ -615,7 +627,7 @@ fn prove_bound(
     };
     let problem = CoordinationProblem::new(fleet, segments, bound_model)?;
     let structural = problem.structural_bound();
-    progress(Progress::Bound(structural));
+    on_bound(structural);
     // A schedule as short as the structural bound needs no program to prove it.
     let bound = (config.bound != BoundModel::StructuralOnly
         && timed.makespan() > structural + 1e-9)
@@ -625,13 +637,16 @@ fn prove_bound(
                 timed.makespan(),
                 Some(timed),
                 &config.solver,
+                // A bound needs the shortest makespan only.
+                SearchObjective::Makespan,
+                None,
                 &|_| {},
             )
             .ok()
         })
         .flatten();
     if let Some(proven) = bound.as_ref().and_then(|b| b.best_bound) {
-        progress(Progress::Bound(proven.max(structural)));
+        on_bound(proven.max(structural));
     }
     Ok((bound, structural))
 }
@@ -726,6 +741,7 @@ fn solve_order(
     heuristic: Option<&Assignment>,
     keep: Option<(&PartialOrder, Duration)>,
     config: &PlanConfig,
+    proven: Option<&SharedBound>,
     on_schedule: &(dyn Fn(f64) + Sync),
 ) -> Result<(CoordinationSolution, Option<OrderSearch>), PlanError> {
     if let Some((keep, improve)) = keep.filter(|_| config.model == OrderModel::Setpoint) {
@@ -733,29 +749,36 @@ fn solve_order(
             .map(|(solution, report)| (solution, Some(report)));
     }
     let setpoint_milp = || {
-        solve_exactly(setpoint, horizon, heuristic, &config.solver, on_schedule)
-            .or_else(|error| match (error, heuristic) {
-                // Out of time before the solver had its own solution: the heuristic's
-                // schedule is feasible, keep it (replanning runs on a deadline).
-                (SolveError::NoSolutionInTime, Some(h)) => Ok(CoordinationSolution {
-                    makespan: h.makespan(),
-                    assignment: h.clone(),
-                    status: SolveStatus::TimeLimit,
-                    best_bound: None,
-                    elapsed: config.solver.time_limit,
-                    binaries: 0,
-                }),
-                (error, _) => Err(error),
-            })
-            .map_err(|error| match (error, heuristic) {
-                (SolveError::Infeasible, None) => {
-                    PlanError::NoScheduleFound(SolveError::Infeasible)
-                }
-                (error, _) => PlanError::Solver {
-                    model: "setpoint",
-                    error,
-                },
-            })
+        let objective = SearchObjective::MakespanThenArrivals;
+        solve_exactly(
+            setpoint,
+            horizon,
+            heuristic,
+            &config.solver,
+            objective,
+            proven,
+            on_schedule,
+        )
+        .or_else(|error| match (error, heuristic) {
+            // Out of time before the solver had its own solution: the heuristic's
+            // schedule is feasible, keep it (replanning runs on a deadline).
+            (SolveError::NoSolutionInTime, Some(h)) => Ok(CoordinationSolution {
+                makespan: h.makespan(),
+                assignment: h.clone(),
+                status: SolveStatus::TimeLimit,
+                best_bound: None,
+                elapsed: config.solver.time_limit,
+                binaries: 0,
+            }),
+            (error, _) => Err(error),
+        })
+        .map_err(|error| match (error, heuristic) {
+            (SolveError::Infeasible, None) => PlanError::NoScheduleFound(SolveError::Infeasible),
+            (error, _) => PlanError::Solver {
+                model: "setpoint",
+                error,
+            },
+        })
     };
     let solution = match config.model {
         OrderModel::Setpoint => setpoint_milp(),

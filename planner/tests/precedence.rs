@@ -11,8 +11,10 @@ use kinofleet_planner::coordination::heuristic::{
 };
 use kinofleet_planner::coordination::lp::{Backend, SolveSettings, SolveStatus};
 use kinofleet_planner::coordination::precedence::{
-    earliest_schedule, improve_critical_path, search_free_zones,
+    SearchObjective, earliest_schedule, improve_critical_path, search_free_zones,
+    search_free_zones_reporting,
 };
+use kinofleet_planner::coordination::strategy::SharedBound;
 use kinofleet_planner::coordination::{
     Assignment, CoordinationProblem, CoordinationSolution, Order, PairZone, PartialOrder,
     RobotTiming, SegmentWindow, TimingModel,
@@ -408,6 +410,160 @@ fn random_problems_the_search_and_the_milp_agree_on_optimum_and_infeasibility() 
         infeasible > 0 || cases < 50,
         "no infeasible case in {cases}"
     );
+}
+
+/// A random hub: every pair of robots shares a zone around each one's core segment, so all the
+/// robots form one core clique (found as [`CoordinationProblem::new`] finds them).
+fn random_hub(rng: &mut Rng) -> CoordinationProblem {
+    let pick = |rng: &mut Rng, n: usize| (rng.next_u64() % n as u64) as usize;
+    let robots: Vec<RobotTiming> = (0..3 + pick(rng, 3))
+        .map(|_| RobotTiming {
+            segments: (0..3 + pick(rng, 3))
+                .map(|_| {
+                    let min = rng.uniform(0.2, 2.0);
+                    let max = (pick(rng, 4) == 0).then(|| min + rng.uniform(0.0, 1.5));
+                    SegmentWindow { min, max }
+                })
+                .collect(),
+        })
+        .collect();
+    let cores: Vec<usize> = robots
+        .iter()
+        .map(|r| 1 + pick(rng, r.segments.len() - 2))
+        .collect();
+    let n = robots.len();
+    let mut pairs = Vec::new();
+    for a in 0..n {
+        for b in a + 1..n {
+            // Around both cores, sometimes a segment more on either side.
+            let mut around = |r: usize| SegmentRange {
+                first: cores[r] - pick(rng, 2),
+                last: (cores[r] + pick(rng, 2)).min(robots[r].segments.len() - 1),
+            };
+            let (on_a, on_b) = (around(a), around(b));
+            let zone = pairs.len();
+            pairs.push(PairZone {
+                zone,
+                a,
+                on_a,
+                b,
+                on_b,
+                order: match pick(rng, 10) {
+                    0 => ForcedOrder::RobotFirst,
+                    _ => ForcedOrder::Free,
+                },
+                lead: zone,
+            });
+        }
+    }
+    CoordinationProblem {
+        model: TimingModel::Setpoint,
+        robots,
+        speeds: None,
+        departure: Vec::new(),
+        pairs,
+        obstacles: Vec::new(),
+        cliques: Vec::new(),
+    }
+    .with_core_cliques()
+}
+
+/// The search prunes with the clique's one-machine bound (changeovers included); the MILP it
+/// is checked against runs on the same problem without cliques, so a bound that cut off a
+/// schedule would show as a longer makespan. The makespan-only search from the optimum finds
+/// nothing shorter and is exhausted (it proves the optimum), and from above finds it.
+#[test]
+fn random_hubs_the_search_with_clique_bounds_reaches_the_optimum_of_the_milp_without_them() {
+    let cases = random_cases();
+    let mut with_clique = 0;
+    for case in 0..cases {
+        let seed = 0x4b0b_0000 + case;
+        let problem = random_hub(&mut Rng(seed));
+        with_clique += usize::from(!problem.cliques.is_empty());
+        let found = search_free_zones(&problem, &PartialOrder::open(&problem), far_future());
+        assert!(found.complete, "seed {seed:#x}");
+        let plain = CoordinationProblem {
+            cliques: Vec::new(),
+            ..problem.clone()
+        };
+        let Some(best) = found.best else {
+            assert!(
+                plain.solve(1e3, None, &settings()).is_err(),
+                "seed {seed:#x}"
+            );
+            continue;
+        };
+        assert!(
+            problem.violation(&best) < 1e-9,
+            "seed {seed:#x}: infeasible"
+        );
+        let optimum = best.makespan();
+        assert_milp_optimum(
+            &format!("seed {seed:#x}"),
+            optimum,
+            plain.solve(1e3, None, &settings()),
+        );
+        let open = PartialOrder::open(&problem);
+        let from = |within: f64| {
+            let objective = SearchObjective::Makespan;
+            search_free_zones_reporting(
+                &problem,
+                &open,
+                far_future(),
+                Some(within),
+                objective,
+                None,
+                &|_| {},
+            )
+        };
+        let at_optimum = from(optimum);
+        assert!(
+            at_optimum.complete && at_optimum.best.is_none(),
+            "seed {seed:#x}"
+        );
+        let above = from(optimum + 1.0).best.expect("the optimum is shorter");
+        assert!((above.makespan() - optimum).abs() < 1e-9, "seed {seed:#x}");
+    }
+    assert!(
+        with_clique * 10 >= cases as usize * 9,
+        "{with_clique} of {cases} had a clique"
+    );
+}
+
+/// The hub of sixteen's order search, given a bound proven beside it as short as its start
+/// schedule, stops within its first check (64 nodes) and says why; without that bound it is
+/// not exhausted in half a second.
+#[test]
+fn the_order_search_stops_once_a_bound_proven_beside_it_meets_its_schedule() {
+    let problem = setpoint_problem(&scenario("hub16"));
+    let start = greedy_schedule(&problem).expect("a hub at rest releases");
+    let open = PartialOrder::open(&problem);
+    let objective = SearchObjective::MakespanThenArrivals;
+    let within = Some(start.makespan());
+    let soon = Instant::now() + Duration::from_millis(500);
+    let alone =
+        search_free_zones_reporting(&problem, &open, soon, within, objective, None, &|_| {});
+    assert!(
+        !alone.complete && !alone.met_proven_bound,
+        "{} nodes",
+        alone.nodes
+    );
+    let proven = SharedBound::new();
+    proven.raise(start.makespan() - 1.0);
+    proven.raise(start.makespan());
+    proven.raise(0.0);
+    assert_eq!(proven.get(), start.makespan());
+    let beside = search_free_zones_reporting(
+        &problem,
+        &open,
+        far_future(),
+        within,
+        objective,
+        Some(&proven),
+        &|_| {},
+    );
+    assert!(beside.met_proven_bound && !beside.complete);
+    assert!(beside.nodes <= 64, "{} nodes", beside.nodes);
 }
 
 #[test]

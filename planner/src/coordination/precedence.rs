@@ -15,6 +15,7 @@
 //! schedule proves there is none. [`improve_critical_path`] improves a schedule by re-deciding
 //! the orders on its critical path, within a deadline.
 
+use super::strategy::SharedBound;
 use super::{Assignment, CoordinationProblem, Order, PartialOrder};
 use std::time::Instant;
 
@@ -458,11 +459,37 @@ pub fn earliest_schedule(problem: &CoordinationProblem, order: &Order) -> Option
         .map(|times| graph.assignment(&fixed, &times))
 }
 
-/// Whether objective `a` is better than `b`: a shorter makespan, or as short with a smaller
-/// sum of arrival times.
-fn improves(a: (f64, f64), b: (f64, f64)) -> bool {
-    const SUM_TOLERANCE: f64 = 1e-6;
-    a.0 < b.0 - TIME_TOLERANCE || (a.0 <= b.0 + TIME_TOLERANCE && a.1 < b.1 - SUM_TOLERANCE)
+/// What a search minimises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SearchObjective {
+    /// The makespan, then the sum of arrival times (so robots off the critical path are not
+    /// delayed for nothing): for schedules that will be driven.
+    MakespanThenArrivals,
+    /// The makespan alone: for proving a lower bound, where a schedule as long as the best
+    /// one found proves nothing more, so every node that cannot be shorter is pruned.
+    Makespan,
+}
+
+impl SearchObjective {
+    /// Whether objective value `a` (makespan, sum of arrival times) is better than `b`.
+    fn improves(self, a: (f64, f64), b: (f64, f64)) -> bool {
+        const SUM_TOLERANCE: f64 = 1e-6;
+        let shorter = a.0 < b.0 - TIME_TOLERANCE;
+        match self {
+            SearchObjective::MakespanThenArrivals => {
+                shorter || (a.0 <= b.0 + TIME_TOLERANCE && a.1 < b.1 - SUM_TOLERANCE)
+            }
+            SearchObjective::Makespan => shorter,
+        }
+    }
+
+    /// The latest time a node's schedule may reach and still improve on makespan `best`.
+    fn cutoff(self, best: f64) -> f64 {
+        match self {
+            SearchObjective::MakespanThenArrivals => best + TIME_TOLERANCE,
+            SearchObjective::Makespan => best - TIME_TOLERANCE,
+        }
+    }
 }
 
 /// The result of [`search_free_zones`].
@@ -473,6 +500,9 @@ pub struct FreeZoneSearch {
     /// Whether the search was exhausted: the schedule is optimal among those keeping the
     /// fixed zones, and if there is none, none exists.
     pub complete: bool,
+    /// Whether the search stopped, not exhausted, because its best schedule (or the one it
+    /// had to beat) is as short as the lower bound proven elsewhere: that makespan is optimal.
+    pub met_proven_bound: bool,
     /// Search nodes visited.
     pub nodes: usize,
 }
@@ -485,22 +515,28 @@ pub fn search_free_zones(
     keep: &PartialOrder,
     deadline: Instant,
 ) -> FreeZoneSearch {
-    search(problem, keep, deadline, None, &|_| {})
+    let objective = SearchObjective::MakespanThenArrivals;
+    search(problem, keep, deadline, None, objective, None, &|_| {})
 }
 
-/// [`search_free_zones`] among schedules no longer than `within` (a known schedule's makespan:
-/// everything longer is pruned, and the result is the same as without it if such a schedule
-/// exists), telling `on_better` the makespan of every schedule shorter than the ones before
-/// and than `within` (a progress display, the time to a good schedule).
+/// [`search_free_zones`] minimising `objective`, among schedules no longer than `within` (a
+/// known schedule's makespan: everything longer is pruned, and the result is the same as
+/// without it if such a schedule exists; with [`SearchObjective::Makespan`], among schedules
+/// shorter than it, so an exhausted search without a schedule proves `within` optimal),
+/// telling `on_better` the makespan of every schedule shorter than the ones before and than
+/// `within` (a progress display, the time to a good schedule). It stops once that makespan is
+/// no longer than `proven` ([`FreeZoneSearch::met_proven_bound`]).
 pub fn search_free_zones_reporting(
     problem: &CoordinationProblem,
     keep: &PartialOrder,
     deadline: Instant,
     within: Option<f64>,
+    objective: SearchObjective,
+    proven: Option<&SharedBound>,
     on_better: &(dyn Fn(f64) + Sync),
 ) -> FreeZoneSearch {
     let beat = within.map(|makespan| (makespan, f64::INFINITY));
-    search(problem, keep, deadline, beat, on_better)
+    search(problem, keep, deadline, beat, objective, proven, on_better)
 }
 
 /// A node of [`search`]: the decisions it adds to the kept order and their earliest schedule.
@@ -526,12 +562,15 @@ impl Node {
     }
 }
 
-/// [`search_free_zones`], finding only schedules better than `beat` when given.
+/// [`search_free_zones`], finding only schedules better than `beat` when given, and stopping
+/// once its best schedule is no longer than `proven` (a lower bound proven elsewhere).
 fn search(
     problem: &CoordinationProblem,
     keep: &PartialOrder,
     deadline: Instant,
     beat: Option<(f64, f64)>,
+    objective: SearchObjective,
+    proven: Option<&SharedBound>,
     on_better: &(dyn Fn(f64) + Sync),
 ) -> FreeZoneSearch {
     let graph = Graph::new(problem, keep);
@@ -545,6 +584,7 @@ fn search(
         return FreeZoneSearch {
             best: None,
             complete: true,
+            met_proven_bound: false,
             nodes: 1,
         };
     };
@@ -553,17 +593,24 @@ fn search(
         decisions: Vec::new(),
         times: root,
     }];
-    let (mut nodes, mut complete) = (0usize, true);
+    let (mut nodes, mut complete, mut met_proven_bound) = (0usize, true, false);
     while let Some(node) = stack.pop() {
         nodes += 1;
-        if nodes.is_multiple_of(64) && Instant::now() >= deadline {
-            complete = false;
-            break;
+        if nodes.is_multiple_of(64) {
+            let incumbent = best.as_ref().map(|(b, _)| b.0).or(beat.map(|b| b.0));
+            met_proven_bound = proven
+                .zip(incumbent)
+                .is_some_and(|(p, m)| m <= p.get() + TIME_TOLERANCE);
+            if met_proven_bound || Instant::now() >= deadline {
+                complete = false;
+                break;
+            }
         }
         let value = graph.objective(&node.times);
         let to_beat = best.as_ref().map(|(b, _)| *b).or(beat);
         if to_beat.is_some_and(|b| {
-            !improves(value, b) || graph.machine_bound_exceeds(&node.times, b.0 + TIME_TOLERANCE)
+            !objective.improves(value, b)
+                || graph.machine_bound_exceeds(&node.times, objective.cutoff(b.0))
         }) {
             continue;
         }
@@ -577,7 +624,7 @@ fn search(
             continue;
         };
         // A child is worth keeping only if it can beat the best schedule so far.
-        let cap = to_beat.map_or(f64::INFINITY, |(m, _)| m + TIME_TOLERANCE);
+        let cap = to_beat.map_or(f64::INFINITY, |(m, _)| objective.cutoff(m));
         // Pushed last, explored first.
         for decision in [alternative, try_first] {
             if let Some(child) = node.child(&graph, decision, cap) {
@@ -588,6 +635,7 @@ fn search(
     FreeZoneSearch {
         best: best.map(|(_, times)| graph.assignment(keep, &times)),
         complete,
+        met_proven_bound,
         nodes,
     }
 }
@@ -665,7 +713,16 @@ pub fn improve_critical_path(
                 }
             }
             let current = objective_of(&best);
-            let outcome = search(problem, &open, deadline, Some(current), &|_| {});
+            let objective = SearchObjective::MakespanThenArrivals;
+            let outcome = search(
+                problem,
+                &open,
+                deadline,
+                Some(current),
+                objective,
+                None,
+                &|_| {},
+            );
             if let Some(assignment) = outcome.best {
                 best = assignment;
                 steps += 1;

@@ -500,17 +500,25 @@ impl CoordinationProblem {
                 (Other::Robot(_), None) => unreachable!("robot zones always have segment ranges"),
             }
         }
-        let mut problem = CoordinationProblem {
+        let problem = CoordinationProblem {
             model,
             robots,
             departure: starts.departure.clone(),
             speeds: (model == TimingModel::Setpoint).then_some(speeds),
-            cliques: find_core_cliques(&pairs, fleet.robots.len()),
+            cliques: Vec::new(),
             pairs,
             obstacles,
         };
-        problem.fill_changeovers();
-        Ok(problem)
+        Ok(problem.with_core_cliques())
+    }
+
+    /// This problem with the core cliques of its pair zones and their changeovers
+    /// ([`CoordinationProblem::cliques`]), whatever it had: what [`CoordinationProblem::new`]
+    /// does, for problems built field by field (tests, benchmarks).
+    pub fn with_core_cliques(mut self) -> CoordinationProblem {
+        self.cliques = find_core_cliques(&self.pairs, self.robots.len());
+        self.fill_changeovers();
+        self
     }
 
     /// Why an infeasible problem is infeasible, when its start/goal rules explain it: a cycle
