@@ -287,11 +287,13 @@ fn a_moving_robot_cannot_wait_longer_than_its_first_segment_allows() {
 /// A random small coordination problem: 2-5 robots of 2-6 segments (some with a longest
 /// traversal, as for robots that start moving), 1-7 zones between random robot pairs (some
 /// under a start/goal rule), sometimes a moving obstacle's window.
-fn random_problem(rng: &mut Rng) -> CoordinationProblem {
+/// `count` robots of `segments.0 + (0..segments.1)` random segment windows each, a quarter of
+/// the windows with a longest time.
+fn random_robots(rng: &mut Rng, count: usize, segments: (usize, usize)) -> Vec<RobotTiming> {
     let pick = |rng: &mut Rng, n: usize| (rng.next_u64() % n as u64) as usize;
-    let robots: Vec<RobotTiming> = (0..2 + pick(rng, 4))
+    (0..count)
         .map(|_| RobotTiming {
-            segments: (0..2 + pick(rng, 5))
+            segments: (0..segments.0 + pick(rng, segments.1))
                 .map(|_| {
                     let min = rng.uniform(0.2, 2.0);
                     let max = (pick(rng, 4) == 0).then(|| min + rng.uniform(0.0, 1.5));
@@ -299,7 +301,13 @@ fn random_problem(rng: &mut Rng) -> CoordinationProblem {
                 })
                 .collect(),
         })
-        .collect();
+        .collect()
+}
+
+fn random_problem(rng: &mut Rng) -> CoordinationProblem {
+    let pick = |rng: &mut Rng, n: usize| (rng.next_u64() % n as u64) as usize;
+    let count = 2 + pick(rng, 4);
+    let robots = random_robots(rng, count, (2, 5));
     let n = robots.len();
     let range = |rng: &mut Rng, r: &RobotTiming| {
         let first = pick(rng, r.segments.len());
@@ -350,6 +358,15 @@ fn random_problem(rng: &mut Rng) -> CoordinationProblem {
     } else {
         Vec::new()
     };
+    hand_made(robots, pairs, obstacles)
+}
+
+/// A setpoint-model problem of these windows and zones, robots leaving at time 0, no cliques.
+fn hand_made(
+    robots: Vec<RobotTiming>,
+    pairs: Vec<PairZone>,
+    obstacles: Vec<kinofleet_planner::coordination::ObstacleZone>,
+) -> CoordinationProblem {
     CoordinationProblem {
         model: TimingModel::Setpoint,
         robots,
@@ -357,7 +374,7 @@ fn random_problem(rng: &mut Rng) -> CoordinationProblem {
         departure: Vec::new(),
         pairs,
         obstacles,
-        cliques: vec![],
+        cliques: Vec::new(),
     }
 }
 
@@ -416,17 +433,8 @@ fn random_problems_the_search_and_the_milp_agree_on_optimum_and_infeasibility() 
 /// robots form one core clique (found as [`CoordinationProblem::new`] finds them).
 fn random_hub(rng: &mut Rng) -> CoordinationProblem {
     let pick = |rng: &mut Rng, n: usize| (rng.next_u64() % n as u64) as usize;
-    let robots: Vec<RobotTiming> = (0..3 + pick(rng, 3))
-        .map(|_| RobotTiming {
-            segments: (0..3 + pick(rng, 3))
-                .map(|_| {
-                    let min = rng.uniform(0.2, 2.0);
-                    let max = (pick(rng, 4) == 0).then(|| min + rng.uniform(0.0, 1.5));
-                    SegmentWindow { min, max }
-                })
-                .collect(),
-        })
-        .collect();
+    let count = 3 + pick(rng, 3);
+    let robots = random_robots(rng, count, (3, 3));
     let cores: Vec<usize> = robots
         .iter()
         .map(|r| 1 + pick(rng, r.segments.len() - 2))
@@ -456,16 +464,7 @@ fn random_hub(rng: &mut Rng) -> CoordinationProblem {
             });
         }
     }
-    CoordinationProblem {
-        model: TimingModel::Setpoint,
-        robots,
-        speeds: None,
-        departure: Vec::new(),
-        pairs,
-        obstacles: Vec::new(),
-        cliques: Vec::new(),
-    }
-    .with_core_cliques()
+    hand_made(robots, pairs, Vec::new()).with_core_cliques()
 }
 
 /// The search prunes with the clique's one-machine bound (changeovers included); the MILP it

@@ -332,6 +332,35 @@ pub(super) fn find_core_cliques(pairs: &[PairZone], robots: usize) -> Vec<CoreCl
 mod tests {
     use super::*;
 
+    /// `n` random jobs and symmetric changeovers of up to `longest_changeover` between them.
+    fn random_jobs(
+        rng: &mut crate::test_support::Uniform,
+        n: usize,
+        longest_changeover: f64,
+    ) -> (Vec<Job>, Vec<Vec<f64>>) {
+        let jobs: Vec<Job> = (0..n)
+            .map(|_| Job {
+                head: rng.next(0.0, 10.0),
+                processing: rng.next(0.1, 4.0),
+                tail: rng.next(0.0, 10.0),
+            })
+            .collect();
+        let drawn: Vec<f64> = (0..n * n)
+            .map(|_| rng.next(0.0, longest_changeover))
+            .collect();
+        let changeover = (0..n)
+            .map(|x| {
+                (0..n)
+                    .map(|y| match x == y {
+                        true => 0.0,
+                        false => drawn[x.min(y) * n + x.max(y)],
+                    })
+                    .collect()
+            })
+            .collect();
+        (jobs, changeover)
+    }
+
     /// The end of the best sequence, by trying every order; a job starts no earlier than
     /// every earlier job's end plus their changeover.
     fn best_sequence(jobs: &[Job], changeover: &[Vec<f64>]) -> f64 {
@@ -363,27 +392,9 @@ mod tests {
     #[test]
     fn the_one_machine_bound_lies_below_every_sequence() {
         let mut rng = crate::test_support::Uniform(0x9e37_79b9_7f4a_7c15_u64);
-        let mut uniform = |lo: f64, hi: f64| rng.next(lo, hi);
         for case in 0..20_000 {
-            let n = 1 + case % 6;
-            let jobs: Vec<Job> = (0..n)
-                .map(|_| Job {
-                    head: uniform(0.0, 10.0),
-                    processing: uniform(0.1, 4.0),
-                    tail: uniform(0.0, 10.0),
-                })
-                .collect();
-            let drawn: Vec<f64> = (0..n * n).map(|_| uniform(0.0, 1.0)).collect();
-            let changeover: Vec<Vec<f64>> = (0..n)
-                .map(|x| {
-                    (0..n)
-                        .map(|y| match case % 2 == 1 && x != y {
-                            true => drawn[x.min(y) * n + x.max(y)],
-                            false => 0.0,
-                        })
-                        .collect()
-                })
-                .collect();
+            let longest_changeover = if case % 2 == 1 { 1.0 } else { 0.0 };
+            let (jobs, changeover) = random_jobs(&mut rng, 1 + case % 6, longest_changeover);
             let bound = one_machine_bound(&jobs, &changeover);
             let best = best_sequence(&jobs, &changeover);
             assert!(bound <= best + 1e-9, "{jobs:?}: bound {bound} above {best}");
@@ -444,38 +455,16 @@ mod tests {
     #[test]
     fn skipping_spanning_trees_keeps_the_one_machine_bound_and_its_cutoff_answer() {
         let mut rng = crate::test_support::Uniform(0x2545_f491_4f6c_dd1d_u64);
-        let mut uniform = |lo: f64, hi: f64| rng.next(lo, hi);
         let mut above = 0;
         for case in 0..20_000 {
-            let n = 1 + case % 12;
-            let jobs: Vec<Job> = (0..n)
-                .map(|_| Job {
-                    head: uniform(0.0, 10.0),
-                    processing: uniform(0.1, 4.0),
-                    tail: uniform(0.0, 10.0),
-                })
-                .collect();
-            let drawn: Vec<f64> = (0..n * n).map(|_| uniform(0.0, 3.0)).collect();
-            let changeover: Vec<Vec<f64>> = (0..n)
-                .map(|x| {
-                    (0..n)
-                        .map(|y| {
-                            if x == y {
-                                0.0
-                            } else {
-                                drawn[x.min(y) * n + x.max(y)]
-                            }
-                        })
-                        .collect()
-                })
-                .collect();
+            let (jobs, changeover) = random_jobs(&mut rng, 1 + case % 12, 3.0);
             let reference = bound_of_every_set(&jobs, &changeover);
             let bound = one_machine_bound(&jobs, &changeover);
             assert!(
                 (bound - reference).abs() <= 1e-9,
                 "{jobs:?}: {bound} vs {reference}"
             );
-            let cutoff = reference + uniform(-2.0, 2.0);
+            let cutoff = reference + rng.next(-2.0, 2.0);
             let answer = one_machine_bound_above(&jobs, &changeover, cutoff);
             assert_eq!(
                 answer > cutoff,
