@@ -9,7 +9,7 @@ use crate::coordination::heuristic::{greedy_schedule, search_release_orders};
 use crate::coordination::kinodynamic::{self, KinodynamicBound, KinodynamicConfig, Orders};
 use crate::coordination::lp::{Backend, SolveError, SolveSettings, SolveStatus};
 use crate::coordination::precedence::{SearchObjective, improve_critical_path, search_free_zones};
-use crate::coordination::strategy::{SharedBound, solve_exactly};
+use crate::coordination::strategy::solve_exactly;
 use crate::coordination::{
     Assignment, CoordinationProblem, CoordinationSolution, PartialOrder, ProblemError,
     RemainderStarts, TimingModel,
@@ -455,7 +455,6 @@ fn choose_order(
     heuristic: Option<&Assignment>,
     keep: Option<(Vec<Option<bool>>, Duration)>,
     config: &PlanConfig,
-    proven: Option<&SharedBound>,
     progress: &(dyn Fn(Progress) + Sync),
     times: &mut StageTimes,
 ) -> Result<ChosenOrder, PlanError> {
@@ -494,7 +493,6 @@ fn choose_order(
         heuristic,
         keep.as_ref().map(|(k, improve)| (k, *improve)),
         config,
-        proven,
         &|makespan| progress(Progress::Schedule(makespan)),
     )
     .map_err(|e| match setpoint.forced_cycle_error(fleet) {
@@ -557,12 +555,10 @@ fn order_and_bound(
         better.schedule
     });
     times.heuristic = started.elapsed();
-    // What the bound beside proves, for the order search to stop at.
-    let proven = SharedBound::new();
     let (chosen, bound) = std::thread::scope(|scope| {
-        let beside = heuristic.as_ref().map(|h| {
-            scope.spawn(|| timed_bound(fleet, segments, h, config, Some(&proven), progress))
-        });
+        let beside = heuristic
+            .as_ref()
+            .map(|h| scope.spawn(|| timed_bound(fleet, segments, h, config, progress)));
         let chosen = choose_order(
             fleet,
             segments,
@@ -570,7 +566,6 @@ fn order_and_bound(
             heuristic.as_ref(),
             keep,
             config,
-            beside.as_ref().map(|_| &proven),
             progress,
             times,
         );
@@ -579,7 +574,7 @@ fn order_and_bound(
             (Some(handle), _) => handle
                 .join()
                 .unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
-            (None, Ok(c)) => timed_bound(fleet, segments, &c.timed, config, None, progress),
+            (None, Ok(c)) => timed_bound(fleet, segments, &c.timed, config, progress),
             (None, Err(_)) => Ok(Default::default()),
         };
         (chosen, bound)
@@ -590,23 +585,16 @@ fn order_and_bound(
     Ok((chosen, bound))
 }
 
-/// [`prove_bound`] from `start`, with its wall time; the bound is also raised in `proven`.
+/// [`prove_bound`] from `start`, with its wall time.
 fn timed_bound(
     fleet: &Fleet,
     segments: &Segmentation,
     start: &Assignment,
     config: &PlanConfig,
-    proven: Option<&SharedBound>,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<((Option<CoordinationSolution>, f64), Duration), PlanError> {
     let started = Instant::now();
-    let report = |bound: f64| {
-        if let Some(proven) = proven {
-            proven.raise(bound);
-        }
-        progress(Progress::Bound(bound));
-    };
-    let bound = prove_bound(fleet, segments, start, config, &report)?;
+    let bound = prove_bound(fleet, segments, start, config, progress)?;
     Ok((bound, started.elapsed()))
 }
 
@@ -618,7 +606,7 @@ fn prove_bound(
     segments: &Segmentation,
     timed: &Assignment,
     config: &PlanConfig,
-    on_bound: &(dyn Fn(f64) + Sync),
+    progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<(Option<CoordinationSolution>, f64), PlanError> {
     let bound_model = match config.bound {
         BoundModel::Ceiling => TimingModel::Ceiling,
@@ -627,7 +615,7 @@ fn prove_bound(
     };
     let problem = CoordinationProblem::new(fleet, segments, bound_model)?;
     let structural = problem.structural_bound();
-    on_bound(structural);
+    progress(Progress::Bound(structural));
     // A schedule as short as the structural bound needs no program to prove it.
     let bound = (config.bound != BoundModel::StructuralOnly
         && timed.makespan() > structural + 1e-9)
@@ -639,14 +627,13 @@ fn prove_bound(
                 &config.solver,
                 // A bound needs the shortest makespan only.
                 SearchObjective::Makespan,
-                None,
                 &|_| {},
             )
             .ok()
         })
         .flatten();
     if let Some(proven) = bound.as_ref().and_then(|b| b.best_bound) {
-        on_bound(proven.max(structural));
+        progress(Progress::Bound(proven.max(structural)));
     }
     Ok((bound, structural))
 }
@@ -741,7 +728,6 @@ fn solve_order(
     heuristic: Option<&Assignment>,
     keep: Option<(&PartialOrder, Duration)>,
     config: &PlanConfig,
-    proven: Option<&SharedBound>,
     on_schedule: &(dyn Fn(f64) + Sync),
 ) -> Result<(CoordinationSolution, Option<OrderSearch>), PlanError> {
     if let Some((keep, improve)) = keep.filter(|_| config.model == OrderModel::Setpoint) {
@@ -756,7 +742,6 @@ fn solve_order(
             heuristic,
             &config.solver,
             objective,
-            proven,
             on_schedule,
         )
         .or_else(|error| match (error, heuristic) {

@@ -14,7 +14,6 @@ use kinofleet_planner::coordination::precedence::{
     SearchObjective, earliest_schedule, improve_critical_path, search_free_zones,
     search_free_zones_reporting,
 };
-use kinofleet_planner::coordination::strategy::SharedBound;
 use kinofleet_planner::coordination::{
     Assignment, CoordinationProblem, CoordinationSolution, Order, PairZone, PartialOrder,
     RobotTiming, SegmentWindow, TimingModel,
@@ -511,7 +510,6 @@ fn random_hubs_the_search_with_clique_bounds_reaches_the_optimum_of_the_milp_wit
                 far_future(),
                 Some(within),
                 objective,
-                None,
                 &|_| {},
             )
         };
@@ -527,42 +525,6 @@ fn random_hubs_the_search_with_clique_bounds_reaches_the_optimum_of_the_milp_wit
         with_clique * 10 >= cases as usize * 9,
         "{with_clique} of {cases} had a clique"
     );
-}
-
-/// The hub of sixteen's order search, given a bound proven beside it as short as its start
-/// schedule, stops within its first check (64 nodes) and says why; without that bound it is
-/// not exhausted in half a second.
-#[test]
-fn the_order_search_stops_once_a_bound_proven_beside_it_meets_its_schedule() {
-    let problem = setpoint_problem(&scenario("hub16"));
-    let start = greedy_schedule(&problem).expect("a hub at rest releases");
-    let open = PartialOrder::open(&problem);
-    let objective = SearchObjective::MakespanThenArrivals;
-    let within = Some(start.makespan());
-    let soon = Instant::now() + Duration::from_millis(500);
-    let alone =
-        search_free_zones_reporting(&problem, &open, soon, within, objective, None, &|_| {});
-    assert!(
-        !alone.complete && !alone.met_proven_bound,
-        "{} nodes",
-        alone.nodes
-    );
-    let proven = SharedBound::new();
-    proven.raise(start.makespan() - 1.0);
-    proven.raise(start.makespan());
-    proven.raise(0.0);
-    assert_eq!(proven.get(), start.makespan());
-    let beside = search_free_zones_reporting(
-        &problem,
-        &open,
-        far_future(),
-        within,
-        objective,
-        Some(&proven),
-        &|_| {},
-    );
-    assert!(beside.met_proven_bound && !beside.complete);
-    assert!(beside.nodes <= 64, "{} nodes", beside.nodes);
 }
 
 #[test]

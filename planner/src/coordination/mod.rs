@@ -14,8 +14,7 @@
 //!   down and speed up within its limits.
 //! - [`heuristic`]: a feasible schedule fast (robots released one by one in priority orders):
 //!   the MILP's horizon and start.
-//! - [`strategy`]: which method runs first and for how long ([`strategy::solve_exactly`]), and
-//!   the bound one core proves for the other core's search to stop at ([`strategy::SharedBound`]).
+//! - [`strategy`]: which method runs first and for how long ([`strategy::solve_exactly`]).
 //! - [`lp`]: the solver-neutral program and its good_lp backends (the only good_lp user).
 
 pub mod cliques;

@@ -15,7 +15,6 @@
 //! schedule proves there is none. [`improve_critical_path`] improves a schedule by re-deciding
 //! the orders on its critical path, within a deadline.
 
-use super::strategy::SharedBound;
 use super::{Assignment, CoordinationProblem, Order, PartialOrder};
 use std::time::Instant;
 
@@ -500,9 +499,6 @@ pub struct FreeZoneSearch {
     /// Whether the search was exhausted: the schedule is optimal among those keeping the
     /// fixed zones, and if there is none, none exists.
     pub complete: bool,
-    /// Whether the search stopped, not exhausted, because its best schedule (or the one it
-    /// had to beat) is as short as the lower bound proven elsewhere: that makespan is optimal.
-    pub met_proven_bound: bool,
     /// Search nodes visited.
     pub nodes: usize,
 }
@@ -516,7 +512,7 @@ pub fn search_free_zones(
     deadline: Instant,
 ) -> FreeZoneSearch {
     let objective = SearchObjective::MakespanThenArrivals;
-    search(problem, keep, deadline, None, objective, None, &|_| {})
+    search(problem, keep, deadline, None, objective, &|_| {})
 }
 
 /// [`search_free_zones`] minimising `objective`, among schedules no longer than `within` (a
@@ -524,19 +520,17 @@ pub fn search_free_zones(
 /// without it if such a schedule exists; with [`SearchObjective::Makespan`], among schedules
 /// shorter than it, so an exhausted search without a schedule proves `within` optimal),
 /// telling `on_better` the makespan of every schedule shorter than the ones before and than
-/// `within` (a progress display, the time to a good schedule). It stops once that makespan is
-/// no longer than `proven` ([`FreeZoneSearch::met_proven_bound`]).
+/// `within` (a progress display, the time to a good schedule).
 pub fn search_free_zones_reporting(
     problem: &CoordinationProblem,
     keep: &PartialOrder,
     deadline: Instant,
     within: Option<f64>,
     objective: SearchObjective,
-    proven: Option<&SharedBound>,
     on_better: &(dyn Fn(f64) + Sync),
 ) -> FreeZoneSearch {
     let beat = within.map(|makespan| (makespan, f64::INFINITY));
-    search(problem, keep, deadline, beat, objective, proven, on_better)
+    search(problem, keep, deadline, beat, objective, on_better)
 }
 
 /// A node of [`search`]: the decisions it adds to the kept order and their earliest schedule.
@@ -562,15 +556,13 @@ impl Node {
     }
 }
 
-/// [`search_free_zones`], finding only schedules better than `beat` when given, and stopping
-/// once its best schedule is no longer than `proven` (a lower bound proven elsewhere).
+/// [`search_free_zones`], finding only schedules better than `beat` when given.
 fn search(
     problem: &CoordinationProblem,
     keep: &PartialOrder,
     deadline: Instant,
     beat: Option<(f64, f64)>,
     objective: SearchObjective,
-    proven: Option<&SharedBound>,
     on_better: &(dyn Fn(f64) + Sync),
 ) -> FreeZoneSearch {
     let graph = Graph::new(problem, keep);
@@ -584,7 +576,6 @@ fn search(
         return FreeZoneSearch {
             best: None,
             complete: true,
-            met_proven_bound: false,
             nodes: 1,
         };
     };
@@ -593,18 +584,12 @@ fn search(
         decisions: Vec::new(),
         times: root,
     }];
-    let (mut nodes, mut complete, mut met_proven_bound) = (0usize, true, false);
+    let (mut nodes, mut complete) = (0usize, true);
     while let Some(node) = stack.pop() {
         nodes += 1;
-        if nodes.is_multiple_of(64) {
-            let incumbent = best.as_ref().map(|(b, _)| b.0).or(beat.map(|b| b.0));
-            met_proven_bound = proven
-                .zip(incumbent)
-                .is_some_and(|(p, m)| m <= p.get() + TIME_TOLERANCE);
-            if met_proven_bound || Instant::now() >= deadline {
-                complete = false;
-                break;
-            }
+        if nodes.is_multiple_of(64) && Instant::now() >= deadline {
+            complete = false;
+            break;
         }
         let value = graph.objective(&node.times);
         let to_beat = best.as_ref().map(|(b, _)| *b).or(beat);
@@ -635,7 +620,6 @@ fn search(
     FreeZoneSearch {
         best: best.map(|(_, times)| graph.assignment(keep, &times)),
         complete,
-        met_proven_bound,
         nodes,
     }
 }
@@ -714,15 +698,7 @@ pub fn improve_critical_path(
             }
             let current = objective_of(&best);
             let objective = SearchObjective::MakespanThenArrivals;
-            let outcome = search(
-                problem,
-                &open,
-                deadline,
-                Some(current),
-                objective,
-                None,
-                &|_| {},
-            );
+            let outcome = search(problem, &open, deadline, Some(current), objective, &|_| {});
             if let Some(assignment) = outcome.best {
                 best = assignment;
                 steps += 1;

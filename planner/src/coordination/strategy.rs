@@ -4,44 +4,7 @@
 use super::lp::{SolveError, SolveSettings, SolveStatus};
 use super::precedence::{SearchObjective, search_free_zones_reporting};
 use super::{Assignment, CoordinationProblem, CoordinationSolution, PartialOrder};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
-
-/// A lower bound on the makespan proven on one thread and read on another: the order search
-/// stops once its schedule is as short as the bound proven beside it, since no order can be
-/// shorter.
-///
-/// When to use: between the order search and the lower-bound search of one plan, which run
-/// side by side on the two cores.
-#[derive(Debug)]
-pub struct SharedBound(AtomicU64);
-
-impl SharedBound {
-    /// No bound yet (`-inf`).
-    pub fn new() -> SharedBound {
-        SharedBound(AtomicU64::new(f64::NEG_INFINITY.to_bits()))
-    }
-
-    /// The largest bound proven so far.
-    pub fn get(&self) -> f64 {
-        f64::from_bits(self.0.load(Ordering::Acquire))
-    }
-
-    /// Records a proven bound (kept only if larger than the one before).
-    pub fn raise(&self, bound: f64) {
-        let _ = self
-            .0
-            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |bits| {
-                (bound > f64::from_bits(bits)).then_some(bound.to_bits())
-            });
-    }
-}
-
-impl Default for SharedBound {
-    fn default() -> Self {
-        SharedBound::new()
-    }
-}
 
 /// Solves an order problem to optimality as fast as this machine can: the precedence-graph
 /// branch and bound over every zone for half the time limit (it solves the same program as
@@ -50,15 +13,13 @@ impl Default for SharedBound {
 /// the best schedule found so far (or `start`) with its makespan as the horizon. Same contract
 /// as [`CoordinationProblem::solve`]; the search minimises `objective` (the MILP the makespan
 /// alone); `on_schedule` is told the makespan of every better schedule the search finds, and
-/// of the MILP's when it beats them. Once the best schedule is as short as `proven` (a bound
-/// proven beside it), it is optimal and returned at once.
+/// of the MILP's when it beats them.
 pub fn solve_exactly(
     problem: &CoordinationProblem,
     horizon: f64,
     start: Option<&Assignment>,
     settings: &SolveSettings,
     objective: SearchObjective,
-    proven: Option<&SharedBound>,
     on_schedule: &(dyn Fn(f64) + Sync),
 ) -> Result<CoordinationSolution, SolveError> {
     let started = Instant::now();
@@ -68,24 +29,9 @@ pub fn solve_exactly(
         started + settings.time_limit / 2,
         start.map(Assignment::makespan),
         objective,
-        proven,
         on_schedule,
     );
     let binaries = problem.free_zone_count();
-    let met = found.met_proven_bound;
-    if let Some(best) = met
-        .then(|| found.best.clone().or_else(|| start.cloned()))
-        .flatten()
-    {
-        return Ok(CoordinationSolution {
-            makespan: best.makespan(),
-            assignment: best,
-            status: SolveStatus::Optimal,
-            best_bound: proven.map(SharedBound::get),
-            elapsed: started.elapsed(),
-            binaries,
-        });
-    }
     let incumbent = match (found.best, start) {
         (Some(best), _) if found.complete => {
             let makespan = best.makespan();
