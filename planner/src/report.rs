@@ -73,17 +73,16 @@ impl ZonesReport {
             f.moving_obstacles.len(),
             self.step
         );
+        let mut zones_of_pair = std::collections::BTreeMap::new();
+        for z in &self.zones.zones {
+            *zones_of_pair.entry((z.robot, z.other)).or_insert(0usize) += 1;
+        }
         let mut last_pair = None;
         for span in &self.segments.spans {
             let z = &span.zone;
             let pair = (z.robot, z.other);
             if last_pair != Some(pair) {
-                let count = self
-                    .zones
-                    .zones
-                    .iter()
-                    .filter(|o| (o.robot, o.other) == pair)
-                    .count();
+                let count = zones_of_pair.get(&pair).copied().unwrap_or(0);
                 let _ = writeln!(
                     out,
                     "{} - {}: {} zone{}",

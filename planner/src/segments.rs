@@ -120,23 +120,18 @@ impl Segmentation {
     /// When to use: replanning a fleet whose robots cannot stop before some point, such as
     /// VDA 5050 vehicles with a released base (an order cannot be taken back).
     pub fn committed(fleet: &Fleet, zones: &ZoneSet, committed: &[f64]) -> Segmentation {
+        let mut ends: Vec<Vec<f64>> = vec![Vec::new(); fleet.robots.len()];
+        for z in &zones.zones {
+            ends[z.robot].extend([z.on_robot.start, z.on_robot.end]);
+            if let Other::Robot(j) = z.other {
+                ends[j].extend([z.on_other.start, z.on_other.end]);
+            }
+        }
         let robots: Vec<PathSegments> = fleet
             .robots
             .iter()
-            .enumerate()
-            .map(|(i, robot)| {
-                let ends = zones.zones.iter().flat_map(|z| {
-                    let mut ends = Vec::with_capacity(4);
-                    if z.robot == i {
-                        ends.extend([z.on_robot.start, z.on_robot.end]);
-                    }
-                    if z.other == Other::Robot(i) {
-                        ends.extend([z.on_other.start, z.on_other.end]);
-                    }
-                    ends
-                });
-                PathSegments::new(robot.body.path.length(), ends)
-            })
+            .zip(ends)
+            .map(|(robot, ends)| PathSegments::new(robot.body.path.length(), ends))
             .collect();
         let spans = zones
             .zones

@@ -6,10 +6,14 @@ mod common;
 use common::{Rng, all_scenarios, scenario};
 use kinofleet_planner::zones::regions::{Region, connected_regions};
 use kinofleet_planner::zones::sampling::SampledBody;
-use kinofleet_planner::zones::{Other, Zone, ZoneConfig, compute_zones, pair_regions};
+use kinofleet_planner::zones::straight::TOUCH_TOLERANCE;
+use kinofleet_planner::zones::{Other, Zone, ZoneConfig, compute_zones, pair_region_cells};
 use kinofleet_shared::Fleet;
+use kinofleet_shared::document::PathPrimitive;
 use kinofleet_shared::fleet::Body;
 use kinofleet_shared::geometry::Footprint;
+use kinofleet_shared::path::{Path, Pose};
+use std::collections::BTreeSet;
 
 fn other_body(fleet: &Fleet, other: Other) -> &Body {
     match other {
@@ -18,38 +22,174 @@ fn other_body(fleet: &Fleet, other: Other) -> &Body {
     }
 }
 
-/// Brute force: the inflated test on every cell pair, grouped the same way.
-fn brute_force_regions(a: &SampledBody<'_>, b: &SampledBody<'_>) -> Vec<Region> {
-    let mut cells = Vec::new();
-    for k in 0..a.len() {
-        for l in 0..b.len() {
-            if a.cells_may_collide(k, b, l) {
-                cells.push(Region {
-                    a: (k, k),
-                    b: (l, l),
-                });
-            }
-        }
+/// The colliding cells of `a` and `b` as [`pair_region_cells`] finds them (the quadtree and
+/// the exact straight runs), against testing every cell pair: the same cells, except that
+/// the exact side may add pairs that touch within rounding (separating-axis value at most
+/// ten times [`TOUCH_TOLERANCE`], which keeps that side conservative). Returns how many cells collide.
+fn assert_cells_equal_brute_force(a: &SampledBody<'_>, b: &SampledBody<'_>, label: &str) -> usize {
+    let (regions, _) = pair_region_cells(a, b);
+    let fast: BTreeSet<(usize, usize)> = regions
+        .iter()
+        .flat_map(|r| &r.rects)
+        .flat_map(|r| (r.a.0..=r.a.1).flat_map(move |k| (r.b.0..=r.b.1).map(move |l| (k, l))))
+        .collect();
+    let slow: BTreeSet<(usize, usize)> = (0..a.len())
+        .flat_map(|k| (0..b.len()).map(move |l| (k, l)))
+        .filter(|&(k, l)| a.cells_may_collide(k, b, l))
+        .collect();
+    if let Some((k, l)) = slow.difference(&fast).next() {
+        panic!("{label}: cells ({k}, {l}) collide but were not found");
     }
-    connected_regions(cells)
+    for &(k, l) in fast.difference(&slow) {
+        let apart = a.hull(k).sat_separation(&b.hull(l)) - a.sag[k] - b.sag[l];
+        assert!(
+            apart <= 10.0 * TOUCH_TOLERANCE,
+            "{label}: cells ({k}, {l}) are {apart} m apart but were found"
+        );
+    }
+    // The regions are those of the brute-force cells.
+    let slow_rects = slow
+        .iter()
+        .map(|&(k, l)| Region {
+            a: (k, k),
+            b: (l, l),
+        })
+        .collect();
+    if fast.len() == slow.len() {
+        let bounds: Vec<Region> = regions.iter().map(|r| r.bounds).collect();
+        assert_eq!(bounds, connected_regions(slow_rects), "{label}");
+    }
+    slow.len()
 }
 
 #[test]
-fn quadtree_regions_equal_brute_force_on_every_cell() {
-    for name in ["cross5", "scc12", "poses4", "obstacles4"] {
+fn pair_cells_equal_brute_force_on_every_cell() {
+    for (name, pairs_of_first) in [
+        ("cross5", 6),
+        ("scc12", 6),
+        ("poses4", 6),
+        ("obstacles4", 6),
+        ("lane4", 4),
+        ("warehouse24", 2),
+    ] {
         let fleet = scenario(name);
         let bodies: Vec<SampledBody> = fleet
             .bodies()
             .map(|(_, b)| SampledBody::new(b, 0.05))
             .collect();
-        for i in 0..bodies.len().min(6) {
+        for i in 0..bodies.len().min(pairs_of_first) {
             for j in i + 1..bodies.len() {
-                let (fast, _) = pair_regions(&bodies[i], &bodies[j]);
-                let slow = brute_force_regions(&bodies[i], &bodies[j]);
-                assert_eq!(fast, slow, "{name}: bodies {i} and {j}");
+                assert_cells_equal_brute_force(&bodies[i], &bodies[j], &format!("{name} {i} {j}"));
             }
         }
     }
+}
+
+/// How many random cases the randomized tests try (`KINOFLEET_RANDOM_CASES` to scale up;
+/// failures print the case's seed).
+fn random_cases() -> u64 {
+    std::env::var("KINOFLEET_RANDOM_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(300)
+}
+
+/// A random convex footprint: 3 to 7 points on an ellipse around a random offset, in
+/// counter-clockwise order.
+fn random_footprint(rng: &mut Rng) -> Footprint {
+    let n = 3 + (rng.next_u64() % 5) as usize;
+    let (rx, ry) = (rng.uniform(0.1, 0.8), rng.uniform(0.1, 0.8));
+    let (cx, cy) = (rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3));
+    let mut angles: Vec<f64> = (0..n)
+        .map(|i| (i as f64 + rng.uniform(0.1, 0.9)) * std::f64::consts::TAU / n as f64)
+        .collect();
+    angles.sort_by(f64::total_cmp);
+    let vertices: Vec<[f64; 2]> = angles
+        .iter()
+        .map(|t| [cx + rx * t.cos(), cy + ry * t.sin()])
+        .collect();
+    Footprint::new(&vertices).expect("points on an ellipse in angle order are convex")
+}
+
+/// A random path near the origin: lines, with arcs or corners between them (a pose
+/// polyline, whose straight pieces may translate sideways at a fixed heading), or one line
+/// at `heading` from `start` (parallel, head-on and crossing lanes of the other path).
+fn random_path(rng: &mut Rng, start: Pose) -> Path {
+    match rng.next_u64() % 3 {
+        0 => Path::from_primitives(start, &[PathPrimitive::Line(rng.uniform(0.5, 4.0))]),
+        1 => {
+            let mut pieces = vec![PathPrimitive::Line(rng.uniform(0.3, 2.0))];
+            for _ in 0..rng.next_u64() % 3 {
+                pieces.push(PathPrimitive::Arc {
+                    radius: rng.uniform(0.3, 2.0),
+                    angle: rng.uniform(-2.0, 2.0),
+                });
+                pieces.push(PathPrimitive::Line(rng.uniform(0.2, 2.0)));
+            }
+            Path::from_primitives(start, &pieces)
+        }
+        _ => {
+            let mut poses = vec![[start.x, start.y, start.theta]];
+            for _ in 0..1 + rng.next_u64() % 3 {
+                let [x, y, theta] = poses[poses.len() - 1];
+                let turn = if rng.next_u64().is_multiple_of(2) {
+                    0.0
+                } else {
+                    rng.uniform(-1.0, 1.0)
+                };
+                let dir = theta + rng.uniform(-1.5, 1.5);
+                let d = rng.uniform(0.3, 2.0);
+                poses.push([x + d * dir.cos(), y + d * dir.sin(), theta + turn]);
+            }
+            Path::from_poses(&poses)
+        }
+    }
+    .expect("random path")
+}
+
+/// Random pairs of paths made of straight pieces (and arcs and corners between them), the
+/// second placed parallel, head-on, across or nearly parallel to the first as often as at
+/// random, with random footprints and sample steps: the cells found equal brute force.
+#[test]
+fn random_straight_runs_find_the_cells_brute_force_finds() {
+    let mut colliding_cases = 0;
+    for case in 0..random_cases() {
+        let seed = 0x2001_0000 + case;
+        let mut rng = Rng(seed);
+        let first = Pose::new(0.0, 0.0, rng.uniform(-3.2, 3.2));
+        let theta = first.theta
+            + match rng.next_u64() % 5 {
+                0 => 0.0,
+                1 => std::f64::consts::PI,
+                2 => std::f64::consts::FRAC_PI_2,
+                3 => 1e-7,
+                _ => rng.uniform(-3.2, 3.2),
+            };
+        let lateral = if rng.next_u64().is_multiple_of(3) {
+            0.0
+        } else {
+            rng.uniform(-1.5, 1.5)
+        };
+        let along = rng.uniform(-2.0, 2.0);
+        let second = Pose::new(
+            along * first.theta.cos() - lateral * first.theta.sin(),
+            along * first.theta.sin() + lateral * first.theta.cos(),
+            theta,
+        );
+        let bodies = [first, second].map(|start| Body {
+            id: format!("r{case}"),
+            footprint: random_footprint(&mut rng),
+            path: random_path(&mut rng, start),
+        });
+        let steps = [rng.uniform(0.05, 0.3), rng.uniform(0.05, 0.3)];
+        let a = SampledBody::new(&bodies[0], steps[0]);
+        let b = SampledBody::new(&bodies[1], steps[1]);
+        if assert_cells_equal_brute_force(&a, &b, &format!("seed {seed:#x}")) > 0 {
+            colliding_cases += 1;
+        }
+    }
+    // The cases are not all clear of each other (nor all in contact).
+    assert!(colliding_cases > random_cases() / 4, "{colliding_cases}");
 }
 
 fn inside_some_zone(zones: &[&Zone], si: f64, sj: f64) -> bool {

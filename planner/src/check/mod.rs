@@ -377,17 +377,21 @@ fn sweep(movers: &[Mover<'_>], time_step: f64, from: f64) -> (Vec<Violation>, us
         .filter(|&(i, j)| movers[i].is_robot || movers[j].is_robot)
         .collect();
     let mut episodes = Vec::new();
-    let mut placed: Vec<Option<Placed>> = vec![None; n];
+    // Each mover's placement at the sample it was last placed at: a sample places only the
+    // movers of the pairs due then.
+    let mut placed: Vec<Option<(usize, Placed)>> = vec![None; n];
     for step in 0..steps {
         let t = calendar.time(step);
-        placed.iter_mut().for_each(|p| *p = None);
         for (i, j) in std::mem::take(&mut due[step]) {
-            let mut place = |k: usize| {
-                *placed[k].get_or_insert_with(|| {
+            let mut place = |k: usize| match placed[k] {
+                Some((at, p)) if at == step => p,
+                _ => {
                     let (pose, s) = movers[k].motion.place(t);
                     let aabb = movers[k].footprint.world_aabb(&pose);
-                    (Placement::at(&pose), aabb, s, [pose.x, pose.y])
-                })
+                    let p = (Placement::at(&pose), aabb, s, [pose.x, pose.y]);
+                    placed[k] = Some((step, p));
+                    p
+                }
             };
             let (pa, ba, sa, ca) = place(i);
             let (pb, bb, sb, cb) = place(j);

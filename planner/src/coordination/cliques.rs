@@ -230,6 +230,55 @@ fn spanning_tree_weight(members: &[usize], weight: &[Vec<f64>]) -> f64 {
     total
 }
 
+/// The pair zones on one robot's path, for finding the robots whose zones overlap a range of
+/// its segments.
+struct ZonesOnRobot {
+    /// (segments on this robot, the other robot), by first segment.
+    entries: Vec<(SegmentRange, usize)>,
+    /// The most segments any entry spans, less one.
+    longest: usize,
+}
+
+impl ZonesOnRobot {
+    /// The zones on each of `robots` robots.
+    fn of(pairs: &[PairZone], robots: usize) -> Vec<ZonesOnRobot> {
+        let mut entries: Vec<Vec<(SegmentRange, usize)>> = vec![Vec::new(); robots];
+        for pz in pairs {
+            entries[pz.a].push((pz.on_a, pz.b));
+            entries[pz.b].push((pz.on_b, pz.a));
+        }
+        entries
+            .into_iter()
+            .map(|mut entries| {
+                entries.sort_by_key(|(range, other)| (range.first, *other));
+                let longest = entries
+                    .iter()
+                    .map(|(r, _)| r.last - r.first)
+                    .max()
+                    .unwrap_or(0);
+                ZonesOnRobot { entries, longest }
+            })
+            .collect()
+    }
+
+    /// The other robots of the zones overlapping `range`, ascending, each once. Only entries
+    /// starting at most `longest` segments before `range` can reach it.
+    fn others_overlapping(&self, range: SegmentRange) -> Vec<usize> {
+        let from = self
+            .entries
+            .partition_point(|(r, _)| r.first + self.longest < range.first);
+        let mut others: Vec<usize> = self.entries[from..]
+            .iter()
+            .take_while(|(r, _)| r.first <= range.last)
+            .filter(|(r, _)| r.last >= range.first)
+            .map(|&(_, other)| other)
+            .collect();
+        others.sort_unstable();
+        others.dedup();
+        others
+    }
+}
+
 /// A pair zone as (zone index, range on the lower robot, range on the higher robot).
 type PairZoneRanges = (usize, SegmentRange, SegmentRange);
 
@@ -250,11 +299,20 @@ pub(super) fn find_core_cliques(pairs: &[PairZone], robots: usize) -> Vec<CoreCl
             .or_default()
             .push((z, pz.on_a, pz.on_b));
     }
+    let on_robot = ZonesOnRobot::of(pairs, robots);
     let mut seen = std::collections::HashSet::new();
     let mut cliques = Vec::new();
     for seed in pairs {
         let mut members = vec![(seed.a, seed.on_a), (seed.b, seed.on_b)];
-        for k in 0..robots {
+        // A robot joins only with zones overlapping both seed cores (the cores only shrink),
+        // so no other robot needs looking at.
+        let near_b = on_robot[seed.b].others_overlapping(seed.on_b);
+        let candidates: Vec<usize> = on_robot[seed.a]
+            .others_overlapping(seed.on_a)
+            .into_iter()
+            .filter(|k| near_b.binary_search(k).is_ok())
+            .collect();
+        for k in candidates {
             if members.iter().any(|(r, _)| *r == k) {
                 continue;
             }

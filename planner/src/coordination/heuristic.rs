@@ -135,9 +135,10 @@ fn release_one(
     j: usize,
 ) -> Option<Vec<f64>> {
     let rj = &problem.robots[j];
+    let heads = rj.heads();
     let occupancy = |first: usize, last: usize| Occupancy {
-        enter: (first > 0).then(|| rj.head(first)),
-        leave: (last + 1 < rj.boundaries() - 1).then(|| rj.head(last + 1)),
+        enter: (first > 0).then(|| heads[first]),
+        leave: (last + 1 < rj.boundaries() - 1).then(|| heads[last + 1]),
     };
     let mut intervals = Vec::new();
     for pz in zones.pairs[j].iter().map(|&z| &problem.pairs[z]) {
@@ -220,8 +221,10 @@ fn topological(
     key: &dyn Fn(usize) -> f64,
 ) -> Option<Vec<usize>> {
     let mut indegree = vec![0usize; n];
-    for &(_, v) in precedences {
+    let mut after: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for &(u, v) in precedences {
         indegree[v] += 1;
+        after[u].push(v);
     }
     let mut order = Vec::with_capacity(n);
     let mut ready: Vec<usize> = (0..n).filter(|&v| indegree[v] == 0).collect();
@@ -229,12 +232,10 @@ fn topological(
         ready.sort_by(|a, b| key(*b).total_cmp(&key(*a)));
         let u = ready.pop()?;
         order.push(u);
-        for &(x, v) in precedences {
-            if x == u {
-                indegree[v] -= 1;
-                if indegree[v] == 0 {
-                    ready.push(v);
-                }
+        for &v in &after[u] {
+            indegree[v] -= 1;
+            if indegree[v] == 0 {
+                ready.push(v);
             }
         }
     }

@@ -72,6 +72,18 @@ impl RobotTiming {
         self.segments[..k].iter().map(|w| w.min).sum()
     }
 
+    /// [`RobotTiming::head`] of every boundary, in one pass.
+    ///
+    /// When to use: many heads of one robot (the cost of each `head` grows with `k`).
+    pub fn heads(&self) -> Vec<f64> {
+        std::iter::once(0.0)
+            .chain(self.segments.iter().scan(0.0, |t, w| {
+                *t += w.min;
+                Some(*t)
+            }))
+            .collect()
+    }
+
     /// Shortest time from boundary `k` to arrival.
     pub fn tail(&self, k: usize) -> f64 {
         self.segments[k..].iter().map(|w| w.min).sum()

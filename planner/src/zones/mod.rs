@@ -1,10 +1,12 @@
 //! Collision zones (`planner/METHOD.md` section 1): for every pair of robots, and every robot with every
 //! moving obstacle, the boxes in (s_i, s_j) that contain all colliding configurations.
 //!
-//! Pipeline: [`sampling`] places each body's inflated footprint at a uniform arc-length step;
-//! a two-level broad phase (whole-path boxes, then blocks of samples) prunes pairs; parry's
-//! convex distance decides the rest; [`regions`] groups colliding sample pairs into connected
-//! regions, each bounded into one [`Zone`].
+//! Pipeline: [`sampling`] places each body's inflated footprint at a uniform arc-length step
+//! and groups the cells into straight runs and the rest; whole-path boxes, then the runs'
+//! boxes prune pairs; two straight runs are solved exactly ([`straight`]), a quadtree with
+//! parry's convex distance at its leaves decides the other blocks; [`regions`] groups
+//! colliding sample pairs into connected regions, each bounded into one [`Zone`] or cut into a
+//! staircase of them ([`pieces`]).
 //!
 //! When to use: [`compute_zones`] on a validated [`Fleet`]; [`crate::segments`] then cuts paths
 //! at the zone ends.
@@ -12,10 +14,11 @@
 pub mod pieces;
 pub mod regions;
 pub mod sampling;
+pub mod straight;
 
 use kinofleet_shared::Fleet;
 use kinofleet_shared::geometry::sat_separation;
-use regions::{CellRect, Region, RegionCells, connected_region_cells, connected_regions};
+use regions::{CellRect, Region, RegionCells, connected_region_cells};
 use sampling::{RangeMotion, SampledBody, aabbs_intersect, uniform_step};
 use std::time::{Duration, Instant};
 
@@ -99,7 +102,7 @@ pub struct ZoneSet {
     pub robot_steps: Vec<f64>,
     /// Sample step actually used per moving obstacle.
     pub obstacle_steps: Vec<f64>,
-    /// Separating-axis tests run (quadtree nodes and single cells).
+    /// Tests run: blocks of two runs, and quadtree nodes and single cells.
     pub narrow_tests: u64,
     /// Wall time of the computation.
     pub elapsed: Duration,
@@ -149,18 +152,18 @@ pub fn compute_zones_reusing(
             Other::Obstacle(k) => obstacle_needed[*k] = true,
         }
     }
-    let robots: Vec<Option<SampledBody>> = fleet
-        .robots
-        .iter()
-        .zip(&robot_needed)
-        .enumerate()
-        .map(|(i, (r, needed))| {
-            needed.then(|| match robot_steps.get(i) {
-                Some(&step) => SampledBody::on_grid(&r.body, step),
-                None => SampledBody::new(&r.body, config.step),
+    let threads = std::thread::available_parallelism().map_or(1, usize::from);
+    let robot_jobs: Vec<usize> = (0..n).collect();
+    let robots: Vec<Option<SampledBody>> =
+        map_on_threads(&robot_jobs, threads, PARALLEL_BODIES, |&i| {
+            robot_needed[i].then(|| {
+                let body = &fleet.robots[i].body;
+                match robot_steps.get(i) {
+                    Some(&step) => SampledBody::on_grid(body, step),
+                    None => SampledBody::new(body, config.step),
+                }
             })
-        })
-        .collect();
+        });
     let obstacles: Vec<Option<SampledBody>> = fleet
         .moving_obstacles
         .iter()
@@ -169,7 +172,6 @@ pub fn compute_zones_reusing(
         .collect();
     let reused_count = reused.len();
     let mut zones = reused;
-    let threads = std::thread::available_parallelism().map_or(1, usize::from);
     let (computed, narrow_tests) = zones_of_pairs(&todo, &robots, &obstacles, config, threads);
     zones.extend(computed);
     // A stable order (robot, other, position) whatever was reused.
@@ -207,6 +209,10 @@ pub fn compute_zones_reusing(
     )
 }
 
+/// Fewest bodies worth sampling on a second core (a body of a bundled scenario takes well
+/// under a millisecond, of a 1000-robot warehouse tens of milliseconds).
+const PARALLEL_BODIES: usize = 16;
+
 /// Fewest pairs worth a second core: below, starting threads costs more than it saves (a
 /// replan's changed robot has a dozen pairs).
 const PARALLEL_PAIRS: usize = 64;
@@ -232,36 +238,44 @@ fn zones_of_pairs(
             _ => (Vec::new(), 0),
         }
     };
-    let mut results: Vec<(usize, (Vec<Zone>, u64))> = if threads < 2 || todo.len() < PARALLEL_PAIRS
-    {
-        todo.iter().map(pair).enumerate().collect()
-    } else {
-        let next = std::sync::atomic::AtomicUsize::new(0);
-        std::thread::scope(|scope| {
-            let workers: Vec<_> = (0..threads)
-                .map(|_| {
-                    scope.spawn(|| {
-                        let mut done = Vec::new();
-                        loop {
-                            let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                            let Some(p) = todo.get(k) else { break done };
-                            done.push((k, pair(p)));
-                        }
-                    })
+    let results = map_on_threads(todo, threads, PARALLEL_PAIRS, pair);
+    let tests = results.iter().map(|(_, t)| t).sum();
+    (results.into_iter().flat_map(|(z, _)| z).collect(), tests)
+}
+
+/// `items.iter().map(f)`, in order, on `threads` threads when there are at least `fewest`
+/// items: each thread takes the next item when it is done with one (items differ in cost by
+/// orders of magnitude), so the result is the same whatever the threads.
+fn map_on_threads<T: Sync, R: Send>(
+    items: &[T],
+    threads: usize,
+    fewest: usize,
+    f: impl Fn(&T) -> R + Sync,
+) -> Vec<R> {
+    if threads < 2 || items.len() < fewest {
+        return items.iter().map(f).collect();
+    }
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut results: Vec<(usize, R)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let Some(item) = items.get(k) else { break done };
+                        done.push((k, f(item)));
+                    }
                 })
-                .collect();
-            workers
-                .into_iter()
-                .flat_map(|w| w.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
-                .collect()
-        })
-    };
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    });
     results.sort_unstable_by_key(|(k, _)| *k);
-    let tests = results.iter().map(|(_, (_, t))| t).sum();
-    (
-        results.into_iter().flat_map(|(_, (z, _))| z).collect(),
-        tests,
-    )
+    results.into_iter().map(|(_, r)| r).collect()
 }
 
 /// The zones of robot `i` with `other` (sampled as `a` and `b`), and the quadtree nodes
@@ -338,35 +352,61 @@ fn node_verdict(
     }
 }
 
-/// Connected colliding regions of two sampled bodies, and the quadtree nodes it tested.
+/// Connected colliding regions of two sampled bodies with their colliding rectangles, and the
+/// tests it ran.
 ///
-/// A quadtree over configuration space: a node is a rectangle of cells (a sample range on
-/// each body). `node_verdict` proves the whole rectangle clear or the whole rectangle in
-/// contact, or the node is split on both sides. An undecided single cell gets parry's exact
-/// distance. Every proof is exact, so the result equals testing every cell.
-pub fn pair_regions(a: &SampledBody<'_>, b: &SampledBody<'_>) -> (Vec<Region>, u64) {
-    let (colliding, tests) = colliding_cells(a, b);
-    (connected_regions(colliding), tests)
-}
-
-/// Like [`pair_regions`], keeping each region's colliding rectangles.
+/// The cells of each body come in runs ([`SampledBody::runs`]); each pair of runs whose boxes
+/// meet is one block of configuration space. A block of two straight runs is solved exactly
+/// ([`straight`]). Any other block goes to a quadtree: a node is a rectangle of cells (a
+/// sample range on each body); `node_verdict` proves the whole rectangle clear or the whole
+/// rectangle in contact, or the node is split on both sides, and an undecided single cell
+/// gets parry's exact distance. Every proof is exact, so the result equals testing every
+/// cell (`pair_cells_equal_brute_force_on_every_cell` checks it).
 pub fn pair_region_cells(a: &SampledBody<'_>, b: &SampledBody<'_>) -> (Vec<RegionCells>, u64) {
     let (colliding, tests) = colliding_cells(a, b);
     (connected_region_cells(colliding), tests)
 }
 
-/// Every colliding cell of two sampled bodies as disjoint rectangles, and the quadtree nodes
-/// it tested (see [`pair_regions`]).
+/// Every colliding cell of two sampled bodies as disjoint rectangles, and the tests it ran
+/// (see [`pair_region_cells`]): the runs of cells are paired, pairs of straight runs are solved
+/// exactly ([`straight`]), and the quadtree takes the others.
 fn colliding_cells(a: &SampledBody<'_>, b: &SampledBody<'_>) -> (Vec<CellRect>, u64) {
-    if !aabbs_intersect(&a.aabb, &b.aabb) {
-        return (Vec::new(), 0);
-    }
     let mut colliding = Vec::new();
     let mut tests = 0;
-    let mut stack = vec![Region {
-        a: (0, a.len() - 1),
-        b: (0, b.len() - 1),
-    }];
+    if !aabbs_intersect(&a.aabb, &b.aabb) {
+        return (colliding, tests);
+    }
+    for ra in &a.runs {
+        for rb in &b.runs {
+            if !aabbs_intersect(&ra.aabb, &rb.aabb) {
+                continue;
+            }
+            tests += 1;
+            let block = Region {
+                a: (ra.first, ra.last),
+                b: (rb.first, rb.last),
+            };
+            match (&ra.straight, &rb.straight) {
+                (Some(la), Some(lb)) => {
+                    straight::colliding_rows(a, ra, la, b, rb, lb, &mut colliding);
+                }
+                _ => tests += quadtree_cells(a, b, block, &mut colliding),
+            }
+        }
+    }
+    (colliding, tests)
+}
+
+/// Appends the colliding cells of the rectangle `root` to `colliding` by a quadtree (see
+/// [`pair_region_cells`]); returns the nodes it tested.
+fn quadtree_cells(
+    a: &SampledBody<'_>,
+    b: &SampledBody<'_>,
+    root: Region,
+    colliding: &mut Vec<CellRect>,
+) -> u64 {
+    let mut tests = 0;
+    let mut stack = vec![root];
     while let Some(node) = stack.pop() {
         let ((k0, k1), (l0, l1)) = (node.a, node.b);
         tests += 1;
@@ -396,7 +436,7 @@ fn colliding_cells(a: &SampledBody<'_>, b: &SampledBody<'_>) -> (Vec<CellRect>, 
             }
         }
     }
-    (colliding, tests)
+    tests
 }
 
 #[cfg(test)]

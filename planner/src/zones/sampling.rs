@@ -38,8 +38,8 @@ pub struct SampledBody<'a> {
     pub body: &'a Body,
     /// Sample step (the last two samples may be closer).
     pub step: f64,
-    /// Swept hull of each cell.
-    pub hulls: Vec<WorldPolygon>,
+    /// Swept hull of each cell off the straight pieces ([`SampledBody::hull`] gives any).
+    hulls: Vec<Option<Box<WorldPolygon>>>,
     /// Sagitta margin of each cell's hull.
     pub sag: Vec<f64>,
     /// Box of each cell's hull plus its margin.
@@ -60,6 +60,33 @@ pub struct SampledBody<'a> {
     offsets: Vec<f64>,
     /// Range-maximum table of each cell's speed factor `1 + kappa_max(cell) * radius`.
     speed_factor: RangeMax,
+    /// The cells in consecutive runs, straight or not, in order.
+    pub runs: Vec<CellRun>,
+}
+
+/// Consecutive cells `first..=last` of a [`SampledBody`]: all on one straight piece of the
+/// path, or (`straight: None`) all elsewhere.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CellRun {
+    /// First cell.
+    pub first: usize,
+    /// Last cell.
+    pub last: usize,
+    /// Box of the run's cell hulls.
+    pub aabb: Aabb,
+    /// How the footprint moves along a straight run.
+    pub straight: Option<Straight>,
+}
+
+/// How the footprint moves over a straight run: at arc length `s` it is the footprint of
+/// sample `reference` moved by `(s - s_reference) * direction`, at the same heading. So a cell's
+/// swept hull is exactly the footprint swept over its span, without a sagitta margin.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Straight {
+    /// The sample whose footprint the run's positions are measured from.
+    pub reference: usize,
+    /// Unit direction of travel.
+    pub direction: [f64; 2],
 }
 
 /// See [`SampledBody::range_motion`].
@@ -112,7 +139,9 @@ impl<'a> SampledBody<'a> {
             normals: Vec::with_capacity(m * (n + 1)),
             offsets: Vec::with_capacity(m * (n + 1)),
             speed_factor: RangeMax::new(Vec::new()),
+            runs: Vec::new(),
         };
+        let mut straight_pieces = Vec::with_capacity(n + 1);
         let mut factors = Vec::with_capacity(n + 1);
         let mut points = Vec::with_capacity(4 * m);
         let mut stops = Vec::with_capacity(4);
@@ -129,31 +158,77 @@ impl<'a> SampledBody<'a> {
                 .push(pose.transform_point(body.footprint.centroid()));
             let (lo, hi) = ((s - 0.5 * step).max(0.0), (s + 0.5 * step).min(length));
             factors.push(1.0 + path.max_abs_curvature(lo, hi) * radius);
-            stops.clear();
-            stops.push(lo);
-            stops.extend(path.junctions_between(lo, hi));
-            stops.push(hi);
-            points.clear();
-            let mut sag: f64 = 0.0;
-            for (i, &u) in stops.iter().enumerate() {
-                points.extend(body.footprint.world_vertices(&path.pose_at(u)));
-                if let Some(&next) = stops.get(i + 1) {
-                    let d = next - u;
-                    sag = sag.max(d * d / 8.0 * path.second_derivative_bound(u, next, radius));
+            let sag = cell_stops(body, lo, hi, &mut stops);
+            let straight = if sag == 0.0 {
+                path.straight_piece_holding(lo, hi)
+            } else {
+                None
+            };
+            let b = match straight {
+                // The footprint at `s` swept from `lo` to `hi`; its hull is only needed
+                // where a quadtree leaf meets it, and made then.
+                Some(_) => {
+                    out.hulls.push(None);
+                    let placed = &out.vertices[out.vertices.len() - m..];
+                    swept_box(placed, path.tangent_at(s), lo - s, hi - s)
                 }
-            }
-            let hull = WorldPolygon::hull(&points)
-                .unwrap_or_else(|| unreachable_hull(&body.footprint, &pose));
-            let b = hull.aabb();
+                None => {
+                    swept_points(body, &stops, &mut points);
+                    out.hulls.push(Some(Box::new(hull_of(body, &points))));
+                    points_aabb(&points)
+                }
+            };
             let b = [b[0] - sag, b[1] - sag, b[2] + sag, b[3] + sag];
             out.aabb = union(&out.aabb, &b);
             out.aabbs.push(b);
-            out.hulls.push(hull);
             out.sag.push(sag);
             out.max_sag = out.max_sag.max(sag);
+            straight_pieces.push(straight);
         }
         out.speed_factor = RangeMax::new(factors);
+        out.runs = out.runs_of(&straight_pieces);
         out
+    }
+
+    /// Groups the cells into runs of one straight piece each (`pieces[k]`: the straight
+    /// piece cell `k` lies on) and runs of the others.
+    fn runs_of(&self, pieces: &[Option<usize>]) -> Vec<CellRun> {
+        let mut runs: Vec<CellRun> = Vec::new();
+        let mut first = 0;
+        for k in 0..pieces.len() {
+            if k + 1 < pieces.len() && pieces[k + 1] == pieces[k] {
+                continue;
+            }
+            let aabb = self.aabbs[first..=k]
+                .iter()
+                .fold(self.aabbs[first], |b, c| union(&b, c));
+            let straight = pieces[k].map(|_| Straight {
+                reference: first,
+                direction: self.body.path.tangent_at(self.s(first)),
+            });
+            runs.push(CellRun {
+                first,
+                last: k,
+                aabb,
+                straight,
+            });
+            first = k + 1;
+        }
+        runs
+    }
+
+    /// The swept hull of cell `k` (made on the spot for a cell on a straight piece).
+    pub fn hull(&self, k: usize) -> std::borrow::Cow<'_, WorldPolygon> {
+        match &self.hulls[k] {
+            Some(hull) => std::borrow::Cow::Borrowed(hull),
+            None => {
+                let (lo, hi) = self.cell_span(k, k);
+                let (mut stops, mut points) = (Vec::new(), Vec::new());
+                cell_stops(self.body, lo, hi, &mut stops);
+                swept_points(self.body, &stops, &mut points);
+                std::borrow::Cow::Owned(hull_of(self.body, &points))
+            }
+        }
     }
 
     /// Number of samples.
@@ -213,29 +288,97 @@ impl<'a> SampledBody<'a> {
             return false;
         }
         let margin = self.sag[k] + other.sag[l];
-        let sep = self.hulls[k].sat_separation(&other.hulls[l]);
+        let (hull_k, hull_l) = (self.hull(k), other.hull(l));
+        let sep = hull_k.sat_separation(&hull_l);
         if sep <= 0.0 {
             return true;
         }
         if sep > margin {
             return false;
         }
-        self.hulls[k].distance(&other.hulls[l]) <= margin
+        hull_k.distance(&hull_l) <= margin
     }
 }
 
-/// A footprint always has area, so its swept hull does too; kept total for the type system.
-fn unreachable_hull(
-    footprint: &kinofleet_shared::geometry::Footprint,
-    pose: &kinofleet_shared::path::Pose,
-) -> WorldPolygon {
-    WorldPolygon::hull(&footprint.world_vertices(pose)).unwrap_or_else(|| {
+/// Fills `stops` with the ends of cell `[lo, hi]` and the path junctions inside it, and
+/// returns the cell's sagitta margin: the largest bow of any footprint point from its chord
+/// over the junction-free stretches between consecutive stops.
+fn cell_stops(body: &Body, lo: f64, hi: f64, stops: &mut Vec<f64>) -> f64 {
+    let path = &body.path;
+    let radius = body.footprint.radius();
+    stops.clear();
+    stops.push(lo);
+    stops.extend(path.junctions_between(lo, hi));
+    stops.push(hi);
+    stops
+        .windows(2)
+        .map(|w| {
+            let d = w[1] - w[0];
+            d * d / 8.0 * path.second_derivative_bound(w[0], w[1], radius)
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Fills `points` with the footprint's world vertices at every stop.
+fn swept_points(body: &Body, stops: &[f64], points: &mut Vec<[f64; 2]>) {
+    points.clear();
+    for &u in stops {
+        body.footprint
+            .extend_world_vertices(&body.path.pose_at(u), points);
+    }
+}
+
+/// The box of `points`, which is that of their convex hull.
+fn points_aabb(points: &[[f64; 2]]) -> Aabb {
+    points.iter().fold(
+        [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ],
+        |b, p| {
+            [
+                b[0].min(p[0]),
+                b[1].min(p[1]),
+                b[2].max(p[0]),
+                b[3].max(p[1]),
+            ]
+        },
+    )
+}
+
+/// The box of the polygon `placed` translated by `t * direction` for every `t` in
+/// `[back, ahead]`, grown by [`super::straight::TOUCH_TOLERANCE`] against rounding (it only
+/// prunes: a box that is slightly too large costs a test, never a cell).
+fn swept_box(placed: &[[f64; 2]], direction: [f64; 2], back: f64, ahead: f64) -> Aabb {
+    let b = points_aabb(placed);
+    let (dx0, dx1) = minmax(back * direction[0], ahead * direction[0]);
+    let (dy0, dy1) = minmax(back * direction[1], ahead * direction[1]);
+    let grow = super::straight::TOUCH_TOLERANCE;
+    [
+        b[0] + dx0 - grow,
+        b[1] + dy0 - grow,
+        b[2] + dx1 + grow,
+        b[3] + dy1 + grow,
+    ]
+}
+
+fn minmax(a: f64, b: f64) -> (f64, f64) {
+    (a.min(b), a.max(b))
+}
+
+/// The convex hull of a cell's swept footprint points. A footprint always has area, so the
+/// hull does too; the fallback keeps the function total for the type system.
+fn hull_of(body: &Body, points: &[[f64; 2]]) -> WorldPolygon {
+    WorldPolygon::hull(points).unwrap_or_else(|| {
+        let p = points.first().copied().unwrap_or([0.0, 0.0]);
         WorldPolygon::hull(&[
-            [pose.x - 1e-6, pose.y - 1e-6],
-            [pose.x + 1e-6, pose.y - 1e-6],
-            [pose.x, pose.y + 1e-6],
+            [p[0] - 1e-6, p[1] - 1e-6],
+            [p[0] + 1e-6, p[1] - 1e-6],
+            [p[0], p[1] + 1e-6],
         ])
-        .unwrap_or_else(|| unreachable!("a non-degenerate triangle has a hull"))
+        .unwrap_or_else(|| unreachable!("a non-degenerate triangle has a hull: {}", body.id))
     })
 }
 

@@ -188,10 +188,22 @@ impl Footprint {
 
     /// World-frame vertices at `pose`.
     pub fn world_vertices(&self, pose: &Pose) -> Vec<[f64; 2]> {
-        self.vertices
-            .iter()
-            .map(|v| pose.transform_point(*v))
-            .collect()
+        let mut out = Vec::with_capacity(self.vertices.len());
+        self.extend_world_vertices(pose, &mut out);
+        out
+    }
+
+    /// Appends the world-frame vertices at `pose` to `out` (what [`Pose::transform_point`]
+    /// gives for each, with one sine and cosine).
+    ///
+    /// When to use: many placements in a loop, without a vector for each.
+    pub fn extend_world_vertices(&self, pose: &Pose, out: &mut Vec<[f64; 2]>) {
+        let (s, c) = pose.theta.sin_cos();
+        out.extend(
+            self.vertices
+                .iter()
+                .map(|p| [pose.x + c * p[0] - s * p[1], pose.y + s * p[0] + c * p[1]]),
+        );
     }
 
     /// World-frame axis-aligned bounding box `[min_x, min_y, max_x, max_y]` at `pose`.

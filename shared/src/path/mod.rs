@@ -180,6 +180,8 @@ enum Piece {
     Line {
         start: Pose,
         length: f64,
+        /// `(cos, sin)` of the heading, so a pose costs no trigonometry.
+        direction: [f64; 2],
     },
     Arc {
         start: Pose,
@@ -197,6 +199,14 @@ enum Piece {
 }
 
 impl Piece {
+    fn line(start: Pose, length: f64) -> Piece {
+        Piece::Line {
+            start,
+            length,
+            direction: [start.theta.cos(), start.theta.sin()],
+        }
+    }
+
     fn length(&self) -> f64 {
         match self {
             Piece::Line { length, .. }
@@ -208,7 +218,14 @@ impl Piece {
 
     fn pose(&self, u: f64) -> Pose {
         match self {
-            Piece::Line { start, .. } => start.advance_straight(u),
+            // What `start.advance_straight(u)` gives, with the heading's cosine and sine kept.
+            Piece::Line {
+                start, direction, ..
+            } => Pose::new(
+                start.x + u * direction[0],
+                start.y + u * direction[1],
+                start.theta,
+            ),
             Piece::Arc { start, kappa, .. } => start.advance_arc(*kappa, u),
             Piece::Clothoid(c) => c.pose(u),
             Piece::PoseLerp {
@@ -304,10 +321,7 @@ impl Path {
             let piece = match *prim {
                 PathPrimitive::Line(length) => {
                     positive(length, || field("line"))?;
-                    Piece::Line {
-                        start: pose,
-                        length,
-                    }
+                    Piece::line(pose, length)
                 }
                 PathPrimitive::Arc { radius, angle } => {
                     positive(radius, || field("arc.radius"))?;
@@ -397,7 +411,7 @@ impl Path {
         self.pieces
             .iter()
             .map(|(_, piece)| match piece {
-                Piece::Line { start, length } => PieceSpec::Line {
+                Piece::Line { start, length, .. } => PieceSpec::Line {
                     start: *start,
                     length: *length,
                 },
@@ -445,7 +459,7 @@ impl Path {
                 PieceSpec::Line { start, length } => {
                     check_pose(&[start.x, start.y, start.theta], &field("start"))?;
                     positive(length, || field("length"))?;
-                    Piece::Line { start, length }
+                    Piece::line(start, length)
                 }
                 PieceSpec::Arc {
                     start,
@@ -684,6 +698,30 @@ impl Path {
         best
     }
 
+    /// The index of the piece holding all of `[s0, s1]` when that piece moves the body in a
+    /// straight line at a constant heading (a line, or a pose-polyline piece that does not
+    /// turn); `None` when the interval reaches another piece (its end junction included,
+    /// where [`Path::pose_at`] already takes the next piece's heading) or the piece turns.
+    ///
+    /// When to use: exact geometry on straight stretches, where the pose at `s` is the pose
+    /// at `s0` moved by `(s - s0)` along [`Path::tangent_at`].
+    pub fn straight_piece_holding(&self, s0: f64, s1: f64) -> Option<usize> {
+        let i = self
+            .pieces
+            .partition_point(|(start, _)| *start <= s0)
+            .checked_sub(1)?;
+        let (start, piece) = &self.pieces[i];
+        let end = start + piece.length();
+        let last = i + 1 == self.pieces.len();
+        let within = s0 >= *start && (s1 < end || (last && s1 <= end));
+        let straight = match piece {
+            Piece::Line { .. } => true,
+            Piece::PoseLerp { dtheta, .. } => *dtheta == 0.0,
+            Piece::Arc { .. } | Piece::Clothoid(_) => false,
+        };
+        (within && straight).then_some(i)
+    }
+
     /// Junctions between pieces as `(s, curvature before, curvature after)`.
     pub fn junctions(&self) -> impl Iterator<Item = (f64, f64, f64)> + '_ {
         self.pieces.windows(2).map(|w| {
@@ -763,9 +801,9 @@ mod tests {
     use super::*;
     use std::f64::consts::FRAC_PI_2;
 
-    #[test]
-    fn line_arc_line_has_expected_length_and_end() {
-        let path = Path::from_primitives(
+    /// 2 m straight, a left quarter circle of radius 1, 3 m straight.
+    fn line_arc_line() -> Path {
+        Path::from_primitives(
             Pose::new(0.0, 0.0, 0.0),
             &[
                 PathPrimitive::Line(2.0),
@@ -776,7 +814,12 @@ mod tests {
                 PathPrimitive::Line(3.0),
             ],
         )
-        .expect("valid path");
+        .expect("valid path")
+    }
+
+    #[test]
+    fn line_arc_line_has_expected_length_and_end() {
+        let path = line_arc_line();
         assert!((path.length() - (5.0 + FRAC_PI_2)).abs() < 1e-12);
         let end = path.pose_at(path.length());
         assert!((end.x - 3.0).abs() < 1e-12 && (end.y - 4.0).abs() < 1e-12);
@@ -784,6 +827,18 @@ mod tests {
         assert_eq!(path.curvature_at(2.5), 1.0);
         assert_eq!(path.max_abs_curvature(0.0, 1.0), 0.0);
         assert_eq!(path.max_abs_curvature(1.0, 2.1), 1.0);
+    }
+
+    #[test]
+    fn a_straight_piece_holds_an_interval_short_of_its_end_junction() {
+        let path = line_arc_line();
+        let end = path.length();
+        assert_eq!(path.straight_piece_holding(0.0, 1.99), Some(0));
+        // The pose at the junction already has the arc's heading.
+        assert_eq!(path.straight_piece_holding(1.5, 2.0), None);
+        assert_eq!(path.straight_piece_holding(2.1, 2.2), None);
+        assert_eq!(path.straight_piece_holding(end - 1.0, end), Some(2));
+        assert_eq!(path.straight_piece_holding(1.0, end), None);
     }
 
     #[test]
