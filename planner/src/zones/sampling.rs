@@ -382,34 +382,56 @@ fn hull_of(body: &Body, points: &[[f64; 2]]) -> WorldPolygon {
     })
 }
 
-/// A sparse table answering range-maximum queries in O(1).
+/// Cells per block of [`RangeMax`].
+const RANGE_BLOCK: usize = 16;
+
+/// Range-maximum queries in O(1) plus a scan of at most two blocks, in about 1.5 values of
+/// memory per value: a sparse table over the maxima of blocks of [`RANGE_BLOCK`] values (a
+/// sparse table over the values themselves would take 8 bytes per value and level, 3 GB for
+/// the 25 million cells of a 1000-robot warehouse).
 #[derive(Debug, Clone)]
 struct RangeMax {
-    levels: Vec<Vec<f64>>,
+    values: Vec<f64>,
+    /// `blocks[j][i]` = max of blocks `i .. i + 2^j`.
+    blocks: Vec<Vec<f64>>,
 }
 
 impl RangeMax {
     fn new(values: Vec<f64>) -> RangeMax {
-        // levels[j][i] = max(values[i .. i + 2^j])
-        let mut levels = vec![values];
+        let maxima: Vec<f64> = values
+            .chunks(RANGE_BLOCK)
+            .map(|c| c.iter().copied().fold(f64::NEG_INFINITY, f64::max))
+            .collect();
+        let mut blocks = vec![maxima];
         let mut width = 1;
-        while 2 * width <= levels[0].len() {
-            let prev = &levels[levels.len() - 1];
+        while 2 * width <= blocks[0].len() {
+            let prev = &blocks[blocks.len() - 1];
             let next = (0..prev.len() - width)
                 .map(|i| prev[i].max(prev[i + width]))
                 .collect();
-            levels.push(next);
+            blocks.push(next);
             width *= 2;
         }
-        RangeMax { levels }
+        RangeMax { values, blocks }
     }
 
     /// Largest value in `first..=last`.
     fn max(&self, first: usize, last: usize) -> f64 {
-        let len = last - first + 1;
-        let level = (usize::BITS - 1 - len.leading_zeros()) as usize;
-        let row = &self.levels[level];
-        row[first].max(row[last + 1 - (1 << level)])
+        let scan = |from: usize, to: usize| {
+            self.values[from..=to]
+                .iter()
+                .copied()
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        let (b0, b1) = (first / RANGE_BLOCK, last / RANGE_BLOCK);
+        if b1 <= b0 + 1 {
+            return scan(first, last);
+        }
+        let ends = scan(first, (b0 + 1) * RANGE_BLOCK - 1).max(scan(b1 * RANGE_BLOCK, last));
+        let (lo, hi) = (b0 + 1, b1 - 1);
+        let level = (usize::BITS - 1 - (hi - lo + 1).leading_zeros()) as usize;
+        let row = &self.blocks[level];
+        ends.max(row[lo]).max(row[hi + 1 - (1 << level)])
     }
 }
 
@@ -435,7 +457,7 @@ mod tests {
 
     #[test]
     fn range_max_matches_a_scan() {
-        let values: Vec<f64> = (0..37).map(|i| ((i * 7919) % 31) as f64).collect();
+        let values: Vec<f64> = (0..150).map(|i| ((i * 7919) % 31) as f64).collect();
         let table = RangeMax::new(values.clone());
         for first in 0..values.len() {
             for last in first..values.len() {
