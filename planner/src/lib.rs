@@ -11,6 +11,7 @@
 //! - [`schedule`]: planning end to end into a schedule document.
 //! - [`check`]: the independent schedule validator.
 //! - [`replay`]: a schedule or a trace as a self-contained, animated HTML page.
+//! - [`parallel`]: work shared out between the cores.
 //! - [`svg`], [`report`], [`bench`](mod@bench), [`synthetic`]: pictures, reports, benchmarks, test fleets.
 #![forbid(unsafe_code)]
 
@@ -18,6 +19,7 @@ pub mod bench;
 pub mod check;
 pub mod coordination;
 pub mod gates;
+pub mod parallel;
 pub mod replan;
 pub mod replay;
 pub mod report;

@@ -345,15 +345,17 @@ fn push_moving_obstacles<'a>(fleet: &'a Fleet, movers: &mut Vec<Mover<'a>>) {
     }
 }
 
-/// Samples every `time_step` until the last mover stops and returns the overlap episodes
-/// (at most [`MAX_EPISODES`]), the number of steps and the end of the sampled interval.
 /// A mover placed at one sample: placement, world bounding box, report label, position.
 type Placed = (Placement, [f64; 4], f64, [f64; 2]);
 
-/// Samples `[from, end]` every `time_step` and records overlap episodes of every pair with a
-/// robot. A pair is only tested where it can touch: while their bounding circles (radius
-/// around each reference point) are `gap` apart, the pair cannot meet for `gap / (v_a + v_b)`
-/// (the speed bounds of their reference points), so samples in that window are skipped; the
+/// Samples `[from, end]` every `time_step` until the last mover stops and returns the overlap
+/// episodes of every pair with a robot (at most [`MAX_EPISODES`], by start, then pair), the
+/// number of steps and the end of the sampled interval. The pairs are shared out between the
+/// cores; the report does not depend on how many there are.
+///
+/// A pair is only tested where it can touch: while their bounding circles (radius around
+/// each reference point) are `gap` apart, the pair cannot meet for `gap / (v_a + v_b)` (the
+/// speed bounds of their reference points), so samples in that window are skipped; the
 /// result is the same as testing every sample. Each pair waits in the calendar bucket of the
 /// first sample it must be tested at, so a sample costs the pairs due then, not every pair.
 fn sweep(movers: &[Mover<'_>], time_step: f64, from: f64) -> (Vec<Violation>, usize, f64) {
@@ -367,15 +369,55 @@ fn sweep(movers: &[Mover<'_>], time_step: f64, from: f64) -> (Vec<Violation>, us
         steps,
     };
     let n = movers.len();
+    // Obstacles' fixed motions are the scenario's business, not the schedule's.
+    let pairs: Vec<(usize, usize)> = (0..n)
+        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+        .filter(|&(i, j)| movers[i].is_robot || movers[j].is_robot)
+        .collect();
+    // Pairs are independent: each core sweeps every `cores`-th of them.
+    let cores = crate::parallel::cores().min(pairs.len()).max(1);
+    let shares: Vec<Vec<(usize, usize)>> = (0..cores)
+        .map(|c| pairs.iter().copied().skip(c).step_by(cores).collect())
+        .collect();
+    let found = crate::parallel::map_on_threads(&shares, cores, 2, |share| {
+        sweep_pairs(movers, &calendar, share)
+    });
+    let mut episodes: Vec<Violation> = found.into_iter().flatten().collect();
+    // By start, then by the pair: the same report whatever the cores.
+    episodes.sort_by(|x, y| match (x, y) {
+        (
+            Violation::Overlap {
+                from: f1,
+                a: a1,
+                b: b1,
+                ..
+            },
+            Violation::Overlap {
+                from: f2,
+                a: a2,
+                b: b2,
+                ..
+            },
+        ) => f1.total_cmp(f2).then_with(|| (a1, b1).cmp(&(a2, b2))),
+        _ => std::cmp::Ordering::Equal,
+    });
+    episodes.truncate(MAX_EPISODES);
+    (episodes, steps, until)
+}
+
+/// The overlap episodes of `pairs` over the samples of `calendar` (see [`sweep`]).
+fn sweep_pairs(
+    movers: &[Mover<'_>],
+    calendar: &Calendar,
+    pairs: &[(usize, usize)],
+) -> Vec<Violation> {
+    let n = movers.len();
+    let steps = calendar.steps;
     let speeds: Vec<f64> = movers.iter().map(|m| m.motion.max_speed()).collect();
     // Open overlap episodes by pair (ordered: the report is the same on every run).
     let mut open: BTreeMap<(usize, usize), Violation> = BTreeMap::new();
     let mut due: Vec<Vec<(usize, usize)>> = vec![Vec::new(); steps];
-    // Obstacles' fixed motions are the scenario's business, not the schedule's.
-    due[0] = (0..n)
-        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
-        .filter(|&(i, j)| movers[i].is_robot || movers[j].is_robot)
-        .collect();
+    due[0] = pairs.to_vec();
     let mut episodes = Vec::new();
     // Each mover's placement at the sample it was last placed at: a sample places only the
     // movers of the pairs due then.
@@ -440,12 +482,7 @@ fn sweep(movers: &[Mover<'_>], time_step: f64, from: f64) -> (Vec<Violation>, us
         }
     }
     episodes.extend(open.into_values());
-    episodes.sort_by(|x, y| match (x, y) {
-        (Violation::Overlap { from: a, .. }, Violation::Overlap { from: b, .. }) => a.total_cmp(b),
-        _ => std::cmp::Ordering::Equal,
-    });
-    episodes.truncate(MAX_EPISODES);
-    (episodes, steps, until)
+    episodes
 }
 
 /// The sample times of a sweep: `from + k time_step`, the last one clamped to `until`.
@@ -484,8 +521,8 @@ impl Calendar {
 mod tests {
     use super::*;
 
-    /// Every pair with a robot at every sample, no skipping and no broad phase: the overlap
-    /// episodes as `(a, b, from, until)`.
+    /// Every pair with a robot at every sample, no skipping, no broad phase and one thread:
+    /// the overlap episodes as `(a, b, from, until)`, by start, then pair.
     fn every_sample(movers: &[Mover<'_>], calendar: &Calendar) -> Vec<(String, String, f64, f64)> {
         let mut open: BTreeMap<(usize, usize), (f64, f64)> = BTreeMap::new();
         let mut episodes = Vec::new();
@@ -510,11 +547,15 @@ mod tests {
             }
         }
         episodes.extend(open.into_iter().map(|((i, j), (f, u))| (i, j, f, u)));
-        episodes.sort_by(|x, y| x.2.total_cmp(&y.2));
-        episodes
+        let mut named: Vec<(String, String, f64, f64)> = episodes
             .into_iter()
             .map(|(i, j, f, u)| (movers[i].name.clone(), movers[j].name.clone(), f, u))
-            .collect()
+            .collect();
+        named.sort_by(|x, y| {
+            x.2.total_cmp(&y.2)
+                .then_with(|| (&x.0, &x.1).cmp(&(&y.0, &y.1)))
+        });
+        named
     }
 
     /// Robots of bundled bottleneck scenarios released at once at random fractions of their

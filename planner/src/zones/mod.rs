@@ -16,6 +16,7 @@ pub mod regions;
 pub mod sampling;
 pub mod straight;
 
+use crate::parallel::map_on_threads;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::geometry::sat_separation;
 use regions::{CellRect, Region, RegionCells, connected_region_cells};
@@ -152,7 +153,7 @@ pub fn compute_zones_reusing(
             Other::Obstacle(k) => obstacle_needed[*k] = true,
         }
     }
-    let threads = std::thread::available_parallelism().map_or(1, usize::from);
+    let threads = crate::parallel::cores();
     let robot_jobs: Vec<usize> = (0..n).collect();
     let robots: Vec<Option<SampledBody>> =
         map_on_threads(&robot_jobs, threads, PARALLEL_BODIES, |&i| {
@@ -241,41 +242,6 @@ fn zones_of_pairs(
     let results = map_on_threads(todo, threads, PARALLEL_PAIRS, pair);
     let tests = results.iter().map(|(_, t)| t).sum();
     (results.into_iter().flat_map(|(z, _)| z).collect(), tests)
-}
-
-/// `items.iter().map(f)`, in order, on `threads` threads when there are at least `fewest`
-/// items: each thread takes the next item when it is done with one (items differ in cost by
-/// orders of magnitude), so the result is the same whatever the threads.
-fn map_on_threads<T: Sync, R: Send>(
-    items: &[T],
-    threads: usize,
-    fewest: usize,
-    f: impl Fn(&T) -> R + Sync,
-) -> Vec<R> {
-    if threads < 2 || items.len() < fewest {
-        return items.iter().map(f).collect();
-    }
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let mut results: Vec<(usize, R)> = std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..threads)
-            .map(|_| {
-                scope.spawn(|| {
-                    let mut done = Vec::new();
-                    loop {
-                        let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        let Some(item) = items.get(k) else { break done };
-                        done.push((k, f(item)));
-                    }
-                })
-            })
-            .collect();
-        workers
-            .into_iter()
-            .flat_map(|w| w.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
-            .collect()
-    });
-    results.sort_unstable_by_key(|(k, _)| *k);
-    results.into_iter().map(|(_, r)| r).collect()
 }
 
 /// The zones of robot `i` with `other` (sampled as `a` and `b`), and the quadtree nodes
