@@ -107,10 +107,7 @@ impl CoordinationProblem {
                 tail: self.robots[r].tail(range.last + 1),
             })
             .collect();
-        match cutoff {
-            Some(cutoff) => one_machine_bound_above(&jobs, &clique.changeover, cutoff),
-            None => one_machine_bound(&jobs, &clique.changeover),
-        }
+        machine_sweep(&jobs, &clique.changeover, cutoff)
     }
 
     /// Shortest time robot `r` needs for the segments of `range`.
