@@ -233,16 +233,16 @@ fn crossing(first_segment_max: Option<f64>) -> CoordinationProblem {
     CoordinationProblem {
         model: TimingModel::Setpoint,
         robots: vec![
-            RobotTiming {
-                segments: vec![window(1.0, None), window(3.0, None), window(1.0, None)],
-            },
-            RobotTiming {
-                segments: vec![
-                    window(0.5, first_segment_max),
-                    window(2.0, None),
-                    window(1.0, None),
-                ],
-            },
+            RobotTiming::new(vec![
+                window(1.0, None),
+                window(3.0, None),
+                window(1.0, None),
+            ]),
+            RobotTiming::new(vec![
+                window(0.5, first_segment_max),
+                window(2.0, None),
+                window(1.0, None),
+            ]),
         ],
         speeds: None,
         departure: Vec::new(),
@@ -291,14 +291,16 @@ fn a_moving_robot_cannot_wait_longer_than_its_first_segment_allows() {
 fn random_robots(rng: &mut Rng, count: usize, segments: (usize, usize)) -> Vec<RobotTiming> {
     let pick = |rng: &mut Rng, n: usize| (rng.next_u64() % n as u64) as usize;
     (0..count)
-        .map(|_| RobotTiming {
-            segments: (0..segments.0 + pick(rng, segments.1))
-                .map(|_| {
-                    let min = rng.uniform(0.2, 2.0);
-                    let max = (pick(rng, 4) == 0).then(|| min + rng.uniform(0.0, 1.5));
-                    SegmentWindow { min, max }
-                })
-                .collect(),
+        .map(|_| {
+            RobotTiming::new(
+                (0..segments.0 + pick(rng, segments.1))
+                    .map(|_| {
+                        let min = rng.uniform(0.2, 2.0);
+                        let max = (pick(rng, 4) == 0).then(|| min + rng.uniform(0.0, 1.5));
+                        SegmentWindow { min, max }
+                    })
+                    .collect(),
+            )
         })
         .collect()
 }
@@ -309,8 +311,8 @@ fn random_problem(rng: &mut Rng) -> CoordinationProblem {
     let robots = random_robots(rng, count, (2, 5));
     let n = robots.len();
     let range = |rng: &mut Rng, r: &RobotTiming| {
-        let first = pick(rng, r.segments.len());
-        let last = first + pick(rng, (r.segments.len() - first).min(2));
+        let first = pick(rng, r.segments().len());
+        let last = first + pick(rng, (r.segments().len() - first).min(2));
         SegmentRange { first, last }
     };
     let mut pairs = Vec::new();
@@ -436,7 +438,7 @@ fn random_hub(rng: &mut Rng) -> CoordinationProblem {
     let robots = random_robots(rng, count, (3, 3));
     let cores: Vec<usize> = robots
         .iter()
-        .map(|r| 1 + pick(rng, r.segments.len() - 2))
+        .map(|r| 1 + pick(rng, r.segments().len() - 2))
         .collect();
     let n = robots.len();
     let mut pairs = Vec::new();
@@ -445,7 +447,7 @@ fn random_hub(rng: &mut Rng) -> CoordinationProblem {
             // Around both cores, sometimes a segment more on either side.
             let mut around = |r: usize| SegmentRange {
                 first: cores[r] - pick(rng, 2),
-                last: (cores[r] + pick(rng, 2)).min(robots[r].segments.len() - 1),
+                last: (cores[r] + pick(rng, 2)).min(robots[r].segments().len() - 1),
             };
             let (on_a, on_b) = (around(a), around(b));
             let zone = pairs.len();

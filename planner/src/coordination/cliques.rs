@@ -68,7 +68,7 @@ impl CoordinationProblem {
         let margins = |(r, core): (usize, SegmentRange)| {
             let zone = if pz.a == r { pz.on_a } else { pz.on_b };
             let time = |segments: std::ops::Range<usize>| -> f64 {
-                self.robots[r].segments[segments]
+                self.robots[r].segments()[segments]
                     .iter()
                     .map(|w| w.min)
                     .sum()
@@ -112,7 +112,7 @@ impl CoordinationProblem {
 
     /// Shortest time robot `r` needs for the segments of `range`.
     pub(super) fn core_time(&self, r: usize, range: SegmentRange) -> f64 {
-        self.robots[r].segments[range.first..=range.last]
+        self.robots[r].segments()[range.first..=range.last]
             .iter()
             .map(|w| w.min)
             .sum()

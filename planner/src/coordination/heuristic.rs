@@ -73,7 +73,7 @@ fn times_for(problem: &CoordinationProblem, i: usize, tau: f64) -> Vec<f64> {
     let mut t = Vec::with_capacity(r.boundaries());
     t.push(0.0);
     let mut now = tau;
-    for w in &r.segments {
+    for w in r.segments() {
         now += w.min;
         t.push(now);
     }
@@ -183,7 +183,7 @@ fn release_one(
     // A robot that starts moving can only linger in its first segment as long as that
     // segment's longest traversal allows.
     let linger = rj
-        .segments
+        .segments()
         .first()
         .and_then(|w| w.max.map(|max| max - w.min));
     if !tau.is_finite() || linger.is_some_and(|l| tau > l + 1e-9) {

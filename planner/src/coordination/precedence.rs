@@ -114,7 +114,7 @@ impl<'a> Graph<'a> {
                 to: 0,
                 weight: 0.0,
             });
-            for (k, w) in r.segments.iter().enumerate() {
+            for (k, w) in r.segments().iter().enumerate() {
                 let (u, v) = (graph.node(i, k), graph.node(i, k + 1));
                 graph.base.push(Edge {
                     from: u,

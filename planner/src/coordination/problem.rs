@@ -59,34 +59,55 @@ pub struct SegmentWindow {
     pub max: Option<f64>,
 }
 
-/// One robot's segment windows.
+/// One robot's segment windows, with the shortest times to and from every boundary.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotTiming {
     /// Per segment, its window.
-    pub segments: Vec<SegmentWindow>,
+    segments: Vec<SegmentWindow>,
+    /// `heads[k]`: shortest time from departure to boundary `k`.
+    heads: Vec<f64>,
+    /// `tails[k]`: shortest time from boundary `k` to arrival.
+    tails: Vec<f64>,
 }
 
 impl RobotTiming {
-    /// Shortest time from departure to boundary `k`.
-    pub fn head(&self, k: usize) -> f64 {
-        self.segments[..k].iter().map(|w| w.min).sum()
-    }
-
-    /// [`RobotTiming::head`] of every boundary, in one pass.
-    ///
-    /// When to use: many heads of one robot (the cost of each `head` grows with `k`).
-    pub fn heads(&self) -> Vec<f64> {
-        std::iter::once(0.0)
-            .chain(self.segments.iter().scan(0.0, |t, w| {
+    /// The timing of a robot with these segment windows.
+    pub fn new(segments: Vec<SegmentWindow>) -> RobotTiming {
+        let heads: Vec<f64> = std::iter::once(0.0)
+            .chain(segments.iter().scan(0.0, |t, w| {
                 *t += w.min;
                 Some(*t)
             }))
-            .collect()
+            .collect();
+        let mut tails = vec![0.0; segments.len() + 1];
+        for (k, w) in segments.iter().enumerate().rev() {
+            tails[k] = w.min + tails[k + 1];
+        }
+        RobotTiming {
+            segments,
+            heads,
+            tails,
+        }
+    }
+
+    /// Per segment, its window.
+    pub fn segments(&self) -> &[SegmentWindow] {
+        &self.segments
+    }
+
+    /// Shortest time from departure to boundary `k`.
+    pub fn head(&self, k: usize) -> f64 {
+        self.heads[k]
+    }
+
+    /// [`RobotTiming::head`] of every boundary.
+    pub fn heads(&self) -> &[f64] {
+        &self.heads
     }
 
     /// Shortest time from boundary `k` to arrival.
     pub fn tail(&self, k: usize) -> f64 {
-        self.segments[k..].iter().map(|w| w.min).sum()
+        self.tails[k]
     }
 
     /// Number of boundaries (segments + 1).
@@ -449,7 +470,7 @@ impl CoordinationProblem {
                     first.min += delay;
                     first.max = first.max.map(|m| m + delay);
                 }
-                RobotTiming { segments: windows }
+                RobotTiming::new(windows)
             })
             .collect();
         let id = |i: usize| fleet.robots[i].body.id.clone();

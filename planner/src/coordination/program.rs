@@ -92,7 +92,7 @@ impl CoordinationProblem {
             .collect();
         let makespan = p.continuous(0.0, cap);
         for (r, t) in self.robots.iter().zip(&times) {
-            for (k, w) in r.segments.iter().enumerate() {
+            for (k, w) in r.segments().iter().enumerate() {
                 p.at_least(&[(t[k + 1], 1.0), (t[k], -1.0)], w.min);
                 if let Some(max) = w.max {
                     p.at_most(&[(t[k + 1], 1.0), (t[k], -1.0)], max);
