@@ -809,7 +809,7 @@ fn synthesize_all(
         .map(|(i, robot)| {
             let l = &robot.dynamics.limits;
             let cuts = segments.robots[i].cuts();
-            let windows = &setpoint.robots[i].segments();
+            let windows = setpoint.robots[i].segments();
             let mut phases: Vec<Phase> = Vec::new();
             // A robot that stands at its start first: at rest until it leaves, then its
             // first segment in what remains of that window.

@@ -135,10 +135,9 @@ fn release_one(
     j: usize,
 ) -> Option<Vec<f64>> {
     let rj = &problem.robots[j];
-    let heads = rj.heads();
     let occupancy = |first: usize, last: usize| Occupancy {
-        enter: (first > 0).then(|| heads[first]),
-        leave: (last + 1 < rj.boundaries() - 1).then(|| heads[last + 1]),
+        enter: (first > 0).then(|| rj.head(first)),
+        leave: (last + 1 < rj.boundaries() - 1).then(|| rj.head(last + 1)),
     };
     let mut intervals = Vec::new();
     for pz in zones.pairs[j].iter().map(|&z| &problem.pairs[z]) {

@@ -100,11 +100,6 @@ impl RobotTiming {
         self.heads[k]
     }
 
-    /// [`RobotTiming::head`] of every boundary.
-    pub fn heads(&self) -> &[f64] {
-        &self.heads
-    }
-
     /// Shortest time from boundary `k` to arrival.
     pub fn tail(&self, k: usize) -> f64 {
         self.tails[k]
