@@ -5,7 +5,7 @@ mod common;
 
 use common::{Rng, all_scenarios, scenario};
 use kinofleet_planner::zones::regions::{Region, connected_regions};
-use kinofleet_planner::zones::sampling::SampledBody;
+use kinofleet_planner::zones::sampling::{SampledBody, aabbs_intersect};
 use kinofleet_planner::zones::straight::TOUCH_TOLERANCE;
 use kinofleet_planner::zones::{Other, Zone, ZoneConfig, compute_zones, pair_region_cells};
 use kinofleet_shared::Fleet;
@@ -33,15 +33,20 @@ fn assert_cells_equal_brute_force(a: &SampledBody<'_>, b: &SampledBody<'_>, labe
         .flat_map(|r| &r.rects)
         .flat_map(|r| (r.a.0..=r.a.1).flat_map(move |k| (r.b.0..=r.b.1).map(move |l| (k, l))))
         .collect();
+    // The boxes are `cells_may_collide`'s first test, kept here: placing each cell on a
+    // straight piece for every pair would take most of the test.
+    let boxes =
+        |body: &SampledBody<'_>| -> Vec<_> { (0..body.len()).map(|k| body.cell_aabb(k)).collect() };
+    let (boxes_a, boxes_b) = (boxes(a), boxes(b));
     let slow: BTreeSet<(usize, usize)> = (0..a.len())
         .flat_map(|k| (0..b.len()).map(move |l| (k, l)))
-        .filter(|&(k, l)| a.cells_may_collide(k, b, l))
+        .filter(|&(k, l)| aabbs_intersect(&boxes_a[k], &boxes_b[l]) && a.cells_may_collide(k, b, l))
         .collect();
     if let Some((k, l)) = slow.difference(&fast).next() {
         panic!("{label}: cells ({k}, {l}) collide but were not found");
     }
     for &(k, l) in fast.difference(&slow) {
-        let apart = a.hull(k).sat_separation(&b.hull(l)) - a.sag[k] - b.sag[l];
+        let apart = a.hull(k).sat_separation(&b.hull(l)) - a.sag(k) - b.sag(l);
         assert!(
             apart <= 10.0 * TOUCH_TOLERANCE,
             "{label}: cells ({k}, {l}) are {apart} m apart but were found"

@@ -20,7 +20,7 @@ use crate::parallel::map_on_threads;
 use kinofleet_shared::Fleet;
 use kinofleet_shared::geometry::sat_separation;
 use regions::{CellRect, Region, RegionCells, connected_region_cells};
-use sampling::{RangeMotion, SampledBody, aabbs_intersect, uniform_step};
+use sampling::{PlacedSamples, RangeMotion, SampledBody, aabbs_intersect, uniform_step};
 use std::time::{Duration, Instant};
 
 /// Default sampling step along each path, metres.
@@ -295,11 +295,15 @@ fn node_verdict(
     ra: &RangeMotion,
     b: &SampledBody<'_>,
     rb: &RangeMotion,
+    centres: &mut [PlacedSamples; 2],
 ) -> NodeVerdict {
     let (fa, fb) = (&a.body.footprint, &b.body.footprint);
     let clear_margin = ra.cell_reach + rb.cell_reach + a.max_sag + b.max_sag;
     let contact_margin = -(ra.sample_reach + rb.sample_reach);
-    let (ca, cb) = (a.centres[ra.centre], b.centres[rb.centre]);
+    let [placed_a, placed_b] = centres;
+    a.place(ra.centre, placed_a);
+    b.place(rb.centre, placed_b);
+    let (ca, cb) = (placed_a.centre(0), placed_b.centre(0));
     let (dx, dy) = (ca[0] - cb[0], ca[1] - cb[1]);
     let centre_distance = (dx * dx + dy * dy).sqrt();
     if centre_distance - fa.outer_radius() - fb.outer_radius() > clear_margin {
@@ -308,7 +312,7 @@ fn node_verdict(
     if centre_distance - fa.inner_radius() - fb.inner_radius() <= contact_margin {
         return NodeVerdict::Contact;
     }
-    let sep = sat_separation(&a.faces(ra.centre), &b.faces(rb.centre));
+    let sep = sat_separation(&placed_a.faces(0), &placed_b.faces(0));
     if sep > clear_margin {
         NodeVerdict::Clear
     } else if sep <= contact_margin {
@@ -373,11 +377,12 @@ fn quadtree_cells(
 ) -> u64 {
     let mut tests = 0;
     let mut stack = vec![root];
+    let mut centres = [PlacedSamples::default(), PlacedSamples::default()];
     while let Some(node) = stack.pop() {
         let ((k0, k1), (l0, l1)) = (node.a, node.b);
         tests += 1;
         let (ra, rb) = (a.range_motion(k0, k1), b.range_motion(l0, l1));
-        match node_verdict(a, &ra, b, &rb) {
+        match node_verdict(a, &ra, b, &rb, &mut centres) {
             NodeVerdict::Clear => {}
             NodeVerdict::Contact => colliding.push(node),
             NodeVerdict::Unknown if k0 == k1 && l0 == l1 => {

@@ -32,36 +32,28 @@ fn union(a: &Aabb, b: &Aabb) -> Aabb {
 }
 
 /// A body sampled along its path every `step` metres from its start, and at its end.
+///
+/// Only the cells off the straight pieces keep their placed footprint, hull and box; a cell
+/// on a straight piece is the run's footprint moved along the run ([`Straight`]), placed on
+/// demand. A 1000-robot warehouse has 25 million cells, nearly all on straight aisles.
 #[derive(Debug, Clone)]
 pub struct SampledBody<'a> {
     /// The body.
     pub body: &'a Body,
     /// Sample step (the last two samples may be closer).
     pub step: f64,
-    /// Swept hull of each cell off the straight pieces ([`SampledBody::hull`] gives any).
-    hulls: Vec<Option<Box<WorldPolygon>>>,
-    /// Sagitta margin of each cell's hull.
-    pub sag: Vec<f64>,
-    /// Box of each cell's hull plus its margin.
-    pub aabbs: Vec<Aabb>,
+    /// Number of samples.
+    samples: usize,
     /// Box of the whole swept path.
     pub aabb: Aabb,
     /// Largest sagitta margin of any cell.
     pub max_sag: f64,
-    /// World-frame footprint centroid at each sample.
-    pub centres: Vec<[f64; 2]>,
-    /// Vertices per footprint.
-    faces_per_sample: usize,
-    /// World-frame footprint vertices at each sample, `faces_per_sample` per sample.
-    vertices: Vec<[f64; 2]>,
-    /// World-frame face normals, `faces_per_sample` per sample.
-    normals: Vec<[f64; 2]>,
-    /// Face offsets, `faces_per_sample` per sample.
-    offsets: Vec<f64>,
-    /// Range-maximum table of each cell's speed factor `1 + kappa_max(cell) * radius`.
-    speed_factor: RangeMax,
     /// The cells in consecutive runs, straight or not, in order.
     pub runs: Vec<CellRun>,
+    /// The cells of the runs that are not straight, a run's from its `slot`.
+    curved: CurvedCells,
+    /// The reference footprint of each straight run, at the run's `slot`.
+    references: PlacedSamples,
 }
 
 /// Consecutive cells `first..=last` of a [`SampledBody`]: all on one straight piece of the
@@ -76,6 +68,11 @@ pub struct CellRun {
     pub aabb: Aabb,
     /// How the footprint moves along a straight run.
     pub straight: Option<Straight>,
+    /// Where a curved run's cells start in [`CurvedCells`], or where a straight run's
+    /// reference footprint is in [`SampledBody::references`].
+    slot: usize,
+    /// A straight run's speed factor, the same for all its cells.
+    speed_factor: f64,
 }
 
 /// How the footprint moves over a straight run: at arc length `s` it is the footprint of
@@ -87,6 +84,80 @@ pub struct Straight {
     pub reference: usize,
     /// Unit direction of travel.
     pub direction: [f64; 2],
+}
+
+/// What is kept of each cell off the straight pieces, by slot.
+#[derive(Debug, Clone, Default)]
+struct CurvedCells {
+    /// Swept hull of each cell.
+    hulls: Vec<WorldPolygon>,
+    /// Sagitta margin of each cell's hull.
+    sag: Vec<f64>,
+    /// Box of each cell's hull plus its margin.
+    aabbs: Vec<Aabb>,
+    /// The footprint placed at each sample.
+    placed: PlacedSamples,
+    /// Range-maximum table of each cell's speed factor `1 + kappa_max(cell) * radius`.
+    speed_factor: RangeMax,
+}
+
+/// World-frame footprints at a sequence of samples: faces and centroid of each.
+#[derive(Debug, Clone, Default)]
+pub struct PlacedSamples {
+    /// Vertices per footprint.
+    faces_per_sample: usize,
+    /// Footprint vertices, `faces_per_sample` per sample.
+    vertices: Vec<[f64; 2]>,
+    /// Face normals, `faces_per_sample` per sample.
+    normals: Vec<[f64; 2]>,
+    /// Face offsets, `faces_per_sample` per sample.
+    offsets: Vec<f64>,
+    /// Footprint centroid of each sample.
+    centres: Vec<[f64; 2]>,
+}
+
+impl PlacedSamples {
+    /// Places `body`'s footprint at arc length `s` after the samples already held.
+    fn push(&mut self, body: &Body, s: f64) {
+        let pose = body.path.pose_at(s);
+        self.faces_per_sample = body.footprint.vertex_count();
+        body.footprint.place_faces(
+            &pose,
+            &mut self.vertices,
+            &mut self.normals,
+            &mut self.offsets,
+        );
+        self.centres
+            .push(pose.transform_point(body.footprint.centroid()));
+    }
+
+    /// Forgets every sample (keeping the memory).
+    fn clear(&mut self) {
+        self.vertices.clear();
+        self.normals.clear();
+        self.offsets.clear();
+        self.centres.clear();
+    }
+
+    /// Faces of sample `i`.
+    pub fn faces(&self, i: usize) -> PlacedFaces<'_> {
+        let r = i * self.faces_per_sample..(i + 1) * self.faces_per_sample;
+        PlacedFaces {
+            vertices: &self.vertices[r.clone()],
+            normals: &self.normals[r.clone()],
+            offsets: &self.offsets[r],
+        }
+    }
+
+    /// Footprint centroid of sample `i`.
+    pub fn centre(&self, i: usize) -> [f64; 2] {
+        self.centres[i]
+    }
+
+    /// The vertices of sample `i`.
+    fn vertices(&self, i: usize) -> &[[f64; 2]] {
+        &self.vertices[i * self.faces_per_sample..(i + 1) * self.faces_per_sample]
+    }
 }
 
 /// See [`SampledBody::range_motion`].
@@ -115,17 +186,11 @@ impl<'a> SampledBody<'a> {
     /// the samples, and the zones, it had: its stop lines do not move under a vehicle
     /// released up to one.
     pub fn on_grid(body: &'a Body, step: f64) -> SampledBody<'a> {
-        let path = &body.path;
-        let length = path.length();
-        let n = ((length / step - 1e-9).ceil() as usize).max(1);
-        let radius = body.footprint.radius();
-        let m = body.footprint.vertex_count();
+        let n = ((body.path.length() / step - 1e-9).ceil() as usize).max(1);
         let mut out = SampledBody {
             body,
             step,
-            hulls: Vec::with_capacity(n + 1),
-            sag: Vec::with_capacity(n + 1),
-            aabbs: Vec::with_capacity(n + 1),
+            samples: n + 1,
             aabb: [
                 f64::INFINITY,
                 f64::INFINITY,
@@ -133,117 +198,170 @@ impl<'a> SampledBody<'a> {
                 f64::NEG_INFINITY,
             ],
             max_sag: 0.0,
-            centres: Vec::with_capacity(n + 1),
-            faces_per_sample: m,
-            vertices: Vec::with_capacity(m * (n + 1)),
-            normals: Vec::with_capacity(m * (n + 1)),
-            offsets: Vec::with_capacity(m * (n + 1)),
-            speed_factor: RangeMax::new(Vec::new()),
             runs: Vec::new(),
+            curved: CurvedCells::default(),
+            references: PlacedSamples::default(),
         };
-        let mut straight_pieces = Vec::with_capacity(n + 1);
-        let mut factors = Vec::with_capacity(n + 1);
-        let mut points = Vec::with_capacity(4 * m);
-        let mut stops = Vec::with_capacity(4);
-        for k in 0..=n {
-            let s = sample_s(k, n, length, step);
-            let pose = path.pose_at(s);
-            body.footprint.place_faces(
-                &pose,
-                &mut out.vertices,
-                &mut out.normals,
-                &mut out.offsets,
-            );
-            out.centres
-                .push(pose.transform_point(body.footprint.centroid()));
-            let (lo, hi) = ((s - 0.5 * step).max(0.0), (s + 0.5 * step).min(length));
-            factors.push(1.0 + path.max_abs_curvature(lo, hi) * radius);
-            let sag = cell_stops(body, lo, hi, &mut stops);
-            let straight = if sag == 0.0 {
-                path.straight_piece_holding(lo, hi)
+        let mut factors = Vec::new();
+        let mut cell = CellScratch::default();
+        let mut k = 0;
+        while k <= n {
+            let (lo, hi) = out.cell_span(k, k);
+            let sag = cell_stops(body, lo, hi, &mut cell.stops);
+            let piece = if sag == 0.0 {
+                body.path.straight_piece_holding(lo, hi)
             } else {
                 None
             };
-            let b = match straight {
-                // The footprint at `s` swept from `lo` to `hi`; its hull is only needed
-                // where a quadtree leaf meets it, and made then.
-                Some(_) => {
-                    out.hulls.push(None);
-                    let placed = &out.vertices[out.vertices.len() - m..];
-                    swept_box(placed, path.tangent_at(s), lo - s, hi - s)
-                }
+            k = match piece {
+                Some(piece) => out.push_straight_run(k, piece),
                 None => {
-                    swept_points(body, &stops, &mut points);
-                    out.hulls.push(Some(Box::new(hull_of(body, &points))));
-                    points_aabb(&points)
+                    out.push_curved_cell(k, sag, &mut cell, &mut factors);
+                    k + 1
                 }
             };
-            let b = [b[0] - sag, b[1] - sag, b[2] + sag, b[3] + sag];
-            out.aabb = union(&out.aabb, &b);
-            out.aabbs.push(b);
-            out.sag.push(sag);
-            out.max_sag = out.max_sag.max(sag);
-            straight_pieces.push(straight);
         }
-        out.speed_factor = RangeMax::new(factors);
-        out.runs = out.runs_of(&straight_pieces);
+        out.curved.speed_factor = RangeMax::new(factors);
         out
     }
 
-    /// Groups the cells into runs of one straight piece each (`pieces[k]`: the straight
-    /// piece cell `k` lies on) and runs of the others.
-    fn runs_of(&self, pieces: &[Option<usize>]) -> Vec<CellRun> {
-        let mut runs: Vec<CellRun> = Vec::new();
-        let mut first = 0;
-        for k in 0..pieces.len() {
-            if k + 1 < pieces.len() && pieces[k + 1] == pieces[k] {
-                continue;
-            }
-            let aabb = self.aabbs[first..=k]
-                .iter()
-                .fold(self.aabbs[first], |b, c| union(&b, c));
-            let straight = pieces[k].map(|_| Straight {
+    /// Appends the run of the cells from `first` on the straight piece `piece`; returns the
+    /// cell after it. Every cell from `first` whose span ends short of the piece's end junction
+    /// lies on it.
+    fn push_straight_run(&mut self, first: usize, piece: usize) -> usize {
+        let path = &self.body.path;
+        let on_piece = |k: usize| {
+            let (lo, hi) = self.cell_span(k, k);
+            path.straight_piece_holding(lo, hi) == Some(piece)
+        };
+        let last = first + partition(first..self.samples, on_piece) - 1;
+        let s = self.s(first);
+        let (lo, hi) = self.cell_span(first, last);
+        let direction = path.tangent_at(s);
+        let slot = self.references.centres.len();
+        self.references.push(self.body, s);
+        let aabb = swept_box(self.references.vertices(slot), direction, lo - s, hi - s);
+        let radius = self.body.footprint.radius();
+        self.push_run(CellRun {
+            first,
+            last,
+            aabb,
+            straight: Some(Straight {
                 reference: first,
-                direction: self.body.path.tangent_at(self.s(first)),
-            });
-            runs.push(CellRun {
-                first,
+                direction,
+            }),
+            slot,
+            speed_factor: 1.0 + path.max_abs_curvature(lo, hi) * radius,
+        });
+        last + 1
+    }
+
+    /// Samples cell `k` off the straight pieces (`cell.stops` holds its stops, `sag` its
+    /// margin), appending it to the curved run before it or starting one.
+    fn push_curved_cell(
+        &mut self,
+        k: usize,
+        sag: f64,
+        cell: &mut CellScratch,
+        factors: &mut Vec<f64>,
+    ) {
+        let (body, path) = (self.body, &self.body.path);
+        let (lo, hi) = self.cell_span(k, k);
+        factors.push(1.0 + path.max_abs_curvature(lo, hi) * body.footprint.radius());
+        self.curved.placed.push(body, self.s(k));
+        swept_points(body, &cell.stops, &mut cell.points);
+        self.curved.hulls.push(hull_of(body, &cell.points));
+        let b = points_aabb(&cell.points);
+        let b = [b[0] - sag, b[1] - sag, b[2] + sag, b[3] + sag];
+        self.curved.aabbs.push(b);
+        self.curved.sag.push(sag);
+        self.max_sag = self.max_sag.max(sag);
+        match self.runs.last_mut() {
+            Some(run) if run.straight.is_none() => {
+                run.last = k;
+                run.aabb = union(&run.aabb, &b);
+                self.aabb = union(&self.aabb, &b);
+            }
+            _ => self.push_run(CellRun {
+                first: k,
                 last: k,
-                aabb,
-                straight,
-            });
-            first = k + 1;
+                aabb: b,
+                straight: None,
+                slot: self.curved.sag.len() - 1,
+                speed_factor: 0.0,
+            }),
         }
-        runs
+    }
+
+    fn push_run(&mut self, run: CellRun) {
+        self.aabb = union(&self.aabb, &run.aabb);
+        self.runs.push(run);
+    }
+
+    /// The run holding cell `k`.
+    pub fn run_of(&self, k: usize) -> &CellRun {
+        let i = self.runs.partition_point(|r| r.last < k);
+        &self.runs[i.min(self.runs.len() - 1)]
+    }
+
+    /// Where cell `k` of the curved run `run` is kept.
+    fn curved_slot(run: &CellRun, k: usize) -> usize {
+        run.slot + (k - run.first)
     }
 
     /// The swept hull of cell `k` (made on the spot for a cell on a straight piece).
     pub fn hull(&self, k: usize) -> std::borrow::Cow<'_, WorldPolygon> {
-        match &self.hulls[k] {
-            Some(hull) => std::borrow::Cow::Borrowed(hull),
-            None => {
+        let run = self.run_of(k);
+        if run.straight.is_none() {
+            return std::borrow::Cow::Borrowed(&self.curved.hulls[Self::curved_slot(run, k)]);
+        }
+        let (lo, hi) = self.cell_span(k, k);
+        let (mut stops, mut points) = (Vec::new(), Vec::new());
+        cell_stops(self.body, lo, hi, &mut stops);
+        swept_points(self.body, &stops, &mut points);
+        std::borrow::Cow::Owned(hull_of(self.body, &points))
+    }
+
+    /// Sagitta margin of cell `k`'s hull (0 on a straight piece).
+    pub fn sag(&self, k: usize) -> f64 {
+        let run = self.run_of(k);
+        match run.straight {
+            Some(_) => 0.0,
+            None => self.curved.sag[Self::curved_slot(run, k)],
+        }
+    }
+
+    /// Box of cell `k`'s hull plus its margin.
+    pub fn cell_aabb(&self, k: usize) -> Aabb {
+        let run = self.run_of(k);
+        match run.straight {
+            Some(line) => {
+                let s = self.s(line.reference);
                 let (lo, hi) = self.cell_span(k, k);
-                let (mut stops, mut points) = (Vec::new(), Vec::new());
-                cell_stops(self.body, lo, hi, &mut stops);
-                swept_points(self.body, &stops, &mut points);
-                std::borrow::Cow::Owned(hull_of(self.body, &points))
+                swept_box(
+                    self.references.vertices(run.slot),
+                    line.direction,
+                    lo - s,
+                    hi - s,
+                )
             }
+            None => self.curved.aabbs[Self::curved_slot(run, k)],
         }
     }
 
     /// Number of samples.
     pub fn len(&self) -> usize {
-        self.hulls.len()
+        self.samples
     }
 
     /// Whether there are no samples (never true for a built path).
     pub fn is_empty(&self) -> bool {
-        self.hulls.is_empty()
+        self.samples == 0
     }
 
     /// Arc length of sample `k`.
     pub fn s(&self, k: usize) -> f64 {
-        sample_s(k, self.len() - 1, self.body.path.length(), self.step)
+        sample_s(k, self.samples - 1, self.body.path.length(), self.step)
     }
 
     /// The arc-length interval covered by the cells `first..=last`.
@@ -260,7 +378,7 @@ impl<'a> SampledBody<'a> {
     pub fn range_motion(&self, first: usize, last: usize) -> RangeMotion {
         let centre = (first + last) / 2;
         let s = self.s(centre);
-        let factor = self.speed_factor.max(first, last);
+        let factor = self.speed_factor(first, last);
         let (lo, hi) = self.cell_span(first, last);
         RangeMotion {
             centre,
@@ -269,13 +387,44 @@ impl<'a> SampledBody<'a> {
         }
     }
 
-    /// World-frame footprint faces at sample `k`.
-    pub fn faces(&self, k: usize) -> PlacedFaces<'_> {
-        let r = k * self.faces_per_sample..(k + 1) * self.faces_per_sample;
-        PlacedFaces {
-            vertices: &self.vertices[r.clone()],
-            normals: &self.normals[r.clone()],
-            offsets: &self.offsets[r],
+    /// Largest speed factor of the cells `first..=last`, over every run they span.
+    fn speed_factor(&self, first: usize, last: usize) -> f64 {
+        let from = self.runs.partition_point(|r| r.last < first);
+        self.runs[from..]
+            .iter()
+            .take_while(|r| r.first <= last)
+            .map(|run| match run.straight {
+                Some(_) => run.speed_factor,
+                None => self.curved.speed_factor.max(
+                    Self::curved_slot(run, first.max(run.first)),
+                    Self::curved_slot(run, last.min(run.last)),
+                ),
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// The footprint at the reference sample of the straight run `run`.
+    pub fn reference_faces(&self, run: &CellRun) -> PlacedFaces<'_> {
+        self.references.faces(run.slot)
+    }
+
+    /// Writes the footprint at sample `k` to `out` as its only sample: a kept one is copied,
+    /// one on a straight piece placed.
+    pub fn place(&self, k: usize, out: &mut PlacedSamples) {
+        out.clear();
+        let run = self.run_of(k);
+        match run.straight {
+            Some(_) => out.push(self.body, self.s(k)),
+            None => {
+                let i = Self::curved_slot(run, k);
+                let kept = &self.curved.placed;
+                let faces = kept.faces(i);
+                out.faces_per_sample = kept.faces_per_sample;
+                out.vertices.extend_from_slice(faces.vertices);
+                out.normals.extend_from_slice(faces.normals);
+                out.offsets.extend_from_slice(faces.offsets);
+                out.centres.push(kept.centre(i));
+            }
         }
     }
 
@@ -284,10 +433,10 @@ impl<'a> SampledBody<'a> {
     /// exactly; parry's exact distance decides the rest.
     #[inline]
     pub fn cells_may_collide(&self, k: usize, other: &SampledBody<'_>, l: usize) -> bool {
-        if !aabbs_intersect(&self.aabbs[k], &other.aabbs[l]) {
+        if !aabbs_intersect(&self.cell_aabb(k), &other.cell_aabb(l)) {
             return false;
         }
-        let margin = self.sag[k] + other.sag[l];
+        let margin = self.sag(k) + other.sag(l);
         let (hull_k, hull_l) = (self.hull(k), other.hull(l));
         let sep = hull_k.sat_separation(&hull_l);
         if sep <= 0.0 {
@@ -298,6 +447,27 @@ impl<'a> SampledBody<'a> {
         }
         hull_k.distance(&hull_l) <= margin
     }
+}
+
+/// Buffers reused from cell to cell while sampling.
+#[derive(Default)]
+struct CellScratch {
+    stops: Vec<f64>,
+    points: Vec<[f64; 2]>,
+}
+
+/// How many indices at the front of `range` satisfy `below` (which holds on a prefix).
+pub fn partition(range: std::ops::Range<usize>, below: impl Fn(usize) -> bool) -> usize {
+    let (mut lo, mut hi) = (range.start, range.end);
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if below(mid) {
+            lo = mid + 1;
+        } else {
+            hi = mid;
+        }
+    }
+    lo - range.start
 }
 
 /// Fills `stops` with the ends of cell `[lo, hi]` and the path junctions inside it, and
@@ -389,7 +559,7 @@ const RANGE_BLOCK: usize = 16;
 /// memory per value: a sparse table over the maxima of blocks of [`RANGE_BLOCK`] values (a
 /// sparse table over the values themselves would take 8 bytes per value and level, 3 GB for
 /// the 25 million cells of a 1000-robot warehouse).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 struct RangeMax {
     values: Vec<f64>,
     /// `blocks[j][i]` = max of blocks `i .. i + 2^j`.
@@ -453,7 +623,49 @@ fn sample_s(k: usize, n: usize, length: f64, step: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use super::RangeMax;
+    use super::{RangeMax, SampledBody, cell_stops};
+    use kinofleet_shared::Fleet;
+
+    /// The runs skip the test of each inner cell of a straight piece. Testing every cell
+    /// alone (no sagitta margin, and on a straight piece short of its end junction) puts
+    /// each in the run it is in: curved runs hold exactly the cells failing it, a straight
+    /// run's cells all lie on one piece, and neighbouring runs differ.
+    #[test]
+    fn runs_hold_the_cells_testing_each_cell_alone_finds() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenarios");
+        let mut straight_cells = 0;
+        for entry in std::fs::read_dir(dir).expect("bundled scenarios") {
+            let path = entry.expect("entry").path();
+            let fleet = Fleet::load(&path).expect("bundled scenario");
+            for (_, body) in fleet.bodies() {
+                let sampled = SampledBody::new(body, 0.05);
+                let mut stops = Vec::new();
+                let alone = |k: usize, stops: &mut Vec<f64>| {
+                    let (lo, hi) = sampled.cell_span(k, k);
+                    let sag = cell_stops(body, lo, hi, stops);
+                    (sag == 0.0)
+                        .then(|| body.path.straight_piece_holding(lo, hi))
+                        .flatten()
+                };
+                let mut next = 0;
+                for (i, run) in sampled.runs.iter().enumerate() {
+                    assert_eq!(run.first, next, "{}: runs cover the cells", path.display());
+                    let pieces: Vec<Option<usize>> = (run.first..=run.last)
+                        .map(|k| alone(k, &mut stops))
+                        .collect();
+                    assert!(pieces.iter().all(|p| *p == pieces[0]), "{}", path.display());
+                    assert_eq!(pieces[0].is_some(), run.straight.is_some());
+                    if i > 0 {
+                        assert_ne!(alone(run.first - 1, &mut stops), pieces[0]);
+                    }
+                    straight_cells += pieces.iter().filter(|p| p.is_some()).count();
+                    next = run.last + 1;
+                }
+                assert_eq!(next, sampled.len(), "{}", path.display());
+            }
+        }
+        assert!(straight_cells > 100_000, "{straight_cells}");
+    }
 
     #[test]
     fn range_max_matches_a_scan() {

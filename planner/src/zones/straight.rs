@@ -15,7 +15,7 @@
 //! quadtree nodes that trace its boundary cell by cell.
 
 use super::regions::CellRect;
-use super::sampling::{CellRun, SampledBody, Straight};
+use super::sampling::{CellRun, SampledBody, Straight, partition};
 
 /// How far inside a separating axis two footprints may still count as colliding, metres.
 /// Rounding differs between this polygon and the sampled hulls; the tolerance keeps this side
@@ -46,7 +46,7 @@ pub fn colliding_rows(
         [xa0 - sa, yb1 - sb],
     ];
     let mut clipped = Vec::with_capacity(polygon.len() + 2);
-    for plane in half_planes(a, la, b, lb) {
+    for plane in half_planes(a, ra, la, b, rb, lb) {
         clip(&polygon, &plane, &mut clipped);
         std::mem::swap(&mut polygon, &mut clipped);
         if polygon.is_empty() {
@@ -89,11 +89,13 @@ pub fn colliding_rows(
 /// `[min_b + y (n.u_b), max_b + y (n.u_b)]`.
 fn half_planes(
     a: &SampledBody<'_>,
+    ra: &CellRun,
     la: &Straight,
     b: &SampledBody<'_>,
+    rb: &CellRun,
     lb: &Straight,
 ) -> Vec<HalfPlane> {
-    let (fa, fb) = (a.faces(la.reference), b.faces(lb.reference));
+    let (fa, fb) = (a.reference_faces(ra), b.reference_faces(rb));
     let project = |vertices: &[[f64; 2]], n: &[f64; 2]| {
         vertices
             .iter()
@@ -171,18 +173,4 @@ fn cells_meeting(
     let start = first + partition(cells.clone(), |k| body.cell_span(k, k).1 < lo);
     let end = first + partition(cells, |k| body.cell_span(k, k).0 <= hi);
     (start < end).then(|| (start, end - 1))
-}
-
-/// How many indices at the front of `range` satisfy `below` (which holds on a prefix).
-fn partition(range: std::ops::Range<usize>, below: impl Fn(usize) -> bool) -> usize {
-    let (mut lo, mut hi) = (range.start, range.end);
-    while lo < hi {
-        let mid = lo + (hi - lo) / 2;
-        if below(mid) {
-            lo = mid + 1;
-        } else {
-            hi = mid;
-        }
-    }
-    lo - range.start
 }
