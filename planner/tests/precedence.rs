@@ -89,7 +89,10 @@ fn earliest_schedule_equals_the_order_lp_and_agrees_on_infeasible_orders() {
         .filter(|(_, f)| f.robots.len() <= kinofleet_shared::ipc::MAX_ROBOTS);
     for (name, fleet) in fleets {
         let problem = setpoint_problem(&fleet);
-        for _ in 0..4 {
+        // Each order LP of warehouse60 takes microlp about ten seconds: one release order
+        // there, four on the smaller fleets.
+        let orders = if fleet.robots.len() > 24 { 1 } else { 4 };
+        for _ in 0..orders {
             let Some(release) = random_release(&problem, &mut rng) else {
                 continue;
             };
