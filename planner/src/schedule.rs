@@ -14,6 +14,7 @@ use crate::coordination::{
     Assignment, CoordinationProblem, CoordinationSolution, PartialOrder, ProblemError,
     RemainderStarts, TimingModel,
 };
+use crate::parallel::{cores, map_on_threads};
 use crate::segments::Segmentation;
 use crate::timing::{SynthesisError, synthesize};
 use crate::zones::{ZoneConfig, ZoneSet, compute_zones};
@@ -791,90 +792,104 @@ fn solve_order(
     solution.map(|s| (s, None))
 }
 
-/// Builds every robot's phases from the boundary times, segment by segment.
+/// Fewest robots worth synthesising on a second core.
+const PARALLEL_ROBOTS: usize = 64;
+
+/// Builds every robot's phases from the boundary times, segment by segment; robots are
+/// independent, so many share the machine's cores.
 fn synthesize_all(
     fleet: &Fleet,
     setpoint: &CoordinationProblem,
     segments: &Segmentation,
     a: &Assignment,
 ) -> Result<Vec<RobotScheduleDoc>, PlanError> {
+    let robots: Vec<usize> = (0..fleet.robots.len()).collect();
+    map_on_threads(&robots, cores(), PARALLEL_ROBOTS, |&i| {
+        synthesize_robot(fleet, setpoint, segments, a, i)
+    })
+    .into_iter()
+    .collect()
+}
+
+/// Robot `i`'s phases from the boundary times, segment by segment.
+fn synthesize_robot(
+    fleet: &Fleet,
+    setpoint: &CoordinationProblem,
+    segments: &Segmentation,
+    a: &Assignment,
+    i: usize,
+) -> Result<RobotScheduleDoc, PlanError> {
     let speeds = setpoint
         .speeds
         .as_ref()
         .expect("the setpoint problem carries boundary speeds");
-    fleet
-        .robots
-        .iter()
-        .enumerate()
-        .map(|(i, robot)| {
-            let l = &robot.dynamics.limits;
-            let cuts = segments.robots[i].cuts();
-            let windows = setpoint.robots[i].segments();
-            let mut phases: Vec<Phase> = Vec::new();
-            // A robot that stands at its start first: at rest until it leaves, then its
-            // first segment in what remains of that window.
-            let mut t = setpoint.departure.get(i).copied().unwrap_or(0.0);
-            if t > 0.0 {
-                phases.push(Phase {
-                    t: 0.0,
-                    s: cuts[0],
-                    v: 0.0,
-                    a: 0.0,
-                });
+    let robot = &fleet.robots[i];
+    let l = &robot.dynamics.limits;
+    let cuts = segments.robots[i].cuts();
+    let windows = setpoint.robots[i].segments();
+    let mut phases: Vec<Phase> = Vec::new();
+    // A robot that stands at its start first: at rest until it leaves, then its
+    // first segment in what remains of that window.
+    let mut t = setpoint.departure.get(i).copied().unwrap_or(0.0);
+    if t > 0.0 {
+        phases.push(Phase {
+            t: 0.0,
+            s: cuts[0],
+            v: 0.0,
+            a: 0.0,
+        });
+    }
+    for (k, w) in windows.iter().enumerate() {
+        // Solver tolerances: keep each duration inside its window.
+        let raw = a.times[i][k + 1] - a.times[i][k];
+        let standing = if k == 0 { t } else { 0.0 };
+        let duration = raw.max(w.min).min(w.max.unwrap_or(f64::INFINITY)) - standing;
+        let profile = synthesize(
+            cuts[k + 1] - cuts[k],
+            speeds[i][k],
+            speeds[i][k + 1],
+            duration,
+            l,
+        )
+        .map_err(|error| PlanError::Synthesis {
+            robot: robot.body.id.clone(),
+            segment: k,
+            error,
+        })?;
+        for p in profile.phases {
+            let phase = Phase {
+                t: t + p.t,
+                s: cuts[k] + p.s,
+                v: p.v,
+                a: p.a,
+            };
+            // Merge with the previous phase when the acceleration does not change.
+            if phases.last().is_some_and(|last| last.a == phase.a) {
+                continue;
             }
-            for (k, w) in windows.iter().enumerate() {
-                // Solver tolerances: keep each duration inside its window.
-                let raw = a.times[i][k + 1] - a.times[i][k];
-                let standing = if k == 0 { t } else { 0.0 };
-                let duration = raw.max(w.min).min(w.max.unwrap_or(f64::INFINITY)) - standing;
-                let profile = synthesize(
-                    cuts[k + 1] - cuts[k],
-                    speeds[i][k],
-                    speeds[i][k + 1],
-                    duration,
-                    l,
-                )
-                .map_err(|error| PlanError::Synthesis {
-                    robot: robot.body.id.clone(),
-                    segment: k,
-                    error,
-                })?;
-                for p in profile.phases {
-                    let phase = Phase {
-                        t: t + p.t,
-                        s: cuts[k] + p.s,
-                        v: p.v,
-                        a: p.a,
-                    };
-                    // Merge with the previous phase when the acceleration does not change.
-                    if phases.last().is_some_and(|last| last.a == phase.a) {
-                        continue;
-                    }
-                    phases.push(phase);
-                }
-                t += profile.duration;
-            }
-            let length = robot.body.path.length();
-            phases.push(Phase {
-                t,
-                s: length,
-                v: 0.0,
-                a: 0.0,
-            });
-            let phases = Profile::starting_at_speed(phases, length, Some(l), robot.start_speed)
-                .map_err(|error| PlanError::Profile {
-                    robot: robot.body.id.clone(),
-                    error,
-                })?
-                .phases()
-                .to_vec();
-            Ok(RobotScheduleDoc {
-                id: robot.body.id.clone(),
-                length,
-                phases,
-            })
-        })
-        .collect()
+            phases.push(phase);
+        }
+        t += profile.duration;
+    }
+    let length = robot.body.path.length();
+    phases.push(Phase {
+        t,
+        s: length,
+        v: 0.0,
+        a: 0.0,
+    });
+    let phases = Profile::starting_at_speed(phases, length, Some(l), robot.start_speed)
+        .map_err(|error| PlanError::Profile {
+            robot: robot.body.id.clone(),
+            error,
+        })?
+        .phases()
+        .to_vec();
+    Ok(RobotScheduleDoc {
+        id: robot.body.id.clone(),
+        length,
+        phases,
+    })
 }
 
 fn stats_json(plan: &Plan, config: &PlanConfig) -> serde_json::Value {
