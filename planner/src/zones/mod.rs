@@ -295,15 +295,12 @@ fn node_verdict(
     ra: &RangeMotion,
     b: &SampledBody<'_>,
     rb: &RangeMotion,
-    centres: &mut [PlacedSamples; 2],
+    scratch: &mut [PlacedSamples; 2],
 ) -> NodeVerdict {
     let (fa, fb) = (&a.body.footprint, &b.body.footprint);
     let clear_margin = ra.cell_reach + rb.cell_reach + a.max_sag + b.max_sag;
     let contact_margin = -(ra.sample_reach + rb.sample_reach);
-    let [placed_a, placed_b] = centres;
-    a.place(ra.centre, placed_a);
-    b.place(rb.centre, placed_b);
-    let (ca, cb) = (placed_a.centre(0), placed_b.centre(0));
+    let (ca, cb) = (a.centre(ra.centre), b.centre(rb.centre));
     let (dx, dy) = (ca[0] - cb[0], ca[1] - cb[1]);
     let centre_distance = (dx * dx + dy * dy).sqrt();
     if centre_distance - fa.outer_radius() - fb.outer_radius() > clear_margin {
@@ -312,7 +309,11 @@ fn node_verdict(
     if centre_distance - fa.inner_radius() - fb.inner_radius() <= contact_margin {
         return NodeVerdict::Contact;
     }
-    let sep = sat_separation(&placed_a.faces(0), &placed_b.faces(0));
+    let [scratch_a, scratch_b] = scratch;
+    let sep = sat_separation(
+        &a.faces_at(ra.centre, scratch_a),
+        &b.faces_at(rb.centre, scratch_b),
+    );
     if sep > clear_margin {
         NodeVerdict::Clear
     } else if sep <= contact_margin {
@@ -377,12 +378,12 @@ fn quadtree_cells(
 ) -> u64 {
     let mut tests = 0;
     let mut stack = vec![root];
-    let mut centres = [PlacedSamples::default(), PlacedSamples::default()];
+    let mut scratch = [PlacedSamples::default(), PlacedSamples::default()];
     while let Some(node) = stack.pop() {
         let ((k0, k1), (l0, l1)) = (node.a, node.b);
         tests += 1;
         let (ra, rb) = (a.range_motion(k0, k1), b.range_motion(l0, l1));
-        match node_verdict(a, &ra, b, &rb, &mut centres) {
+        match node_verdict(a, &ra, b, &rb, &mut scratch) {
             NodeVerdict::Clear => {}
             NodeVerdict::Contact => colliding.push(node),
             NodeVerdict::Unknown if k0 == k1 && l0 == l1 => {

@@ -139,6 +139,20 @@ impl PlacedSamples {
         self.centres.clear();
     }
 
+    /// Makes sample `i` of `from`, moved by `shift`, this one's only sample.
+    fn copy_moved(&mut self, from: &PlacedSamples, i: usize, shift: [f64; 2]) {
+        self.clear();
+        self.faces_per_sample = from.faces_per_sample;
+        let faces = from.faces(i);
+        let moved = |p: &[f64; 2]| [p[0] + shift[0], p[1] + shift[1]];
+        self.vertices.extend(faces.vertices.iter().map(moved));
+        self.normals.extend_from_slice(faces.normals);
+        let along = |n: &[f64; 2]| n[0] * shift[0] + n[1] * shift[1];
+        let offsets = faces.offsets.iter().zip(faces.normals);
+        self.offsets.extend(offsets.map(|(o, n)| o + along(n)));
+        self.centres.push(moved(&from.centre(i)));
+    }
+
     /// Faces of sample `i`.
     pub fn faces(&self, i: usize) -> PlacedFaces<'_> {
         let r = i * self.faces_per_sample..(i + 1) * self.faces_per_sample;
@@ -408,24 +422,35 @@ impl<'a> SampledBody<'a> {
         self.references.faces(run.slot)
     }
 
-    /// Writes the footprint at sample `k` to `out` as its only sample: a kept one is copied,
-    /// one on a straight piece placed.
-    pub fn place(&self, k: usize, out: &mut PlacedSamples) {
-        out.clear();
+    /// The footprint's faces at sample `k`: a kept one's, or (on a straight piece) its run's
+    /// reference footprint moved along the run, written to `scratch`.
+    pub fn faces_at<'s>(&'s self, k: usize, scratch: &'s mut PlacedSamples) -> PlacedFaces<'s> {
         let run = self.run_of(k);
         match run.straight {
-            Some(_) => out.push(self.body, self.s(k)),
-            None => {
-                let i = Self::curved_slot(run, k);
-                let kept = &self.curved.placed;
-                let faces = kept.faces(i);
-                out.faces_per_sample = kept.faces_per_sample;
-                out.vertices.extend_from_slice(faces.vertices);
-                out.normals.extend_from_slice(faces.normals);
-                out.offsets.extend_from_slice(faces.offsets);
-                out.centres.push(kept.centre(i));
+            Some(line) => {
+                scratch.copy_moved(&self.references, run.slot, self.shift(line, k));
+                scratch.faces(0)
             }
+            None => self.curved.placed.faces(Self::curved_slot(run, k)),
         }
+    }
+
+    /// The footprint centroid at sample `k`.
+    pub fn centre(&self, k: usize) -> [f64; 2] {
+        let run = self.run_of(k);
+        match run.straight {
+            Some(line) => {
+                let (c, shift) = (self.references.centre(run.slot), self.shift(line, k));
+                [c[0] + shift[0], c[1] + shift[1]]
+            }
+            None => self.curved.placed.centre(Self::curved_slot(run, k)),
+        }
+    }
+
+    /// How far the footprint at sample `k` of the straight run `line` is from its reference.
+    fn shift(&self, line: Straight, k: usize) -> [f64; 2] {
+        let t = self.s(k) - self.s(line.reference);
+        [t * line.direction[0], t * line.direction[1]]
     }
 
     /// Whether cell `k` of `self` and cell `l` of `other` may collide:
