@@ -147,7 +147,9 @@ impl<'a> Graph<'a> {
             graph.base.push(e);
             graph.decided.push((d, e));
         }
-        graph.out = with_edges(&[], &graph.base);
+        // Adjacency by tail node; the stable sort keeps each node's edges in their order.
+        graph.out = graph.base.clone();
+        graph.out.sort_by_key(|e| e.from);
         graph.out_start = (0..=graph.nodes)
             .map(|u| graph.out.partition_point(|e| e.from < u))
             .collect();
