@@ -7,7 +7,8 @@ use kinofleet_planner::check::{DEFAULT_TIME_STEP, check};
 use kinofleet_planner::coordination::lp::{Backend, SolveSettings};
 use kinofleet_planner::replan::{self, OrderBudget};
 use kinofleet_planner::schedule::{
-    BoundModel, OrderModel, Plan, PlanConfig, PlanError, Progress, Stage, plan, prove_order_bound,
+    BoundModel, OrderModel, Plan, PlanConfig, PlanError, Progress, Stage, plan, plan_anytime,
+    prove_order_bound,
 };
 use kinofleet_planner::serve::{self, ServeOptions};
 use kinofleet_planner::zones::ZoneConfig;
@@ -536,9 +537,28 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<
     })
 }
 
+/// Writes `text` to `path` whole or not at all: into a temporary file beside it, then renamed
+/// over it, so a reader (or a planner stopped mid-write) never sees half a file.
 fn write_file(path: &Path, text: &str) -> Result<(), CliError> {
-    std::fs::write(path, text)
-        .map_err(|e| CliError::bad_input(format!("cannot write {}: {e}", path.display())))
+    let cannot =
+        |e: std::io::Error| CliError::bad_input(format!("cannot write {}: {e}", path.display()));
+    let name = path.file_name().ok_or_else(|| {
+        CliError::bad_input(format!("cannot write {}: not a file name", path.display()))
+    })?;
+    let mut temporary = name.to_os_string();
+    temporary.push(format!(".{}.partial", std::process::id()));
+    let temporary = path.with_file_name(temporary);
+    std::fs::write(&temporary, text).map_err(cannot)?;
+    std::fs::rename(&temporary, path).map_err(|e| {
+        let _ = std::fs::remove_file(&temporary);
+        cannot(e)
+    })
+}
+
+/// A schedule document as the file `plan -o` writes.
+fn write_schedule(path: &Path, doc: &ScheduleDoc) -> Result<(), CliError> {
+    let text = serde_json::to_string_pretty(doc).map_err(CliError::bad_input)?;
+    write_file(path, &(text + "\n"))
 }
 
 fn run_synthetic(
@@ -556,8 +576,7 @@ fn run_synthetic(
     };
     let text = serde_json::to_string_pretty(&doc)
         .map_err(|e| CliError::Failed(format!("cannot serialise the scenario: {e}")))?;
-    std::fs::write(output, text + "\n")
-        .map_err(|e| CliError::bad_input(format!("cannot write {}: {e}", output.display())))?;
+    write_file(output, &(text + "\n"))?;
     println!(
         "{} robots written to {}",
         doc.robots.len(),
@@ -579,7 +598,11 @@ fn run_zones(scenario: &Path, step: f64, json: bool) -> Result<ExitCode, CliErro
 /// Plans with a progress spinner that appears only when planning takes longer than
 /// [`PROGRESS_AFTER`]; a short plan returns as soon as it is done (the watcher wakes when the
 /// channel closes, not after a fixed sleep).
-fn plan_with_progress(fleet: &Fleet, config: &PlanConfig) -> Result<Plan, PlanError> {
+fn plan_with_progress(
+    fleet: &Fleet,
+    config: &PlanConfig,
+    on_schedule: Option<&(dyn Fn(&ScheduleDoc) + Sync)>,
+) -> Result<Plan, PlanError> {
     let spinner = indicatif::ProgressBar::hidden();
     spinner.set_style(
         indicatif::ProgressStyle::with_template("{spinner} {msg} {elapsed}")
@@ -605,7 +628,10 @@ fn plan_with_progress(fleet: &Fleet, config: &PlanConfig) -> Result<Plan, PlanEr
             line.update(event);
             label.set_message(line.to_string());
         };
-        let result = plan(fleet, config, &progress);
+        let result = match on_schedule {
+            Some(sink) => plan_anytime(fleet, config, &progress, sink),
+            None => plan(fleet, config, &progress),
+        };
         drop(done);
         spinner.finish_and_clear();
         let _ = watcher.join();
@@ -670,14 +696,26 @@ fn run_plan(
     config: &PlanConfig,
 ) -> Result<ExitCode, CliError> {
     let fleet = load_fleet(scenario)?;
-    let mut plan = plan_with_progress(&fleet, config).map_err(|e| plan_failure(scenario, e))?;
+    // Each checked provisional schedule goes to the output at once, so stopping the planner
+    // during the lower bound still leaves the best schedule so far.
+    let provisional = |path: &Path, doc: &ScheduleDoc| match write_schedule(path, doc) {
+        Ok(()) => println!(
+            "provisional schedule written to {} (makespan {:.3} s)",
+            path.display(),
+            doc.makespan
+        ),
+        Err(e) => eprintln!("{e}"),
+    };
+    let sink = output.map(|path| move |doc: &ScheduleDoc| provisional(path, doc));
+    let sink = sink.as_ref().map(|f| f as &(dyn Fn(&ScheduleDoc) + Sync));
+    let mut plan =
+        plan_with_progress(&fleet, config, sink).map_err(|e| plan_failure(scenario, e))?;
     if order_bound {
         prove_order_bound(&fleet, &mut plan, config).map_err(|e| plan_failure(scenario, e))?;
     }
     print!("{}", report::plan_summary(&fleet, &plan));
     if let Some(path) = output {
-        let text = serde_json::to_string_pretty(&plan.schedule).map_err(CliError::bad_input)?;
-        write_file(path, &(text + "\n"))?;
+        write_schedule(path, &plan.schedule)?;
         println!("schedule written to {}", path.display());
     }
     if let Some(path) = svg {

@@ -20,6 +20,7 @@ use crate::timing::{SynthesisError, synthesize};
 use crate::zones::{ZoneConfig, ZoneSet, compute_zones};
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::{Phase, RobotScheduleDoc, SCHEDULE_FORMAT, ScheduleDoc};
+use kinofleet_shared::fleet::Robot;
 use kinofleet_shared::profile::{Profile, ProfileError};
 use std::borrow::Cow;
 use std::time::{Duration, Instant};
@@ -281,25 +282,81 @@ pub fn plan(
     config: &PlanConfig,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Plan, PlanError> {
-    plan_with_zones(fleet, config, progress, None)
+    plan_observed(fleet, config, Observers::new(progress), None)
+}
+
+/// Like [`plan`], and hands `on_schedule` every checked schedule document it has before the
+/// final one: the heuristic's, then the chosen order's when that differs, each while the lower
+/// bound is still being proven. These documents passed the independent check; they carry no
+/// `lower_bound` and their stats say `"provisional": true`.
+///
+/// When to use: a caller that must have a usable schedule as early as possible, or must not
+/// lose one if it is stopped during the bound (`kinofleet-planner plan -o` writes each).
+pub fn plan_anytime(
+    fleet: &Fleet,
+    config: &PlanConfig,
+    progress: &(dyn Fn(Progress) + Sync),
+    on_schedule: &(dyn Fn(&ScheduleDoc) + Sync),
+) -> Result<Plan, PlanError> {
+    let observers = Observers {
+        progress,
+        on_schedule: Some(on_schedule),
+    };
+    plan_observed(fleet, config, observers, None)
 }
 
 /// Like [`plan`], from a replan's [`WarmStart`] when given: its zones are used as they are, no
 /// heuristic runs, and the order is chosen by the precedence-graph search keeping the running
 /// order where it applies (`search_order`).
-///
-/// The stages: [`planning_fleet`] (footprints grown by the tracking margin), zones and
-/// segments, the order (`choose_order`), the lower bound (`prove_bound`), the profiles
-/// (`synthesize_all`) and the checked document (`checked_document`).
 pub fn plan_with_zones(
     fleet: &Fleet,
     config: &PlanConfig,
     progress: &(dyn Fn(Progress) + Sync),
     warm: Option<WarmStart>,
 ) -> Result<Plan, PlanError> {
+    plan_observed(fleet, config, Observers::new(progress), warm)
+}
+
+/// Who hears of a plan as it goes.
+#[derive(Clone, Copy)]
+struct Observers<'a> {
+    /// Told of stages, schedules and bounds.
+    progress: &'a (dyn Fn(Progress) + Sync),
+    /// Handed each checked provisional document ([`plan_anytime`]).
+    on_schedule: Option<&'a (dyn Fn(&ScheduleDoc) + Sync)>,
+}
+
+impl<'a> Observers<'a> {
+    /// Progress only.
+    fn new(progress: &'a (dyn Fn(Progress) + Sync)) -> Observers<'a> {
+        Observers {
+            progress,
+            on_schedule: None,
+        }
+    }
+
+    /// Hands `checked` to `on_schedule`, marked provisional, saying which schedule it is.
+    fn provisional(&self, checked: &CheckedDocument, from: &str) {
+        if let Some(sink) = self.on_schedule {
+            let mut doc = checked.document.clone();
+            doc.stats = Some(serde_json::json!({ "provisional": true, "from": from }));
+            sink(&doc);
+        }
+    }
+}
+
+/// The stages: [`planning_fleet`] (footprints grown by the tracking margin), zones and
+/// segments, the order (`choose_order`) with its profiles and check (`checked_document`)
+/// while the lower bound (`prove_bound`) is proven beside them, then the final document.
+fn plan_observed(
+    fleet: &Fleet,
+    config: &PlanConfig,
+    observers: Observers<'_>,
+    warm: Option<WarmStart>,
+) -> Result<Plan, PlanError> {
     let fleet = &planning_fleet(fleet, config)?;
     let mut times = StageTimes::default();
-    progress(Progress::Stage(Stage::Zones));
+    (observers.progress)(Progress::Stage(Stage::Zones));
     let started = Instant::now();
     let (zones, keep, committed, starts) = match warm {
         Some(w) => (w.zones, Some((w.keep, w.improve)), w.committed, w.starts),
@@ -315,38 +372,35 @@ pub fn plan_with_zones(
 
     let setpoint =
         CoordinationProblem::for_remainder(fleet, &segments, TimingModel::Setpoint, &starts)?;
-    let (chosen, (bound, structural_bound)) = order_and_bound(
-        fleet, &segments, &setpoint, keep, config, progress, &mut times,
+    let Ordered {
+        chosen,
+        checked,
+        bound: (bound, structural_bound),
+    } = order_and_bound(
+        Planning {
+            fleet,
+            segments: &segments,
+            setpoint: &setpoint,
+            config,
+        },
+        keep,
+        observers,
+        &mut times,
     )?;
-
-    progress(Progress::Stage(Stage::Profiles));
-    let started = Instant::now();
-    let robots = synthesize_all(fleet, &setpoint, &segments, &chosen.timed)?;
-    times.synthesis = started.elapsed();
-    let makespan = robots
-        .iter()
-        .map(|r| r.phases.last().map_or(0.0, |p| p.t))
-        .fold(0.0, f64::max);
+    times.synthesis = checked.synthesis;
+    times.check = checked.check;
+    let mut schedule = checked.document;
+    let makespan = schedule.makespan;
     let milp_bound = bound.as_ref().and_then(|b| b.best_bound).unwrap_or(0.0);
     let lower_bound = milp_bound.max(structural_bound).min(makespan);
+    schedule.lower_bound = Some(lower_bound);
     let gap = if makespan > 0.0 {
         (makespan - lower_bound) / makespan
     } else {
         0.0
     };
     let mut plan = Plan {
-        schedule: ScheduleDoc {
-            format: SCHEDULE_FORMAT.to_string(),
-            scenario: fleet.name.clone(),
-            model: match config.model {
-                OrderModel::Setpoint => "setpoint".to_string(),
-                OrderModel::Instantaneous => "setpoint (instantaneous order)".to_string(),
-            },
-            makespan,
-            lower_bound: Some(lower_bound),
-            robots,
-            stats: None,
-        },
+        schedule,
         zones,
         segments,
         heuristic_makespan: chosen.heuristic_makespan,
@@ -358,9 +412,78 @@ pub fn plan_with_zones(
         order_search: chosen.search,
         order_bound: None,
     };
-    check_own_schedule(fleet, &mut plan, config)?;
     plan.schedule.stats = Some(stats_json(&plan, config));
     Ok(plan)
+}
+
+/// What every stage after the zones works on: the fleet as planned, its segments, the
+/// setpoint problem over them and the settings.
+#[derive(Clone, Copy)]
+struct Planning<'a> {
+    /// The fleet, footprints grown by the tracking margin.
+    fleet: &'a Fleet,
+    /// Its paths cut at every zone end.
+    segments: &'a Segmentation,
+    /// The setpoint problem (the upper-bound model) over them.
+    setpoint: &'a CoordinationProblem,
+    /// The settings.
+    config: &'a PlanConfig,
+}
+
+impl Planning<'_> {
+    /// The setpoint problem's zones timed by `model`, every robot leaving at once.
+    fn retimed(&self, model: TimingModel) -> Result<CoordinationProblem, PlanError> {
+        Ok(self.setpoint.retimed(self.fleet, self.segments, model)?)
+    }
+}
+
+/// A schedule document synthesised from a timed order and checked, before its lower bound is
+/// known.
+struct CheckedDocument {
+    /// The boundary times it was synthesised from.
+    timed: Assignment,
+    /// Profiles and makespan; no lower bound or stats yet.
+    document: ScheduleDoc,
+    /// Wall time of the synthesis.
+    synthesis: Duration,
+    /// Wall time of the independent check.
+    check: Duration,
+}
+
+/// Stage profiles: every robot's phases from `timed`, in a document that passed the
+/// independent check (unless `config.self_check` is off).
+fn checked_document(
+    planning: Planning<'_>,
+    timed: &Assignment,
+) -> Result<CheckedDocument, PlanError> {
+    let (fleet, config) = (planning.fleet, planning.config);
+    let started = Instant::now();
+    let robots = synthesize_all(planning, timed)?;
+    let synthesis = started.elapsed();
+    let makespan = robots
+        .iter()
+        .map(|r| r.phases.last().map_or(0.0, |p| p.t))
+        .fold(0.0, f64::max);
+    let document = ScheduleDoc {
+        format: SCHEDULE_FORMAT.to_string(),
+        scenario: fleet.name.clone(),
+        model: match config.model {
+            OrderModel::Setpoint => "setpoint".to_string(),
+            OrderModel::Instantaneous => "setpoint (instantaneous order)".to_string(),
+        },
+        makespan,
+        lower_bound: None,
+        robots,
+        stats: None,
+    };
+    let started = Instant::now();
+    check_own_schedule(fleet, &document, config)?;
+    Ok(CheckedDocument {
+        timed: timed.clone(),
+        document,
+        synthesis,
+        check: started.elapsed(),
+    })
 }
 
 /// Each robot's phases in `robots` (fleet order) as a validated profile of its path, limits
@@ -450,15 +573,18 @@ struct ChosenOrder {
 /// early as it can.
 #[allow(clippy::too_many_arguments)]
 fn choose_order(
-    fleet: &Fleet,
-    segments: &Segmentation,
-    setpoint: &CoordinationProblem,
+    planning: Planning<'_>,
     heuristic: Option<&Assignment>,
     keep: Option<(Vec<Option<bool>>, Duration)>,
-    config: &PlanConfig,
     progress: &(dyn Fn(Progress) + Sync),
     times: &mut StageTimes,
 ) -> Result<ChosenOrder, PlanError> {
+    let Planning {
+        fleet,
+        setpoint,
+        config,
+        ..
+    } = planning;
     // Without a heuristic schedule (moving obstacles, or robots that start moving, can defeat
     // it) the horizon is a generous guess.
     let horizon = heuristic.map_or_else(|| setpoint.sequential_horizon(), Assignment::makespan);
@@ -487,13 +613,10 @@ fn choose_order(
         });
     }
     let (solution, search) = solve_order(
-        fleet,
-        segments,
-        setpoint,
+        planning,
         horizon,
         heuristic,
         keep.as_ref().map(|(k, improve)| (k, *improve)),
-        config,
         &|makespan| progress(Progress::Schedule(makespan)),
     )
     .map_err(|e| match setpoint.forced_cycle_error(fleet) {
@@ -524,19 +647,29 @@ const RELEASE_SEARCH_SHARE: u32 = 10;
 /// The most time the release-order search takes, whatever the time limit.
 const MAX_RELEASE_SEARCH: Duration = Duration::from_secs(2);
 
-/// Stages heuristic, order and bound. The heuristic schedule comes first (from scratch only:
-/// a replan's order search needs neither a horizon nor a MIP start). The bound does not depend
-/// on the order chosen, so given that schedule to start from it is proven on the other core
-/// while the order is searched.
+/// What the order stage hands on: the chosen order, its checked document and the bound.
+struct Ordered {
+    /// The crossing order and its timing.
+    chosen: ChosenOrder,
+    /// Its profiles, checked.
+    checked: CheckedDocument,
+    /// The lower-bound program's result and the structural bound.
+    bound: (Option<CoordinationSolution>, f64),
+}
+
+/// Stages heuristic, order, profiles and bound: the heuristic schedule, then the lower bound
+/// proven on a second thread while this one chooses the order and makes its checked
+/// document (`order_and_document`).
 fn order_and_bound(
-    fleet: &Fleet,
-    segments: &Segmentation,
-    setpoint: &CoordinationProblem,
+    planning: Planning<'_>,
     keep: Option<(Vec<Option<bool>>, Duration)>,
-    config: &PlanConfig,
-    progress: &(dyn Fn(Progress) + Sync),
+    observers: Observers<'_>,
     times: &mut StageTimes,
-) -> Result<(ChosenOrder, (Option<CoordinationSolution>, f64)), PlanError> {
+) -> Result<Ordered, PlanError> {
+    let Planning {
+        setpoint, config, ..
+    } = planning;
+    let progress = observers.progress;
     progress(Progress::Stage(Stage::Heuristic));
     let started = Instant::now();
     let heuristic = match keep {
@@ -556,65 +689,93 @@ fn order_and_bound(
         better.schedule
     });
     times.heuristic = started.elapsed();
-    let (chosen, bound) = std::thread::scope(|scope| {
+    let (ordered, bound) = std::thread::scope(|scope| {
         let beside = heuristic
             .as_ref()
-            .map(|h| scope.spawn(|| timed_bound(fleet, segments, h, config, progress)));
-        let chosen = choose_order(
-            fleet,
-            segments,
-            setpoint,
-            heuristic.as_ref(),
-            keep,
-            config,
-            progress,
-            times,
-        );
+            .map(|h| scope.spawn(|| timed_bound(planning, h, progress)));
+        let ordered = order_and_document(planning, heuristic.as_ref(), keep, observers, times);
         progress(Progress::Stage(Stage::Bound));
-        let bound = match (beside, &chosen) {
+        let bound = match (beside, &ordered) {
             (Some(handle), _) => handle
                 .join()
                 .unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
-            (None, Ok(c)) => timed_bound(fleet, segments, &c.timed, config, progress),
+            (None, Ok((c, _))) => timed_bound(planning, &c.timed, progress),
             (None, Err(_)) => Ok(Default::default()),
         };
-        (chosen, bound)
+        (ordered, bound)
     });
-    let chosen = chosen?;
+    let (chosen, checked) = ordered?;
     let (bound, bound_time) = bound?;
     times.bound = bound_time;
-    Ok((chosen, bound))
+    Ok(Ordered {
+        chosen,
+        checked,
+        bound,
+    })
+}
+
+/// The order (`choose_order`) and its checked document. With an `on_schedule` observer the
+/// heuristic's schedule is synthesised and checked first and handed over before the order is
+/// chosen; the chosen order's document is handed over too when it differs. When the order
+/// keeps the heuristic's timing its document is made once.
+fn order_and_document(
+    planning: Planning<'_>,
+    heuristic: Option<&Assignment>,
+    keep: Option<(Vec<Option<bool>>, Duration)>,
+    observers: Observers<'_>,
+    times: &mut StageTimes,
+) -> Result<(ChosenOrder, CheckedDocument), PlanError> {
+    let profiles = |timed: &Assignment| {
+        (observers.progress)(Progress::Stage(Stage::Profiles));
+        checked_document(planning, timed)
+    };
+    let early = match heuristic.filter(|_| observers.on_schedule.is_some()) {
+        Some(h) => {
+            let checked = profiles(h)?;
+            observers.provisional(&checked, "heuristic");
+            Some(checked)
+        }
+        None => None,
+    };
+    let chosen = choose_order(planning, heuristic, keep, observers.progress, times)?;
+    let checked = match early {
+        Some(checked) if checked.timed == chosen.timed => checked,
+        _ => {
+            let checked = profiles(&chosen.timed)?;
+            observers.provisional(&checked, "order");
+            checked
+        }
+    };
+    Ok((chosen, checked))
 }
 
 /// [`prove_bound`] from `start`, with its wall time.
 fn timed_bound(
-    fleet: &Fleet,
-    segments: &Segmentation,
+    planning: Planning<'_>,
     start: &Assignment,
-    config: &PlanConfig,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<((Option<CoordinationSolution>, f64), Duration), PlanError> {
     let started = Instant::now();
-    let bound = prove_bound(fleet, segments, start, config, progress)?;
+    let bound = prove_bound(planning, start, progress)?;
     Ok((bound, started.elapsed()))
 }
 
-/// Stage bound: the lower-bound program of `config.bound`, solved exactly within the time
+/// Stage bound: the lower-bound program of `config.bound` (the `setpoint` problem's zones
+/// timed by the bound's model, every robot leaving at once), solved exactly within the time
 /// limit from the chosen schedule, and the structural bound (each robot alone, each
 /// shared-core clique) that needs no solve.
 fn prove_bound(
-    fleet: &Fleet,
-    segments: &Segmentation,
+    planning: Planning<'_>,
     timed: &Assignment,
-    config: &PlanConfig,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<(Option<CoordinationSolution>, f64), PlanError> {
+    let config = planning.config;
     let bound_model = match config.bound {
         BoundModel::Ceiling => TimingModel::Ceiling,
         BoundModel::Improved => TimingModel::Improved,
         BoundModel::StructuralOnly => TimingModel::Instantaneous,
     };
-    let problem = CoordinationProblem::new(fleet, segments, bound_model)?;
+    let problem = planning.retimed(bound_model)?;
     let structural = problem.structural_bound();
     progress(Progress::Bound(structural));
     // A schedule as short as the structural bound needs no program to prove it.
@@ -643,15 +804,13 @@ fn prove_bound(
 /// a joined schedule instead); a schedule that fails it is a bug and never returned.
 fn check_own_schedule(
     fleet: &Fleet,
-    plan: &mut Plan,
+    document: &ScheduleDoc,
     config: &PlanConfig,
 ) -> Result<(), PlanError> {
     if !config.self_check {
         return Ok(());
     }
-    let started = Instant::now();
-    let report = check::check(fleet, &plan.schedule, DEFAULT_TIME_STEP);
-    plan.times.check = started.elapsed();
+    let report = check::check(fleet, document, DEFAULT_TIME_STEP);
     if report.is_valid() {
         Ok(())
     } else {
@@ -720,17 +879,19 @@ fn search_order(
 /// first, the MILP if it is not exhausted); for the instantaneous model its order is then timed
 /// with the setpoint windows. With a kept running order (replanning) the setpoint search starts
 /// from it.
-#[allow(clippy::too_many_arguments)]
 fn solve_order(
-    fleet: &Fleet,
-    segments: &Segmentation,
-    setpoint: &CoordinationProblem,
+    planning: Planning<'_>,
     horizon: f64,
     heuristic: Option<&Assignment>,
     keep: Option<(&PartialOrder, Duration)>,
-    config: &PlanConfig,
     on_schedule: &(dyn Fn(f64) + Sync),
 ) -> Result<(CoordinationSolution, Option<OrderSearch>), PlanError> {
+    let Planning {
+        fleet,
+        setpoint,
+        config,
+        ..
+    } = planning;
     if let Some((keep, improve)) = keep.filter(|_| config.model == OrderModel::Setpoint) {
         return search_order(fleet, setpoint, keep, improve, config)
             .map(|(solution, report)| (solution, Some(report)));
@@ -769,8 +930,7 @@ fn solve_order(
     let solution = match config.model {
         OrderModel::Setpoint => setpoint_milp(),
         OrderModel::Instantaneous => {
-            let instantaneous =
-                CoordinationProblem::new(fleet, segments, TimingModel::Instantaneous)?;
+            let instantaneous = planning.retimed(TimingModel::Instantaneous)?;
             let chosen = instantaneous
                 .solve(horizon, heuristic, &config.solver)
                 .map_err(|error| PlanError::Solver {
@@ -798,79 +958,102 @@ const PARALLEL_ROBOTS: usize = 64;
 /// Builds every robot's phases from the boundary times, segment by segment; robots are
 /// independent, so many share the machine's cores.
 fn synthesize_all(
-    fleet: &Fleet,
-    setpoint: &CoordinationProblem,
-    segments: &Segmentation,
+    planning: Planning<'_>,
     a: &Assignment,
 ) -> Result<Vec<RobotScheduleDoc>, PlanError> {
-    let robots: Vec<usize> = (0..fleet.robots.len()).collect();
+    let robots: Vec<usize> = (0..planning.fleet.robots.len()).collect();
     map_on_threads(&robots, cores(), PARALLEL_ROBOTS, |&i| {
-        synthesize_robot(fleet, setpoint, segments, a, i)
+        synthesize_robot(planning, a, i)
     })
     .into_iter()
     .collect()
 }
 
-/// Robot `i`'s phases from the boundary times, segment by segment.
+/// Robot `i`'s phases from the boundary times: a standing start if it has one, each segment
+/// in turn (`append_segment`), then its arrival (`arrival_document`).
 fn synthesize_robot(
-    fleet: &Fleet,
-    setpoint: &CoordinationProblem,
-    segments: &Segmentation,
+    planning: Planning<'_>,
     a: &Assignment,
     i: usize,
 ) -> Result<RobotScheduleDoc, PlanError> {
-    let speeds = setpoint
-        .speeds
-        .as_ref()
-        .expect("the setpoint problem carries boundary speeds");
-    let robot = &fleet.robots[i];
-    let l = &robot.dynamics.limits;
-    let cuts = segments.robots[i].cuts();
-    let windows = setpoint.robots[i].segments();
+    let robot = &planning.fleet.robots[i];
     let mut phases: Vec<Phase> = Vec::new();
-    // A robot that stands at its start first: at rest until it leaves, then its
-    // first segment in what remains of that window.
-    let mut t = setpoint.departure.get(i).copied().unwrap_or(0.0);
-    if t > 0.0 {
+    // A robot that stands at its start first: at rest until it leaves, then its first segment
+    // in what remains of that window.
+    let standing = planning.setpoint.departure.get(i).copied().unwrap_or(0.0);
+    if standing > 0.0 {
         phases.push(Phase {
             t: 0.0,
-            s: cuts[0],
+            s: planning.segments.robots[i].cuts()[0],
             v: 0.0,
             a: 0.0,
         });
     }
-    for (k, w) in windows.iter().enumerate() {
-        // Solver tolerances: keep each duration inside its window.
-        let raw = a.times[i][k + 1] - a.times[i][k];
-        let standing = if k == 0 { t } else { 0.0 };
-        let duration = raw.max(w.min).min(w.max.unwrap_or(f64::INFINITY)) - standing;
-        let profile = synthesize(
-            cuts[k + 1] - cuts[k],
-            speeds[i][k],
-            speeds[i][k + 1],
-            duration,
-            l,
-        )
-        .map_err(|error| PlanError::Synthesis {
-            robot: robot.body.id.clone(),
-            segment: k,
-            error,
-        })?;
-        for p in profile.phases {
-            let phase = Phase {
-                t: t + p.t,
-                s: cuts[k] + p.s,
-                v: p.v,
-                a: p.a,
-            };
-            // Merge with the previous phase when the acceleration does not change.
-            if phases.last().is_some_and(|last| last.a == phase.a) {
-                continue;
-            }
-            phases.push(phase);
-        }
-        t += profile.duration;
+    let mut t = standing;
+    for k in 0..planning.setpoint.robots[i].segments().len() {
+        let stood = if k == 0 { standing } else { 0.0 };
+        t += append_segment(planning, a, (i, k), t, stood, &mut phases)?;
     }
+    arrival_document(robot, phases, t)
+}
+
+/// Appends the phases of robot `i`'s segment `k` (`(i, k)`), entered at time `t` after
+/// standing `stood` of its window, to `phases`, merging phases of equal acceleration; its
+/// duration.
+fn append_segment(
+    planning: Planning<'_>,
+    a: &Assignment,
+    (i, k): (usize, usize),
+    t: f64,
+    stood: f64,
+    phases: &mut Vec<Phase>,
+) -> Result<f64, PlanError> {
+    let speeds = planning
+        .setpoint
+        .speeds
+        .as_ref()
+        .expect("the setpoint problem carries boundary speeds");
+    let robot = &planning.fleet.robots[i];
+    let cuts = planning.segments.robots[i].cuts();
+    let w = planning.setpoint.robots[i].segments()[k];
+    // Solver tolerances: keep each duration inside its window.
+    let raw = a.times[i][k + 1] - a.times[i][k];
+    let duration = raw.max(w.min).min(w.max.unwrap_or(f64::INFINITY)) - stood;
+    let profile = synthesize(
+        cuts[k + 1] - cuts[k],
+        speeds[i][k],
+        speeds[i][k + 1],
+        duration,
+        &robot.dynamics.limits,
+    )
+    .map_err(|error| PlanError::Synthesis {
+        robot: robot.body.id.clone(),
+        segment: k,
+        error,
+    })?;
+    for p in profile.phases {
+        let phase = Phase {
+            t: t + p.t,
+            s: cuts[k] + p.s,
+            v: p.v,
+            a: p.a,
+        };
+        // Merge with the previous phase when the acceleration does not change.
+        if phases.last().is_some_and(|last| last.a == phase.a) {
+            continue;
+        }
+        phases.push(phase);
+    }
+    Ok(profile.duration)
+}
+
+/// `robot`'s schedule entry: `phases` closed by its arrival at rest at time `t`, validated as
+/// a profile of its path, limits and start speed.
+fn arrival_document(
+    robot: &Robot,
+    mut phases: Vec<Phase>,
+    t: f64,
+) -> Result<RobotScheduleDoc, PlanError> {
     let length = robot.body.path.length();
     phases.push(Phase {
         t,
@@ -878,6 +1061,7 @@ fn synthesize_robot(
         v: 0.0,
         a: 0.0,
     });
+    let l = &robot.dynamics.limits;
     let phases = Profile::starting_at_speed(phases, length, Some(l), robot.start_speed)
         .map_err(|error| PlanError::Profile {
             robot: robot.body.id.clone(),

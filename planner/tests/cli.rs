@@ -156,3 +156,56 @@ fn replay_writes_a_page_and_names_what_it_cannot_use() {
     let err = text(&out.stderr);
     assert!(err.contains("neither a kinofleet schedule"), "{err}");
 }
+
+/// `plan -o` writes the heuristic's checked schedule before it proves the bound, whole (by
+/// rename): a planner stopped during a long order search still leaves a schedule that `check`
+/// accepts, marked provisional. hub16 searches its order for the whole time limit.
+#[test]
+fn plan_stopped_during_the_search_leaves_a_checked_schedule() {
+    let schedule = scratch("hub16.schedule.json");
+    let _ = std::fs::remove_file(&schedule);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_kinofleet-planner"))
+        .args(["plan", &scenario("hub16"), "--time-limit", "300", "-o"])
+        .arg(&schedule)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("the binary runs");
+    // Watchdog, not a timing assertion: the file is awaited for as long as a slow machine needs.
+    let watchdog = std::time::Instant::now() + std::time::Duration::from_secs(240);
+    while !schedule.exists() {
+        assert!(std::time::Instant::now() < watchdog, "no schedule written");
+        assert_eq!(
+            child.try_wait().expect("status"),
+            None,
+            "planner ended early"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    assert_eq!(
+        child.try_wait().expect("status"),
+        None,
+        "the planner should still be searching"
+    );
+    child.kill().expect("kill");
+    let _ = child.wait();
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&schedule).expect("read")).expect("json");
+    assert_eq!(doc["stats"]["provisional"], serde_json::json!(true));
+    assert!(
+        doc.get("lower_bound")
+            .is_none_or(serde_json::Value::is_null)
+    );
+    let ok = planner(&[
+        "check",
+        &scenario("hub16"),
+        schedule.to_str().expect("utf8"),
+    ]);
+    assert_eq!(ok.status.code(), Some(0), "{}", text(&ok.stdout));
+    let leftovers: Vec<_> = std::fs::read_dir(schedule.parent().expect("dir"))
+        .expect("dir")
+        .filter_map(Result::ok)
+        .filter(|e| e.file_name().to_string_lossy().contains(".partial"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}

@@ -6,12 +6,14 @@ mod common;
 
 use common::{all_scenarios, scenario};
 use kinofleet_planner::check::{DEFAULT_TIME_STEP, Violation, check};
-use kinofleet_planner::coordination::ProblemError;
 use kinofleet_planner::coordination::lp::SolveStatus;
+use kinofleet_planner::coordination::{CoordinationProblem, ProblemError, TimingModel};
 use kinofleet_planner::schedule::{
-    BoundModel, OrderModel, Plan, PlanConfig, PlanError, Progress, Stage, plan,
+    BoundModel, OrderModel, Plan, PlanConfig, PlanError, Progress, Stage, plan, plan_anytime,
 };
+use kinofleet_planner::segments::Segmentation;
 use kinofleet_planner::zones::Other;
+use kinofleet_planner::zones::{ZoneConfig, compute_zones};
 use kinofleet_shared::Fleet;
 use kinofleet_shared::document::{Phase, ScheduleDoc};
 use kinofleet_shared::profile::Profile;
@@ -550,8 +552,8 @@ fn progress_reports_ever_shorter_schedules_and_valid_bounds() {
                 Stage::Zones,
                 Stage::Heuristic,
                 Stage::Order,
-                Stage::Bound,
-                Stage::Profiles
+                Stage::Profiles,
+                Stage::Bound
             ],
             "{name}"
         );
@@ -581,4 +583,65 @@ fn progress_reports_ever_shorter_schedules_and_valid_bounds() {
             p.lower_bound
         );
     }
+}
+
+/// Every provisional document an anytime plan hands out passed the independent check on its
+/// own, says it is provisional and claims no bound: the heuristic's first, then the chosen
+/// order's where that differs; the last is the final schedule's motion. Where the heuristic is
+/// already optimal (warehouse24) its document is the only one and becomes the final.
+#[test]
+fn anytime_documents_are_checked_and_the_last_is_the_final_motion() {
+    for (name, expected) in [("cross12", 2), ("warehouse24", 1), ("obstacles4", 2)] {
+        let fleet = scenario(name);
+        let documents = std::sync::Mutex::new(Vec::new());
+        let p = plan_anytime(&fleet, &config(), &|_| {}, &|doc: &ScheduleDoc| {
+            documents.lock().expect("lock").push(doc.clone());
+        })
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+        let documents = documents.into_inner().expect("lock");
+        assert_eq!(documents.len(), expected, "{name}");
+        for doc in &documents {
+            let report = check(&fleet, doc, DEFAULT_TIME_STEP);
+            assert!(report.is_valid(), "{name}: {:?}", report.violations);
+            assert_eq!(doc.lower_bound, None, "{name}");
+            let stats = doc.stats.as_ref().expect("stats");
+            assert_eq!(stats["provisional"], json!(true), "{name}");
+        }
+        let first = documents.first().expect("a document");
+        let heuristic = p.heuristic_makespan.expect("a heuristic ran");
+        assert!((first.makespan - heuristic).abs() < 1e-6, "{name}");
+        let last = documents.last().expect("a document");
+        assert_eq!(last.robots, p.schedule.robots, "{name}");
+        assert!(p.schedule.lower_bound.is_some(), "{name}");
+        assert_eq!(
+            p.schedule.stats.as_ref().expect("stats").get("provisional"),
+            None
+        );
+    }
+}
+
+/// The lower-bound problem is the setpoint problem retimed (its zones' decisions and cliques
+/// kept): it must be exactly the problem built for the bound's model from scratch, on every
+/// bundled scenario and every lower-bound model.
+#[test]
+fn retimed_problem_equals_the_one_built_for_its_model() {
+    let mut cliques = 0;
+    for (name, fleet) in all_scenarios() {
+        let zones = compute_zones(&fleet, &ZoneConfig::default());
+        let segments = Segmentation::new(&fleet, &zones);
+        let setpoint = CoordinationProblem::new(&fleet, &segments, TimingModel::Setpoint)
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        for model in [
+            TimingModel::Ceiling,
+            TimingModel::Improved,
+            TimingModel::Instantaneous,
+        ] {
+            let built = CoordinationProblem::new(&fleet, &segments, model).expect("builds");
+            let retimed = setpoint.retimed(&fleet, &segments, model).expect("retimes");
+            assert!(retimed == built, "{name}, {}", model.name());
+            cliques += built.cliques.len();
+        }
+    }
+    // The comparison covers the cliques and their changeovers too.
+    assert!(cliques > 0);
 }

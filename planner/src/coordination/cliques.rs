@@ -3,6 +3,7 @@
 //! solve and valid machine cuts for the MILP.
 
 use super::{CoordinationProblem, PairZone};
+use crate::parallel::{cores, map_on_threads};
 use crate::segments::SegmentRange;
 use std::collections::HashMap;
 
@@ -279,17 +280,18 @@ impl ZonesOnRobot {
 /// A pair zone as (zone index, range on the lower robot, range on the higher robot).
 type PairZoneRanges = (usize, SegmentRange, SegmentRange);
 
+/// The zones of each robot pair `(lower, higher)`.
+type ZonesByPair = HashMap<(usize, usize), Vec<PairZoneRanges>>;
+
+/// Pair zones with the clique a seed zone grows into, before duplicates are dropped.
+const PARALLEL_SEEDS: usize = 4096;
+
 /// Greedy detection of core cliques: from every pair zone, add robots while every new pair has
 /// a zone whose intervals overlap the current cores (which then shrink to the overlap).
-/// Cliques of at least three robots are kept, each robot set once.
+/// Cliques of at least three robots are kept, each robot set once (the first seed's, in zone
+/// order). Seeds grow on every core; the result does not depend on how many.
 pub(super) fn find_core_cliques(pairs: &[PairZone], robots: usize) -> Vec<CoreClique> {
-    let intersect = |x: SegmentRange, y: SegmentRange| {
-        let first = x.first.max(y.first);
-        let last = x.last.min(y.last);
-        (first <= last).then_some(SegmentRange { first, last })
-    };
-    // zones of each robot pair: (zone index, range on the lower robot, range on the higher)
-    let mut by_pair: HashMap<(usize, usize), Vec<PairZoneRanges>> = HashMap::new();
+    let mut by_pair: ZonesByPair = HashMap::new();
     for (z, pz) in pairs.iter().enumerate() {
         by_pair
             .entry((pz.a, pz.b))
@@ -297,90 +299,110 @@ pub(super) fn find_core_cliques(pairs: &[PairZone], robots: usize) -> Vec<CoreCl
             .push((z, pz.on_a, pz.on_b));
     }
     let on_robot = ZonesOnRobot::of(pairs, robots);
+    let grown = map_on_threads(pairs, cores(), PARALLEL_SEEDS, |seed| {
+        grow_clique(seed, &by_pair, &on_robot)
+    });
     let mut seen = std::collections::HashSet::new();
-    let mut cliques = Vec::new();
-    for seed in pairs {
-        let mut members = vec![(seed.a, seed.on_a), (seed.b, seed.on_b)];
-        // A robot joins only with zones overlapping both seed cores (the cores only shrink),
-        // so no other robot needs looking at.
-        let near_b = on_robot[seed.b].others_overlapping(seed.on_b);
-        let candidates: Vec<usize> = on_robot[seed.a]
-            .others_overlapping(seed.on_a)
-            .into_iter()
-            .filter(|k| near_b.binary_search(k).is_ok())
-            .collect();
-        for k in candidates {
-            if members.iter().any(|(r, _)| *r == k) {
-                continue;
-            }
-            // every member must share a zone with k overlapping both current cores
-            let mut shrunk = members.clone();
-            let mut core_k: Option<SegmentRange> = None;
-            let mut ok = true;
-            for (r, core_r) in shrunk.iter_mut() {
-                let key = ((*r).min(k), (*r).max(k));
-                let found = by_pair.get(&key).and_then(|zs| {
-                    zs.iter().find_map(|&(_, lo, hi)| {
-                        let (on_r, on_k) = if *r < k { (lo, hi) } else { (hi, lo) };
-                        let new_r = intersect(*core_r, on_r)?;
-                        let new_k = match core_k {
-                            Some(c) => intersect(c, on_k)?,
-                            None => on_k,
-                        };
-                        Some((new_r, new_k))
-                    })
-                });
-                match found {
-                    Some((new_r, new_k)) => {
-                        *core_r = new_r;
-                        core_k = Some(new_k);
-                    }
-                    None => {
-                        ok = false;
-                        break;
-                    }
+    let unique: Vec<Vec<(usize, SegmentRange)>> = grown
+        .into_iter()
+        .flatten()
+        .filter(|members| seen.insert(members.iter().map(|(r, _)| *r).collect::<Vec<_>>()))
+        .collect();
+    map_on_threads(&unique, cores(), PARALLEL_SEEDS, |members| {
+        complete_clique(members, &by_pair)
+    })
+    .into_iter()
+    .flatten()
+    .collect()
+}
+
+/// The members (robot and core, by robot) `seed` grows into, if at least three.
+fn grow_clique(
+    seed: &PairZone,
+    by_pair: &ZonesByPair,
+    on_robot: &[ZonesOnRobot],
+) -> Option<Vec<(usize, SegmentRange)>> {
+    let intersect = |x: SegmentRange, y: SegmentRange| {
+        let first = x.first.max(y.first);
+        let last = x.last.min(y.last);
+        (first <= last).then_some(SegmentRange { first, last })
+    };
+    let mut members = vec![(seed.a, seed.on_a), (seed.b, seed.on_b)];
+    // A robot joins only with zones overlapping both seed cores (the cores only shrink), so no
+    // other robot needs looking at.
+    let near_b = on_robot[seed.b].others_overlapping(seed.on_b);
+    let candidates: Vec<usize> = on_robot[seed.a]
+        .others_overlapping(seed.on_a)
+        .into_iter()
+        .filter(|k| near_b.binary_search(k).is_ok())
+        .collect();
+    for k in candidates {
+        if members.iter().any(|(r, _)| *r == k) {
+            continue;
+        }
+        // every member must share a zone with k overlapping both current cores
+        let mut shrunk = members.clone();
+        let mut core_k: Option<SegmentRange> = None;
+        let mut ok = true;
+        for (r, core_r) in shrunk.iter_mut() {
+            let key = ((*r).min(k), (*r).max(k));
+            let found = by_pair.get(&key).and_then(|zs| {
+                zs.iter().find_map(|&(_, lo, hi)| {
+                    let (on_r, on_k) = if *r < k { (lo, hi) } else { (hi, lo) };
+                    let new_r = intersect(*core_r, on_r)?;
+                    let new_k = match core_k {
+                        Some(c) => intersect(c, on_k)?,
+                        None => on_k,
+                    };
+                    Some((new_r, new_k))
+                })
+            });
+            match found {
+                Some((new_r, new_k)) => {
+                    *core_r = new_r;
+                    core_k = Some(new_k);
+                }
+                None => {
+                    ok = false;
+                    break;
                 }
             }
-            if let (true, Some(c)) = (ok, core_k) {
-                shrunk.push((k, c));
-                members = shrunk;
-            }
         }
-        if members.len() < 3 {
-            continue;
-        }
-        members.sort_by_key(|(r, _)| *r);
-        let key: Vec<usize> = members.iter().map(|(r, _)| *r).collect();
-        if !seen.insert(key) {
-            continue;
-        }
-        // the zone of each member pair whose box holds both (final) cores
-        let n = members.len();
-        let mut zone_of = vec![vec![None; n]; n];
-        let mut complete = true;
-        for x in 0..n {
-            for y in x + 1..n {
-                let ((rx, cx), (ry, cy)) = (members[x], members[y]);
-                let holds = |outer: SegmentRange, inner: SegmentRange| {
-                    outer.first <= inner.first && inner.last <= outer.last
-                };
-                zone_of[x][y] = by_pair.get(&(rx, ry)).and_then(|zs| {
-                    zs.iter()
-                        .find(|&&(_, on_x, on_y)| holds(on_x, cx) && holds(on_y, cy))
-                        .map(|&(z, _, _)| z)
-                });
-                complete &= zone_of[x][y].is_some();
-            }
-        }
-        if complete {
-            cliques.push(CoreClique {
-                members,
-                zone_of,
-                changeover: Vec::new(),
-            });
+        if let (true, Some(c)) = (ok, core_k) {
+            shrunk.push((k, c));
+            members = shrunk;
         }
     }
-    cliques
+    if members.len() < 3 {
+        return None;
+    }
+    members.sort_by_key(|(r, _)| *r);
+    Some(members)
+}
+
+/// The clique of `members` (by robot) with the zone of each member pair whose box holds both
+/// (final) cores; `None` if a pair has no such zone.
+fn complete_clique(members: &[(usize, SegmentRange)], by_pair: &ZonesByPair) -> Option<CoreClique> {
+    let holds = |outer: SegmentRange, inner: SegmentRange| {
+        outer.first <= inner.first && inner.last <= outer.last
+    };
+    let n = members.len();
+    let mut zone_of = vec![vec![None; n]; n];
+    for x in 0..n {
+        for y in x + 1..n {
+            let ((rx, cx), (ry, cy)) = (members[x], members[y]);
+            zone_of[x][y] = Some(by_pair.get(&(rx, ry)).and_then(|zs| {
+                zs.iter()
+                    .find(|&&(_, on_x, on_y)| holds(on_x, cx) && holds(on_y, cy))
+                    .map(|&(z, _, _)| z)
+            })?);
+        }
+    }
+    Some(CoreClique {
+        members: members.to_vec(),
+        zone_of,
+        changeover: Vec::new(),
+    })
 }
 
 #[cfg(test)]

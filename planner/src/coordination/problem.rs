@@ -11,6 +11,7 @@ use super::CoreClique;
 use super::cliques::find_core_cliques;
 use super::lp::SolveError;
 use super::precedence;
+use crate::parallel::{cores, map_on_threads};
 use crate::segments::{ForcedOrder, SegmentRange, Segmentation};
 use crate::timing::{
     Limits, MaxTime, ceiling_time, max_boundary_speeds, min_time, ready_to_stop_speeds,
@@ -306,7 +307,7 @@ pub enum ProblemError {
 
 /// A coordination problem: segment windows, zones, and (for the setpoint model) the boundary
 /// speeds the profiles must meet.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct CoordinationProblem {
     /// The timing model.
     pub model: TimingModel,
@@ -334,6 +335,167 @@ pub struct RemainderStarts {
     /// Per robot, how long it must stand at its start before it may leave, s: a robot still
     /// braking to its rest at the switch.
     pub departure: Vec<f64>,
+}
+
+/// Every robot's segment windows in `model`, and its largest boundary speeds; a robot that
+/// cannot stop from its start speed within its path is an error.
+fn robot_timings(
+    fleet: &Fleet,
+    segments: &Segmentation,
+    model: TimingModel,
+    starts: &RemainderStarts,
+) -> Result<(Vec<RobotTiming>, Vec<Vec<f64>>), ProblemError> {
+    let robots: Vec<usize> = (0..fleet.robots.len()).collect();
+    map_on_threads(&robots, cores(), PARALLEL_ROBOTS, |&i| {
+        robot_timing(fleet, segments, model, starts, i)
+    })
+    .into_iter()
+    .collect::<Result<Vec<_>, _>>()
+    .map(|timed| timed.into_iter().unzip())
+}
+
+/// Robots per thread task when timing a fleet's robots.
+const PARALLEL_ROBOTS: usize = 64;
+
+/// Robot `i`'s segment windows in `model` and its largest boundary speeds.
+fn robot_timing(
+    fleet: &Fleet,
+    segments: &Segmentation,
+    model: TimingModel,
+    starts: &RemainderStarts,
+    i: usize,
+) -> Result<(RobotTiming, Vec<f64>), ProblemError> {
+    let robot = &fleet.robots[i];
+    let segs = &segments.robots[i];
+    let l = &robot.dynamics.limits;
+    let cuts = segs.cuts();
+    let largest = max_boundary_speeds(cuts, l, robot.start_speed);
+    if largest[0] < robot.start_speed - 1e-9 {
+        return Err(ProblemError::CannotStop {
+            robot: robot.body.id.clone(),
+            speed: robot.start_speed,
+            length: robot.body.path.length(),
+        });
+    }
+    let v = if model == TimingModel::Setpoint && starts.ready_to_stop.get(i) == Some(&true) {
+        ready_to_stop_speeds(cuts, l, robot.start_speed)
+    } else {
+        largest
+    };
+    let length = robot.body.path.length();
+    let n = segs.count();
+    // The ceiling models assume a start at rest; a moving start keeps only the always-valid
+    // v_max bound.
+    let moving = robot.start_speed > 0.0;
+    let instantaneous = |len: f64| SegmentWindow {
+        min: len / l.v_max,
+        max: None,
+    };
+    let mut windows: Vec<SegmentWindow> = (0..n)
+        .map(|k| {
+            let len = segs.length(k);
+            match model {
+                // The passes make every segment feasible; fall back to the instantaneous
+                // window only if rounding says otherwise.
+                TimingModel::Setpoint => {
+                    traversal_times(len, v[k], v[k + 1], l).map_or(instantaneous(len), |t| {
+                        SegmentWindow {
+                            min: t.min,
+                            max: match t.max {
+                                MaxTime::Finite(m) => Some(m),
+                                MaxTime::Unbounded => None,
+                            },
+                        }
+                    })
+                }
+                TimingModel::Instantaneous => instantaneous(len),
+                TimingModel::Improved | TimingModel::Ceiling if moving => instantaneous(len),
+                TimingModel::Improved => SegmentWindow {
+                    min: improved_time(len, k == 0, k + 1 == n, l),
+                    max: None,
+                },
+                TimingModel::Ceiling => SegmentWindow {
+                    min: ceiling_time(cuts[k], cuts[k + 1], length, l),
+                    max: None,
+                },
+            }
+        })
+        .collect();
+    if let (Some(&delay), Some(first)) = (starts.departure.get(i), windows.first_mut()) {
+        first.min += delay;
+        first.max = first.max.map(|m| m + delay);
+    }
+    Ok((RobotTiming::new(windows), v))
+}
+
+/// The fleet's zones as ordering decisions: robot-robot zones and zones with moving obstacles
+/// (with the obstacle's occupancy window), each knowing the first zone of its region. A zone
+/// whose start/goal rules contradict each other is an error naming both parties.
+fn zone_decisions(
+    fleet: &Fleet,
+    segments: &Segmentation,
+) -> Result<(Vec<PairZone>, Vec<ObstacleZone>), ProblemError> {
+    let id = |i: usize| fleet.robots[i].body.id.clone();
+    let mut pairs = Vec::new();
+    let mut obstacles = Vec::new();
+    // The first pair (obstacle) zone of each region, by (robot, other, region).
+    let mut leads: HashMap<(usize, Other, u32), usize> = HashMap::new();
+    for (zone, span) in segments.spans.iter().enumerate() {
+        let z = &span.zone;
+        if span.order == ForcedOrder::Contradictory {
+            let other = match z.other {
+                Other::Robot(j) => id(j),
+                Other::Obstacle(k) => fleet.moving_obstacles[k].body.id.clone(),
+            };
+            return Err(ProblemError::Contradictory {
+                a: id(z.robot),
+                b: other,
+                reason: "rest poses of both (a start or goal each) that each force the other to wait",
+            });
+        }
+        let next = match z.other {
+            Other::Robot(_) => pairs.len(),
+            Other::Obstacle(_) => obstacles.len(),
+        };
+        let lead = *leads.entry((z.robot, z.other, z.region)).or_insert(next);
+        match (z.other, span.on_other) {
+            (Other::Robot(b), Some(on_b)) => pairs.push(PairZone {
+                zone,
+                a: z.robot,
+                on_a: span.on_robot,
+                b,
+                on_b,
+                order: span.order,
+                lead,
+            }),
+            (Other::Obstacle(k), _) => {
+                let profile = &fleet.moving_obstacles[k].profile;
+                let length = fleet.moving_obstacles[k].body.path.length();
+                let enters = if z.on_other.start <= 0.0 {
+                    0.0
+                } else {
+                    profile.time_reaching(z.on_other.start)
+                };
+                let leaves = if z.on_other.end >= length {
+                    f64::INFINITY
+                } else {
+                    profile.time_leaving(z.on_other.end)
+                };
+                obstacles.push(ObstacleZone {
+                    zone,
+                    robot: z.robot,
+                    obstacle: k,
+                    on_robot: span.on_robot,
+                    enters,
+                    leaves,
+                    order: span.order,
+                    lead,
+                });
+            }
+            (Other::Robot(_), None) => unreachable!("robot zones always have segment ranges"),
+        }
+    }
+    Ok((pairs, obstacles))
 }
 
 /// Segment time of the paper's improved model, kept valid on short first/last segments.
@@ -386,149 +548,44 @@ impl CoordinationProblem {
         model: TimingModel,
         starts: &RemainderStarts,
     ) -> Result<CoordinationProblem, ProblemError> {
-        let ready = &starts.ready_to_stop;
-        let mut speeds = Vec::new();
-        for (robot, segs) in fleet.robots.iter().zip(&segments.robots) {
-            let v = max_boundary_speeds(segs.cuts(), &robot.dynamics.limits, robot.start_speed);
-            if v[0] < robot.start_speed - 1e-9 {
-                return Err(ProblemError::CannotStop {
-                    robot: robot.body.id.clone(),
-                    speed: robot.start_speed,
-                    length: robot.body.path.length(),
-                });
-            }
-        }
-        let robots = fleet
-            .robots
-            .iter()
-            .zip(&segments.robots)
-            .enumerate()
-            .map(|(i, (robot, segs))| {
-                let l = &robot.dynamics.limits;
-                let cuts = segs.cuts();
-                let length = robot.body.path.length();
-                let n = segs.count();
-                let v = if model == TimingModel::Setpoint && ready.get(i) == Some(&true) {
-                    ready_to_stop_speeds(cuts, l, robot.start_speed)
-                } else {
-                    max_boundary_speeds(cuts, l, robot.start_speed)
-                };
-                // The ceiling models assume a start at rest; a moving start keeps only the
-                // always-valid v_max bound.
-                let moving = robot.start_speed > 0.0;
-                let windows = (0..n)
-                    .map(|k| {
-                        let len = segs.length(k);
-                        match model {
-                            TimingModel::Setpoint => {
-                                // The passes make every segment feasible; fall back to the
-                                // instantaneous window only if rounding says otherwise.
-                                traversal_times(len, v[k], v[k + 1], l).map_or(
-                                    SegmentWindow {
-                                        min: len / l.v_max,
-                                        max: None,
-                                    },
-                                    |t| SegmentWindow {
-                                        min: t.min,
-                                        max: match t.max {
-                                            MaxTime::Finite(m) => Some(m),
-                                            MaxTime::Unbounded => None,
-                                        },
-                                    },
-                                )
-                            }
-                            TimingModel::Instantaneous => SegmentWindow {
-                                min: len / l.v_max,
-                                max: None,
-                            },
-                            TimingModel::Improved | TimingModel::Ceiling if moving => {
-                                SegmentWindow {
-                                    min: len / l.v_max,
-                                    max: None,
-                                }
-                            }
-                            TimingModel::Improved => SegmentWindow {
-                                min: improved_time(len, k == 0, k + 1 == n, l),
-                                max: None,
-                            },
-                            TimingModel::Ceiling => SegmentWindow {
-                                min: ceiling_time(cuts[k], cuts[k + 1], length, l),
-                                max: None,
-                            },
-                        }
-                    })
-                    .collect();
-                speeds.push(v);
-                let mut windows: Vec<SegmentWindow> = windows;
-                if let (Some(&delay), Some(first)) = (starts.departure.get(i), windows.first_mut())
-                {
-                    first.min += delay;
-                    first.max = first.max.map(|m| m + delay);
-                }
-                RobotTiming::new(windows)
-            })
-            .collect();
-        let id = |i: usize| fleet.robots[i].body.id.clone();
-        let mut pairs = Vec::new();
-        let mut obstacles = Vec::new();
-        // The first pair (obstacle) zone of each region, by (robot, other, region).
-        let mut leads: HashMap<(usize, Other, u32), usize> = HashMap::new();
-        for (zone, span) in segments.spans.iter().enumerate() {
-            let z = &span.zone;
-            if span.order == ForcedOrder::Contradictory {
-                let other = match z.other {
-                    Other::Robot(j) => id(j),
-                    Other::Obstacle(k) => fleet.moving_obstacles[k].body.id.clone(),
-                };
-                return Err(ProblemError::Contradictory {
-                    a: id(z.robot),
-                    b: other,
-                    reason: "rest poses of both (a start or goal each) that each force the other to wait",
-                });
-            }
-            let next = match z.other {
-                Other::Robot(_) => pairs.len(),
-                Other::Obstacle(_) => obstacles.len(),
-            };
-            let lead = *leads.entry((z.robot, z.other, z.region)).or_insert(next);
-            match (z.other, span.on_other) {
-                (Other::Robot(b), Some(on_b)) => pairs.push(PairZone {
-                    zone,
-                    a: z.robot,
-                    on_a: span.on_robot,
-                    b,
-                    on_b,
-                    order: span.order,
-                    lead,
-                }),
-                (Other::Obstacle(k), _) => {
-                    let profile = &fleet.moving_obstacles[k].profile;
-                    let length = fleet.moving_obstacles[k].body.path.length();
-                    let enters = if z.on_other.start <= 0.0 {
-                        0.0
-                    } else {
-                        profile.time_reaching(z.on_other.start)
-                    };
-                    let leaves = if z.on_other.end >= length {
-                        f64::INFINITY
-                    } else {
-                        profile.time_leaving(z.on_other.end)
-                    };
-                    obstacles.push(ObstacleZone {
-                        zone,
-                        robot: z.robot,
-                        obstacle: k,
-                        on_robot: span.on_robot,
-                        enters,
-                        leaves,
-                        order: span.order,
-                        lead,
-                    });
-                }
-                (Other::Robot(_), None) => unreachable!("robot zones always have segment ranges"),
-            }
-        }
-        let problem = CoordinationProblem {
+        let timings = robot_timings(fleet, segments, model, starts)?;
+        let (pairs, obstacles) = zone_decisions(fleet, segments)?;
+        let problem = CoordinationProblem::assemble(model, timings, starts, pairs, obstacles);
+        Ok(problem.with_core_cliques())
+    }
+
+    /// This problem's zones, decisions and core cliques timed by `model` instead, every robot
+    /// leaving at once (`fleet` and `segments` are those it was built from): what
+    /// [`CoordinationProblem::new`] gives, without finding the zones' decisions and cliques
+    /// again, which depend on the segments alone.
+    ///
+    /// When to use: the lower-bound problem beside the setpoint one; on a large fleet the
+    /// cliques are most of a problem's construction.
+    pub fn retimed(
+        &self,
+        fleet: &Fleet,
+        segments: &Segmentation,
+        model: TimingModel,
+    ) -> Result<CoordinationProblem, ProblemError> {
+        let starts = RemainderStarts::default();
+        let timings = robot_timings(fleet, segments, model, &starts)?;
+        let (pairs, obstacles) = (self.pairs.clone(), self.obstacles.clone());
+        let mut problem = CoordinationProblem::assemble(model, timings, &starts, pairs, obstacles);
+        problem.cliques = self.cliques.clone();
+        problem.fill_changeovers();
+        Ok(problem)
+    }
+
+    /// A problem of `model` from its robots' timings and boundary speeds and its zones, with
+    /// no cliques yet.
+    fn assemble(
+        model: TimingModel,
+        (robots, speeds): (Vec<RobotTiming>, Vec<Vec<f64>>),
+        starts: &RemainderStarts,
+        pairs: Vec<PairZone>,
+        obstacles: Vec<ObstacleZone>,
+    ) -> CoordinationProblem {
+        CoordinationProblem {
             model,
             robots,
             departure: starts.departure.clone(),
@@ -536,8 +593,7 @@ impl CoordinationProblem {
             cliques: Vec::new(),
             pairs,
             obstacles,
-        };
-        Ok(problem.with_core_cliques())
+        }
     }
 
     /// This problem with the core cliques of its pair zones and their changeovers

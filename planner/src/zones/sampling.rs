@@ -71,8 +71,6 @@ pub struct CellRun {
     /// Where a curved run's cells start in [`CurvedCells`], or where a straight run's
     /// reference footprint is in [`SampledBody::references`].
     slot: usize,
-    /// A straight run's speed factor, the same for all its cells.
-    speed_factor: f64,
 }
 
 /// How the footprint moves over a straight run: at arc length `s` it is the footprint of
@@ -84,6 +82,8 @@ pub struct Straight {
     pub reference: usize,
     /// Unit direction of travel.
     pub direction: [f64; 2],
+    /// The largest speed factor of the run's cells (their curvature bound, 1 on a line).
+    pub speed_factor: f64,
 }
 
 /// What is kept of each cell off the straight pieces, by slot.
@@ -170,7 +170,7 @@ impl PlacedSamples {
 
     /// The vertices of sample `i`.
     fn vertices(&self, i: usize) -> &[[f64; 2]] {
-        &self.vertices[i * self.faces_per_sample..(i + 1) * self.faces_per_sample]
+        self.faces(i).vertices
     }
 }
 
@@ -263,9 +263,9 @@ impl<'a> SampledBody<'a> {
             straight: Some(Straight {
                 reference: first,
                 direction,
+                speed_factor: 1.0 + path.max_abs_curvature(lo, hi) * radius,
             }),
             slot,
-            speed_factor: 1.0 + path.max_abs_curvature(lo, hi) * radius,
         });
         last + 1
     }
@@ -302,7 +302,6 @@ impl<'a> SampledBody<'a> {
                 aabb: b,
                 straight: None,
                 slot: self.curved.sag.len() - 1,
-                speed_factor: 0.0,
             }),
         }
     }
@@ -408,7 +407,7 @@ impl<'a> SampledBody<'a> {
             .iter()
             .take_while(|r| r.first <= last)
             .map(|run| match run.straight {
-                Some(_) => run.speed_factor,
+                Some(line) => line.speed_factor,
                 None => self.curved.speed_factor.max(
                     Self::curved_slot(run, first.max(run.first)),
                     Self::curved_slot(run, last.min(run.last)),
