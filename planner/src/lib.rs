@@ -11,7 +11,7 @@
 //! - [`schedule`]: planning end to end into a schedule document.
 //! - [`check`]: the independent schedule validator.
 //! - [`replay`]: a schedule or a trace as a self-contained, animated HTML page.
-//! - [`parallel`]: work shared out between the cores.
+//! - [`parallel`]: work shared out between the cores; [`index_hash`]: fast maps over indices.
 //! - [`svg`], [`report`], [`bench`](mod@bench), [`synthetic`]: pictures, reports, benchmarks, test fleets.
 #![forbid(unsafe_code)]
 
@@ -19,6 +19,7 @@ pub mod bench;
 pub mod check;
 pub mod coordination;
 pub mod gates;
+pub mod index_hash;
 pub mod parallel;
 pub mod replan;
 pub mod replay;

@@ -4,6 +4,7 @@
 //! When to use: after [`crate::zones::compute_zones`], to build the MILP's time variables
 //! (one per segment boundary) and its ordering constraints (one binary per zone).
 
+use crate::index_hash::IndexMap;
 use crate::zones::{Interval, Other, Zone, ZoneSet};
 use kinofleet_shared::Fleet;
 
@@ -170,8 +171,7 @@ impl Segmentation {
 /// A region no rule decides goes to the one party committed into it
 /// ([`Segmentation::committed`]).
 fn with_region_orders(mut spans: Vec<ZoneSpan>, committed: &[f64]) -> Vec<ZoneSpan> {
-    let mut by_region: std::collections::HashMap<(usize, Other, u32), ForcedOrder> =
-        std::collections::HashMap::new();
+    let mut by_region: IndexMap<(usize, Other, u32), ForcedOrder> = IndexMap::default();
     for span in &spans {
         let z = &span.zone;
         let order = by_region
@@ -185,8 +185,7 @@ fn with_region_orders(mut spans: Vec<ZoneSpan>, committed: &[f64]) -> Vec<ZoneSp
         };
     }
     let of = |i: usize| committed.get(i).copied().unwrap_or(0.0);
-    let mut commitments: std::collections::HashMap<(usize, Other, u32), (bool, bool)> =
-        std::collections::HashMap::new();
+    let mut commitments: IndexMap<(usize, Other, u32), (bool, bool)> = IndexMap::default();
     for span in &spans {
         // A moving obstacle's timing is fixed: its zones keep the schedule's choice.
         let z = &span.zone;

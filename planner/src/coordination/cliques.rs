@@ -3,9 +3,9 @@
 //! solve and valid machine cuts for the MILP.
 
 use super::{CoordinationProblem, PairZone};
+use crate::index_hash::{IndexMap, IndexSet};
 use crate::parallel::{cores, map_on_threads};
 use crate::segments::SegmentRange;
-use std::collections::HashMap;
 
 /// Robots whose pairwise zones all contain one core interval on each robot. Their core
 /// passages exclude each other in time, like jobs on one machine: if `i` leaves the zone with
@@ -281,7 +281,7 @@ impl ZonesOnRobot {
 type PairZoneRanges = (usize, SegmentRange, SegmentRange);
 
 /// The zones of each robot pair `(lower, higher)`.
-type ZonesByPair = HashMap<(usize, usize), Vec<PairZoneRanges>>;
+type ZonesByPair = IndexMap<(usize, usize), Vec<PairZoneRanges>>;
 
 /// Pair zones with the clique a seed zone grows into, before duplicates are dropped.
 const PARALLEL_SEEDS: usize = 4096;
@@ -291,7 +291,7 @@ const PARALLEL_SEEDS: usize = 4096;
 /// Cliques of at least three robots are kept, each robot set once (the first seed's, in zone
 /// order). Seeds grow on every core; the result does not depend on how many.
 pub(super) fn find_core_cliques(pairs: &[PairZone], robots: usize) -> Vec<CoreClique> {
-    let mut by_pair: ZonesByPair = HashMap::new();
+    let mut by_pair = ZonesByPair::default();
     for (z, pz) in pairs.iter().enumerate() {
         by_pair
             .entry((pz.a, pz.b))
@@ -302,7 +302,7 @@ pub(super) fn find_core_cliques(pairs: &[PairZone], robots: usize) -> Vec<CoreCl
     let grown = map_on_threads(pairs, cores(), PARALLEL_SEEDS, |seed| {
         grow_clique(seed, &by_pair, &on_robot)
     });
-    let mut seen = std::collections::HashSet::new();
+    let mut seen = IndexSet::default();
     let unique: Vec<Vec<(usize, SegmentRange)>> = grown
         .into_iter()
         .flatten()

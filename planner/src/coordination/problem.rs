@@ -11,6 +11,7 @@ use super::CoreClique;
 use super::cliques::find_core_cliques;
 use super::lp::SolveError;
 use super::precedence;
+use crate::index_hash::IndexMap;
 use crate::parallel::{cores, map_on_threads};
 use crate::segments::{ForcedOrder, SegmentRange, Segmentation};
 use crate::timing::{
@@ -19,7 +20,6 @@ use crate::timing::{
 };
 use crate::zones::Other;
 use kinofleet_shared::Fleet;
-use std::collections::HashMap;
 
 /// Traversal-time model of the segments.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -439,7 +439,7 @@ fn zone_decisions(
     let mut pairs = Vec::new();
     let mut obstacles = Vec::new();
     // The first pair (obstacle) zone of each region, by (robot, other, region).
-    let mut leads: HashMap<(usize, Other, u32), usize> = HashMap::new();
+    let mut leads: IndexMap<(usize, Other, u32), usize> = IndexMap::default();
     for (zone, span) in segments.spans.iter().enumerate() {
         let z = &span.zone;
         if span.order == ForcedOrder::Contradictory {
