@@ -460,7 +460,13 @@ impl Executor {
             }
             *g = match self.reports[i] {
                 Some(report) if !self.gating.open_loop => {
-                    Governor::from_report(&report, plan, i, t)
+                    // A report measured after this tick's instant (read just after it) is
+                    // taken over from at the next tick: the command cannot go back to `t`.
+                    let at = plan.schedule_time(report.stamp_ns);
+                    if at > t {
+                        continue;
+                    }
+                    Governor::from_report(&report, plan, i, at)
                 }
                 _ if t <= 0.0 || self.gating.open_loop => {
                     Governor::at_schedule(plan.robots[i].profile.state_at(t), t)
@@ -492,6 +498,7 @@ impl Executor {
             _ => robot.limits.v_max,
         };
         let behind = self.delay_needed(plan, i, t) - (t - g.tau);
+        let dt = g.step_length(t, dt);
         let bound = g.advance(
             plan,
             i,

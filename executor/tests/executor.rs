@@ -491,3 +491,67 @@ fn a_locked_command_never_changes_speed_faster_than_its_limits_allow() {
         assert!(g.command.s > state.s, "it moves on");
     }
 }
+
+/// Regression (`closed_loop_e2e.rs::a_restarted_executor_resumes_from_the_robots_states_without_a_jump`,
+/// 1 run in 11; `check-trace`: a setpoint speed change of 0.212560 m/s against 0.212559
+/// allowed across the restart): a restarted executor took the motion a robot reported it
+/// followed, which holds at the report's stamp, as the command at the tick before, and its
+/// first step added up to `a_max dt` on top. With the robot on an `a_max` ramp and its report
+/// measured late in the tick, the first setpoint ran ahead of the ramp. The first step now
+/// runs from the report's stamp, wherever in the tick (or before it) that lies; a report
+/// stamped after the tick's instant waits for the next tick.
+#[test]
+fn a_restarted_executor_continues_the_followed_ramp_within_its_limits() {
+    use kinofleet_executor::executor::DEFAULT_SETPOINT_HORIZON_NS;
+    use kinofleet_executor::gating::GatingConfig;
+    let fleet = scenario("cross5");
+    let plan = plan(&fleet, &fastest_schedule(&fleet), 1, START, 0);
+    let limits = plan.robots[0].limits;
+    // The killed executor's last setpoint: robot 0 on its a_max ramp.
+    let t0 = 0.5;
+    let last = plan.robots[0].profile.state_at(t0);
+    assert!(
+        (last.a - limits.a_max).abs() < 1e-9,
+        "ramp at {t0} s: {last:?}"
+    );
+    let period = 10_000_000u64;
+    let at_ns = |t: f64| START + (t * 1e9).round() as u64;
+    for stamp in [0.5, 0.55, 0.6, 0.605, 0.609, 0.6099, 0.6101] {
+        let mut ex = Executor::with_config(DEFAULT_SETPOINT_HORIZON_NS, GatingConfig::default());
+        ex.offer(plan.clone());
+        let first_tick = at_ns(0.6);
+        let _ = ex.take_over(first_tick);
+        assert!(ex.tick(first_tick, &[]).is_empty(), "no report, no command");
+        // The endpoint follows the last setpoint extrapolated with its acceleration.
+        let dt = stamp - t0;
+        let (s, v) = (
+            last.s + last.v * dt + 0.5 * last.a * dt * dt,
+            last.v + last.a * dt,
+        );
+        let mut reports = vec![None; plan.robots.len()];
+        reports[0] = Some(Report::on_track(s, v, at_ns(stamp)));
+        let (mut before_t, mut before_v) = (t0, last.v);
+        for k in 1..=30u64 {
+            let now = first_tick + k * period;
+            let t = plan.schedule_time(now);
+            let setpoints = ex.tick(now, &reports).to_vec();
+            let sp = setpoints.iter().find(|sp| sp.robot == 0);
+            // A report measured after the tick's instant is taken over from at the next.
+            assert_eq!(
+                sp.is_none(),
+                at_ns(stamp) > now,
+                "report at {stamp} s, tick at {t} s"
+            );
+            let Some(sp) = sp else { continue };
+            let change = sp.v - before_v;
+            let span = t - before_t;
+            assert!(
+                change <= limits.a_max * span + 1e-9 && -change <= limits.d_max * span + 1e-9,
+                "report at {stamp} s, tick at {t} s: speed {before_v} -> {} in {span} s",
+                sp.v
+            );
+            reports[0] = Some(Report::on_track(sp.s, sp.v, now));
+            (before_t, before_v) = (t, sp.v);
+        }
+    }
+}

@@ -440,8 +440,6 @@ impl Planning<'_> {
 /// A schedule document synthesised from a timed order and checked, before its lower bound is
 /// known.
 struct CheckedDocument {
-    /// The boundary times it was synthesised from.
-    timed: Assignment,
     /// Profiles and makespan; no lower bound or stats yet.
     document: ScheduleDoc,
     /// Wall time of the synthesis.
@@ -479,7 +477,6 @@ fn checked_document(
     let started = Instant::now();
     check_own_schedule(fleet, &document, config)?;
     Ok(CheckedDocument {
-        timed: timed.clone(),
         document,
         synthesis,
         check: started.elapsed(),
@@ -699,7 +696,7 @@ fn order_and_bound(
             (Some(handle), _) => handle
                 .join()
                 .unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
-            (None, Ok((c, _))) => timed_bound(planning, &c.timed, progress),
+            (None, Ok((chosen, _))) => timed_bound(planning, &chosen.timed, progress),
             (None, Err(_)) => Ok(Default::default()),
         };
         (ordered, bound)
@@ -739,7 +736,7 @@ fn order_and_document(
     };
     let chosen = choose_order(planning, heuristic, keep, observers.progress, times)?;
     let checked = match early {
-        Some(checked) if checked.timed == chosen.timed => checked,
+        Some(checked) if heuristic == Some(&chosen.timed) => checked,
         _ => {
             let checked = profiles(&chosen.timed)?;
             observers.provisional(&checked, "order");

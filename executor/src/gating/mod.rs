@@ -342,6 +342,10 @@ pub struct Governor {
     pub holds: u32,
     /// Whether the robot is lost or faulty now.
     pub lost: bool,
+    /// Fleet schedule time at which a command taken over from a report holds (the report's
+    /// stamp), until its first step: that step runs from there, not from the tick before, so
+    /// the followed motion goes on within the limits whenever the report was measured.
+    pub taken_at: Option<f64>,
 }
 
 impl Governor {
@@ -361,9 +365,10 @@ impl Governor {
     }
 
     /// A command taken over from where the robot reports it is (an executor that starts
-    /// while the fleet is mid-path): its clock at the schedule's first time there, governed
-    /// until it meets the schedule.
-    pub fn from_report(report: &Report, plan: &ActivePlan, i: usize, t: f64) -> Governor {
+    /// while the fleet is mid-path): the motion the robot follows at `at`, the fleet schedule
+    /// time of the report's stamp, its clock at the schedule's first time there, governed
+    /// until it meets the schedule. Its first step runs from `at` ([`Governor::taken_at`]).
+    pub fn from_report(report: &Report, plan: &ActivePlan, i: usize, at: f64) -> Governor {
         let profile = &plan.robots[i].profile;
         let length = plan.robots[i].path.length();
         // Continue the motion the robot follows (what the executor before commanded), not its
@@ -371,7 +376,7 @@ impl Governor {
         // reins the command in if the robot is behind it.
         let (s, v) = report.following;
         let s = s.clamp(0.0, length);
-        let tau = profile.time_reaching(s).min(t).max(t.min(0.0));
+        let tau = profile.time_reaching(s).min(at).max(at.min(0.0));
         Governor {
             command: Command {
                 s,
@@ -381,8 +386,15 @@ impl Governor {
             tau,
             locked: false,
             known: true,
+            taken_at: Some(at),
             ..Governor::default()
         }
+    }
+
+    /// The length of this tick's step, s: `dt`, or from the report a command was just taken
+    /// over from to the tick's time `t`. Clears [`Governor::taken_at`].
+    pub fn step_length(&mut self, t: f64, dt: f64) -> f64 {
+        self.taken_at.take().map_or(dt, |at| (t - at).max(0.0))
     }
 
     /// One tick of `dt` schedule seconds ending at fleet schedule time `t`: the command never
