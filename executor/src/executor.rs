@@ -441,7 +441,7 @@ impl Executor {
         let t = plan.schedule_time(now_ns);
         let dt = self.last_t.map_or(0.0, |last| (t - last).max(0.0));
         self.last_t = Some(t);
-        self.know_robots(&plan, t);
+        self.know_robots(&plan, now_ns, t, dt);
         let positions = self.positions_of(&plan, &self.governors, &self.reports);
         self.book.release(&plan, &positions[..n], t);
         for i in 0..n {
@@ -452,17 +452,24 @@ impl Executor {
 
     /// Sets the command of every robot not yet known: from its report (an executor that
     /// starts while the fleet is mid-path continues from where the robots are), or from the
-    /// plan's start while the plan has not started (or in open loop).
-    fn know_robots(&mut self, plan: &ActivePlan, t: f64) {
+    /// plan's start while the plan has not started (or in open loop). The tick is `dt` long
+    /// and ends at `now_ns`, schedule time `t`.
+    fn know_robots(&mut self, plan: &ActivePlan, now_ns: u64, t: f64, dt: f64) {
         for (i, g) in self.governors.iter_mut().enumerate() {
             if g.known {
                 continue;
             }
             *g = match self.reports[i] {
                 Some(report) if !self.gating.open_loop => {
-                    // A report measured after this tick's instant (read just after it) is
-                    // taken over from at the next tick: the command cannot go back to `t`.
-                    let at = plan.schedule_time(report.stamp_ns);
+                    // A fresh report's motion holds at its stamp, and the first step runs
+                    // from there; one measured after this tick's instant (read just after
+                    // it) is taken over from at the next tick: the command cannot go back to
+                    // `t`. A lost robot's last motion only brakes, from the tick before.
+                    let at = if report.healthy(now_ns, &self.gating) {
+                        plan.schedule_time(report.stamp_ns)
+                    } else {
+                        t - dt
+                    };
                     if at > t {
                         continue;
                     }

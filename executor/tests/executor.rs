@@ -555,3 +555,45 @@ fn a_restarted_executor_continues_the_followed_ramp_within_its_limits() {
         }
     }
 }
+
+/// A restarted executor that finds only a stale state of a robot (older than the state
+/// timeout: the robot is lost) brakes its command from that motion tick by tick, and does not
+/// step it from the state's stamp: one step over the whole age would put the command at rest
+/// far ahead of where the robot last was (a leap of its setpoint).
+#[test]
+fn a_restarted_executor_brakes_a_lost_robot_from_its_last_motion_without_a_leap() {
+    use kinofleet_executor::executor::DEFAULT_SETPOINT_HORIZON_NS;
+    use kinofleet_executor::gating::{DEFAULT_STATE_TIMEOUT_NS, GatingConfig};
+    let fleet = scenario("cross5");
+    let plan = plan(&fleet, &fastest_schedule(&fleet), 1, START, 0);
+    let limits = plan.robots[0].limits;
+    let last = plan.robots[0].profile.state_at(2.0);
+    assert!(last.v > 0.1, "robot 0 moves at 2 s: {last:?}");
+    let mut ex = Executor::with_config(DEFAULT_SETPOINT_HORIZON_NS, GatingConfig::default());
+    ex.offer(plan.clone());
+    let period = 10_000_000u64;
+    let stamp = START + 2_000_000_000;
+    let first_tick = stamp + 5 * DEFAULT_STATE_TIMEOUT_NS;
+    let _ = ex.take_over(first_tick);
+    let mut reports = vec![None; plan.robots.len()];
+    reports[0] = Some(Report::on_track(last.s, last.v, stamp));
+    let mut before = (last.s, last.v);
+    for k in 0..400u64 {
+        let now = first_tick + k * period;
+        let setpoints = ex.tick(now, &reports).to_vec();
+        let sp = setpoints.iter().find(|sp| sp.robot == 0).expect("robot 0");
+        let dt = if k == 0 { 0.0 } else { 0.01 };
+        assert!(
+            sp.s <= before.0 + before.1 * dt + 1e-9 && sp.v <= before.1 + 1e-12,
+            "tick {k}: {before:?} -> ({}, {}): the lost robot's command must only brake",
+            sp.s,
+            sp.v
+        );
+        assert!(
+            sp.v >= before.1 - limits.d_max * dt - 1e-9,
+            "tick {k}: braked harder than d_max"
+        );
+        before = (sp.s, sp.v);
+    }
+    assert_eq!(before.1, 0.0, "the lost robot's command comes to rest");
+}
