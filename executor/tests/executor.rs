@@ -8,7 +8,7 @@ use kinofleet_executor::gating::Report;
 use kinofleet_executor::plan::ActivePlan;
 use kinofleet_executor::run::RobotLink;
 use kinofleet_shared::ipc::{SETPOINT_HELD, ScheduleMsg, SetpointMsg};
-use support::{fastest_schedule, open_loop, plan, run_simulated, scenario, step};
+use support::{closed_loop, fastest_schedule, open_loop, plan, run_simulated, scenario, step};
 
 const START: u64 = 1_000_000_000_000;
 
@@ -375,7 +375,6 @@ fn endpoint_rest(sp: &SetpointMsg) -> f64 {
 #[test]
 fn a_held_robots_status_says_where_its_command_comes_to_rest() {
     use kinofleet_executor::executor::DEFAULT_SETPOINT_HORIZON_NS;
-    use kinofleet_executor::gating::GatingConfig;
     use kinofleet_executor::stats::LoopStats;
     use kinofleet_shared::gating::{Gate, Release};
     let fleet = scenario("cross5");
@@ -393,7 +392,7 @@ fn a_held_robots_status_says_where_its_command_comes_to_rest() {
     gated.gate_slack.push(0.0);
     gated.index_gates();
     let gated = std::sync::Arc::new(gated);
-    let mut ex = Executor::with_config(DEFAULT_SETPOINT_HORIZON_NS, GatingConfig::default());
+    let mut ex = closed_loop();
     ex.offer(gated.clone());
     let n = gated.robots.len();
     // Robot 0 never moves (it stalled at its start); the others do what they are told.
@@ -502,8 +501,6 @@ fn a_locked_command_never_changes_speed_faster_than_its_limits_allow() {
 /// stamped after the tick's instant waits for the next tick.
 #[test]
 fn a_restarted_executor_continues_the_followed_ramp_within_its_limits() {
-    use kinofleet_executor::executor::DEFAULT_SETPOINT_HORIZON_NS;
-    use kinofleet_executor::gating::GatingConfig;
     let fleet = scenario("cross5");
     let plan = plan(&fleet, &fastest_schedule(&fleet), 1, START, 0);
     let limits = plan.robots[0].limits;
@@ -517,7 +514,7 @@ fn a_restarted_executor_continues_the_followed_ramp_within_its_limits() {
     let period = 10_000_000u64;
     let at_ns = |t: f64| START + (t * 1e9).round() as u64;
     for stamp in [0.5, 0.55, 0.6, 0.605, 0.609, 0.6099, 0.6101] {
-        let mut ex = Executor::with_config(DEFAULT_SETPOINT_HORIZON_NS, GatingConfig::default());
+        let mut ex = closed_loop();
         ex.offer(plan.clone());
         let first_tick = at_ns(0.6);
         let _ = ex.take_over(first_tick);
@@ -562,14 +559,13 @@ fn a_restarted_executor_continues_the_followed_ramp_within_its_limits() {
 /// far ahead of where the robot last was (a leap of its setpoint).
 #[test]
 fn a_restarted_executor_brakes_a_lost_robot_from_its_last_motion_without_a_leap() {
-    use kinofleet_executor::executor::DEFAULT_SETPOINT_HORIZON_NS;
-    use kinofleet_executor::gating::{DEFAULT_STATE_TIMEOUT_NS, GatingConfig};
+    use kinofleet_executor::gating::DEFAULT_STATE_TIMEOUT_NS;
     let fleet = scenario("cross5");
     let plan = plan(&fleet, &fastest_schedule(&fleet), 1, START, 0);
     let limits = plan.robots[0].limits;
     let last = plan.robots[0].profile.state_at(2.0);
     assert!(last.v > 0.1, "robot 0 moves at 2 s: {last:?}");
-    let mut ex = Executor::with_config(DEFAULT_SETPOINT_HORIZON_NS, GatingConfig::default());
+    let mut ex = closed_loop();
     ex.offer(plan.clone());
     let period = 10_000_000u64;
     let stamp = START + 2_000_000_000;
@@ -582,7 +578,7 @@ fn a_restarted_executor_brakes_a_lost_robot_from_its_last_motion_without_a_leap(
         let now = first_tick + k * period;
         let setpoints = ex.tick(now, &reports).to_vec();
         let sp = setpoints.iter().find(|sp| sp.robot == 0).expect("robot 0");
-        let dt = if k == 0 { 0.0 } else { 0.01 };
+        let dt = if k == 0 { 0.0 } else { period as f64 * 1e-9 };
         assert!(
             sp.s <= before.0 + before.1 * dt + 1e-9 && sp.v <= before.1 + 1e-12,
             "tick {k}: {before:?} -> ({}, {}): the lost robot's command must only brake",

@@ -77,6 +77,12 @@ pub fn run_simulated(
     stats
 }
 
+/// An executor in closed loop with the default settings, as a fleet runs it: its commands
+/// follow the robots' reported states.
+pub fn closed_loop() -> Executor {
+    Executor::with_config(DEFAULT_SETPOINT_HORIZON_NS, GatingConfig::default())
+}
+
 /// An executor that takes its commands as the robots' states (these tests have no robots).
 pub fn open_loop() -> Executor {
     Executor::with_config(
