@@ -593,3 +593,47 @@ fn a_restarted_executor_brakes_a_lost_robot_from_its_last_motion_without_a_leap(
     }
     assert_eq!(before.1, 0.0, "the lost robot's command comes to rest");
 }
+
+/// A restarted executor takes over a robot whose clock runs ahead of its own (every state
+/// stamped 50 ms after the tick that reads it): before, each such state was deferred to the
+/// next tick as if read late, so the robot was never taken over and showed as lost. Its
+/// command now continues from the state as measured at the tick, without a leap.
+#[test]
+fn a_restarted_executor_takes_over_a_robot_whose_clock_runs_ahead() {
+    let fleet = scenario("cross5");
+    let plan = plan(&fleet, &fastest_schedule(&fleet), 1, START, 0);
+    let limits = plan.robots[0].limits;
+    let period = 10_000_000u64;
+    let ahead = 50_000_000u64;
+    let first_tick = START + 2_000_000_000;
+    let last = plan.robots[0].profile.state_at(2.0);
+    assert!(last.v > 0.1, "robot 0 moves at 2 s: {last:?}");
+    let mut ex = closed_loop();
+    ex.offer(plan.clone());
+    let _ = ex.take_over(first_tick);
+    let mut reports = vec![None; plan.robots.len()];
+    let mut before = (last.s, last.v);
+    for k in 0..20u64 {
+        let now = first_tick + k * period;
+        reports[0] = Some(Report::on_track(before.0, before.1, now + ahead));
+        let setpoints = ex.tick(now, &reports).to_vec();
+        let sp = setpoints
+            .iter()
+            .find(|sp| sp.robot == 0)
+            .unwrap_or_else(|| panic!("tick {k}: robot 0 not taken over"));
+        let dt = if k == 0 { 0.0 } else { period as f64 * 1e-9 };
+        assert!(
+            (sp.s - before.0).abs() <= before.1 * dt + 1e-9,
+            "tick {k}: {before:?} -> {}: a leap",
+            sp.s
+        );
+        assert!(
+            sp.v - before.1 <= limits.a_max * dt + 1e-9
+                && before.1 - sp.v <= limits.d_max * dt + 1e-9,
+            "tick {k}: speed {} -> {} in {dt} s",
+            before.1,
+            sp.v
+        );
+        before = (sp.s, sp.v);
+    }
+}

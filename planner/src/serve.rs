@@ -9,7 +9,7 @@
 //! if a merged batch fails, each of its requests is retried alone.
 
 use crate::gates::gates;
-use crate::replan::measure::measure_robots;
+use crate::replan::measure::{measure_robots, predicted_makespan, replan_finishes_no_later};
 use crate::replan::{
     Measured, OrderBudget, PathChange, ReplanError, Replanned, RunningPlan, replan_measured,
 };
@@ -178,6 +178,9 @@ enum AttemptError {
     /// Planning ran out of its budget or missed the switch after planning this long: worth a
     /// longer lead.
     OutOfTime(String, Duration),
+    /// The new schedule would finish after the running one is predicted to (a replan for
+    /// delay only, [`Server::predicted_makespan`]): not published.
+    NoGain(String),
     /// Anything else: refused.
     Other(String),
 }
@@ -425,7 +428,10 @@ impl Server {
     }
 
     /// Replans the remainder, paths unchanged, from where the robots are (their delays spread
-    /// over `worst` schedule seconds), and logs the outcome.
+    /// over `worst` schedule seconds), and logs the outcome. The new schedule is published
+    /// only when it finishes no later than the running one is predicted to from the same status
+    /// ([`Self::predicted_makespan`]): a replan from late states may order the robots worse
+    /// than the running schedule, whose gates absorb the delays anyway.
     fn replan_for_delay(
         &mut self,
         worst: f32,
@@ -433,15 +439,31 @@ impl Server {
     ) {
         self.last_delay_replan = self.schedule_time(monotonic_now_ns());
         let before = self.running.schedule.makespan;
-        match self.attempt(&[], publisher, Instant::now()) {
+        let predicted = self.predicted_makespan().unwrap_or(before);
+        match self.attempt(&[], publisher, Instant::now(), Some(predicted)) {
             Ok(answer) => eprintln!(
-                "kinofleet-planner: the robots' delays spread over {worst:.2} s: replanned the remainder from their states (schedule {}, makespan {before:.2} -> {:.2} s)",
+                "kinofleet-planner: the robots' delays spread over {worst:.2} s: replanned the remainder from their states (schedule {}, makespan {before:.2} -> {:.2} s, the running schedule predicted {predicted:.2} s)",
                 answer.schedule_id, answer.makespan
             ),
             Err(reason) => eprintln!(
-                "kinofleet-planner: the robots' delays spread over {worst:.2} s; replanning from their states failed, the running schedule continues: {reason}"
+                "kinofleet-planner: the robots' delays spread over {worst:.2} s; no replan from their states published, the running schedule continues: {reason}"
             ),
         }
+    }
+
+    /// When the running schedule will finish ([`predicted_makespan`]) by the executor's fresh
+    /// status; `None` without one.
+    fn predicted_makespan(&self) -> Option<f64> {
+        let status = self.fresh_status()?;
+        let n = (status.robot_count as usize).min(status.delay.len());
+        let delays: Vec<Option<f64>> = (0..n)
+            .map(|i| (status.progress[i] < 1.0).then(|| f64::from(status.delay[i])))
+            .collect();
+        Some(predicted_makespan(
+            &self.running,
+            &delays,
+            self.schedule_time(status.stamp_ns),
+        ))
     }
 
     /// Plans the path changes of a schedule refused at its take-over again
@@ -455,7 +477,7 @@ impl Server {
         };
         let robots: Vec<&str> = changes.iter().map(|c| c.robot.as_str()).collect();
         self.retrying = retries;
-        let outcome = self.attempt(&changes, publisher, Instant::now());
+        let outcome = self.attempt(&changes, publisher, Instant::now(), None);
         self.retrying = 0;
         self.settle_refusals(outcome.as_ref().map_or(0, |answer| answer.schedule_id));
         match outcome {
@@ -472,19 +494,21 @@ impl Server {
         }
     }
 
-    /// Plans `changes` with a switch far enough ahead and publishes on success. When the
-    /// order search runs out of its budget, tries again with a lead (and budget) three and
-    /// then nine times longer before refusing.
+    /// Plans `changes` with a switch far enough ahead and publishes on success, though only
+    /// a schedule finishing no later than `must_beat` when that is given. When the order search runs
+    /// out of its budget, tries again with a lead (and budget) three and then nine times
+    /// longer before refusing.
     fn attempt(
         &mut self,
         changes: &[PathChange],
         publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, ScheduleMsg, ()>,
         received: Instant,
+        must_beat: Option<f64>,
     ) -> Result<ReplanResponseMsg, String> {
         let mut result = Err(AttemptError::Other(String::new()));
         let mut lead = self.lead(Duration::ZERO);
         for _ in 0..ATTEMPTS {
-            result = self.attempt_once(changes, publisher, received, lead);
+            result = self.attempt_once(changes, publisher, received, lead, must_beat);
             match &result {
                 // Long enough for what the attempt took, and for twice its search.
                 Err(AttemptError::OutOfTime(_, planned)) => {
@@ -494,7 +518,9 @@ impl Server {
             }
         }
         result.map_err(|e| match e {
-            AttemptError::OutOfTime(reason, _) | AttemptError::Other(reason) => reason,
+            AttemptError::OutOfTime(reason, _)
+            | AttemptError::NoGain(reason)
+            | AttemptError::Other(reason) => reason,
         })
     }
 
@@ -528,6 +554,7 @@ impl Server {
         publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, ScheduleMsg, ()>,
         received: Instant,
         lead: Duration,
+        must_beat: Option<f64>,
     ) -> Result<ReplanResponseMsg, AttemptError> {
         let now = monotonic_now_ns();
         let switch_ns = (now + lead.as_nanos() as u64)
@@ -577,6 +604,12 @@ impl Server {
                 ),
                 planned,
             ));
+        }
+        let makespan = done.running.schedule.makespan;
+        if let Some(limit) = must_beat.filter(|&limit| !replan_finishes_no_later(makespan, limit)) {
+            return Err(AttemptError::NoGain(format!(
+                "the new schedule would finish at {makespan:.2} s, the running one is predicted to at {limit:.2} s"
+            )));
         }
         let publish_started = Instant::now();
         let id = self.schedule_id + 1;
@@ -783,7 +816,7 @@ pub fn serve(
         }
         let merged = merge_changes(valid.iter().flat_map(|(_, _, changes)| changes));
         let together = if valid.len() > 1 {
-            server.attempt(&merged, &publisher, received).ok()
+            server.attempt(&merged, &publisher, received, None).ok()
         } else {
             None
         };
@@ -793,7 +826,7 @@ pub fn serve(
                     answer.request_id = id;
                     answer
                 }
-                None => match server.attempt(&changes, &publisher, received) {
+                None => match server.attempt(&changes, &publisher, received, None) {
                     Ok(mut answer) => {
                         answer.request_id = id;
                         answer.merged = 1;

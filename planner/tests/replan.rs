@@ -10,7 +10,7 @@ mod common;
 use kinofleet_planner::bench::replan_request;
 use kinofleet_planner::check::{check, check_from};
 use kinofleet_planner::replan::{
-    Measured, OrderBudget, PathChange, ReplanError, RunningPlan, replan, replan_measured,
+    Measured, OrderBudget, PathChange, ReplanError, RunningPlan, measure, replan, replan_measured,
 };
 use kinofleet_planner::schedule::{PlanConfig, plan};
 use kinofleet_planner::synthetic::{DetourShape, detour_path};
@@ -628,4 +628,60 @@ fn the_stall_demos_first_delay_replan_starts_robots_off_their_schedules_from_the
     }
     let report = check_from(&done.running.fleet, &done.running.schedule, 1e-3, t_s);
     assert!(report.is_valid(), "{}", report.first_violations(3));
+}
+
+/// The second delay replan of `kinofleet-demo tests/scenarios/lane4.json --time-scale 2`, as
+/// `serve` measured the robots for a switch at schedule time 24.13 s: the followers late by
+/// 0.37 to 2.18 s, f3 braking at its stop line behind f2 (held), c0 behind by 2.39 s. From
+/// these states f3 is planned to stand until it has stopped, and the remainder ends at
+/// 30.2 s; the running schedule, whose gate lets f3 on as soon as f2 is through, is predicted
+/// to end at 28.2 s (the run achieves 27.9 s). A replan like it, published, lengthened one e2e
+/// run of lane4 to 29.95 s against its 28.58 s bound; now it is not taken.
+#[test]
+fn lane4s_delay_replan_that_ends_later_than_the_running_schedule_is_not_taken() {
+    let run = running("lane4");
+    let t_s = 24.1325;
+    let measured = [
+        Some(Measured::Behind { lag: 0.36556 }),
+        Some(Measured::Behind { lag: 0.99978 }),
+        Some(Measured::Moving {
+            s: 21.52029,
+            v: 1.0,
+        }),
+        Some(Measured::Stopping {
+            s: 21.825,
+            until: 26.00508,
+        }),
+        Some(Measured::Behind { lag: 2.38882 }),
+        None,
+    ];
+    let committed = [23.683, 23.0478, 22.36327, 21.825, 16.0, 16.0];
+    let delays = [0.36556, 0.99947, 1.60677, 2.17737, 2.38882, 0.00023].map(Some);
+    let done = replan_measured(&run, &[], t_s, budget(), &measured, &committed)
+        .expect("planned from the measured states");
+    let report = check_from(&done.running.fleet, &done.running.schedule, 1e-3, t_s);
+    assert!(report.is_valid(), "{}", report.first_violations(3));
+    let predicted = measure::predicted_makespan(&run, &delays, t_s - 0.1);
+    // f3, the last to arrive (at 26.0 s), late by its delay.
+    let f3_arrival = profile(&run, 3).arrival_time();
+    assert!(
+        (predicted - (f3_arrival + 2.17737)).abs() < 1e-9,
+        "predicted {predicted}"
+    );
+    let replanned = done.running.schedule.makespan;
+    assert!(
+        replanned > predicted + 1.0,
+        "replanned {replanned} s, predicted {predicted} s: the case is lost"
+    );
+    assert!(!measure::replan_finishes_no_later(replanned, predicted));
+    // On time, the running schedule is predicted to end when it was planned to.
+    let on_time = [Some(0.0); 6];
+    assert_eq!(
+        measure::predicted_makespan(&run, &on_time, t_s),
+        run.schedule.makespan
+    );
+    assert!(measure::replan_finishes_no_later(
+        run.schedule.makespan,
+        run.schedule.makespan
+    ));
 }

@@ -41,6 +41,33 @@ const WAITING_DISTANCE: f64 = 0.01;
 /// follows its schedule from then on.
 const CAUGHT_UP: f64 = 1e-3;
 
+/// Two finishing times this close (schedule s) are the same: the delays come as `f32`.
+const SAME_FINISH: f64 = 1e-3;
+
+/// When `running` will finish, predicted at schedule time `now` from each robot's delay
+/// behind it (`None`: arrived): the latest planned arrival of a robot still under way,
+/// postponed by its delay. A lower estimate, since a late robot may also hold up those that
+/// cross after it.
+///
+/// When to use: to judge a replan from the robots' states against keeping the running
+/// schedule, whose gates absorb the delays anyway ([`replan_finishes_no_later`]).
+pub fn predicted_makespan(running: &RunningPlan, delays: &[Option<f64>], now: f64) -> f64 {
+    delays
+        .iter()
+        .enumerate()
+        .filter_map(|(i, delay)| {
+            let arrival = running.profile(i)?.arrival_time();
+            Some(arrival + delay.as_ref()?.max(0.0))
+        })
+        .fold(now, f64::max)
+}
+
+/// Whether a new schedule finishing at `makespan` is worth taking over from one predicted
+/// to finish at `predicted` ([`predicted_makespan`]): it must finish no later.
+pub fn replan_finishes_no_later(makespan: f64, predicted: f64) -> bool {
+    makespan <= predicted + SAME_FINISH
+}
+
 /// Where `status` (stamped at schedule time `t_status`) puts each robot of `running` at
 /// schedule time `t_switch` (`None`: on time and on its schedule); the module says how.
 pub fn measure_robots(
