@@ -183,8 +183,9 @@ pub fn replan_request(
 /// The replanning benchmark: for each scenario, `count` path changes (sideways detours of one
 /// or three robots from where they are, at spread-out switch times, each joined to the
 /// previous result), timed in process. Prints per-stage medians and percentiles of accepted
-/// replans, how many the model refused, and the final makespan against a from-scratch plan
-/// of the same final paths, and how many replans needed robots planned ready to stop.
+/// replans, how many the model refused (each with its request, robots and reason), and the
+/// final makespan against a from-scratch plan of the same final paths, and how many replans
+/// needed robots planned ready to stop.
 pub fn run_replan(
     scenarios: &[PathBuf],
     count: usize,
@@ -215,7 +216,7 @@ pub fn run_replan(
         let (mut totals, mut zones, mut orders, mut checks) = (vec![], vec![], vec![], vec![]);
         let mut refused = 0;
         let (mut kept, mut won_back, mut proven, mut ready) = (0, 0.0, 0, 0);
-        let mut reasons: std::collections::BTreeMap<String, usize> = Default::default();
+        let mut refusals = Vec::new();
         let horizon = plan.schedule.makespan * 0.6;
         for k in 0..count {
             let (t_s, changes) = replan_request(&running, k, count, horizon);
@@ -239,9 +240,11 @@ pub fn run_replan(
                 }
                 Err(e) => {
                     refused += 1;
-                    let text = e.to_string();
-                    let kind = text.split(':').take(2).collect::<Vec<_>>().join(":");
-                    *reasons.entry(kind).or_insert(0usize) += 1;
+                    let robots: Vec<&str> = changes.iter().map(|c| c.robot.as_str()).collect();
+                    refusals.push(format!(
+                        "request {k} at t = {t_s:.3} s ({}): {e}",
+                        robots.join(", ")
+                    ));
                 }
             }
         }
@@ -274,8 +277,8 @@ pub fn run_replan(
             q(&mut checks, 0.5),
             running.schedule.makespan,
         );
-        for (reason, n) in reasons {
-            let _ = writeln!(out, "|  | refused {n}x: {reason} |");
+        for refusal in refusals {
+            let _ = writeln!(out, "|  | refused {refusal} |");
         }
     }
     Ok(out)
