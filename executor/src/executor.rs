@@ -464,16 +464,17 @@ impl Executor {
                     // A fresh report's motion holds at its stamp, and the first step runs
                     // from there; one measured after this tick's instant (read just after
                     // it) is taken over from at the next tick: the command cannot go back to
-                    // `t`. One stamped more than a tick ahead comes from a robot whose clock
-                    // runs ahead of the executor's (every report of it would be deferred):
-                    // it counts as measured at `t`, as the loop takes it once governed. A
-                    // lost robot's last motion only brakes, from the tick before.
+                    // `t`. Still ahead at the next tick, the robot's clock runs ahead of the
+                    // executor's (every report of it would be put off): its report counts as
+                    // measured at the tick, as the loop takes it once governed. A lost
+                    // robot's last motion only brakes, from the tick before.
                     let at = if report.healthy(now_ns, &self.gating) {
                         plan.schedule_time(report.stamp_ns)
                     } else {
                         t - dt
                     };
-                    if at > t && at <= t + dt {
+                    if at > t && !g.deferred {
+                        g.deferred = true;
                         continue;
                     }
                     Governor::from_report(&report, plan, i, at.min(t))

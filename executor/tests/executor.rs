@@ -595,9 +595,10 @@ fn a_restarted_executor_brakes_a_lost_robot_from_its_last_motion_without_a_leap(
 }
 
 /// A restarted executor takes over a robot whose clock runs ahead of its own (every state
-/// stamped 50 ms after the tick that reads it): before, each such state was deferred to the
-/// next tick as if read late, so the robot was never taken over and showed as lost. Its
-/// command now continues from the state as measured at the tick, without a leap.
+/// stamped 50 ms after the tick that reads it): before, each such state was put off to the
+/// next tick as if read late, so the robot was never taken over and showed as lost. The
+/// first is still put off; the second is taken as measured at its tick, and the command
+/// continues from it without a leap.
 #[test]
 fn a_restarted_executor_takes_over_a_robot_whose_clock_runs_ahead() {
     let fleet = scenario("cross5");
@@ -617,11 +618,13 @@ fn a_restarted_executor_takes_over_a_robot_whose_clock_runs_ahead() {
         let now = first_tick + k * period;
         reports[0] = Some(Report::on_track(before.0, before.1, now + ahead));
         let setpoints = ex.tick(now, &reports).to_vec();
-        let sp = setpoints
-            .iter()
-            .find(|sp| sp.robot == 0)
-            .unwrap_or_else(|| panic!("tick {k}: robot 0 not taken over"));
-        let dt = if k == 0 { 0.0 } else { period as f64 * 1e-9 };
+        let sp = setpoints.iter().find(|sp| sp.robot == 0);
+        if k == 0 {
+            assert!(sp.is_none(), "a state stamped ahead is first put off");
+            continue;
+        }
+        let sp = sp.unwrap_or_else(|| panic!("tick {k}: robot 0 not taken over"));
+        let dt = if k == 1 { 0.0 } else { period as f64 * 1e-9 };
         assert!(
             (sp.s - before.0).abs() <= before.1 * dt + 1e-9,
             "tick {k}: {before:?} -> {}: a leap",

@@ -346,6 +346,10 @@ pub struct Governor {
     /// stamp), until its first step: that step runs from there, not from the tick before, so
     /// the followed motion goes on within the limits whenever the report was measured.
     pub taken_at: Option<f64>,
+    /// Whether a report stamped after its tick's instant was put off to the next tick while
+    /// the command was not yet known: a second such report in a row comes from a robot whose
+    /// clock runs ahead of the executor's, and is taken as measured at its tick.
+    pub deferred: bool,
 }
 
 impl Governor {
