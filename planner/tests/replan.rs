@@ -635,8 +635,9 @@ fn the_stall_demos_first_delay_replan_starts_robots_off_their_schedules_from_the
 /// 0.37 to 2.18 s, f3 braking at its stop line behind f2 (held), c0 behind by 2.39 s. From
 /// these states f3 is planned to stand until it has stopped, and the remainder ends at
 /// 30.2 s; the running schedule, whose gate lets f3 on as soon as f2 is through, is predicted
-/// to end at 28.2 s (the run achieves 27.9 s). A replan like it, published, lengthened one e2e
-/// run of lane4 to 29.95 s against its 28.58 s bound; now it is not taken.
+/// to end at 28.2 s (the run achieves 27.9 s). One e2e run of lane4 published a delay replan
+/// that ended later than the running schedule (29.82 s, from an earlier switch) and achieved
+/// 29.95 s against its 28.58 s bound; now neither is taken.
 #[test]
 fn lane4s_delay_replan_that_ends_later_than_the_running_schedule_is_not_taken() {
     let run = running("lane4");
