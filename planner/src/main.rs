@@ -8,7 +8,7 @@ use kinofleet_planner::coordination::lp::{Backend, SolveSettings};
 use kinofleet_planner::replan::{self, OrderBudget};
 use kinofleet_planner::schedule::{
     BoundModel, OrderModel, Plan, PlanConfig, PlanError, Progress, Stage, plan, plan_anytime,
-    prove_order_bound,
+    prove_order_bound, shorten_with_free_speeds,
 };
 use kinofleet_planner::serve::{self, ServeOptions};
 use kinofleet_planner::zones::ZoneConfig;
@@ -131,6 +131,11 @@ enum Command {
         /// (free boundary speeds: the kinodynamic bound, section 3.1 of METHOD.md).
         #[arg(long)]
         order_bound: bool,
+        /// Then shorten the schedule with free boundary speeds, keeping its crossing order
+        /// (sequential linear programming within the time limit; kept only if shorter and
+        /// valid).
+        #[arg(long)]
+        free_speeds: bool,
     },
     /// Plans a scenario, publishes the schedule over iceoryx2 and answers status requests
     /// until interrupted.
@@ -363,6 +368,7 @@ fn run(command: Command) -> Result<ExitCode, CliError> {
             tracking_margin,
             svg,
             order_bound,
+            free_speeds,
         } => {
             let config = PlanConfig {
                 zones: ZoneConfig { step, split_fill },
@@ -376,11 +382,15 @@ fn run(command: Command) -> Result<ExitCode, CliError> {
                 tracking_margin,
                 self_check: true,
             };
+            let extras = PlanExtras {
+                order_bound,
+                free_speeds,
+            };
             run_plan(
                 &scenario,
                 output.as_deref(),
                 svg.as_deref(),
-                order_bound,
+                extras,
                 &config,
             )
         }
@@ -688,11 +698,20 @@ fn plan_failure(scenario: &Path, error: PlanError) -> CliError {
     }
 }
 
+/// What `plan` does after planning.
+#[derive(Debug, Clone, Copy)]
+struct PlanExtras {
+    /// `--order-bound`.
+    order_bound: bool,
+    /// `--free-speeds`.
+    free_speeds: bool,
+}
+
 fn run_plan(
     scenario: &Path,
     output: Option<&Path>,
     svg: Option<&Path>,
-    order_bound: bool,
+    extras: PlanExtras,
     config: &PlanConfig,
 ) -> Result<ExitCode, CliError> {
     let fleet = load_fleet(scenario)?;
@@ -710,7 +729,11 @@ fn run_plan(
     let sink = sink.as_ref().map(|f| f as &(dyn Fn(&ScheduleDoc) + Sync));
     let mut plan =
         plan_with_progress(&fleet, config, sink).map_err(|e| plan_failure(scenario, e))?;
-    if order_bound {
+    if extras.free_speeds {
+        shorten_with_free_speeds(&fleet, &mut plan, config)
+            .map_err(|e| plan_failure(scenario, e))?;
+    }
+    if extras.order_bound {
         prove_order_bound(&fleet, &mut plan, config).map_err(|e| plan_failure(scenario, e))?;
     }
     print!("{}", report::plan_summary(&fleet, &plan));

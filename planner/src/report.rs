@@ -177,7 +177,14 @@ pub fn plan_summary(fleet: &Fleet, plan: &crate::schedule::Plan) -> String {
     let mut out = String::new();
     let t = &plan.times;
     let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+    let shortened = plan
+        .free_speeds
+        .as_ref()
+        .is_some_and(|f| f.makespan.is_some());
     let proven = match plan.order.status {
+        crate::coordination::lp::SolveStatus::Optimal if shortened => {
+            "free speeds on the order proven optimal in the setpoint model".to_string()
+        }
         crate::coordination::lp::SolveStatus::Optimal => "proven optimal".to_string(),
         other => format!(
             "NOT proven optimal ({}), best bound {}",
@@ -214,6 +221,27 @@ pub fn plan_summary(fleet: &Fleet, plan: &crate::schedule::Plan) -> String {
         }
     );
     let _ = writeln!(out, "gap          {:9.2} %", 100.0 * plan.gap);
+    if let Some(f) = &plan.free_speeds {
+        let result = match (f.makespan, &f.rejected) {
+            (Some(m), _) => format!(
+                "{m:9.3} s   (kept its order; setpoint schedule {:.3} s, {:.3} % shorter",
+                f.setpoint_makespan,
+                100.0 * (1.0 - m / f.setpoint_makespan)
+            ),
+            (None, Some(why)) => format!("   not taken (failed the check: {why}"),
+            (None, None) => format!(
+                "   no shorter schedule (setpoint schedule {:.3} s",
+                f.setpoint_makespan
+            ),
+        };
+        let _ = writeln!(
+            out,
+            "free speeds  {result}; {} of {} steps taken, {:.1} s)",
+            f.taken,
+            f.steps,
+            f.elapsed.as_secs_f64()
+        );
+    }
     if let Some(b) = &plan.order_bound {
         let _ = writeln!(
             out,

@@ -5,6 +5,7 @@
 //! reported as such, never output.
 
 use crate::check::{self, DEFAULT_TIME_STEP};
+use crate::coordination::free_speeds;
 use crate::coordination::heuristic::{greedy_schedule, search_release_orders};
 use crate::coordination::kinodynamic::{self, KinodynamicBound, KinodynamicConfig, Orders};
 use crate::coordination::lp::{Backend, SolveError, SolveSettings, SolveStatus};
@@ -187,6 +188,9 @@ pub enum PlanError {
     /// The order bound's program gave no bound.
     #[error("order bound: {0}")]
     OrderBound(String),
+    /// Free boundary speeds: the kinodynamic program failed.
+    #[error("free speeds: {0}")]
+    FreeSpeeds(#[from] free_speeds::FreeSpeedError),
 }
 
 /// Wall time of each stage.
@@ -234,6 +238,8 @@ pub struct Plan {
     /// After [`prove_order_bound`]: the lower bound on any motion keeping this schedule's
     /// crossing order (how much free boundary speeds could still win).
     pub order_bound: Option<KinodynamicBound>,
+    /// After [`shorten_with_free_speeds`]: how free boundary speeds did.
+    pub free_speeds: Option<FreeSpeedOutcome>,
 }
 
 /// What replanning hands the planner besides the fleet: the zones, already computed, and the
@@ -411,6 +417,7 @@ fn plan_observed(
         times,
         order_search: chosen.search,
         order_bound: None,
+        free_speeds: None,
     };
     plan.schedule.stats = Some(stats_json(&plan, config));
     Ok(plan)
@@ -533,6 +540,128 @@ pub fn prove_order_bound(
     plan.order_bound = Some(bound);
     plan.schedule.stats = Some(stats_json(plan, config));
     Ok(())
+}
+
+/// Sequential-LP steps of [`shorten_with_free_speeds`] (on the bundled scenarios the last
+/// gain came by step 12).
+pub const FREE_SPEED_STEPS: usize = 12;
+
+/// How [`shorten_with_free_speeds`] went.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FreeSpeedOutcome {
+    /// The setpoint schedule's makespan, s.
+    pub setpoint_makespan: f64,
+    /// The free-speed schedule's makespan when it was taken (valid and shorter), s.
+    pub makespan: Option<f64>,
+    /// Steps solved.
+    pub steps: usize,
+    /// Steps that shortened the schedule.
+    pub taken: usize,
+    /// Why the last step that failed did (`free_speeds::Improvement::failed`).
+    pub failed: Option<String>,
+    /// Why a shorter schedule was not taken (it failed the independent check: a bug).
+    pub rejected: Option<String>,
+    /// Wall time.
+    pub elapsed: Duration,
+}
+
+/// Shortens `plan`'s schedule with free boundary speeds, keeping its crossing order
+/// ([`crate::coordination::free_speeds`]), within the solver's time limit. The result
+/// replaces the schedule only if it passes the independent check and is shorter; the setpoint
+/// schedule stays otherwise. The outcome goes into `plan.free_speeds` and the stats.
+pub fn shorten_with_free_speeds(
+    fleet: &Fleet,
+    plan: &mut Plan,
+    config: &PlanConfig,
+) -> Result<(), PlanError> {
+    let started = Instant::now();
+    let fleet = &planning_fleet(fleet, config)?;
+    let profiles = robot_profiles(fleet, &plan.schedule.robots)
+        .map_err(|(id, e)| PlanError::FailedOwnCheck(format!("robot {id:?}: {e}")))?;
+    let zones = &plan.zones.zones;
+    let given = kinodynamic::orders_of(fleet, zones, &profiles);
+    let settings = KinodynamicConfig {
+        sample_step: kinodynamic::DEFAULT_SAMPLE_STEP,
+        rounds: kinodynamic::DEFAULT_ROUNDS,
+        solve: config.solver.clone(),
+    };
+    let deadline = started + config.solver.time_limit;
+    let improvement = free_speeds::improve(
+        fleet,
+        zones,
+        &profiles,
+        &given,
+        &settings,
+        FREE_SPEED_STEPS,
+        deadline,
+    );
+    let mut outcome = FreeSpeedOutcome {
+        setpoint_makespan: plan.schedule.makespan,
+        makespan: None,
+        steps: improvement.steps,
+        taken: improvement.taken,
+        failed: improvement.failed,
+        rejected: None,
+        elapsed: Duration::ZERO,
+    };
+    if let Some(best) = improvement.best {
+        match free_speed_document(fleet, &plan.schedule, best, config) {
+            Ok(document) => {
+                outcome.makespan = Some(document.makespan);
+                take_schedule(plan, document);
+            }
+            Err(e) => outcome.rejected = Some(e.to_string()),
+        }
+    }
+    outcome.elapsed = started.elapsed();
+    plan.free_speeds = Some(outcome);
+    plan.schedule.stats = Some(stats_json(plan, config));
+    Ok(())
+}
+
+/// The schedule document of `best` (the rest as in `setpoint`), each robot's phases validated
+/// as a profile and the whole passed through the independent check.
+fn free_speed_document(
+    fleet: &Fleet,
+    setpoint: &ScheduleDoc,
+    best: free_speeds::FreeSpeedSchedule,
+    config: &PlanConfig,
+) -> Result<ScheduleDoc, PlanError> {
+    let robots = fleet
+        .robots
+        .iter()
+        .zip(best.phases)
+        .map(|(robot, mut phases)| {
+            let arrival = phases.pop().map_or(0.0, |p| p.t);
+            arrival_document(robot, phases, arrival)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let document = ScheduleDoc {
+        model: FREE_SPEED_MODEL.to_string(),
+        makespan: best.makespan,
+        robots,
+        ..setpoint.clone()
+    };
+    check_own_schedule(fleet, &document, config)?;
+    Ok(document)
+}
+
+/// The schedule document's `model` for a free-speed schedule.
+pub const FREE_SPEED_MODEL: &str = "free speeds (setpoint order)";
+
+/// Makes `document` `plan`'s schedule, with the plan's lower bound and gap.
+fn take_schedule(plan: &mut Plan, document: ScheduleDoc) {
+    let makespan = document.makespan;
+    plan.schedule = ScheduleDoc {
+        lower_bound: Some(plan.lower_bound.min(makespan)),
+        ..document
+    };
+    plan.lower_bound = plan.lower_bound.min(makespan);
+    plan.gap = if makespan > 0.0 {
+        (makespan - plan.lower_bound) / makespan
+    } else {
+        0.0
+    };
 }
 
 /// The fleet as planned: footprints grown by the tracking margin (the fleet itself at 0).
@@ -1095,6 +1224,15 @@ fn stats_json(plan: &Plan, config: &PlanConfig) -> serde_json::Value {
             "rounds": b.rounds,
             "samples": b.samples,
             "time_s": secs(b.elapsed),
+        })),
+        "free_speeds": plan.free_speeds.as_ref().map(|f| serde_json::json!({
+            "setpoint_makespan": f.setpoint_makespan,
+            "makespan": f.makespan,
+            "steps": f.steps,
+            "taken": f.taken,
+            "failed": f.failed,
+            "rejected": f.rejected,
+            "time_s": secs(f.elapsed),
         })),
         "time_s": {
             "zones": secs(plan.times.zones),

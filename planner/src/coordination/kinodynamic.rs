@@ -18,6 +18,12 @@
 //! program's optimum, and the best bound of any stopped solve, is a valid lower bound on the
 //! makespan; the schedule it starts from is its first incumbent.
 //!
+//! [`improving_motion`] is the same program used the other way: one step of sequential linear
+//! programming towards a faster motion of a fixed order, its speeds held near a real motion's
+//! where the tangents are accurate, with the slowest traversal of each pair linearised too
+//! (a local model, not a relaxation); [`free_speeds`](super::free_speeds) times its speeds
+//! exactly.
+//!
 //! When to use: with the crossing order fixed ([`Orders::OfStart`], `plan --order-bound`) it
 //! bounds what any motion keeping that order could achieve: how much free boundary speeds
 //! could still win (measured: nothing to 0.26 % on the bundled scenarios). Over every order
@@ -38,6 +44,14 @@ pub const DEFAULT_SAMPLE_STEP: f64 = 0.5;
 
 /// Default number of cutting-plane rounds.
 pub const DEFAULT_ROUNDS: usize = 8;
+
+/// Weight of each robot's arrival beside the makespan in [`improving_motion`]'s objective: the
+/// robots off the critical path are drawn early too, so a step's speeds are not arbitrary
+/// where the makespan does not care.
+const ARRIVAL_WEIGHT: f64 = 1e-3;
+
+/// The trust region of [`improving_motion`] at trust 0, as a share of `v_max^2`.
+const SAME_SPEED_SHARE: f64 = 1e-6;
 
 /// Samples closer than this are one sample, m.
 const SAME_PLACE: f64 = 1e-6;
@@ -104,6 +118,17 @@ pub enum Orders {
     OfStart,
 }
 
+/// One sample of a robot's motion in the program's solution.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Arc length, m.
+    pub s: f64,
+    /// When the robot passes it, s.
+    pub t: f64,
+    /// Its speed there, m/s.
+    pub v: f64,
+}
+
 /// The lower bound on the makespan of any motion of `fleet` (whose zones are `zones`) with
 /// the crossing orders `orders`, starting from the valid schedule `start` (one profile per
 /// robot: the big-Ms' horizon, the first cuts and, when its order is allowed, the first
@@ -119,10 +144,7 @@ pub fn lower_bound(
     let horizon = start.iter().map(Profile::arrival_time).fold(0.0, f64::max);
     let samples = samples(fleet, zones, config.sample_step);
     let mut model = SpaceModel::new(fleet, &samples, horizon);
-    let of_start: Vec<bool> = zones
-        .iter()
-        .map(|z| passes_first(fleet, z, start))
-        .collect();
+    let of_start = orders_of(fleet, zones, start);
     model.add_orders(fleet, zones, &of_start, *orders == Orders::OfStart);
     // The starting schedule is a feasible point: the first cuts and incumbent.
     let warm = model.warm_start(start, &of_start);
@@ -133,15 +155,10 @@ pub fn lower_bound(
     let mut converged = false;
     let mut status = SolveStatus::Optimal;
     while rounds < config.rounds {
-        let left = deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
+        let Some(solved) = solve_until(&model.program, &warm, deadline, &config.solve) else {
             break;
-        }
-        let settings = SolveSettings {
-            time_limit: left,
-            ..config.solve.clone()
         };
-        let solution = match solve(&model.program, Some(&warm), &settings) {
+        let solution = match solved {
             Ok(solution) => solution,
             // Out of time in a later round: the earlier rounds' bound stands.
             Err(super::lp::SolveError::NoSolutionInTime) if rounds > 0 => {
@@ -169,6 +186,94 @@ pub fn lower_bound(
         binaries: model.program.binary_count(),
         elapsed: started.elapsed(),
     })
+}
+
+/// One step of sequential linear programming for the crossing order `given`, from `current`
+/// (a valid motion keeping it): the program with every squared speed within `trust` x
+/// `v_max^2` of `current`'s (where the tangents are close to `T_min`), solved by rounds from
+/// `current`; the motion of its last solution. With `trust` 0 the speeds stay `current`'s
+/// and only the times move.
+pub fn improving_motion(
+    fleet: &Fleet,
+    zones: &[Zone],
+    current: &[Profile],
+    given: &[bool],
+    trust: f64,
+    config: &KinodynamicConfig,
+) -> Result<Vec<Vec<Sample>>, KinodynamicError> {
+    let started = Instant::now();
+    let horizon = current
+        .iter()
+        .map(Profile::arrival_time)
+        .fold(0.0, f64::max);
+    let samples = samples(fleet, zones, config.sample_step);
+    let mut model = SpaceModel::new(fleet, &samples, horizon);
+    model.add_orders(fleet, zones, given, true);
+    let warm = model.warm_start(current, given);
+    model.tangents_at(&warm, true);
+    for (row, l) in model.states.iter().zip(&model.limits) {
+        // Some room even at trust 0: the motion sits on its limits up to rounding.
+        let width = trust.max(SAME_SPEED_SHARE) * l.v_max * l.v_max;
+        for (_, e) in row {
+            model
+                .program
+                .restrict(*e, warm[e.0] - width, warm[e.0] + width);
+        }
+    }
+    model.slowest_near(&warm);
+    let arrivals: Vec<(Var, f64)> = model
+        .states
+        .iter()
+        .map(|row| (row[row.len() - 1].0, ARRIVAL_WEIGHT))
+        .chain([(model.makespan, 1.0)])
+        .collect();
+    model.program.minimise(arrivals);
+    let deadline = started + config.solve.time_limit;
+    let mut last = None;
+    for _ in 0..config.rounds {
+        let Some(solved) = solve_until(&model.program, &warm, deadline, &config.solve) else {
+            break;
+        };
+        let solution = match solved {
+            Ok(solution) => solution,
+            Err(super::lp::SolveError::NoSolutionInTime) if last.is_some() => break,
+            Err(e) => return Err(e.into()),
+        };
+        let converged = !model.tangents_at(&solution.values, false);
+        last = Some(solution.values);
+        if converged {
+            break;
+        }
+    }
+    Ok(last.map_or_else(Vec::new, |values| model.motion(&values)))
+}
+
+/// One solve of `program` from the feasible point `warm` within what is left until
+/// `deadline` (`None`: nothing is left).
+fn solve_until(
+    program: &Program,
+    warm: &[f64],
+    deadline: Instant,
+    solve_settings: &SolveSettings,
+) -> Option<Result<super::lp::ProgramSolution, super::lp::SolveError>> {
+    let left = deadline.saturating_duration_since(Instant::now());
+    if left.is_zero() {
+        return None;
+    }
+    let settings = SolveSettings {
+        time_limit: left,
+        ..solve_settings.clone()
+    };
+    Some(solve(program, Some(warm), &settings))
+}
+
+/// Per zone, whether the schedule `profiles` passes the zone's robot first: its crossing
+/// order, as [`Orders::OfStart`] and [`improving_motion`] take it.
+pub fn orders_of(fleet: &Fleet, zones: &[Zone], profiles: &[Profile]) -> Vec<bool> {
+    zones
+        .iter()
+        .map(|z| passes_first(fleet, z, profiles))
+        .collect()
 }
 
 /// Whether `start` passes zone `z`'s robot first.
@@ -302,6 +407,53 @@ impl SpaceModel {
             order_of: Vec::new(),
             horizon,
         }
+    }
+
+    /// Linearised at `values`, the slowest traversal of every pair that cannot stop: not a
+    /// relaxation, a local model for [`improving_motion`].
+    fn slowest_near(&mut self, values: &[f64]) {
+        for i in 0..self.states.len() {
+            let l = self.limits[i];
+            for k in 0..self.states[i].len() - 1 {
+                let ds = self.at[i][k + 1] - self.at[i][k];
+                let ((t0, e0), (t1, e1)) = (self.states[i][k], self.states[i][k + 1]);
+                let (x0, x1) = (values[e0.0].max(0.0), values[e1.0].max(0.0));
+                let t_max = |x0: f64, x1: f64| {
+                    crate::timing::max_time(ds, x0.sqrt(), x1.sqrt(), &l)
+                        .map(|m| m.as_f64())
+                        .unwrap_or(f64::INFINITY)
+                };
+                let here = t_max(x0, x1);
+                let h = 1e-4 * l.v_max * l.v_max;
+                let (p0, p1) = (t_max(x0 + h, x1), t_max(x0, x1 + h));
+                if !(here.is_finite() && p0.is_finite() && p1.is_finite()) {
+                    continue;
+                }
+                let (g0, g1) = ((p0 - here) / h, (p1 - here) / h);
+                self.program.at_most(
+                    &[(t1, 1.0), (t0, -1.0), (e0, -g0), (e1, -g1)],
+                    here - g0 * x0 - g1 * x1 + CUT_TOLERANCE,
+                );
+            }
+        }
+    }
+
+    /// Every robot's samples in the solution `values`.
+    fn motion(&self, values: &[f64]) -> Vec<Vec<Sample>> {
+        self.states
+            .iter()
+            .zip(&self.at)
+            .map(|(row, at)| {
+                row.iter()
+                    .zip(at)
+                    .map(|((t, e), &s)| Sample {
+                        s,
+                        t: values[t.0],
+                        v: values[e.0].max(0.0).sqrt(),
+                    })
+                    .collect()
+            })
+            .collect()
     }
 
     /// The time variable of robot `i`'s sample at `s` (a sample by construction).

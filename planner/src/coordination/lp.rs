@@ -47,6 +47,13 @@ impl Program {
         Var(self.vars.len() - 1)
     }
 
+    /// Narrows variable `v`'s bounds to their intersection with `[lo, hi]`.
+    pub fn restrict(&mut self, v: Var, lo: f64, hi: f64) {
+        let def = &mut self.vars[v.0];
+        def.lo = def.lo.max(lo);
+        def.hi = def.hi.min(hi).max(def.lo);
+    }
+
     /// A binary variable.
     pub fn binary(&mut self) -> Var {
         self.vars.push(VarDef {

@@ -12,12 +12,15 @@
 //! - [`cliques`]: core cliques, their structural lower bound and machine cuts.
 //! - [`kinodynamic`]: the lower bound in the space domain, where a waiting robot must also slow
 //!   down and speed up within its limits.
+//! - [`free_speeds`]: a schedule for a fixed order whose boundary speeds are free, from the
+//!   kinodynamic program's motion.
 //! - [`heuristic`]: a feasible schedule fast (robots released one by one in priority orders):
 //!   the MILP's horizon and start.
 //! - [`strategy`]: which method runs first and for how long ([`strategy::solve_exactly`]).
 //! - [`lp`]: the solver-neutral program and its good_lp backends (the only good_lp user).
 
 pub mod cliques;
+pub mod free_speeds;
 pub mod heuristic;
 pub mod kinodynamic;
 pub mod lp;
