@@ -501,13 +501,9 @@ pub fn robot_profiles(
         .iter()
         .zip(robots)
         .map(|(robot, doc)| {
-            Profile::starting_at_speed(
-                doc.phases.clone(),
-                robot.body.path.length(),
-                Some(&robot.dynamics.limits),
-                robot.start_speed,
-            )
-            .map_err(|e| (robot.body.id.clone(), e))
+            robot
+                .profile(doc.phases.clone())
+                .map_err(|e| (robot.body.id.clone(), e))
         })
         .collect()
 }
@@ -1157,20 +1153,9 @@ fn append_segment(
         segment: k,
         error,
     })?;
-    for p in profile.phases {
-        let phase = Phase {
-            t: t + p.t,
-            s: cuts[k] + p.s,
-            v: p.v,
-            a: p.a,
-        };
-        // Merge with the previous phase when the acceleration does not change.
-        if phases.last().is_some_and(|last| last.a == phase.a) {
-            continue;
-        }
-        phases.push(phase);
-    }
-    Ok(profile.duration)
+    let duration = profile.duration;
+    profile.append_to(phases, t, cuts[k]);
+    Ok(duration)
 }
 
 /// `robot`'s schedule entry: `phases` closed by its arrival at rest at time `t`, validated as
@@ -1187,8 +1172,8 @@ fn arrival_document(
         v: 0.0,
         a: 0.0,
     });
-    let l = &robot.dynamics.limits;
-    let phases = Profile::starting_at_speed(phases, length, Some(l), robot.start_speed)
+    let phases = robot
+        .profile(phases)
         .map_err(|error| PlanError::Profile {
             robot: robot.body.id.clone(),
             error,

@@ -247,6 +247,18 @@ pub struct Robot {
     pub start_speed: f64,
 }
 
+impl Robot {
+    /// `phases` as a validated profile of this robot's path, limits and start speed.
+    pub fn profile(&self, phases: Vec<crate::document::Phase>) -> Result<Profile, ProfileError> {
+        Profile::starting_at_speed(
+            phases,
+            self.body.path.length(),
+            Some(&self.dynamics.limits),
+            self.start_speed,
+        )
+    }
+}
+
 /// An obstacle with a fixed motion along its path.
 #[derive(Debug, Clone)]
 pub struct MovingObstacle {

@@ -191,16 +191,12 @@ fn profiles_of(fleet: &Fleet, phases: &[Vec<Phase>]) -> Result<Vec<Profile>, Fre
         .iter()
         .zip(phases)
         .map(|(robot, phases)| {
-            Profile::starting_at_speed(
-                phases.clone(),
-                robot.body.path.length(),
-                Some(&robot.dynamics.limits),
-                robot.start_speed,
-            )
-            .map_err(|error| FreeSpeedError::Profile {
-                robot: robot.body.id.clone(),
-                error,
-            })
+            robot
+                .profile(phases.clone())
+                .map_err(|error| FreeSpeedError::Profile {
+                    robot: robot.body.id.clone(),
+                    error,
+                })
         })
         .collect()
 }
@@ -420,18 +416,7 @@ fn robot_phases(
                 s: pair[0].s,
                 error,
             })?;
-        for p in profile.phases {
-            // Merge with the previous phase when the acceleration does not change.
-            if phases.last().is_some_and(|last| last.a == p.a) {
-                continue;
-            }
-            phases.push(Phase {
-                t: times[k] + p.t,
-                s: pair[0].s + p.s,
-                v: p.v,
-                a: p.a,
-            });
-        }
+        profile.append_to(&mut phases, times[k], pair[0].s);
     }
     let last = samples.len() - 1;
     phases.push(Phase {

@@ -22,6 +22,24 @@ pub struct SegmentProfile {
     pub duration: f64,
 }
 
+impl SegmentProfile {
+    /// Appends these phases to a whole path's, the segment entered at time `t` and arc length
+    /// `s`; a phase with the acceleration of the one before merges into it.
+    pub fn append_to(self, phases: &mut Vec<Phase>, t: f64, s: f64) {
+        for p in self.phases {
+            if phases.last().is_some_and(|last| last.a == p.a) {
+                continue;
+            }
+            phases.push(Phase {
+                t: t + p.t,
+                s: s + p.s,
+                v: p.v,
+                a: p.a,
+            });
+        }
+    }
+}
+
 /// Why synthesis gave no profile.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SynthesisError {
