@@ -351,8 +351,8 @@ fn a_plan_that_would_jump_the_robots_is_refused_at_its_take_over_tick() {
     assert_eq!(step(&mut ex, START + 6 * second).0, Some(3));
 }
 
-/// Regression (a lost robot's replan in `closed_loop_e2e`, refused 19 times in a row "by
-/// 0.040 m"): a plan that starts every clock anew compared its state at this tick's instant
+/// Regression (found live with a replan for a lost robot, refused 19 times in a row "by
+/// 0.040 m" at 4x time and 100 Hz): a plan that starts every clock anew compared its state at this tick's instant
 /// with the command of the tick before, so every robot moving at `v` looked `v` x one period
 /// behind it; at 50 ms ticks and 1 m/s that is beyond the take-over tolerance. The same
 /// motion on the same time base must take over at any tick period, without a jump.

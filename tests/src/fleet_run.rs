@@ -760,8 +760,7 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
     let text = std::fs::read_to_string(&config.trace).map_err(|e| trace_error(e.to_string()))?;
     let mut trace = TraceDoc::parse(&text).map_err(|e| trace_error(e.to_string()))?;
     // A separate endpoint's lives, the killed one's trace up to its death included, over
-    // the run the main endpoints recorded (the separate one is stopped after them, or with
-    // them once every robot has arrived when it was restarted).
+    // the run the main endpoints recorded (the separate one is stopped after them).
     let run_end = trace
         .robots
         .iter()
@@ -888,7 +887,6 @@ fn sim_args(
         && config.stop_at.is_none()
         && config.stop_after_plan.is_none()
         && !separate
-        && !restarts_endpoint(config)
     {
         args.push("--exit-when-arrived".into());
     }
@@ -897,15 +895,6 @@ fn sim_args(
 }
 
 /// The planner's command line.
-/// Whether `config` kills an endpoint and starts it again mid-run: then the endpoints are
-/// stopped by hand once every robot has arrived, instead of each ending on its own.
-fn restarts_endpoint(config: &FleetRunConfig) -> bool {
-    config
-        .kill_endpoint
-        .as_ref()
-        .is_some_and(|k| k.restart_after.is_some())
-}
-
 /// The arguments of `kinofleet-planner serve` for `config`.
 pub fn planner_args(config: &FleetRunConfig) -> Vec<String> {
     let s = |x: f64| x.to_string();
@@ -1146,18 +1135,6 @@ fn supervise(
         let restart_pending = config.kill_endpoint.as_ref().is_some_and(|k| {
             k.restart_after.is_some() && out.injector.endpoint_restarted.is_none()
         });
-        // With an endpoint restarted mid-run, every endpoint records until every robot has
-        // arrived: the restarted one's robot may well arrive last (a lost robot is planned
-        // to go last), and the judge wants every robot recorded over the same span.
-        if restarts_endpoint(config)
-            && out.injector.endpoint_restarted.is_some()
-            && observed.arrived.iter().all(|a| *a)
-        {
-            procs.sim.terminate();
-            if let Some(solo) = procs.solo.as_mut() {
-                solo.terminate();
-            }
-        }
         if let Some(status) = procs.sim.exited()
             && !restart_pending
         {
@@ -1198,7 +1175,7 @@ fn supervise(
     }
     let sim_lines = procs.sim.drain();
     // After a fault, or at the stated end, the endpoints are stopped by hand.
-    let stopped = out.injector.killed.is_some() || stop_at.is_some() || restarts_endpoint(config);
+    let stopped = out.injector.killed.is_some() || stop_at.is_some();
     if !sim_status.success() && !stopped {
         return Err(procs.sim.failure(format!(
             "exited with {sim_status}: {}",

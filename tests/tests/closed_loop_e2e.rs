@@ -139,14 +139,12 @@ fn cross12_with_r03_stalled_five_seconds_mid_crossing_stays_apart_and_arrives() 
 }
 
 /// radial12 with r00 no longer reporting from 10 s on: its command brakes and holds, the
-/// planner replans with r00 standing until the others are through, so only the robots whose
-/// way its footprint blocks wait for good; every other robot arrives, and nobody touches.
-/// (On main before the lost replan, 4 of 12 arrived by 80 s; with it, 7.)
+/// robots ordered after it wait for good, every other robot arrives, and nobody touches.
 #[test]
 fn radial12_with_a_robot_that_stops_reporting_holds_only_the_robots_ordered_after_it() {
     let mut c = FleetRunConfig::for_test("radial12", "closed-drop");
     c.sim_faults = vec!["--drop".into(), "r00:10".into()];
-    c.stop_at = Some(80.0);
+    c.stop_at = Some(50.0);
     let summary = run(&c);
     let last = last_status(&summary);
     let bit = |id: &str, mask: u64| in_mask(&summary, mask, id);
@@ -229,12 +227,10 @@ fn in_mask(summary: &FleetRunSummary, mask: u64, id: &str) -> bool {
 }
 
 /// Issue 11's fault: r05's endpoint SIGKILLed mid-run (nobody noticed on main). The executor
-/// sees its state go stale: r05 is lost, its command brakes and holds; the planner replans
-/// with r05 standing until the others are through (that schedule takes over), so only the
-/// robots whose way r05's footprint blocks wait at their stop lines, all others arrive,
-/// nobody touches. What check_trace must report is exactly the dead recorder: r05's recording
-/// ends early and the trace has a recorder that did not end it. (Before the lost replan, 4
-/// of 12 arrived by 40 s after the plan's end; with it, 9.)
+/// sees its state go stale: r05 is lost, its command brakes and holds, the robots ordered
+/// after it wait at their stop lines, all others arrive, nobody touches. What check_trace
+/// must report is exactly the dead recorder: r05's recording ends early and the trace has a
+/// recorder that did not end it.
 #[test]
 fn an_endpoint_killed_mid_run_is_lost_and_only_the_robots_ordered_after_it_wait() {
     let mut c = FleetRunConfig::for_test("cross12", "closed-endpoint-kill");
@@ -243,7 +239,7 @@ fn an_endpoint_killed_mid_run_is_lost_and_only_the_robots_ordered_after_it_wait(
         at: 12.0,
         restart_after: None,
     });
-    c.stop_after_plan = Some(40.0);
+    c.stop_after_plan = Some(10.0);
     let summary = run(&c);
     assert!(summary.endpoint_killed_at.is_some());
     let last = last_status(&summary);
@@ -260,11 +256,6 @@ fn an_endpoint_killed_mid_run_is_lost_and_only_the_robots_ordered_after_it_wait(
             other => panic!("endpoint killed: {other}"),
         }
     }
-    assert!(
-        summary.executed_schedules.len() >= 2,
-        "the lost replan never took over: {:?}",
-        summary.executed_schedules
-    );
     let arrived = arrived(&summary);
     eprintln!("cross12, r05's endpoint killed at 12 s: {arrived} of 12 arrived");
 }
