@@ -275,10 +275,13 @@ impl Executor {
         // Clocks carry over on the new plan's time base (replans share the first start).
         let t = next.schedule_time(now_ns);
         let rebase = t - current.schedule_time(now_ns);
+        // A schedule planned from the robots' delays starts every clock anew: at the fleet's
+        // time of the tick that made the commands (this tick steps them on to `t`). Taking
+        // `t` itself judged each command a period behind its new plan.
+        let fleet_clock = self.last_t.map_or(t, |last| last + rebase);
         for g in carried.iter_mut() {
-            // A schedule planned from the robots' delays starts every clock anew.
             g.tau = if next.resets_clocks {
-                t
+                fleet_clock
             } else {
                 g.tau + rebase
             };

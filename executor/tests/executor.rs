@@ -351,6 +351,49 @@ fn a_plan_that_would_jump_the_robots_is_refused_at_its_take_over_tick() {
     assert_eq!(step(&mut ex, START + 6 * second).0, Some(3));
 }
 
+/// Regression (found live with a replan from the robots' delays, refused 19 times in a row
+/// "by 0.040 m" at 4x time and 100 Hz): a plan that starts every clock anew compared its
+/// state at this tick's instant
+/// with the command of the tick before, so every robot moving at `v` looked `v` x one period
+/// behind it; at 50 ms ticks and 1 m/s that is beyond the take-over tolerance. The same
+/// motion on the same time base must take over at any tick period, without a jump.
+#[test]
+fn a_plan_that_resets_the_clocks_takes_over_moving_robots_at_a_coarse_tick() {
+    let fleet = scenario("cross5");
+    let doc = fastest_schedule(&fleet);
+    let period = 50_000_000;
+    let switch = START + 100 * period;
+    let (mut ex, mut alone) = (open_loop(), open_loop());
+    ex.offer(plan(&fleet, &doc, 1, START, 0));
+    alone.offer(plan(&fleet, &doc, 1, START, 0));
+    let resets = kinofleet_shared::ipc::SCHEDULE_RESETS_CLOCKS;
+    ex.offer(support::plan_with_flags(
+        &fleet,
+        &doc,
+        (2, START, switch),
+        resets,
+    ));
+    let mut before = Vec::new();
+    for k in 0..100 {
+        before = step(&mut ex, START + k * period).1;
+        let _ = step(&mut alone, START + k * period);
+    }
+    assert!(
+        before.iter().any(|sp| sp.v > 0.9),
+        "a robot moves fast at the switch: {before:?}"
+    );
+    let (took_over, at) = step(&mut ex, switch);
+    assert_eq!(took_over, Some(2), "refused: {:?}", ex.refused_takeovers());
+    let unchanged = step(&mut alone, switch).1;
+    for (b, c) in at.iter().zip(&unchanged) {
+        assert!(
+            (b.s - c.s).abs() < 1e-9 && (b.v - c.v).abs() < 1e-9,
+            "robot {}: {b:?}, not {c:?} as without the new plan",
+            b.robot
+        );
+    }
+}
+
 /// Where an endpoint following `sp` on its own comes to rest: the setpoint extrapolated with
 /// its acceleration (speed within `[0, v_max]`) until `valid_until_ns`, then braking with
 /// `d_max` (the endpoint contract, written here independently of the executor).

@@ -80,9 +80,13 @@ pub struct FleetRunConfig {
     /// End the run at this schedule time whether or not every robot has arrived (a robot
     /// that stopped reporting holds the robots ordered after it for good).
     pub stop_at: Option<f64>,
-    /// End the run this many schedule seconds after the planned makespan, whether or not
-    /// every robot has arrived.
-    pub stop_after_plan: Option<f64>,
+    /// End the run once the fleet has settled for this many schedule seconds: every robot
+    /// arrived, lost, or held at a stop line and standing (a robot that stopped reporting
+    /// holds the robots ordered after it for good). Judged on the robots, not on a clock: a
+    /// replan may rightly move arrivals past the first plan's makespan.
+    pub stop_when_settled: Option<f64>,
+    /// Planner `serve --replan-delay` (`None`: its default; 0 never replans for delays).
+    pub replan_delay: Option<f64>,
     /// The executor's setpoint validity horizon, real ms (`None`: its default).
     pub setpoint_horizon_ms: Option<f64>,
     /// Fault injection: one robot's endpoint runs as its own process and is SIGKILLed.
@@ -100,6 +104,14 @@ pub struct EndpointKill {
     /// dead one's trace last saw the robot (`None`: it stays dead).
     pub restart_after: Option<f64>,
 }
+
+/// How long a fleet at rest is watched before its run ends, schedule s: no robot under way
+/// is left to release a held one, and no delay replan starts without one
+/// (`FleetRunConfig::stop_when_settled`).
+pub const SETTLED_FOR: f64 = 3.0;
+
+/// A robot slower than this stands, m/s (`FleetRunConfig::stop_when_settled`).
+const SETTLED_SPEED: f64 = 1e-3;
 
 /// Real time the endpoints get to brake to a stop after the executor was killed.
 pub const EXECUTOR_KILL_SETTLE: Duration = Duration::from_secs(3);
@@ -155,7 +167,8 @@ impl FleetRunConfig {
             sim_faults: Vec::new(),
             pause: None,
             stop_at: None,
-            stop_after_plan: None,
+            stop_when_settled: None,
+            replan_delay: None,
             setpoint_horizon_ms: None,
             kill_endpoint: None,
         }
@@ -885,7 +898,7 @@ fn sim_args(
         .is_some_and(|k| robots == Some(std::slice::from_ref(&k.robot)));
     if config.hold.is_none()
         && config.stop_at.is_none()
-        && config.stop_after_plan.is_none()
+        && config.stop_when_settled.is_none()
         && !separate
     {
         args.push("--exit-when-arrived".into());
@@ -894,11 +907,10 @@ fn sim_args(
     args
 }
 
-/// The planner's command line.
 /// The arguments of `kinofleet-planner serve` for `config`.
 pub fn planner_args(config: &FleetRunConfig) -> Vec<String> {
     let s = |x: f64| x.to_string();
-    vec![
+    let mut args: Vec<String> = vec![
         "serve".into(),
         config.scenario.display().to_string(),
         "--prefix".into(),
@@ -913,7 +925,11 @@ pub fn planner_args(config: &FleetRunConfig) -> Vec<String> {
         s(config.time_scale),
         "--min-lead-ms".into(),
         s(config.min_lead.map_or(40.0, |d| d.as_secs_f64() * 1e3)),
-    ]
+    ];
+    if let Some(delay) = config.replan_delay {
+        args.extend(["--replan-delay".into(), s(delay)]);
+    }
+    args
 }
 
 /// Starts the executor, then the endpoints, then the planner, each once the one before is
@@ -1041,6 +1057,19 @@ impl Observed {
         }
     }
 
+    /// Whether nothing will move any more: every robot arrived, lost, or held at a stop line
+    /// and standing (by its own state).
+    fn settled(&self, status: Option<&ExecutorStatusMsg>) -> bool {
+        let Some(status) = status.filter(|s| s.robot_count as usize == self.arrived.len()) else {
+            return false;
+        };
+        let bit = |mask: u64, i: usize| mask >> i & 1 == 1;
+        (0..self.arrived.len()).all(|i| {
+            let standing = self.latest_state[i].is_some_and(|s| s.v.abs() < SETTLED_SPEED);
+            self.arrived[i] || bit(status.lost_mask, i) || (bit(status.held_mask, i) && standing)
+        })
+    }
+
     /// The live progress line.
     fn progress_line(&self, t: f64, planned: f64, status: Option<&ExecutorStatusMsg>) -> String {
         let jitter = status.map_or(0.0, |s| s.jitter_ns[1] as f64 / 1e3);
@@ -1076,9 +1105,8 @@ fn supervise(
         injector: Injector::default(),
     };
     let clock = ScheduleClock::new(planner_status.start_ns, config.time_scale);
-    let stop_at = config.stop_at.or(config
-        .stop_after_plan
-        .map(|after| planner_status.makespan + after));
+    let stop_at = config.stop_at;
+    let mut settled_since: Option<f64> = None;
     let mut last_print = Instant::now();
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let sim_status = loop {
@@ -1124,7 +1152,14 @@ fn supervise(
             .injector
             .killed
             .is_some_and(|(_, when)| when.elapsed() >= EXECUTOR_KILL_SETTLE);
-        if settled || stop_at.is_some_and(|at| now_t >= at) {
+        settled_since = observed
+            .settled(out.last_status.as_ref())
+            .then(|| settled_since.unwrap_or(now_t));
+        let at_rest = config
+            .stop_when_settled
+            .zip(settled_since)
+            .is_some_and(|(wait, since)| now_t - since >= wait);
+        if settled || at_rest || stop_at.is_some_and(|at| now_t >= at) {
             procs.sim.terminate();
             if let Some(solo) = procs.solo.as_mut() {
                 solo.terminate();
@@ -1175,7 +1210,8 @@ fn supervise(
     }
     let sim_lines = procs.sim.drain();
     // After a fault, or at the stated end, the endpoints are stopped by hand.
-    let stopped = out.injector.killed.is_some() || stop_at.is_some();
+    let stopped =
+        out.injector.killed.is_some() || stop_at.is_some() || config.stop_when_settled.is_some();
     if !sim_status.success() && !stopped {
         return Err(procs.sim.failure(format!(
             "exited with {sim_status}: {}",

@@ -5,7 +5,9 @@
 use kinofleet_planner::check::trace::TraceViolation;
 use kinofleet_planner::replay::{ReplayConfig, WaitKind, from_trace};
 use kinofleet_shared::ipc::{EXECUTOR_PAUSED, iceoryx_resources};
-use kinofleet_tests::fleet_run::{EndpointKill, FleetRunConfig, FleetRunSummary, run_fleet};
+use kinofleet_tests::fleet_run::{
+    EndpointKill, FleetRunConfig, FleetRunSummary, SETTLED_FOR, run_fleet,
+};
 
 /// The processes of one test share two cores; runs must not overlap.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -144,7 +146,7 @@ fn cross12_with_r03_stalled_five_seconds_mid_crossing_stays_apart_and_arrives() 
 fn radial12_with_a_robot_that_stops_reporting_holds_only_the_robots_ordered_after_it() {
     let mut c = FleetRunConfig::for_test("radial12", "closed-drop");
     c.sim_faults = vec!["--drop".into(), "r00:10".into()];
-    c.stop_at = Some(50.0);
+    c.stop_when_settled = Some(SETTLED_FOR);
     let summary = run(&c);
     let last = last_status(&summary);
     let bit = |id: &str, mask: u64| in_mask(&summary, mask, id);
@@ -239,7 +241,7 @@ fn an_endpoint_killed_mid_run_is_lost_and_only_the_robots_ordered_after_it_wait(
         at: 12.0,
         restart_after: None,
     });
-    c.stop_after_plan = Some(10.0);
+    c.stop_when_settled = Some(SETTLED_FOR);
     let summary = run(&c);
     assert!(summary.endpoint_killed_at.is_some());
     let last = last_status(&summary);
@@ -265,12 +267,33 @@ fn an_endpoint_killed_mid_run_is_lost_and_only_the_robots_ordered_after_it_wait(
 /// arrives. check_trace reports only the recording gap of the dead endpoint.
 #[test]
 fn a_restarted_endpoint_continues_from_where_its_robot_stopped() {
-    let mut c = FleetRunConfig::for_test("cross12", "closed-endpoint-restart");
+    assert_restart_arrives(None);
+}
+
+/// Regression (a restart run that hung with 7 robots held while its delay replans were
+/// refused): the running schedule alone, gated on the robots' real progress, brings the
+/// fleet home after an endpoint restart; no replan is needed to free it.
+#[test]
+fn a_restarted_endpoint_needs_no_replan_to_bring_the_fleet_home() {
+    assert_restart_arrives(Some(0.0));
+}
+
+/// cross12 with r05's endpoint killed at 12 s and started 2 s later (planner
+/// `--replan-delay` as given): only the dead endpoint's recording gap is reported, and
+/// everybody arrives.
+fn assert_restart_arrives(replan_delay: Option<f64>) {
+    let tag = if replan_delay.is_some() {
+        "closed-endpoint-restart-alone"
+    } else {
+        "closed-endpoint-restart"
+    };
+    let mut c = FleetRunConfig::for_test("cross12", tag);
     c.kill_endpoint = Some(EndpointKill {
         robot: "r05".into(),
         at: 12.0,
         restart_after: Some(2.0),
     });
+    c.replan_delay = replan_delay;
     let summary = run(&c);
     assert!(summary.endpoint_restarted_at.is_some());
     for v in &summary.check.violations {

@@ -36,9 +36,21 @@ pub fn plan(
     start_ns: u64,
     switch_ns: u64,
 ) -> Arc<ActivePlan> {
+    plan_with_flags(fleet, doc, (id, start_ns, switch_ns), 0)
+}
+
+/// [`plan`] with `flags` set in the message (id, start and switch in the tuple), say
+/// `SCHEDULE_RESETS_CLOCKS` for a plan made from the robots' measured states.
+pub fn plan_with_flags(
+    fleet: &Fleet,
+    doc: &ScheduleDoc,
+    (id, start_ns, switch_ns): (u64, u64, u64),
+    flags: u32,
+) -> Arc<ActivePlan> {
     let mut slot = Box::<ScheduleMsg>::new_uninit();
     let msg = zeroed_in_place(&mut slot);
     encode_schedule(msg, fleet, doc, id, start_ns, switch_ns).expect("fits");
+    msg.flags |= flags;
     ActivePlan::from_message(msg, 1.0).expect("valid")
 }
 

@@ -26,6 +26,7 @@
 //! in the order or in the lower bound.
 
 use super::kinodynamic::{self, KinodynamicConfig, Sample};
+use super::longest_path::WorkList;
 use super::lp::SolveSettings;
 use crate::timing::{SynthesisError, TimingError, synthesize, traversal_times};
 use crate::zones::{Other, Zone};
@@ -34,9 +35,6 @@ use kinofleet_shared::document::Phase;
 use kinofleet_shared::dynamics::Limits;
 use kinofleet_shared::profile::Profile;
 use std::time::Instant;
-
-/// Times closer than this are equal, s.
-const TIME_TOLERANCE: f64 = 1e-9;
 
 /// Why no free-speed schedule came out.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -370,30 +368,10 @@ impl TimingGraph {
     /// on a positive cycle or if the origin is pushed off time 0.
     fn earliest(&self) -> Option<Vec<f64>> {
         let mut times = vec![0.0; self.nodes];
-        let mut visits = vec![0usize; self.nodes];
-        let mut queued = vec![true; self.nodes];
-        let mut queue: std::collections::VecDeque<usize> = (0..self.nodes).collect();
-        while let Some(u) = queue.pop_front() {
-            queued[u] = false;
-            visits[u] += 1;
-            if visits[u] > self.nodes {
-                return None;
-            }
-            for e in &self.out[u] {
-                let t = times[u] + e.weight;
-                if t > times[e.to] + TIME_TOLERANCE {
-                    if e.to == 0 {
-                        return None;
-                    }
-                    times[e.to] = t;
-                    if !queued[e.to] {
-                        queued[e.to] = true;
-                        queue.push_back(e.to);
-                    }
-                }
-            }
-        }
-        Some(times)
+        let leaving = |u: usize| self.out[u].iter().map(|e| (e.to, e.weight));
+        WorkList::default()
+            .propagate(leaving, 0..self.nodes, &mut times, f64::INFINITY)
+            .then_some(times)
     }
 }
 

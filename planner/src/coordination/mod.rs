@@ -23,6 +23,7 @@ pub mod cliques;
 pub mod free_speeds;
 pub mod heuristic;
 pub mod kinodynamic;
+pub mod longest_path;
 pub mod lp;
 pub mod precedence;
 pub mod problem;

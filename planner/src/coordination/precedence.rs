@@ -15,11 +15,9 @@
 //! schedule proves there is none. [`improve_critical_path`] improves a schedule by re-deciding
 //! the orders on its critical path, within a deadline.
 
+use super::longest_path::{TIME_TOLERANCE, WorkList};
 use super::{Assignment, CoordinationProblem, Order, PartialOrder};
 use std::time::Instant;
-
-/// Times closer than this count as equal, s.
-const TIME_TOLERANCE: f64 = 1e-9;
 
 /// `t[to] >= t[from] + weight`.
 #[derive(Debug, Clone, Copy)]
@@ -53,14 +51,6 @@ struct Graph<'a> {
     out_start: Vec<usize>,
     /// [`Graph::propagate`]'s buffers, kept between calls (a search propagates once per node).
     scratch: std::cell::RefCell<WorkList>,
-}
-
-/// The work list of one propagation: which nodes are queued, how often each was improved.
-#[derive(Default)]
-struct WorkList {
-    queued: Vec<bool>,
-    visits: Vec<usize>,
-    queue: std::collections::VecDeque<usize>,
 }
 
 /// `sorted` (edges sorted by their tail node) with `added` merged in, still sorted; of edges
@@ -242,50 +232,17 @@ impl<'a> Graph<'a> {
     /// A work list (Bellman-Ford-Moore): only the nodes whose times changed are looked at
     /// again, so a child of a search node costs what its new decisions move.
     fn propagate(&self, extra: &[Edge], seeds: &[usize], times: &mut [f64], cap: f64) -> bool {
-        let mut scratch = self.scratch.borrow_mut();
-        let WorkList {
-            queued,
-            visits,
-            queue,
-        } = &mut *scratch;
-        queued.clear();
-        queued.resize(self.nodes, false);
-        visits.clear();
-        visits.resize(self.nodes, 0);
-        queue.clear();
-        for &u in seeds {
-            if !queued[u] {
-                queued[u] = true;
-                queue.push_back(u);
-            }
-        }
-        while let Some(u) = queue.pop_front() {
-            queued[u] = false;
-            visits[u] += 1;
-            // A node improved more often than there are nodes lies on a positive cycle.
-            if visits[u] > self.nodes {
-                return false;
-            }
+        let leaving = move |u: usize| {
             let first = extra.partition_point(|e| e.from < u);
-            let leaving_extra = extra[first..].iter().take_while(|e| e.from == u);
-            for e in self.out[self.out_start[u]..self.out_start[u + 1]]
+            let leaving_extra = extra[first..].iter().take_while(move |e| e.from == u);
+            self.out[self.out_start[u]..self.out_start[u + 1]]
                 .iter()
                 .chain(leaving_extra)
-            {
-                let t = times[u] + e.weight;
-                if t > times[e.to] + TIME_TOLERANCE {
-                    if t > cap || (e.to == 0 && t > TIME_TOLERANCE) {
-                        return false;
-                    }
-                    times[e.to] = t;
-                    if !queued[e.to] {
-                        queued[e.to] = true;
-                        queue.push_back(e.to);
-                    }
-                }
-            }
-        }
-        times[0] <= TIME_TOLERANCE
+                .map(|e| (e.to, e.weight))
+        };
+        self.scratch
+            .borrow_mut()
+            .propagate(leaving, seeds.iter().copied(), times, cap)
     }
 
     /// Whether a core clique's one-machine bound with the earliest entries of `times` (this

@@ -3,7 +3,7 @@
 #![forbid(unsafe_code)]
 
 use clap::Parser;
-use kinofleet_tests::fleet_run::{FleetRunConfig, ScheduledReplan, run_fleet};
+use kinofleet_tests::fleet_run::{FleetRunConfig, SETTLED_FOR, ScheduledReplan, run_fleet};
 use kinofleet_tests::vda_run::{VdaRunConfig, run_vda_fleet};
 use kinofleet_tests::vehicle::VehicleModel;
 use std::path::PathBuf;
@@ -77,7 +77,8 @@ struct Cli {
     #[arg(long, value_name = "ID:FACTOR")]
     slow: Vec<String>,
     /// Fault: robot ID stops reporting its state at schedule time AT (repeatable); the run
-    /// then ends at --stop-at (default: planned makespan + 20 s).
+    /// then ends at --stop-at, or once every robot has arrived, is lost, or is held and
+    /// standing for 3 schedule seconds.
     #[arg(long, value_name = "ID:AT")]
     drop: Vec<String>,
     /// Random faults from this seed: one to three stalls of random robots, 1 to 8 s each, in
@@ -262,8 +263,8 @@ fn main() -> ExitCode {
     config.pause = cli.pause;
     // A robot that stops reporting holds the robots ordered after it for good: end the run.
     config.stop_at = cli.stop_at;
-    if !cli.drop.is_empty() && cli.stop_at.is_none() {
-        config.stop_after_plan = Some(20.0);
+    if !cli.drop.is_empty() {
+        config.stop_when_settled = Some(SETTLED_FOR);
     }
     if cli.vda5050 {
         return run_vda(config, cli.mqtt.clone(), &fleet, cli.replay.as_deref());
