@@ -179,8 +179,20 @@ impl Executor {
     /// Accepts a new plan. It becomes current at the first tick at or after its take-over
     /// time (at the next tick when nothing runs yet). A plan supersedes pending plans that
     /// would take over at or after it (it was planned later and continues what runs before
-    /// it); they are retired. Allocation-free.
+    /// it); they are retired. A plan it already has (the same schedule id: the planner
+    /// publishes the schedule it falls back to again, for late subscribers) changes nothing.
+    /// Allocation-free.
     pub fn offer(&mut self, plan: Arc<ActivePlan>) {
+        let id = plan.schedule_id;
+        if self
+            .current
+            .iter()
+            .chain(&self.pending)
+            .any(|p| p.schedule_id == id)
+        {
+            self.retire_later(plan);
+            return;
+        }
         if self.current.is_none() {
             self.install(plan);
             return;

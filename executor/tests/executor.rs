@@ -351,6 +351,41 @@ fn a_plan_that_would_jump_the_robots_is_refused_at_its_take_over_tick() {
     assert_eq!(step(&mut ex, START + 6 * second).0, Some(3));
 }
 
+/// The planner publishes the schedule it falls back to after a refused take-over once more,
+/// so that a late subscriber (a restarted endpoint or executor) receives the schedule that
+/// runs. The running executor already has it: receiving it again changes nothing, neither
+/// a take-over nor a refusal, and never a jump.
+#[test]
+fn a_schedule_received_again_is_not_taken_over_again() {
+    let fleet = scenario("cross5");
+    let doc = fastest_schedule(&fleet);
+    let second = 1_000_000_000;
+    let (mut ex, mut alone) = (open_loop(), open_loop());
+    ex.offer(plan(&fleet, &doc, 1, START, 0));
+    alone.offer(plan(&fleet, &doc, 1, START, 0));
+    let _ = step(&mut ex, START);
+    let _ = step(&mut alone, START);
+    let resets = kinofleet_shared::ipc::SCHEDULE_RESETS_CLOCKS;
+    ex.offer(support::plan_with_flags(
+        &fleet,
+        &doc,
+        (1, START, START + 2 * second),
+        resets,
+    ));
+    for k in 1..=40 {
+        let at = START + k * second / 10;
+        let (took_over, setpoints) = step(&mut ex, at);
+        assert_eq!(took_over, None, "taken over again at tick {k}");
+        assert_eq!(setpoints, step(&mut alone, at).1, "tick {k}");
+    }
+    assert_eq!(ex.refused_takeovers().0, 0);
+    assert_eq!(
+        retired_ids(&mut ex),
+        vec![1],
+        "the copy is retired off the loop"
+    );
+}
+
 /// Regression (found live with a replan from the robots' delays, refused 19 times in a row
 /// "by 0.040 m" at 4x time and 100 Hz): a plan that starts every clock anew compared its
 /// state at this tick's instant

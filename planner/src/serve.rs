@@ -210,6 +210,10 @@ struct Published {
     changes: Vec<PathChange>,
     /// How many take-over refusals of these changes it follows.
     retries: u32,
+    /// Its switch on CLOCK_MONOTONIC, ns (0: the first schedule).
+    switch_ns: u64,
+    /// Whether it restarts every robot's clock at its switch ([`SCHEDULE_RESETS_CLOCKS`]).
+    resets_clocks: bool,
 }
 
 /// Serving state: the running plan and what replanning learned about its own speed.
@@ -242,13 +246,21 @@ struct Server {
 }
 
 impl Server {
-    /// Keeps the running plan as schedule `id`, made by `changes`, for a fall-back.
-    fn remember(&mut self, id: u64, changes: &[PathChange]) {
+    /// Keeps the running plan as schedule `id`, made by `changes` and published with its
+    /// switch at `switch_ns` (resetting the clocks or not), for a fall-back.
+    fn remember(
+        &mut self,
+        id: u64,
+        changes: &[PathChange],
+        (switch_ns, resets_clocks): (u64, bool),
+    ) {
         self.published.push_back(Published {
             id,
             plan: self.running.clone(),
             changes: changes.to_vec(),
             retries: self.retrying,
+            switch_ns,
+            resets_clocks,
         });
         while self.published.len() > REMEMBERED_SCHEDULES {
             self.published.pop_front();
@@ -311,6 +323,36 @@ impl Server {
             kinofleet_shared::ipc::refusal_reason(status.last_refusal),
             status.last_refusal_by
         ))
+    }
+
+    /// Publishes the running schedule (the newest kept) once more, exactly as before: the
+    /// schedule service's history, which a late subscriber receives (a restarted endpoint or
+    /// executor), then holds the schedule that runs, not the one just refused. Without this a
+    /// restarted endpoint knew only the refused schedule and rejected every setpoint of the
+    /// running one (its robot never moved again, and the robots ordered after it waited for
+    /// good). An executor that has the schedule already ignores it.
+    fn publish_running_again(
+        &self,
+        publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, ScheduleMsg, ()>,
+    ) {
+        let Some(p) = self.published.back() else {
+            return;
+        };
+        if let Err(e) = publish_in_place(publisher, |msg| {
+            encode_running(
+                msg,
+                &p.plan,
+                p.id,
+                self.start_ns,
+                p.switch_ns,
+                p.resets_clocks,
+            )
+        }) {
+            eprintln!(
+                "kinofleet-planner: cannot publish schedule {} again: {e}",
+                p.id
+            );
+        }
     }
 
     /// Keeps `refusal` for the status, forgetting the oldest beyond what a status holds.
@@ -622,7 +664,7 @@ impl Server {
         self.last_switch_ns = switch_ns;
         self.running = done.running;
         let ready_to_stop = done.ready_to_stop;
-        self.remember(id, changes);
+        self.remember(id, changes, (switch_ns, resets));
         let mut stage_ns = [0u64; 8];
         let ns = |d: Duration| d.as_nanos() as u64;
         stage_ns[ReplanStage::Prepare as usize] = ns(done.times.prepare);
@@ -744,6 +786,8 @@ pub fn serve(
             plan: running.clone(),
             changes: Vec::new(),
             retries: 0,
+            switch_ns: 0,
+            resets_clocks: false,
         }]),
         retry: None,
         retrying: 0,
@@ -772,6 +816,7 @@ pub fn serve(
         while let Ok(Some(status)) = executor_status.receive() {
             if let Some(what) = server.follow_refusals(&status) {
                 eprintln!("kinofleet-planner: {what}");
+                server.publish_running_again(&publisher);
             }
             server.executor = Some(*status);
         }

@@ -223,8 +223,12 @@ struct StandInExecutor {
     >,
     planner: kinofleet_tests::fleet_run::Proc,
     watchdog: std::time::Instant,
+    /// Every schedule id received, in order, repeats included (the planner publishes the
+    /// schedule it falls back to once more).
+    received: Vec<u64>,
+    names: kinofleet_shared::ipc::ServiceNames,
     // Declared last: the ports above close before their node.
-    _node: iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+    node: iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
 }
 
 impl StandInExecutor {
@@ -259,7 +263,9 @@ impl StandInExecutor {
             status,
             planner,
             watchdog,
-            _node: node,
+            received: Vec::new(),
+            names,
+            node,
         }
     }
 
@@ -296,7 +302,8 @@ impl StandInExecutor {
         assert!(std::time::Instant::now() < self.watchdog, "watchdog: {log}");
     }
 
-    /// The next schedule published, reporting `running` and `refused` meanwhile.
+    /// The next new schedule published (one received before is skipped, as the executor
+    /// ignores it), reporting `running` and `refused` meanwhile.
     fn next_schedule(
         &mut self,
         running: u64,
@@ -304,12 +311,15 @@ impl StandInExecutor {
     ) -> std::sync::Arc<kinofleet_executor::plan::ActivePlan> {
         loop {
             self.send(running, refused);
-            if let Some(sample) = self.schedules.receive().expect("receive") {
-                return kinofleet_executor::plan::ActivePlan::from_message(
-                    &sample,
-                    self.c.time_scale,
-                )
-                .expect("a valid schedule");
+            while let Some(sample) = self.schedules.receive().expect("receive") {
+                let plan =
+                    kinofleet_executor::plan::ActivePlan::from_message(&sample, self.c.time_scale)
+                        .expect("a valid schedule");
+                let seen = self.received.contains(&plan.schedule_id);
+                self.received.push(plan.schedule_id);
+                if !seen {
+                    return plan;
+                }
             }
             self.still_waiting();
             std::thread::sleep(Duration::from_millis(20));
@@ -409,10 +419,40 @@ fn a_change_refused_at_its_take_over_is_planned_again_until_it_is_given_up() {
         log.contains("the change of r01 was refused 4 times and is given up"),
         "{log}"
     );
+    while let Some(sample) = executor.schedules.receive().expect("receive") {
+        executor.received.push(sample.schedule_id);
+    }
     assert!(
-        executor.schedules.receive().expect("receive").is_none(),
-        "no fifth schedule"
+        executor.received.iter().all(|&id| id <= refused),
+        "no fifth schedule: {:?}",
+        executor.received
     );
+    // After each refusal the schedule that runs is published again, so what a late
+    // subscriber (a restarted endpoint or executor) receives is the one that runs.
+    let repeats = executor
+        .received
+        .iter()
+        .filter(|&&id| id == first.schedule_id)
+        .count();
+    assert!(repeats >= 2, "{:?}", executor.received);
+    let late = kinofleet_shared::ipc::services::schedule_service(&executor.node, &executor.names)
+        .expect("service")
+        .subscriber_builder()
+        .create()
+        .expect("subscriber");
+    let history = loop {
+        // The planner hands its history to a new subscriber at its next round.
+        if let Some(sample) = late.receive().expect("receive") {
+            break sample.schedule_id;
+        }
+        executor.still_waiting();
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert_eq!(
+        history, first.schedule_id,
+        "a late subscriber gets the running schedule"
+    );
+    drop(late);
     assert_eq!(
         log.matches("planned the refused change of r01 again")
             .count(),

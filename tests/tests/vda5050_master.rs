@@ -637,3 +637,20 @@ fn order_updates_respect_the_factsheets_min_order_interval() {
     }
     assert!(spaced > 5, "updates were sent ({spaced})");
 }
+
+/// The planner publishes the schedule it falls back to after a refused take-over once more
+/// (for late subscribers): the master control already runs it, so receiving it again mid-run
+/// is neither a take-over nor a refusal, and the fleet drives on as before.
+#[test]
+fn the_running_schedule_received_again_changes_nothing() {
+    let prepared = prepare_bundled("cross8").expect("plans");
+    let faults = Faults {
+        replan: Some((5.0, prepared.plan.clone())),
+        ..Faults::default()
+    };
+    let run = run(&prepared, &faults, prepared.makespan * 2.0 + 30.0);
+    assert_valid(&prepared, &run);
+    assert_eq!(run.master.counters.takeovers, 0);
+    assert_eq!(run.master.counters.refused_takeovers, 0);
+    assert_eq!(run.master.plan().schedule_id, prepared.plan.schedule_id);
+}

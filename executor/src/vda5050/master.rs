@@ -833,8 +833,14 @@ impl MasterControl {
 
     /// Takes a replanned schedule: it takes over at its switch time (a later one offered
     /// before then replaces it), if every vehicle's released base fits it
-    /// ([`TakeoverRefusal`]); its updates then stitch at the bases' ends.
+    /// ([`TakeoverRefusal`]); its updates then stitch at the bases' ends. A schedule it
+    /// already has (the same id, published again for late subscribers) changes nothing.
     pub fn offer(&mut self, plan: Arc<ActivePlan>) {
+        let id = plan.schedule_id;
+        if self.plan.schedule_id == id || self.pending.as_ref().is_some_and(|p| p.schedule_id == id)
+        {
+            return;
+        }
         self.divergence = self
             .plan
             .robots
