@@ -140,10 +140,8 @@ fn cross12_with_r03_stalled_five_seconds_mid_crossing_stays_apart_and_arrives() 
     );
 }
 
-/// radial12 with r00 no longer reporting from 10 s on: its command brakes and holds; the
-/// planner replans with r00 standing until the others are through, so only the robots whose
-/// way its footprint blocks wait for good; every other robot arrives, and nobody touches
-/// (without the lost replan 4 of 12 arrived; with it, 6-7).
+/// radial12 with r00 no longer reporting from 10 s on: its command brakes and holds, the
+/// robots ordered after it wait for good, every other robot arrives, and nobody touches.
 #[test]
 fn radial12_with_a_robot_that_stops_reporting_holds_only_the_robots_ordered_after_it() {
     let mut c = FleetRunConfig::for_test("radial12", "closed-drop");
@@ -231,10 +229,8 @@ fn in_mask(summary: &FleetRunSummary, mask: u64, id: &str) -> bool {
 }
 
 /// Issue 11's fault: r05's endpoint SIGKILLed mid-run (nobody noticed on main). The executor
-/// sees its state go stale: r05 is lost, its command brakes and holds; the planner replans
-/// with r05 standing until the others are through (when that schedule takes over), so the
-/// robots ordered after it wait at their stop lines only where its footprint blocks them;
-/// all others arrive, nobody touches. What check_trace
+/// sees its state go stale: r05 is lost, its command brakes and holds, the robots ordered
+/// after it wait at their stop lines, all others arrive, nobody touches. What check_trace
 /// must report is exactly the dead recorder: r05's recording ends early and the trace has a
 /// recorder that did not end it.
 #[test]
@@ -274,14 +270,11 @@ fn a_restarted_endpoint_continues_from_where_its_robot_stopped() {
     assert_restart_arrives(None);
 }
 
-/// Regression (a restart run that hung with 7 robots held in the test build: the lost
-/// robot's replan was refused at its take-over, so the newest published schedule was one
-/// that never ran; the restarted endpoint, which learns paths from the schedule service's
-/// history, knew only that one and rejected every setpoint of the running schedule). With
-/// delay replans off, the running schedule, its gates and the lost robot's replans bring the
-/// fleet home after an endpoint restart.
+/// Regression (a restart run that hung with 7 robots held while its delay replans were
+/// refused): the running schedule alone, gated on the robots' real progress, brings the
+/// fleet home after an endpoint restart; no replan is needed to free it.
 #[test]
-fn a_restarted_endpoint_needs_no_delay_replan_to_bring_the_fleet_home() {
+fn a_restarted_endpoint_needs_no_replan_to_bring_the_fleet_home() {
     assert_restart_arrives(Some(0.0));
 }
 
