@@ -1059,7 +1059,7 @@ impl Observed {
 
     /// Whether nothing will move any more: every robot arrived, lost, or held at a stop line
     /// and standing (by its own state).
-    fn settled(&self, status: Option<&ExecutorStatusMsg>) -> bool {
+    fn at_rest(&self, status: Option<&ExecutorStatusMsg>) -> bool {
         let Some(status) = status.filter(|s| s.robot_count as usize == self.arrived.len()) else {
             return false;
         };
@@ -1105,8 +1105,7 @@ fn supervise(
         injector: Injector::default(),
     };
     let clock = ScheduleClock::new(planner_status.start_ns, config.time_scale);
-    let stop_at = config.stop_at;
-    let mut settled_since: Option<f64> = None;
+    let mut at_rest_since: Option<f64> = None;
     let mut last_print = Instant::now();
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let sim_status = loop {
@@ -1148,18 +1147,19 @@ fn supervise(
             }
         }
         out.injector.fire(config, now_t, procs)?;
-        let settled = out
+        let braked_after_kill = out
             .injector
             .killed
             .is_some_and(|(_, when)| when.elapsed() >= EXECUTOR_KILL_SETTLE);
-        settled_since = observed
-            .settled(out.last_status.as_ref())
-            .then(|| settled_since.unwrap_or(now_t));
-        let at_rest = config
+        at_rest_since = observed
+            .at_rest(out.last_status.as_ref())
+            .then(|| at_rest_since.unwrap_or(now_t));
+        let at_rest_long_enough = config
             .stop_when_settled
-            .zip(settled_since)
+            .zip(at_rest_since)
             .is_some_and(|(wait, since)| now_t - since >= wait);
-        if settled || at_rest || stop_at.is_some_and(|at| now_t >= at) {
+        if braked_after_kill || at_rest_long_enough || config.stop_at.is_some_and(|at| now_t >= at)
+        {
             procs.sim.terminate();
             if let Some(solo) = procs.solo.as_mut() {
                 solo.terminate();
@@ -1210,8 +1210,9 @@ fn supervise(
     }
     let sim_lines = procs.sim.drain();
     // After a fault, or at the stated end, the endpoints are stopped by hand.
-    let stopped =
-        out.injector.killed.is_some() || stop_at.is_some() || config.stop_when_settled.is_some();
+    let stopped = out.injector.killed.is_some()
+        || config.stop_at.is_some()
+        || config.stop_when_settled.is_some();
     if !sim_status.success() && !stopped {
         return Err(procs.sim.failure(format!(
             "exited with {sim_status}: {}",

@@ -270,9 +270,11 @@ fn a_restarted_endpoint_continues_from_where_its_robot_stopped() {
     assert_restart_arrives(None);
 }
 
-/// Regression (a restart run that hung with 7 robots held while its delay replans were
-/// refused): the running schedule alone, gated on the robots' real progress, brings the
-/// fleet home after an endpoint restart; no replan is needed to free it.
+/// With delay replans off, the running schedule alone, gated on the robots' real progress,
+/// brings the fleet home after an endpoint restart: no replan is needed to free it. (A
+/// restart run that hung with 7 robots held was not a deadlock of the schedule: a take-over
+/// refused just before the restart left the refused schedule as the service's history, so
+/// the new endpoint rejected every setpoint; `replan_e2e.rs` pins the republished history.)
 #[test]
 fn a_restarted_endpoint_needs_no_replan_to_bring_the_fleet_home() {
     assert_restart_arrives(Some(0.0));
