@@ -194,6 +194,15 @@ const ATTEMPTS: usize = 3;
 const STATUS_FRESH_NS: u64 = 500_000_000;
 /// Shortest schedule time between two replans started by accumulated delay, s.
 const DELAY_REPLAN_GAP: f64 = 10.0;
+/// Shortest schedule time between two replans started by robots lost or found again, s; it
+/// doubles after each that could not be published (a lost robot may block the others for
+/// long: no order exists until they move), up to [`LONGEST_LOST_REPLAN_GAP`].
+const LOST_REPLAN_GAP: f64 = 1.0;
+/// Longest schedule time between two replans started by robots lost or found again, s.
+pub const LONGEST_LOST_REPLAN_GAP: f64 = 16.0;
+/// How long the executor must report the same robots lost before a replan follows, schedule
+/// s: an executor that has just started counts every robot lost until its first report.
+const LOST_SETTLE: f64 = 0.5;
 
 /// Schedules `serve` remembers, newest last, to fall back on when the executor refuses one.
 const REMEMBERED_SCHEDULES: usize = 8;
@@ -214,6 +223,9 @@ struct Published {
     switch_ns: u64,
     /// Whether it restarts every robot's clock at its switch ([`SCHEDULE_RESETS_CLOCKS`]).
     resets_clocks: bool,
+    /// The robots it plans as lost ([`Measured::Lost`]), a bit per robot as in the
+    /// executor's status.
+    lost: u64,
 }
 
 /// Serving state: the running plan and what replanning learned about its own speed.
@@ -237,6 +249,13 @@ struct Server {
     executor: Option<ExecutorStatusMsg>,
     /// Schedule time of the last replan started by accumulated delay.
     last_delay_replan: f64,
+    /// Schedule time of the last replan started by robots lost or found again.
+    last_lost_replan: f64,
+    /// Schedule time from it to the next ([`LOST_REPLAN_GAP`], doubled by each failure).
+    lost_replan_gap: f64,
+    /// The robots the executor last reported lost short of their goals, and since when
+    /// (schedule time).
+    lost_seen: (u64, f64),
     schedule_id: u64,
     start_ns: u64,
     last_switch_ns: u64,
@@ -247,12 +266,14 @@ struct Server {
 
 impl Server {
     /// Keeps the running plan as schedule `id`, made by `changes` and published with its
-    /// switch at `switch_ns` (resetting the clocks or not), for a fall-back.
+    /// switch at `switch_ns` (resetting the clocks or not), planning the robots in `lost` as
+    /// lost, for a fall-back.
     fn remember(
         &mut self,
         id: u64,
         changes: &[PathChange],
         (switch_ns, resets_clocks): (u64, bool),
+        lost: u64,
     ) {
         self.published.push_back(Published {
             id,
@@ -261,6 +282,7 @@ impl Server {
             retries: self.retrying,
             switch_ns,
             resets_clocks,
+            lost,
         });
         while self.published.len() > REMEMBERED_SCHEDULES {
             self.published.pop_front();
@@ -402,6 +424,29 @@ impl Server {
         )
     }
 
+    /// `measured` with every robot the running schedule plans as lost but that is no longer
+    /// (found again) and stands on its schedule at `t_switch` measured standing there: on
+    /// time it would be planned from its schedule, which has it stand until the others are
+    /// through.
+    fn found_again(
+        &self,
+        mut measured: Vec<Option<Measured>>,
+        t_switch: f64,
+    ) -> Vec<Option<Measured>> {
+        let planned = self.published.back().map_or(0, |p| p.lost);
+        for (i, m) in measured.iter_mut().enumerate() {
+            if i >= u64::BITS as usize || planned >> i & 1 == 0 || m.is_some() {
+                continue;
+            }
+            let state = self.running.state_at(i, t_switch);
+            let length = self.running.fleet.robots[i].body.path.length();
+            if state.v == 0.0 && state.s < length {
+                *m = Some(Measured::Standing { s: state.s });
+            }
+        }
+        measured
+    }
+
     /// The executor's latest status when it is fresh and reports the schedule this plan
     /// continues ([`Self::measured`] says why).
     fn fresh_status(&self) -> Option<ExecutorStatusMsg> {
@@ -448,6 +493,86 @@ impl Server {
             && now - self.last_delay_replan > DELAY_REPLAN_GAP
             && status.flags & (EXECUTOR_FINAL | EXECUTOR_PAUSED) == 0;
         due.then_some(spread)
+    }
+
+    /// The robots the executor's fresh status reports lost short of their goals (a bit per
+    /// robot; an endpoint may stop reporting once its robot has arrived), when they
+    /// differ from those the running schedule plans as lost and have been reported for
+    /// [`LOST_SETTLE`], the fleet is neither paused nor done, and no such replan started in
+    /// the last `lost_replan_gap` schedule seconds: a robot ordered before others in zones it
+    /// has not reached holds them for as long as it is lost, and one found again stands until
+    /// its schedule's late departure.
+    fn lost_replan_due(&mut self) -> Option<u64> {
+        let status = self.fresh_status()?;
+        let lost = lost_under_way(&status);
+        let now = self.schedule_time(monotonic_now_ns());
+        if lost != self.lost_seen.0 {
+            self.lost_seen = (lost, now);
+        }
+        let planned = self.published.back().map_or(0, |p| p.lost);
+        let due = lost != planned
+            && now - self.lost_seen.1 >= LOST_SETTLE
+            && now - self.last_lost_replan > self.lost_replan_gap
+            && status.flags & EXECUTOR_PAUSED == 0;
+        due.then_some(lost)
+    }
+
+    /// Replans the remainder from where the robots are, the robots in `lost` standing until
+    /// the others are through ([`Measured::Lost`]), and logs the outcome. Published whenever it
+    /// plans: the running schedule may hold robots behind a robot that does not move.
+    fn replan_for_lost(
+        &mut self,
+        lost: u64,
+        publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, ScheduleMsg, ()>,
+    ) {
+        self.last_lost_replan = self.schedule_time(monotonic_now_ns());
+        let ids: Vec<&str> = self
+            .running
+            .fleet
+            .robots
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| lost >> i & 1 == 1)
+            .map(|(_, r)| r.body.id.as_str())
+            .collect();
+        let who = if ids.is_empty() {
+            "no robot is lost any more".to_string()
+        } else {
+            format!(
+                "robots lost now: {} (planned standing until the others are through)",
+                ids.join(", ")
+            )
+        };
+        let now = self.last_lost_replan;
+        if self
+            .found_again(self.measured(now), now)
+            .iter()
+            .all(Option::is_none)
+        {
+            // Found again and already driving on its schedule, everyone on time: nothing to
+            // re-time.
+            if let Some(running) = self.published.back_mut() {
+                running.lost = lost;
+            }
+            eprintln!("kinofleet-planner: {who}; every robot is on its schedule, which continues");
+            return;
+        }
+        match self.attempt(&[], publisher, Instant::now(), None) {
+            Ok(answer) => {
+                self.lost_replan_gap = LOST_REPLAN_GAP;
+                eprintln!(
+                    "kinofleet-planner: {who}; replanned the remainder from the robots' states (schedule {}, makespan {:.2} s)",
+                    answer.schedule_id, answer.makespan
+                )
+            }
+            Err(reason) => {
+                self.lost_replan_gap = (self.lost_replan_gap * 2.0).min(LONGEST_LOST_REPLAN_GAP);
+                eprintln!(
+                    "kinofleet-planner: {who}; no replan published, the running schedule continues (next try in {:.0} s): {reason}",
+                    self.lost_replan_gap
+                )
+            }
+        }
     }
 
     fn schedule_time(&self, ns: u64) -> f64 {
@@ -607,7 +732,8 @@ impl Server {
         // A replan that panics (a bug) must not take the fleet's planner down: the request is
         // refused with the panic's message and the running schedule continues.
         let running = &self.running;
-        let measured = self.measured(t_switch);
+        let measured = self.found_again(self.measured(t_switch), t_switch);
+        let lost = lost_mask(&measured);
         let committed = self.committed();
         let resets = measured.iter().any(Option::is_some);
         let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
@@ -664,7 +790,7 @@ impl Server {
         self.last_switch_ns = switch_ns;
         self.running = done.running;
         let ready_to_stop = done.ready_to_stop;
-        self.remember(id, changes, (switch_ns, resets));
+        self.remember(id, changes, (switch_ns, resets), lost);
         let mut stage_ns = [0u64; 8];
         let ns = |d: Duration| d.as_nanos() as u64;
         stage_ns[ReplanStage::Prepare as usize] = ns(done.times.prepare);
@@ -699,6 +825,26 @@ impl Server {
         }
         .with_reason(&note))
     }
+}
+
+/// The robots `status` reports lost short of their goals, a bit per robot.
+fn lost_under_way(status: &ExecutorStatusMsg) -> u64 {
+    let n = (status.robot_count as usize)
+        .min(status.progress.len())
+        .min(u64::BITS as usize);
+    (0..n)
+        .filter(|&i| status.lost_mask >> i & 1 == 1 && status.progress[i] < 1.0)
+        .fold(0, |mask, i| mask | 1 << i)
+}
+
+/// The robots `measured` has lost ([`Measured::Lost`]), a bit per robot.
+fn lost_mask(measured: &[Option<Measured>]) -> u64 {
+    measured
+        .iter()
+        .take(u64::BITS as usize)
+        .enumerate()
+        .filter(|(_, m)| matches!(m, Some(Measured::Lost { .. })))
+        .fold(0, |mask, (i, _)| mask | 1 << i)
 }
 
 /// `changes` in order as one set: a later path for a robot replaces an earlier one.
@@ -788,6 +934,7 @@ pub fn serve(
             retries: 0,
             switch_ns: 0,
             resets_clocks: false,
+            lost: 0,
         }]),
         retry: None,
         retrying: 0,
@@ -796,6 +943,9 @@ pub fn serve(
         refusals: std::collections::VecDeque::with_capacity(MAX_TAKEOVER_REFUSALS),
         executor: None,
         last_delay_replan: f64::NEG_INFINITY,
+        last_lost_replan: f64::NEG_INFINITY,
+        lost_replan_gap: LOST_REPLAN_GAP,
+        lost_seen: (0, f64::NEG_INFINITY),
         running,
         schedule_id: first_id,
         start_ns,
@@ -837,7 +987,9 @@ pub fn serve(
             batch.push(request);
         }
         if batch.is_empty() {
-            if let Some(worst) = server.delay_replan_due() {
+            if let Some(lost) = server.lost_replan_due() {
+                server.replan_for_lost(lost, &publisher);
+            } else if let Some(worst) = server.delay_replan_due() {
                 server.replan_for_delay(worst, &publisher);
             }
             if exit_after.is_some_and(|d| began.elapsed() >= d) {

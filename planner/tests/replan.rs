@@ -14,6 +14,7 @@ use kinofleet_planner::replan::{
 };
 use kinofleet_planner::schedule::{PlanConfig, plan};
 use kinofleet_planner::synthetic::{DetourShape, detour_path};
+use kinofleet_planner::zones::{Other, Zone};
 use kinofleet_shared::gating::Release;
 use kinofleet_shared::profile::Profile;
 use std::time::Duration;
@@ -319,6 +320,102 @@ fn measured_with_stall(
     }
 }
 
+/// Who passes pair zone `z` first in `run`'s schedule: `Some(true)` if its robot does
+/// (`None`: an obstacle zone).
+fn robot_passes_first(run: &RunningPlan, z: &Zone) -> Option<bool> {
+    let Other::Robot(j) = z.other else {
+        return None;
+    };
+    let leaves = profile(run, z.robot).time_leaving(z.on_robot.end);
+    Some(leaves <= profile(run, j).time_reaching(z.on_other.start) + 1e-6)
+}
+
+/// The pair zones of `run` between robot `lost` and others that lie ahead of it at `s` and
+/// whose other robot it does not block where it stands (no zone of the pair holds `s`), with
+/// the other robot, and whether `lost` is the zone's robot.
+fn zones_ahead_of(run: &RunningPlan, lost: usize, s: f64) -> Vec<(Zone, usize, bool)> {
+    let parties = |z: &Zone| match z.other {
+        Other::Robot(j) if z.robot == lost => Some((j, true, z.on_robot)),
+        Other::Robot(j) if j == lost => Some((z.robot, false, z.on_other)),
+        _ => None,
+    };
+    let blocked: Vec<usize> = run
+        .zones
+        .zones
+        .iter()
+        .filter_map(|z| {
+            parties(z)
+                .filter(|(_, _, on)| on.start <= s + 1e-9)
+                .map(|(j, ..)| j)
+        })
+        .collect();
+    run.zones
+        .zones
+        .iter()
+        .filter_map(|z| {
+            let (j, mine, _) = parties(z)?;
+            (!blocked.contains(&j)).then_some((*z, j, mine))
+        })
+        .collect()
+}
+
+/// A robot lost at 9 s (its endpoint stopped reporting) stood since 6 s. The replan from the
+/// robots' states plans it standing where it rests until the others are through: every robot
+/// it does not block where it stands passes first through every zone ahead of it, so nobody
+/// waits for a robot that may never move. Pinned against the same replan with the robot only
+/// standing (held), which keeps the running order and has it first somewhere ahead.
+#[test]
+fn a_lost_robot_is_planned_last_through_the_zones_ahead_of_it() {
+    let run = running("cross12");
+    let (t_stood, t_s) = (6.0, 9.0);
+    let first_ahead = |run: &RunningPlan, lost: usize, s: f64| {
+        zones_ahead_of(run, lost, s)
+            .iter()
+            .filter(|(z, _, mine)| robot_passes_first(run, z) == Some(*mine))
+            .count()
+    };
+    let (lost, s_lost) = (0..run.fleet.robots.len())
+        .map(|i| (i, run.state_at(i, t_stood).s))
+        .find(|&(i, s)| s > 0.5 && first_ahead(&run, i, s) > 0)
+        .expect("a robot that passes first ahead of where it stands");
+    let standing = measured_with_stall(&run, lost, s_lost, t_s);
+    let mut measured = standing.clone();
+    measured[lost] = Some(Measured::Lost {
+        s: s_lost,
+        until: t_stood,
+    });
+    let held = replan_measured(&run, &[], t_s, budget(), &standing, &[]).expect("replans");
+    let done = replan_measured(&run, &[], t_s, budget(), &measured, &[]).expect("replans");
+    let new = &done.running;
+    let report = check_from(&new.fleet, &new.schedule, 1e-3, t_s);
+    assert!(report.is_valid(), "{}", report.first_violations(3));
+    let ahead = zones_ahead_of(new, lost, s_lost);
+    assert!(!ahead.is_empty());
+    for (z, j, mine) in &ahead {
+        assert_eq!(
+            robot_passes_first(new, z),
+            Some(!*mine),
+            "robot {j} waits for lost robot {lost} at {z:?}"
+        );
+    }
+    let first_when_held = first_ahead(&held.running, lost, s_lost);
+    assert!(
+        first_when_held > 0,
+        "held, robot {lost} should keep passing first somewhere ahead"
+    );
+    let others_done = |run: &RunningPlan| {
+        (0..run.fleet.robots.len())
+            .filter(|&i| i != lost)
+            .map(|i| profile(run, i).arrival_time())
+            .fold(0.0, f64::max)
+    };
+    eprintln!(
+        "robot {lost} lost at {s_lost:.2} m: first through {first_when_held} zones ahead when held, 0 when lost; the others done at {:.2} s (held) and {:.2} s (lost)",
+        others_done(&held.running),
+        others_done(new)
+    );
+}
+
 /// The delay replan of `serve`: r03 stood still since t = 18 s (held, say, by a person in
 /// its way), the robots ordered after it wait at their stop lines, r09 (if not held) runs
 /// 1.5 s late; at t = 22 s the remainder is re-timed from where they all are.
@@ -337,7 +434,9 @@ fn a_stalled_robot_and_the_robots_it_holds_are_replanned_from_their_measured_sta
     let new = &done.running;
     for (i, m) in measured.iter().enumerate() {
         let expected = match m {
-            Some(Measured::Standing { s } | Measured::Stopping { s, .. }) => (*s, 0.0),
+            Some(
+                Measured::Standing { s } | Measured::Stopping { s, .. } | Measured::Lost { s, .. },
+            ) => (*s, 0.0),
             Some(Measured::Moving { s, v }) => (*s, *v),
             Some(Measured::Behind { lag }) => {
                 let st = run.state_at(i, t_s - lag);

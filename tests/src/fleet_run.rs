@@ -106,9 +106,10 @@ pub struct EndpointKill {
 }
 
 /// How long a fleet at rest is watched before its run ends, schedule s: no robot under way
-/// is left to release a held one, and no delay replan starts without one
+/// is left to release a held one and no delay replan starts without one, but a replan for a
+/// lost robot may still come, as late as its longest retry gap after the last
 /// (`FleetRunConfig::stop_when_settled`).
-pub const SETTLED_FOR: f64 = 3.0;
+pub const SETTLED_FOR: f64 = kinofleet_planner::serve::LONGEST_LOST_REPLAN_GAP + 4.0;
 
 /// A robot slower than this stands, m/s (`FleetRunConfig::stop_when_settled`).
 const SETTLED_SPEED: f64 = 1e-3;
@@ -773,7 +774,8 @@ pub fn run_fleet(config: &FleetRunConfig) -> Result<FleetRunSummary, FleetRunErr
     let text = std::fs::read_to_string(&config.trace).map_err(|e| trace_error(e.to_string()))?;
     let mut trace = TraceDoc::parse(&text).map_err(|e| trace_error(e.to_string()))?;
     // A separate endpoint's lives, the killed one's trace up to its death included, over
-    // the run the main endpoints recorded (the separate one is stopped after them).
+    // the run the main endpoints recorded (the separate one is stopped after them, or with
+    // them once every robot has arrived when it was restarted).
     let run_end = trace
         .robots
         .iter()
@@ -900,11 +902,21 @@ fn sim_args(
         && config.stop_at.is_none()
         && config.stop_when_settled.is_none()
         && !separate
+        && !restarts_endpoint(config)
     {
         args.push("--exit-when-arrived".into());
     }
     args.extend(config.sim_faults.iter().cloned());
     args
+}
+
+/// Whether `config` kills an endpoint and starts it again mid-run: then the endpoints are
+/// stopped by hand once every robot has arrived, instead of each ending on its own.
+fn restarts_endpoint(config: &FleetRunConfig) -> bool {
+    config
+        .kill_endpoint
+        .as_ref()
+        .is_some_and(|k| k.restart_after.is_some())
 }
 
 /// The arguments of `kinofleet-planner serve` for `config`.
@@ -1170,6 +1182,18 @@ fn supervise(
         let restart_pending = config.kill_endpoint.as_ref().is_some_and(|k| {
             k.restart_after.is_some() && out.injector.endpoint_restarted.is_none()
         });
+        // With an endpoint restarted mid-run, every endpoint records until every robot has
+        // arrived: the restarted one's robot may well arrive last (a lost robot is planned
+        // to go last), and the judge wants every robot recorded over the same span.
+        if restarts_endpoint(config)
+            && out.injector.endpoint_restarted.is_some()
+            && observed.arrived.iter().all(|a| *a)
+        {
+            procs.sim.terminate();
+            if let Some(solo) = procs.solo.as_mut() {
+                solo.terminate();
+            }
+        }
         if let Some(status) = procs.sim.exited()
             && !restart_pending
         {
@@ -1212,7 +1236,8 @@ fn supervise(
     // After a fault, or at the stated end, the endpoints are stopped by hand.
     let stopped = out.injector.killed.is_some()
         || config.stop_at.is_some()
-        || config.stop_when_settled.is_some();
+        || config.stop_when_settled.is_some()
+        || restarts_endpoint(config);
     if !sim_status.success() && !stopped {
         return Err(procs.sim.failure(format!(
             "exited with {sim_status}: {}",

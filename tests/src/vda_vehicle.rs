@@ -21,6 +21,9 @@ use serde_json::{Value, json};
 const EDGE_POINTS: usize = 400;
 /// Below this speed a vehicle counts as standing, m/s.
 const STANDING: f64 = 1e-6;
+/// Rounding allowed beyond a node's deviation range when a new order's first node is
+/// checked against the vehicle's pose, m.
+const REACH_ROUNDING: f64 = 1e-6;
 
 /// One node of the order the vehicle holds.
 #[derive(Debug, Clone, PartialEq)]
@@ -59,6 +62,46 @@ pub enum OrderRefusal {
     /// Nodes and edges do not alternate, or an edge has no trajectory.
     #[error("order {0} is malformed: {1}")]
     Malformed(String, String),
+    /// A new order (an order id the vehicle does not hold) whose first node is beyond its
+    /// deviation range of where the vehicle stands (VDA 5050 6.6.4, figure 8 step 4): say an
+    /// update of an order it forgot in a restart.
+    #[error(
+        "order {order} (update {update}) starts at node {node}, {distance:.3} m from where the vehicle stands (allowed {allowed:.3} m)"
+    )]
+    StartOutOfReach {
+        /// The order id.
+        order: String,
+        /// Its update id.
+        update: u32,
+        /// Its first node.
+        node: String,
+        /// How far that node is from the vehicle, m.
+        distance: f64,
+        /// The node's deviation range, m.
+        allowed: f64,
+    },
+}
+
+impl OrderRefusal {
+    /// The state's `errors` entry for it (level WARNING): `validationError` for a malformed
+    /// order, `orderUpdateError` for an update that does not continue the base,
+    /// `noRouteError` for a new order that does not start where the vehicle stands.
+    fn warning(&self, order: &Order) -> Value {
+        let error_type = match self {
+            OrderRefusal::Malformed(..) => "validationError",
+            OrderRefusal::NotStitched { .. } => "orderUpdateError",
+            OrderRefusal::StartOutOfReach { .. } => "noRouteError",
+        };
+        json!({
+            "errorType": error_type,
+            "errorLevel": "WARNING",
+            "errorDescription": self.to_string(),
+            "errorReferences": [
+                {"referenceKey": "orderId", "referenceValue": order.order_id},
+                {"referenceKey": "orderUpdateId", "referenceValue": order.order_update_id.to_string()},
+            ],
+        })
+    }
 }
 
 /// A simulated VDA 5050 vehicle.
@@ -96,6 +139,9 @@ pub struct VdaVehicle {
     action_states: Vec<Value>,
     /// Messages refused.
     pub refused: u64,
+    /// The warning of the last refused order, reported in every state until an order is
+    /// taken (VDA 5050 6.6.4).
+    order_warning: Option<Value>,
 }
 
 impl VdaVehicle {
@@ -122,6 +168,7 @@ impl VdaVehicle {
             header_id: 0,
             action_states: Vec::new(),
             refused: 0,
+            order_warning: None,
         }
     }
 
@@ -136,14 +183,19 @@ impl VdaVehicle {
             } else {
                 self.take_update(order)
             };
-        if taken.is_err() {
-            self.refused += 1;
+        match &taken {
+            Ok(()) => self.order_warning = None,
+            Err(refusal) => {
+                self.refused += 1;
+                self.order_warning = Some(refusal.warning(order));
+            }
         }
         taken
     }
 
     fn take_new(&mut self, order: &Order) -> Result<(), OrderRefusal> {
         let (nodes, edges) = route_of(order, 0.0)?;
+        self.check_reach(order)?;
         self.order_id = order.order_id.clone();
         self.order_update_id = order.order_update_id;
         self.nodes = nodes;
@@ -152,6 +204,30 @@ impl VdaVehicle {
         self.s = 0.0;
         self.order_deleted = false;
         Ok(())
+    }
+
+    /// A new order must start where the vehicle stands: its first node, where it has a
+    /// position, within that node's deviation range (0 when the order gives none, to
+    /// [`REACH_ROUNDING`]).
+    fn check_reach(&self, order: &Order) -> Result<(), OrderRefusal> {
+        let Some(first) = order.nodes.first() else {
+            return Ok(());
+        };
+        let Some(at) = &first.node_position else {
+            return Ok(());
+        };
+        let distance = (at.x - self.pose[0]).hypot(at.y - self.pose[1]);
+        let allowed = at.allowed_deviation_xy.unwrap_or(0.0).max(0.0);
+        if distance <= allowed + REACH_ROUNDING {
+            return Ok(());
+        }
+        Err(OrderRefusal::StartOutOfReach {
+            order: order.order_id.clone(),
+            update: order.order_update_id,
+            node: first.node_id.clone(),
+            distance,
+            allowed,
+        })
     }
 
     fn take_update(&mut self, order: &Order) -> Result<(), OrderRefusal> {
@@ -409,7 +485,7 @@ impl VdaVehicle {
             "actionStates": self.action_states,
             "batteryState": {"batteryCharge": 100.0, "charging": false},
             "operatingMode": "AUTOMATIC",
-            "errors": [],
+            "errors": self.order_warning.iter().collect::<Vec<_>>(),
             "information": [],
             "safetyState": {
                 "eStop": if self.e_stopped_for > 0.0 { "AUTOACK" } else { "NONE" },

@@ -140,8 +140,10 @@ fn cross12_with_r03_stalled_five_seconds_mid_crossing_stays_apart_and_arrives() 
     );
 }
 
-/// radial12 with r00 no longer reporting from 10 s on: its command brakes and holds, the
-/// robots ordered after it wait for good, every other robot arrives, and nobody touches.
+/// radial12 with r00 no longer reporting from 10 s on: its command brakes and holds; the
+/// planner replans with r00 standing until the others are through, so only the robots whose
+/// way its footprint blocks wait for good; every other robot arrives, and nobody touches
+/// (without the lost replan 4 of 12 arrived; with it, 6-7).
 #[test]
 fn radial12_with_a_robot_that_stops_reporting_holds_only_the_robots_ordered_after_it() {
     let mut c = FleetRunConfig::for_test("radial12", "closed-drop");
@@ -229,8 +231,10 @@ fn in_mask(summary: &FleetRunSummary, mask: u64, id: &str) -> bool {
 }
 
 /// Issue 11's fault: r05's endpoint SIGKILLed mid-run (nobody noticed on main). The executor
-/// sees its state go stale: r05 is lost, its command brakes and holds, the robots ordered
-/// after it wait at their stop lines, all others arrive, nobody touches. What check_trace
+/// sees its state go stale: r05 is lost, its command brakes and holds; the planner replans
+/// with r05 standing until the others are through (when that schedule takes over), so the
+/// robots ordered after it wait at their stop lines only where its footprint blocks them;
+/// all others arrive, nobody touches. What check_trace
 /// must report is exactly the dead recorder: r05's recording ends early and the trace has a
 /// recorder that did not end it.
 #[test]
@@ -270,13 +274,13 @@ fn a_restarted_endpoint_continues_from_where_its_robot_stopped() {
     assert_restart_arrives(None);
 }
 
-/// With delay replans off, the running schedule alone, gated on the robots' real progress,
-/// brings the fleet home after an endpoint restart: no replan is needed to free it. (A
-/// restart run that hung with 7 robots held was not a deadlock of the schedule: a take-over
-/// refused just before the restart left the refused schedule as the service's history, so
-/// the new endpoint rejected every setpoint; `replan_e2e.rs` pins the republished history.)
+/// With delay replans off, the running schedule, gated on the robots' real progress, and the
+/// lost robot's replans bring the fleet home after an endpoint restart. (A restart run that
+/// hung with 7 robots held was not a deadlock of the schedule: a take-over refused just
+/// before the restart left the refused schedule as the service's history, so the new
+/// endpoint rejected every setpoint; `replan_e2e.rs` pins the republished history.)
 #[test]
-fn a_restarted_endpoint_needs_no_replan_to_bring_the_fleet_home() {
+fn a_restarted_endpoint_needs_no_delay_replan_to_bring_the_fleet_home() {
     assert_restart_arrives(Some(0.0));
 }
 

@@ -21,6 +21,8 @@ use std::sync::Arc;
 const STEP_NS: u64 = 10_000_000;
 const STATE_EVERY: u64 = 5;
 const MANUFACTURER: &str = "kinofleet";
+/// How long after a restarted vehicle goes away [`Faults::replan_when_away`] takes over, s.
+const AWAY_TAKEOVER: f64 = 0.1;
 
 /// What to do to the fleet.
 #[derive(Default, Clone)]
@@ -34,12 +36,18 @@ struct Faults {
     e_stop: Option<(usize, f64, f64)>,
     /// Robot index restarted (it brakes, then forgets its order) at this schedule time.
     restart: Option<(usize, f64)>,
+    /// How long a restarted vehicle is away, s: from its last will to its new session, it
+    /// neither reports nor receives (what the master sends it then is lost).
+    restart_offline: f64,
     /// Every this many state messages, a malformed or stale one is sent too.
     garbage_every: Option<u64>,
     /// Robot index whose limits are halved (its factsheet says so).
     slow: Option<usize>,
     /// A replanned schedule offered at this schedule time.
     replan: Option<(f64, Arc<ActivePlan>)>,
+    /// A replanned schedule offered as the restarted vehicle goes away, to take over
+    /// [`AWAY_TAKEOVER`] later (while it is away).
+    replan_when_away: Option<Arc<ActivePlan>>,
     /// The vehicles' factsheet `minOrderInterval`, s.
     min_order_interval: f64,
     /// Every base to the next stop line whose gate has not released (no lookahead).
@@ -140,10 +148,12 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
     let mut orders = Vec::new();
     let mut actions = Vec::new();
     let mut restarting = false;
+    let mut offline_until: Option<f64> = None;
     let mut base_ahead = vec![0.0; plan.robots.len()];
     let end = plan.takes_over_ns + (seconds * 1e9) as u64;
     let mut tick = 0u64;
     let mut replan = faults.replan.clone();
+    let mut replan_when_away = faults.replan_when_away.clone();
     while now < end && !master.finished(now) {
         let t = plan.schedule_time(now);
         if replan.as_ref().is_some_and(|(at, _)| t >= *at)
@@ -156,10 +166,14 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
         }
         for message in master.poll(now, 0) {
             let (_, serial, _) = Topic::parse(&message.topic).expect("a VDA 5050 topic");
-            let v = vehicles
+            let (i, v) = vehicles
                 .iter_mut()
-                .find(|v| v.serial == serial)
+                .enumerate()
+                .find(|(_, v)| v.serial == serial)
                 .expect("a vehicle");
+            if offline_until.is_some() && faults.restart.is_some_and(|(k, _)| k == i) {
+                continue;
+            }
             if message.topic.ends_with("/order") {
                 order_times.entry(serial.to_string()).or_default().push(t);
                 let order: Order = serde_json::from_slice(&message.payload).expect("an order");
@@ -190,16 +204,27 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
                 v.stall(f64::INFINITY);
                 restarting = true;
             }
-            if restarting && faults.restart.is_some_and(|(k, _)| k == i) && v.standing() {
-                // Its last will, then its new session.
+            let restarted = faults.restart.is_some_and(|(k, _)| k == i);
+            if restarting && restarted && v.standing() {
+                // Its last will, then, once it is back, its new session.
                 let broken = connection_state(&v.serial, ConnectionState::Connectionbroken);
                 master.on_message(&broken, now);
                 v.restart();
-                master.on_message(&connection(&v.serial), now);
+                offline_until = Some(t + faults.restart_offline);
                 restarting = false;
+                if let Some(next) = replan_when_away.take() {
+                    let mut next = (*next).clone();
+                    next.takes_over_ns = next.clock.instant(t + AWAY_TAKEOVER);
+                    master.offer(Arc::new(next));
+                }
+            }
+            if restarted && offline_until.is_some_and(|until| t >= until) {
+                master.on_message(&connection(&v.serial), now);
+                offline_until = None;
             }
             v.step(STEP_NS as f64 * 1e-9);
-            let silent = faults.silent.is_some_and(|(k, at)| k == i && t >= at);
+            let offline = restarted && offline_until.is_some();
+            let silent = offline || faults.silent.is_some_and(|(k, at)| k == i && t >= at);
             if tick.is_multiple_of(STATE_EVERY) && !silent {
                 let state = serde_json::to_vec(&v.state(0)).expect("serialises");
                 let topic = Topic::State.of(MANUFACTURER, &v.serial);
@@ -432,6 +457,44 @@ fn a_restarted_vehicle_gets_a_new_order_from_where_it_stands() {
         (counters.restarts, counters.reorders, counters.cancels),
         (1, 1, 0)
     );
+}
+
+/// Regression (vda5050_e2e's fault run: a lost robot's replan took over while r01 was
+/// restarting, so its route changed; back online, and still counted fresh from its last state
+/// before the restart, it was sent an update of the order it had forgotten, which it took as
+/// a new order beginning where that order's base ended, 2.67 m ahead). A vehicle back in a
+/// new session gets no order message until it reports whether it still holds its order; here
+/// it does not, so it gets a new order from where it stands, and no vehicle refuses an order
+/// (the simulated vehicles refuse a new order that does not start where they stand).
+#[test]
+fn a_vehicle_rerouted_while_it_restarts_gets_a_new_order_from_where_it_stands() {
+    let prepared = prepare_bundled("cross12").expect("plans");
+    let restart_at = 6.0;
+    let faults = Faults {
+        restart: Some((3, restart_at)),
+        // Back between two of its states: the master control polls before it reports.
+        restart_offline: 0.52,
+        // The same schedule again under a new id: every route is rebuilt at the take-over,
+        // while r03 is away.
+        replan_when_away: Some(replanned(&prepared, restart_at, None)),
+        ..Faults::default()
+    };
+    let run = run(&prepared, &faults, prepared.makespan * 2.0 + 30.0);
+    assert_valid(&prepared, &run);
+    assert_eq!(
+        run.master.counters.takeovers, 1,
+        "{:?}",
+        run.master.last_refusal
+    );
+    let (renewed, pose) = renewed_order(&run, "r03");
+    assert_eq!(renewed.order_update_id, 0);
+    let at = renewed.nodes[0].node_position.as_ref().expect("a position");
+    let off = (at.x - pose[0]).hypot(at.y - pose[1]);
+    assert!(off < 0.01, "its first node is {off} m from where it stands");
+    let counters = run.master.counters;
+    assert_eq!((counters.restarts, counters.reorders), (1, 1));
+    let report = check_trace(&prepared.fleet, &run.trace, &TraceCheckConfig::default());
+    assert!(report.makespan().is_some(), "every vehicle arrives");
 }
 
 /// A base reaches no further ahead of its vehicle than its lookahead (braking distance, plus

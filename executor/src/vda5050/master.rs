@@ -168,7 +168,9 @@ struct Vehicle {
     order_lost: Option<OrderLost>,
     /// It came back online after holding an order and has not yet reported that order: a
     /// state with no order then means it restarted (without the reconnection, such a state
-    /// is another process's and is rejected).
+    /// is another process's and is rejected). Until its first state of the new session says
+    /// whether it still holds the order, it gets no order message: an update of an order it
+    /// forgot would be a new order to it, starting wherever that order's base ended.
     new_session: bool,
     /// New orders it got after cancelled or lost ones.
     reorders: u32,
@@ -496,6 +498,7 @@ impl MasterControl {
                             ));
                             vehicle.order_lost = Some(OrderLost { at, noticed: false });
                         }
+                        vehicle.new_session = false;
                         MasterEvent::Idle { robot }
                     }
                     Err(e) => rejected(
@@ -726,6 +729,7 @@ impl MasterControl {
         );
         v.connection == Some(ConnectionState::Online)
             && fresh
+            && !v.new_session
             && !v.faulted
             && !v.cancelled
             && v.cancel.is_none()

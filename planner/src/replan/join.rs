@@ -173,7 +173,9 @@ fn past_phases(
         }
         Some(Measured::Behind { lag }) => (phases.to_vec(), lag.max(0.0), t_s),
         Some(Measured::Standing { s }) => resting_at(*s, t_s, limits),
-        Some(&Measured::Stopping { s, until }) => resting_at(s, until.max(t_s), limits),
+        Some(&(Measured::Stopping { s, until } | Measured::Lost { s, until })) => {
+            resting_at(s, until.max(t_s), limits)
+        }
         Some(Measured::Moving { s, v }) => {
             // `serve` never measures a speed the robot could not reach from rest by `s`.
             let approach = min_time(*s, 0.0, *v, limits)

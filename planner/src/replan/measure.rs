@@ -3,9 +3,11 @@
 //!
 //! A status is a few ticks old and the switch is a lead ahead, so each robot's command is
 //! carried forward by what the executor will do with it meanwhile:
-//! - lost, or the fleet paused: standing where its command comes to rest (it brakes at its
-//!   limit); held at a stop line: standing there; still braking at the switch: stopping
-//!   there, at rest from when its braking ends ([`coming_to_rest`]);
+//! - the fleet paused: standing where its command comes to rest (it brakes at its limit);
+//!   held at a stop line: standing there; still braking at the switch: stopping there, at
+//!   rest from when its braking ends ([`coming_to_rest`]);
+//! - lost: where its command comes to rest too, but planned to stand there until the others
+//!   are through ([`Measured::Lost`]);
 //! - held back by something besides its schedule (late robots ahead, its robot lagging
 //!   behind it, a pause): from its command ([`held_back`]), since neither its clock nor the
 //!   law says where it will be; but standing where its schedule rests, it waits on its
@@ -90,7 +92,11 @@ pub fn measure_robots(
             let rest = f64::from(status.rest_s[i]);
             let delay = f64::from(status.delay[i]);
             let profile = running.profile(i);
-            if bit(status.lost_mask, i) || paused || bit(status.held_mask, i) {
+            // A robot lost at its goal (its endpoint may stop once arrived) is done.
+            if bit(status.lost_mask, i) && at < length {
+                let (s, until) = rest_of(at, rest.min(length), limits, t_status);
+                Some(Measured::Lost { s, until })
+            } else if paused || bit(status.held_mask, i) {
                 Some(coming_to_rest(
                     at,
                     rest.min(length),
@@ -143,13 +149,21 @@ pub fn measure_robots(
 /// it came to rest; no motion from its start reaches rest there by the switch, and the joined
 /// schedule failed its own check ("internal error").
 fn coming_to_rest(at: f64, rest: f64, limits: &Limits, span: (f64, f64)) -> Measured {
-    let s = rest.max(at);
-    let until = span.0 + speed_to_rest(at, rest, limits) / limits.d_max;
+    let (s, until) = rest_of(at, rest, limits, span.0);
     if until > span.1 {
         Measured::Stopping { s, until }
     } else {
         Measured::Standing { s }
     }
+}
+
+/// Where a command at `at` (schedule time `t`) braking at its limit to rest at `rest` stands,
+/// and when it gets there.
+fn rest_of(at: f64, rest: f64, limits: &Limits, t: f64) -> (f64, f64) {
+    (
+        rest.max(at),
+        t + speed_to_rest(at, rest, limits) / limits.d_max,
+    )
 }
 
 /// `measured`, moved back where it is moving at its speed if no motion from the start of its
@@ -330,12 +344,20 @@ mod tests {
             }
             other => panic!("robot 0: {other:?}, not moving"),
         }
-        // Robot 3 brakes 0.8 m to its rest: still stopping 0.1 s later.
+        // Robot 3 brakes 0.8 m to its rest: still stopping 0.1 s later, and lost.
         let standing = |i: usize| match measured[i] {
-            Some(Measured::Standing { s } | Measured::Stopping { s, .. }) => s,
+            Some(
+                Measured::Standing { s } | Measured::Stopping { s, .. } | Measured::Lost { s, .. },
+            ) => s,
             other => panic!("robot {i}: {other:?}, not standing"),
         };
-        assert!(matches!(measured[3], Some(Measured::Stopping { .. })));
+        match measured[3] {
+            Some(Measured::Lost { until, .. }) => {
+                let stopping = 10.0 + (2.0 * limits.d_max * 0.8).sqrt() / limits.d_max;
+                assert!((until - stopping).abs() < 1e-5, "at rest at {until}");
+            }
+            other => panic!("robot 3: {other:?}, not lost"),
+        }
         for (i, s) in [(1, 3.0), (2, 5.0), (3, 6.8)] {
             assert!(
                 (standing(i) - s).abs() < 1e-5,

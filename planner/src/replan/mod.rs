@@ -303,6 +303,18 @@ pub enum Measured {
         /// Schedule time it comes to rest, s.
         until: f64,
     },
+    /// Lost (it stopped reporting): commanded to rest at arc length `s`, reached at schedule
+    /// time `until` (before the switch when it already stands). Nobody knows when it will
+    /// move again, so it is planned standing there until the rest of the fleet has had the
+    /// time the running schedule gave it ([`Remainder::departures`](remainder::Remainder::departures)):
+    /// the robots that were ordered after it in zones ahead of it go first, and only those
+    /// whose way its footprint blocks keep waiting. When it reports again, `serve` replans it.
+    Lost {
+        /// Arc length, m.
+        s: f64,
+        /// Schedule time it comes to rest, s.
+        until: f64,
+    },
     /// Off its schedule (its command slowed for a late robot ahead, braking for a gate that
     /// stays closed, or held back by its stalled robot), so its clock no longer says where it
     /// is: at the switch at arc length `s`, moving at `v`.
@@ -325,7 +337,9 @@ impl Measured {
         match measured {
             None => running.state_at(i, t_s),
             Some(Measured::Behind { lag }) => running.state_at(i, t_s - lag.max(0.0)),
-            Some(Measured::Standing { s } | Measured::Stopping { s, .. }) => MotionState {
+            Some(
+                Measured::Standing { s } | Measured::Stopping { s, .. } | Measured::Lost { s, .. },
+            ) => MotionState {
                 s: *s,
                 v: 0.0,
                 a: 0.0,
@@ -401,6 +415,7 @@ pub fn replan_measured(
     } = zone_reuse::reuse_zones(running, &changed, &remainder)?;
     times.zones = started.elapsed();
 
+    let keep = open_zones_of_lost(keep, &cut_zones.zones, &remainder, measured);
     let warm = WarmStart {
         zones: cut_zones,
         keep,
@@ -408,7 +423,7 @@ pub fn replan_measured(
         committed: remainder.committed(committed),
         starts: RemainderStarts {
             ready_to_stop: Vec::new(),
-            departure: remainder.departures(measured, t_s),
+            departure: remainder.departures(measured, t_s, others_done(running, measured)),
         },
     };
     // A held robot (measured standing) may be released before the switch; a schedule that
@@ -417,7 +432,7 @@ pub fn replan_measured(
     let held = measured.iter().any(|m| {
         matches!(
             m,
-            Some(Measured::Standing { .. } | Measured::Stopping { .. })
+            Some(Measured::Standing { .. } | Measured::Stopping { .. } | Measured::Lost { .. })
         )
     });
     let may_stop: Vec<bool> = remainder
@@ -462,6 +477,39 @@ pub fn replan_measured(
             ..k
         }),
     })
+}
+
+/// `keep` (per zone of the remainder, its running order) with the zones of lost robots
+/// ([`Measured::Lost`]) open: their running order had them go first where they now stand, so
+/// the order search chooses again who passes first.
+fn open_zones_of_lost(
+    mut keep: Vec<Option<bool>>,
+    zones: &[crate::zones::Zone],
+    remainder: &remainder::Remainder,
+    measured: &[Option<Measured>],
+) -> Vec<Option<bool>> {
+    let lost = |q: usize| {
+        matches!(
+            remainder.robot_index.get(q).and_then(|&i| measured.get(i)),
+            Some(Some(Measured::Lost { .. }))
+        )
+    };
+    for (kept, z) in keep.iter_mut().zip(zones) {
+        if lost(z.robot) || matches!(z.other, crate::zones::Other::Robot(q) if lost(q)) {
+            *kept = None;
+        }
+    }
+    keep
+}
+
+/// When the running schedule has every robot that is not lost ([`Measured::Lost`]) arrived,
+/// s: how long a lost robot is planned to stand.
+fn others_done(running: &RunningPlan, measured: &[Option<Measured>]) -> f64 {
+    (0..running.fleet.robots.len())
+        .filter(|&i| !matches!(measured.get(i), Some(Some(Measured::Lost { .. }))))
+        .filter_map(|i| running.profile(i))
+        .map(|p| p.arrival_time())
+        .fold(0.0, f64::max)
 }
 
 /// Stage 4 with its fallback. If no crossing order admits a schedule, a robot moving at the

@@ -43,12 +43,20 @@ impl Remainder {
     }
 
     /// Per remainder robot, how long after the switch `t_s` it stands before it may leave:
-    /// until a robot still braking at the switch ([`Measured::Stopping`]) has come to rest.
-    pub fn departures(&self, measured: &[Option<Measured>], t_s: f64) -> Vec<f64> {
+    /// until a robot still braking at the switch ([`Measured::Stopping`]) has come to rest,
+    /// and a lost one ([`Measured::Lost`]) until schedule time `others_done` too, when the
+    /// running schedule has the others arrived.
+    pub fn departures(
+        &self,
+        measured: &[Option<Measured>],
+        t_s: f64,
+        others_done: f64,
+    ) -> Vec<f64> {
         self.robot_index
             .iter()
             .map(|&i| match measured.get(i) {
                 Some(Some(Measured::Stopping { until, .. })) => (until - t_s).max(0.0),
+                Some(Some(Measured::Lost { until, .. })) => (until.max(others_done) - t_s).max(0.0),
                 _ => 0.0,
             })
             .collect()

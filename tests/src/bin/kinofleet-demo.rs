@@ -78,7 +78,7 @@ struct Cli {
     slow: Vec<String>,
     /// Fault: robot ID stops reporting its state at schedule time AT (repeatable); the run
     /// then ends at --stop-at, or once every robot has arrived, is lost, or is held and
-    /// standing for 3 schedule seconds.
+    /// standing for 20 schedule seconds.
     #[arg(long, value_name = "ID:AT")]
     drop: Vec<String>,
     /// Random faults from this seed: one to three stalls of random robots, 1 to 8 s each, in
