@@ -52,7 +52,7 @@ pub fn receive(
             match ActivePlan::from_message(&sample, time_scale) {
                 Ok(plan) => {
                     eprintln!(
-                        "kinofleet-executor: schedule {} accepted ({} robots)",
+                        "kinofleet-executor: schedule {} valid ({} robots), handed to the loop (which ignores a schedule it already has)",
                         plan.schedule_id,
                         plan.robots.len()
                     );

@@ -5,7 +5,7 @@
 //! through the messages, as on the wire.
 
 use kinofleet_executor::plan::ActivePlan;
-use kinofleet_executor::vda5050::master::{MasterConfig, MasterControl};
+use kinofleet_executor::vda5050::master::{MasterConfig, MasterControl, Offered};
 use kinofleet_executor::vda5050::messages::{
     Connection, ConnectionState, Header, InstantActions, Order, PROTOCOL_VERSION,
 };
@@ -66,6 +66,8 @@ struct Run {
     actions: Vec<(String, InstantActions)>,
     /// Per robot, the farthest its released base reached ahead of it, m.
     base_ahead: Vec<f64>,
+    /// What the master control did with each replanned schedule offered.
+    offered: Vec<Offered>,
 }
 
 fn connection(serial: &str) -> Incoming {
@@ -154,12 +156,13 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
     let mut tick = 0u64;
     let mut replan = faults.replan.clone();
     let mut replan_when_away = faults.replan_when_away.clone();
+    let mut offered = Vec::new();
     while now < end && !master.finished(now) {
         let t = plan.schedule_time(now);
         if replan.as_ref().is_some_and(|(at, _)| t >= *at)
             && let Some((_, next)) = replan.take()
         {
-            master.offer(next);
+            offered.push(master.offer(next));
         }
         for (ahead, status) in base_ahead.iter_mut().zip(master.vehicles(now)) {
             *ahead = f64::max(*ahead, status.base_end - status.s);
@@ -215,7 +218,7 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
                 if let Some(next) = replan_when_away.take() {
                     let mut next = (*next).clone();
                     next.takes_over_ns = next.clock.instant(t + AWAY_TAKEOVER);
-                    master.offer(Arc::new(next));
+                    offered.push(master.offer(Arc::new(next)));
                 }
             }
             if restarted && offline_until.is_some_and(|until| t >= until) {
@@ -275,6 +278,7 @@ fn run(prepared: &Prepared, faults: &Faults, seconds: f64) -> Run {
         orders,
         actions,
         base_ahead,
+        offered,
     }
 }
 
@@ -652,6 +656,7 @@ fn a_replanned_schedule_takes_over_and_its_new_gate_holds_through_order_updates(
         "{:?}",
         run.master.last_refusal
     );
+    assert_eq!(run.offered, [Offered::Pending]);
     assert_eq!(run.master.plan().schedule_id, 2);
 }
 
@@ -713,6 +718,7 @@ fn the_running_schedule_received_again_changes_nothing() {
     };
     let run = run(&prepared, &faults, prepared.makespan * 2.0 + 30.0);
     assert_valid(&prepared, &run);
+    assert_eq!(run.offered, [Offered::AlreadyHad]);
     assert_eq!(run.master.counters.takeovers, 0);
     assert_eq!(run.master.counters.refused_takeovers, 0);
     assert_eq!(run.master.plan().schedule_id, prepared.plan.schedule_id);

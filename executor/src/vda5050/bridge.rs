@@ -7,7 +7,7 @@
 //! When to use: in place of `kinofleet-executor run` for a fleet whose vehicles speak VDA
 //! 5050 instead of kinofleet's setpoint protocol.
 
-use super::master::{MasterConfig, MasterControl, MasterCounters, MasterEvent};
+use super::master::{MasterConfig, MasterControl, MasterCounters, MasterEvent, Offered};
 use super::mqtt::{
     BrokerStartError, EmbeddedBroker, Incoming, MqttConnectError, MqttEndpoint, MqttSettings,
     Outgoing,
@@ -215,12 +215,16 @@ impl BridgeLoop {
                     self.master = Some(m);
                 }
                 Ok(plan) => {
-                    eprintln!(
-                        "kinofleet-executor vda5050: schedule {} accepted, to take over at its switch",
-                        plan.schedule_id
-                    );
-                    if let Some(m) = self.master.as_mut() {
-                        m.offer(plan);
+                    let id = plan.schedule_id;
+                    let offered = self.master.as_mut().map(|m| m.offer(plan));
+                    if offered == Some(Offered::AlreadyHad) {
+                        eprintln!(
+                            "kinofleet-executor vda5050: schedule {id} received again: it is already running or pending"
+                        );
+                    } else {
+                        eprintln!(
+                            "kinofleet-executor vda5050: schedule {id} accepted, to take over at its switch"
+                        );
                     }
                 }
                 Err(e) => eprintln!("kinofleet-executor vda5050: rejected a schedule: {e}"),

@@ -41,6 +41,16 @@ pub const DEFAULT_NODE_SPACING: f64 = 1.0;
 /// Default time a base's lookahead leaves for an update to reach its vehicle, s.
 pub const DEFAULT_BASE_LOOKAHEAD_S: f64 = 1.0;
 
+/// What [`MasterControl::offer`] did with a schedule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[must_use]
+pub enum Offered {
+    /// It waits for its switch time to take over.
+    Pending,
+    /// It is the running or the pending schedule already (received again): nothing changed.
+    AlreadyHad,
+}
+
 /// Settings of the master control.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MasterConfig {
@@ -839,11 +849,11 @@ impl MasterControl {
     /// before then replaces it), if every vehicle's released base fits it
     /// ([`TakeoverRefusal`]); its updates then stitch at the bases' ends. A schedule it
     /// already has (the same id, published again for late subscribers) changes nothing.
-    pub fn offer(&mut self, plan: Arc<ActivePlan>) {
+    pub fn offer(&mut self, plan: Arc<ActivePlan>) -> Offered {
         let id = plan.schedule_id;
         if self.plan.schedule_id == id || self.pending.as_ref().is_some_and(|p| p.schedule_id == id)
         {
-            return;
+            return Offered::AlreadyHad;
         }
         self.divergence = self
             .plan
@@ -857,6 +867,7 @@ impl MasterControl {
             })
             .collect();
         self.pending = Some(plan);
+        Offered::Pending
     }
 
     /// Per vehicle, how far its base may reach while a replanned schedule waits for its
