@@ -11,6 +11,7 @@
 use crate::fleet_run::{
     FleetRunConfig, FleetRunError, Proc, ReplanRecord, Watch, planner_args, request_detours,
 };
+use crate::vda_vehicle::VEHICLES_REPORT;
 use kinofleet_executor::vda5050::mqtt::{MqttEndpoint, MqttSettings};
 use kinofleet_executor::vda5050::topics::{INTERFACE_NAME, MAJOR_VERSION, Topic};
 use kinofleet_planner::check::trace::{TraceCheckConfig, TraceReport, check_trace};
@@ -99,6 +100,9 @@ pub struct VdaRunSummary {
     pub last_status: Option<ExecutorStatusMsg>,
     /// The master control's closing line (its counters).
     pub bridge_report: String,
+    /// The simulated vehicles' closing line: the orders they refused (`0 orders refused`,
+    /// or how many and whose).
+    pub vehicles_report: String,
     /// Real time from the schedule's start to the last message.
     pub wall: Duration,
     /// The path changes requested during the run ([`FleetRunConfig::replans`]).
@@ -354,6 +358,11 @@ pub fn run_vda_fleet(config: &VdaRunConfig) -> Result<VdaRunSummary, FleetRunErr
         .into_iter()
         .find(|l| l.starts_with("vda5050:"));
     let bridge_report = bridge_report.ok_or_else(|| bridge.failure("wrote no report".into()))?;
+    let vehicles_report = sim
+        .drain()
+        .into_iter()
+        .find_map(|l| l.strip_prefix(VEHICLES_REPORT).map(String::from))
+        .ok_or_else(|| sim.failure("wrote no report of its vehicles".into()))?;
     let text = std::fs::read_to_string(&f.trace).map_err(|e| FleetRunError::Trace {
         path: f.trace.clone(),
         reason: e.to_string(),
@@ -382,6 +391,7 @@ pub fn run_vda_fleet(config: &VdaRunConfig) -> Result<VdaRunSummary, FleetRunErr
         messages,
         last_status,
         bridge_report,
+        vehicles_report,
         wall,
         replans: records,
     })

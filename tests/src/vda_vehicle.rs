@@ -19,6 +19,8 @@ use serde_json::{Value, json};
 /// Points per edge when its NURBS is followed (chords of a degree-2 curve this fine are within
 /// a few micrometres of it on the bundled paths).
 const EDGE_POINTS: usize = 400;
+/// How `kinofleet-vda-sim`'s last stdout line starts: the orders its vehicles refused.
+pub const VEHICLES_REPORT: &str = "vehicles: ";
 /// Below this speed a vehicle counts as standing, m/s.
 const STANDING: f64 = 1e-6;
 /// Rounding allowed beyond a node's deviation range when a new order's first node is

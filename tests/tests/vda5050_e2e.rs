@@ -72,6 +72,13 @@ fn percentile(sorted: &[u64], q: f64) -> f64 {
 }
 
 /// Runs, checks arrival, the trace and every message; prints the figures.
+/// No vehicle refused an order (the simulated vehicles count them and report the count
+/// when they stop): a refusal means the master control sent an order the vehicle could not
+/// follow, even if the fleet recovered.
+fn assert_no_order_refused(summary: &VdaRunSummary) {
+    assert_eq!(summary.vehicles_report, "0 orders refused");
+}
+
 fn run_and_judge(config: &VdaRunConfig) -> VdaRunSummary {
     let summary = run_vda_fleet(config).unwrap_or_else(|e| panic!("run failed: {e}"));
     assert!(
@@ -100,6 +107,7 @@ fn run_and_judge(config: &VdaRunConfig) -> VdaRunSummary {
         "{}",
         summary.bridge_report
     );
+    assert_no_order_refused(&summary);
     let rejected = format!(" {} rejected", config.inject.len());
     assert!(
         summary.bridge_report.contains(&rejected),

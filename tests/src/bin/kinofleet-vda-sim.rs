@@ -15,7 +15,7 @@ use kinofleet_shared::Fleet;
 use kinofleet_shared::cli::{non_negative, positive};
 use kinofleet_shared::document::{TraceEnd, TraceWriter};
 use kinofleet_shared::time::monotonic_now_ns;
-use kinofleet_tests::vda_vehicle::VdaVehicle;
+use kinofleet_tests::vda_vehicle::{VEHICLES_REPORT, VdaVehicle};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -457,6 +457,7 @@ fn run(cli: &Cli) -> Result<(), String> {
             ));
         }
     }
+    println!("{}", vehicles_report(&sims));
     for sim in sims {
         let offline = connection_message(&sim.vehicle, ConnectionState::Offline);
         sim.publish(offline);
@@ -468,6 +469,25 @@ fn run(cli: &Cli) -> Result<(), String> {
         w.end(TraceEnd::default()).map_err(|e| e.to_string())?;
     }
     Ok(())
+}
+
+/// The last line on stdout: how many orders the vehicles refused, and whose (a refusal
+/// followed at once by an order taken leaves no trace in any state message).
+fn vehicles_report(sims: &[Sim]) -> String {
+    let refused: Vec<String> = sims
+        .iter()
+        .filter(|s| s.vehicle.refused > 0)
+        .map(|s| format!("{} {}", s.vehicle.serial, s.vehicle.refused))
+        .collect();
+    let total: u64 = sims.iter().map(|s| s.vehicle.refused).sum();
+    if refused.is_empty() {
+        format!("{VEHICLES_REPORT}0 orders refused")
+    } else {
+        format!(
+            "{VEHICLES_REPORT}{total} orders refused ({})",
+            refused.join(", ")
+        )
+    }
 }
 
 /// One sample of every vehicle at `t`, flushed through.
