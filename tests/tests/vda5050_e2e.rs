@@ -71,7 +71,6 @@ fn percentile(sorted: &[u64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize] as f64 / 1e6
 }
 
-/// Runs, checks arrival, the trace and every message; prints the figures.
 /// No vehicle refused an order (the simulated vehicles count them and report the count
 /// when they stop): a refusal means the master control sent an order the vehicle could not
 /// follow, even if the fleet recovered.
@@ -79,6 +78,8 @@ fn assert_no_order_refused(summary: &VdaRunSummary) {
     assert_eq!(summary.vehicles_report, "0 orders refused");
 }
 
+/// Runs, checks arrival, the trace, every message and that no order was refused; prints the
+/// figures.
 fn run_and_judge(config: &VdaRunConfig) -> VdaRunSummary {
     let summary = run_vda_fleet(config).unwrap_or_else(|e| panic!("run failed: {e}"));
     assert!(

@@ -474,19 +474,18 @@ fn run(cli: &Cli) -> Result<(), String> {
 /// The last line on stdout: how many orders the vehicles refused, and whose (a refusal
 /// followed at once by an order taken leaves no trace in any state message).
 fn vehicles_report(sims: &[Sim]) -> String {
-    let refused: Vec<String> = sims
+    let refusing: Vec<&Sim> = sims.iter().filter(|s| s.vehicle.refused > 0).collect();
+    let total: u64 = refusing.iter().map(|s| s.vehicle.refused).sum();
+    let whose: Vec<String> = refusing
         .iter()
-        .filter(|s| s.vehicle.refused > 0)
         .map(|s| format!("{} {}", s.vehicle.serial, s.vehicle.refused))
         .collect();
-    let total: u64 = sims.iter().map(|s| s.vehicle.refused).sum();
-    if refused.is_empty() {
-        format!("{VEHICLES_REPORT}0 orders refused")
-    } else {
-        format!(
+    match total {
+        0 => format!("{VEHICLES_REPORT}0 orders refused"),
+        _ => format!(
             "{VEHICLES_REPORT}{total} orders refused ({})",
-            refused.join(", ")
-        )
+            whose.join(", ")
+        ),
     }
 }
 
