@@ -95,7 +95,7 @@ pub fn run<C: Clock, S: RobotLink>(
             arrived = true;
         }
         if arrived {
-            // Preparing ports takes a while: the tick is for the instant the states are read.
+            // Preparing ports takes a while: the take-over is decided for when they are ready.
             woke = clock.now_ns();
         }
         if let Some(paused) = sink.command() {
@@ -106,7 +106,12 @@ pub fn run<C: Clock, S: RobotLink>(
         }
         reports.fill(None);
         sink.states(&mut reports);
-        sink.deliver(executor.tick(woke, &reports));
+        // The tick is for the instant the states were read: none is stamped after it, so every
+        // robot of a new plan is taken over at this tick (regression: a state published while
+        // they were read, stamped after the wake-up, put its robot off by one tick, and the
+        // fleet's first setpoints came a tick apart).
+        let read_at = clock.now_ns();
+        sink.deliver(executor.tick(read_at, &reports));
         executor.retire(|old| handover.retired.enqueue(old));
         let done = clock.now_ns();
         stats.record(

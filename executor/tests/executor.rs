@@ -8,7 +8,10 @@ use kinofleet_executor::gating::Report;
 use kinofleet_executor::plan::ActivePlan;
 use kinofleet_executor::run::RobotLink;
 use kinofleet_shared::ipc::{SETPOINT_HELD, ScheduleMsg, SetpointMsg};
-use support::{closed_loop, fastest_schedule, open_loop, plan, run_simulated, scenario, step};
+use support::{
+    closed_loop, fastest_schedule, open_loop, plan, run_simulated, run_simulated_with, scenario,
+    step,
+};
 
 const START: u64 = 1_000_000_000_000;
 
@@ -307,6 +310,68 @@ fn plan_changed_fires_for_the_very_first_plan_and_each_take_over() {
 /// Regression (fault injection on main): a restarted planner's plan from the start poses was
 /// taken over mid-run and every setpoint jumped back. A plan that is not continuous with what
 /// the executor commands at its take-over tick is refused; the running plan goes on.
+/// Robots at rest at their starts that report while the loop reads their states: the first
+/// report read is from the endpoint's previous step, the others were published after the
+/// loop woke up.
+struct ReportingWhileRead<'c> {
+    clock: &'c SimClock,
+    robots: usize,
+    /// Per delivery, which robots got a setpoint.
+    delivered: Vec<Vec<u32>>,
+}
+
+impl RobotLink for ReportingWhileRead<'_> {
+    fn states(&mut self, into: &mut [Option<Report>]) {
+        let standing = |stamp_ns| Report {
+            s: 0.0,
+            v: 0.0,
+            following: (0.0, 0.0),
+            stamp_ns,
+            flags: 0,
+        };
+        let before = self.clock.now_ns() - 500_000;
+        for (i, slot) in into.iter_mut().take(self.robots).enumerate() {
+            if i == 1 {
+                // The endpoint publishes its next states while the loop reads.
+                self.clock.advance(200_000);
+            }
+            let stamp = if i == 0 { before } else { self.clock.now_ns() };
+            *slot = Some(standing(stamp));
+        }
+    }
+
+    fn deliver(&mut self, setpoints: &[SetpointMsg]) {
+        self.delivered
+            .push(setpoints.iter().map(|sp| sp.robot).collect());
+    }
+}
+
+/// Regression (closed_loop_e2e's pause run failed coverage in CI, r11 recorded 28 ms before
+/// the others): the loop ticked for the instant it woke, so a state published while it read
+/// the states was stamped after the tick, and its robot was taken over a tick later than the
+/// one whose report was older. Every robot of a plan gets its first setpoint at the same tick.
+#[test]
+fn robots_reporting_while_the_loop_reads_their_states_start_at_the_same_tick() {
+    let fleet = scenario("cross5");
+    let clock = SimClock::new(START);
+    let mut sink = ReportingWhileRead {
+        clock: &clock,
+        robots: fleet.robots.len(),
+        delivered: Vec::new(),
+    };
+    let start = START + 1_000_000_000;
+    run_simulated_with(
+        &mut closed_loop(),
+        &clock,
+        10_000_000,
+        3,
+        vec![plan(&fleet, &fastest_schedule(&fleet), 1, start, 0)],
+        &mut sink,
+    );
+    let everybody: Vec<u32> = (0..fleet.robots.len() as u32).collect();
+    assert_eq!(sink.delivered[0], everybody, "{:?}", sink.delivered);
+}
+
 #[test]
 fn a_plan_that_would_jump_the_robots_is_refused_at_its_take_over_tick() {
     let fleet = scenario("cross5");

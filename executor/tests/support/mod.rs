@@ -62,6 +62,18 @@ pub fn run_simulated(
     plans: Vec<Arc<ActivePlan>>,
     sink: &mut impl RobotLink,
 ) -> LoopStats {
+    run_simulated_with(&mut open_loop(), clock, period_ns, ticks, plans, sink)
+}
+
+/// [`run_simulated`] with `executor` (say [`closed_loop`], for a link that reports states).
+pub fn run_simulated_with(
+    executor: &mut Executor,
+    clock: &SimClock,
+    period_ns: u64,
+    ticks: u64,
+    plans: Vec<Arc<ActivePlan>>,
+    sink: &mut impl RobotLink,
+) -> LoopStats {
     let mut queue_in = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
     let mut queue_out = heapless::spsc::Queue::<Arc<ActivePlan>, HANDOVER_SLOTS>::new();
     let (mut tx, incoming) = queue_in.split();
@@ -80,7 +92,7 @@ pub fn run_simulated(
     run(
         clock,
         config,
-        &mut open_loop(),
+        executor,
         &mut handover,
         sink,
         &mut stats,
