@@ -3,7 +3,7 @@
 
 use crate::gating::envelope::{safe_extrapolation, stopping_point};
 use crate::gating::{Cap, GateBook, GatingConfig, Governor, LEAD_GAIN, LOCK_TOLERANCE, Report};
-use crate::plan::ActivePlan;
+use crate::plan::{ActivePlan, holds_schedule};
 use crate::stats::{LoopStats, Percentiles};
 use kinofleet_shared::gating::Release;
 use kinofleet_shared::ipc::{
@@ -184,12 +184,7 @@ impl Executor {
     /// Allocation-free.
     pub fn offer(&mut self, plan: Arc<ActivePlan>) {
         let id = plan.schedule_id;
-        if self
-            .current
-            .iter()
-            .chain(&self.pending)
-            .any(|p| p.schedule_id == id)
-        {
+        if holds_schedule(self.current.iter().chain(&self.pending), id) {
             self.retire_later(plan);
             return;
         }

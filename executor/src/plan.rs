@@ -52,6 +52,14 @@ pub struct ActivePlan {
     pub resets_clocks: bool,
 }
 
+/// Whether one of `plans` is schedule `id`. Both consumers of schedules (the loop and the
+/// VDA 5050 master control) ignore a schedule they already hold: the schedule service
+/// publishes the one that runs again after a refused take-over, and a late subscriber
+/// receives it from the history.
+pub fn holds_schedule<'p>(plans: impl IntoIterator<Item = &'p Arc<ActivePlan>>, id: u64) -> bool {
+    plans.into_iter().any(|p| p.schedule_id == id)
+}
+
 impl ActivePlan {
     /// From a decoded schedule, run `time_scale` times faster than real time. A switch time
     /// of 0 means "from the start".

@@ -25,7 +25,7 @@ use super::order::{OrderIds, Route, RouteElements};
 use super::state::{Progress, StateRejection, VehicleState};
 use super::topics::Topic;
 use crate::gating::GateBook;
-use crate::plan::{ActivePlan, RobotTrack};
+use crate::plan::{ActivePlan, RobotTrack, holds_schedule};
 use std::sync::Arc;
 
 /// Default time a vehicle may be silent before it counts as lost, ns (VDA 5050 vehicles
@@ -851,8 +851,7 @@ impl MasterControl {
     /// already has (the same id, published again for late subscribers) changes nothing.
     pub fn offer(&mut self, plan: Arc<ActivePlan>) -> Offered {
         let id = plan.schedule_id;
-        if self.plan.schedule_id == id || self.pending.as_ref().is_some_and(|p| p.schedule_id == id)
-        {
+        if holds_schedule(std::iter::once(&self.plan).chain(&self.pending), id) {
             return Offered::AlreadyHad;
         }
         self.divergence = self
