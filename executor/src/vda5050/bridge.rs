@@ -200,8 +200,9 @@ impl BridgeLoop {
     /// offered to it for their take-over.
     fn take_schedules(&mut self, ports: &BridgePorts, settings: &BridgeSettings) {
         while let Ok(Some(sample)) = ports.schedules.receive() {
-            match ActivePlan::from_message(&sample, settings.time_scale) {
-                Ok(plan) if self.master.is_none() => {
+            let plan = ActivePlan::from_message(&sample, settings.time_scale);
+            match (plan, self.master.as_mut()) {
+                (Ok(plan), None) => {
                     eprintln!(
                         "kinofleet-executor vda5050: schedule {} accepted ({} vehicles)",
                         plan.schedule_id,
@@ -214,20 +215,18 @@ impl BridgeLoop {
                     }
                     self.master = Some(m);
                 }
-                Ok(plan) => {
+                (Ok(plan), Some(master)) => {
                     let id = plan.schedule_id;
-                    let offered = self.master.as_mut().map(|m| m.offer(plan));
-                    if offered == Some(Offered::AlreadyHad) {
-                        eprintln!(
-                            "kinofleet-executor vda5050: schedule {id} received again: it is already running or pending"
-                        );
-                    } else {
-                        eprintln!(
+                    match master.offer(plan) {
+                        Offered::Pending => eprintln!(
                             "kinofleet-executor vda5050: schedule {id} accepted, to take over at its switch"
-                        );
+                        ),
+                        Offered::AlreadyHad => eprintln!(
+                            "kinofleet-executor vda5050: schedule {id} received again: it is already running or pending"
+                        ),
                     }
                 }
-                Err(e) => eprintln!("kinofleet-executor vda5050: rejected a schedule: {e}"),
+                (Err(e), _) => eprintln!("kinofleet-executor vda5050: rejected a schedule: {e}"),
             }
         }
     }
