@@ -14,7 +14,7 @@ use kinofleet_executor::plan::ActivePlan;
 use kinofleet_executor::realtime::{go_realtime, lock_memory, prefault_stack};
 use kinofleet_executor::receiver::{ReceiverShared, receive};
 use kinofleet_executor::run::{HANDOVER_SLOTS, Handover, LoopConfig, run};
-use kinofleet_executor::sink::IceoryxSink;
+use kinofleet_executor::sink::{IceoryxSink, LoopService, PortPreparer};
 use kinofleet_executor::stats::{LoopStats, Percentiles};
 use kinofleet_executor::vda5050::bridge::{BridgeSettings, BrokerChoice, run_bridge};
 use kinofleet_executor::vda5050::master::MasterConfig;
@@ -461,18 +461,22 @@ fn run_executor(prefix: &str, settings: &RunSettings) -> ExitCode {
     let (tx, rx) = incoming.split();
     let (retired_tx, retired_rx) = outgoing.split();
     let flags = ReceiverShared::default();
-    let outcome = std::thread::scope(|scope| {
-        let receiver = scope.spawn(|| receive(&names, time_scale, tx, retired_rx, &flags));
+    let node = match kinofleet_shared::ipc::open_node_of::<LoopService>() {
+        Ok(n) => n,
+        Err(e) => {
+            eprintln!("error: cannot create the executor node: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let (mut preparer, prepared) = PortPreparer::new(&node, names.clone());
+    let outcome: Result<(), String> = std::thread::scope(|scope| {
+        let receiver = scope.spawn(|| {
+            let prepare = |plan: &ActivePlan| preparer.prepare(plan);
+            receive(&names, time_scale, tx, retired_rx, &flags, prepare)
+        });
         while !flags.ready.load(Ordering::Acquire) && !receiver.is_finished() {
             std::thread::sleep(Duration::from_millis(1));
         }
-        let node = match kinofleet_shared::ipc::open_node() {
-            Ok(n) => n,
-            Err(e) => {
-                flags.stop.store(true, Ordering::Release);
-                return Err(format!("cannot create the executor node: {e}"));
-            }
-        };
         eprintln!(
             "kinofleet-executor: the loop thread runs {}",
             go_realtime(realtime_priority)
@@ -480,7 +484,8 @@ fn run_executor(prefix: &str, settings: &RunSettings) -> ExitCode {
         prefault_stack();
         println!("ready: prefix {prefix}, {rate} Hz");
         let _ = std::io::stdout().flush();
-        let mut sink = IceoryxSink::new(&node, names.clone(), &flags.rejected);
+        let mut sink =
+            IceoryxSink::new(&node, names.clone(), &flags.rejected).with_prepared(prepared);
         let mut stats = LoopStats::new();
         let mut executor = Executor::with_config(horizon_ns, gating);
         let mut handover = Handover {

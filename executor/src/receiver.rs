@@ -33,14 +33,17 @@ const POLL: Duration = Duration::from_millis(1);
 /// Receives schedules on `names`' schedule service until `shared.stop` is set or a
 /// termination signal arrives (then it sets `shared.terminate`). Valid schedules go to
 /// `handover_in` as plans on the executor's clock scaled by `time_scale`; malformed ones are
-/// logged and counted in `shared.rejected`, never executed. Plans arriving on `retired` are
-/// freed here, off the loop.
+/// logged and counted in `shared.rejected`, never executed. Before a plan is handed over,
+/// `prepare` readies what the loop needs for it (the ports of its robots), so the loop does
+/// no slow work when the plan arrives. Plans arriving on `retired` are freed here, off the
+/// loop.
 pub fn receive(
     names: &ServiceNames,
     time_scale: f64,
     mut handover_in: heapless::spsc::Producer<'_, Arc<ActivePlan>>,
     mut retired: heapless::spsc::Consumer<'_, Arc<ActivePlan>>,
     shared: &ReceiverShared,
+    mut prepare: impl FnMut(&ActivePlan),
 ) -> Result<(), IpcSetupError> {
     let node = kinofleet_shared::ipc::open_node()?;
     let subscriber = schedule_service(&node, names)?
@@ -51,6 +54,7 @@ pub fn receive(
         while let Ok(Some(sample)) = subscriber.receive() {
             match ActivePlan::from_message(&sample, time_scale) {
                 Ok(plan) => {
+                    prepare(&plan);
                     eprintln!(
                         "kinofleet-executor: schedule {} valid ({} robots), handed to the loop (which ignores a schedule it already has)",
                         plan.schedule_id,

@@ -26,8 +26,9 @@ pub trait RobotLink {
     fn states(&mut self, into: &mut [Option<Report>]);
 
     /// Called when a plan arrives, well before its take-over (a schedule starts, and a replan
-    /// switches, at least a lead after it is published): the place to create per-robot ports
-    /// (may allocate; happens only on arrival, never on a take-over tick).
+    /// switches, at least a lead after it is published): the place to collect per-robot ports
+    /// made off the loop, or make those still missing (may allocate; happens only on arrival,
+    /// never on a take-over tick).
     fn plan_offered(&mut self, _plan: &ActivePlan) {}
 
     /// Called when a new plan has become current, before its first setpoints: the place to

@@ -1,5 +1,11 @@
 //! The executor's iceoryx2 link: per robot a setpoint publisher and a state subscriber, the
 //! status publisher and the operator command server.
+//!
+//! A robot's ports take about 3 ms to create (two services opened, a data segment made), a
+//! 12-robot fleet's 40 ms: far longer than a tick. So the receiver thread makes them
+//! ([`PortPreparer`]) before it hands the plan naming them to the loop, and the loop only
+//! moves them in; the ports are of the thread-safe variant ([`LoopService`]) so they may
+//! cross threads.
 
 use crate::gating::Report;
 use crate::plan::ActivePlan;
@@ -9,6 +15,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::Service;
 use kinofleet_shared::ipc::services::{
     executor_command_service, executor_status_service, setpoint_service, state_service,
 };
@@ -18,23 +25,29 @@ use kinofleet_shared::ipc::{
 };
 use kinofleet_shared::time::monotonic_now_ns;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc;
 
-type SetpointPublisher = Publisher<ipc::Service, SetpointMsg, ()>;
-type StatusPublisher = Publisher<ipc::Service, ExecutorStatusMsg, ()>;
-type StateSubscriber = Subscriber<ipc::Service, StateMsg, ()>;
+/// The iceoryx2 variant of the loop's ports: `ipc` with thread-safe ports (same shared
+/// memory, so it talks to every `ipc` process), so another thread can make them.
+pub type LoopService = ipc_threadsafe::Service;
+
+type SetpointPublisher = Publisher<LoopService, SetpointMsg, ()>;
+type StatusPublisher = Publisher<LoopService, ExecutorStatusMsg, ()>;
+type StateSubscriber = Subscriber<LoopService, StateMsg, ()>;
 /// The operator command server (pause, resume).
-pub type CommandServer = Server<ipc::Service, ExecutorCommandMsg, (), u64, ()>;
+pub type CommandServer<S = ipc::Service> = Server<S, ExecutorCommandMsg, (), u64, ()>;
 
 /// Publishes each robot's setpoints on `kinofleet/<prefix>/robot/<id>/setpoint`.
 pub struct IceoryxSink<'n> {
-    node: &'n Node<ipc::Service>,
-    names: ServiceNames,
+    maker: PortMaker<'n>,
+    /// Ports made off the loop ([`PortPreparer`]), moved into `ports` when a plan arrives.
+    prepared: Option<mpsc::Receiver<RobotPorts>>,
     /// Every robot's ports, created when a plan naming it arrived, kept from then on.
     ports: Vec<RobotPorts>,
     /// For each robot of the running plan, in its order, its entry in `ports`.
     running: Vec<usize>,
     /// The operator command server (`None` if it could not be created).
-    commands: Option<CommandServer>,
+    commands: Option<CommandServer<LoopService>>,
     /// Whether the last command paused the fleet (answered in the response).
     paused: bool,
     /// Robot states rejected (wrong version, not finite), never used.
@@ -49,9 +62,10 @@ pub struct IceoryxSink<'n> {
 
 impl<'n> IceoryxSink<'n> {
     /// A sink publishing through `node`; its statuses report `rejected` (the receiver's
-    /// count of rejected schedules).
+    /// count of rejected schedules). It makes a robot's ports itself when a plan naming it
+    /// arrives, unless [`IceoryxSink::with_prepared`] gives it ports made elsewhere.
     pub fn new(
-        node: &'n Node<ipc::Service>,
+        node: &'n Node<LoopService>,
         names: ServiceNames,
         rejected: &'n AtomicU64,
     ) -> IceoryxSink<'n> {
@@ -72,8 +86,8 @@ impl<'n> IceoryxSink<'n> {
             );
         }
         IceoryxSink {
-            node,
-            names,
+            maker: PortMaker { node, names },
+            prepared: None,
             ports: Vec::new(),
             running: Vec::new(),
             commands,
@@ -82,6 +96,63 @@ impl<'n> IceoryxSink<'n> {
             status,
             send_failures: 0,
             rejected,
+        }
+    }
+
+    /// Takes robots' ports from `prepared` (the other end of a [`PortPreparer`]) when a plan
+    /// arrives, and makes only those still missing.
+    pub fn with_prepared(self, prepared: mpsc::Receiver<RobotPorts>) -> IceoryxSink<'n> {
+        IceoryxSink {
+            prepared: Some(prepared),
+            ..self
+        }
+    }
+
+    /// The entry of robot `id` in `ports`, created (and a failure logged) if new.
+    fn ports_of(&mut self, id: &str) -> usize {
+        if let Some(k) = self.ports.iter().position(|p| p.id == id) {
+            return k;
+        }
+        self.ports.push(self.maker.make(id));
+        self.ports.len() - 1
+    }
+
+    /// Robot `i` of the running plan's ports.
+    fn running_ports(&self, i: usize) -> Option<&RobotPorts> {
+        self.running.get(i).map(|&k| &self.ports[k])
+    }
+}
+
+/// One robot's ports (either `None` when its creation failed, logged once).
+pub struct RobotPorts {
+    id: String,
+    setpoints: Option<SetpointPublisher>,
+    states: Option<StateSubscriber>,
+}
+
+/// Makes robots' ports on a node.
+struct PortMaker<'n> {
+    node: &'n Node<LoopService>,
+    names: ServiceNames,
+}
+
+impl PortMaker<'_> {
+    /// Robot `id`'s ports; a port that cannot be created is logged and left out.
+    fn make(&self, id: &str) -> RobotPorts {
+        let setpoints = self.publisher(id);
+        let states = self.subscriber(id);
+        for (missing, what) in [
+            (setpoints.is_none(), "setpoint publisher"),
+            (states.is_none(), "state subscriber"),
+        ] {
+            if missing {
+                eprintln!("kinofleet-executor: cannot create the {what} of robot {id:?}");
+            }
+        }
+        RobotPorts {
+            id: id.to_string(),
+            setpoints,
+            states,
         }
     }
 
@@ -106,40 +177,43 @@ impl<'n> IceoryxSink<'n> {
     }
 }
 
-/// One robot's ports (either `None` when its creation failed, logged once).
-struct RobotPorts {
-    id: String,
-    setpoints: Option<SetpointPublisher>,
-    states: Option<StateSubscriber>,
+/// Makes the ports of a plan's new robots off the loop (in the receiver thread, before the
+/// plan is handed over) and sends them to the sink ([`IceoryxSink::with_prepared`]).
+///
+/// When to use: wherever plans reach the loop from another thread; without it the loop
+/// makes them on the tick the plan arrives (fine for a warm-up, an overrun otherwise).
+pub struct PortPreparer<'n> {
+    maker: PortMaker<'n>,
+    /// Robots whose ports were made (each once: the sink keeps them).
+    made: Vec<String>,
+    to_sink: mpsc::Sender<RobotPorts>,
 }
 
-impl IceoryxSink<'_> {
-    /// The entry of robot `id` in `ports`, created (and a failure logged) if new.
-    fn ports_of(&mut self, id: &str) -> usize {
-        if let Some(k) = self.ports.iter().position(|p| p.id == id) {
-            return k;
-        }
-        let setpoints = self.publisher(id);
-        let states = self.subscriber(id);
-        for (missing, what) in [
-            (setpoints.is_none(), "setpoint publisher"),
-            (states.is_none(), "state subscriber"),
-        ] {
-            if missing {
-                eprintln!("kinofleet-executor: cannot create the {what} of robot {id:?}");
-            }
-        }
-        self.ports.push(RobotPorts {
-            id: id.to_string(),
-            setpoints,
-            states,
-        });
-        self.ports.len() - 1
+impl<'n> PortPreparer<'n> {
+    /// A preparer making ports on `node`, and the sink's end of what it makes.
+    pub fn new(
+        node: &'n Node<LoopService>,
+        names: ServiceNames,
+    ) -> (PortPreparer<'n>, mpsc::Receiver<RobotPorts>) {
+        let (to_sink, prepared) = mpsc::channel();
+        let preparer = PortPreparer {
+            maker: PortMaker { node, names },
+            made: Vec::new(),
+            to_sink,
+        };
+        (preparer, prepared)
     }
 
-    /// Robot `i` of the running plan's ports.
-    fn running_ports(&self, i: usize) -> Option<&RobotPorts> {
-        self.running.get(i).map(|&k| &self.ports[k])
+    /// Makes the ports of `plan`'s robots that have none yet and sends them to the sink.
+    pub fn prepare(&mut self, plan: &ActivePlan) {
+        for robot in &plan.robots {
+            if self.made.contains(&robot.id) {
+                continue;
+            }
+            // A sink that is gone (the loop ended) needs no ports.
+            let _ = self.to_sink.send(self.maker.make(&robot.id));
+            self.made.push(robot.id.clone());
+        }
     }
 }
 
@@ -204,6 +278,10 @@ impl RobotLink for IceoryxSink<'_> {
     }
 
     fn plan_offered(&mut self, plan: &ActivePlan) {
+        // The preparer sent a plan's ports before the plan itself: they are all here.
+        if let Some(prepared) = &self.prepared {
+            self.ports.extend(prepared.try_iter());
+        }
         for robot in &plan.robots {
             self.ports_of(&robot.id);
         }
@@ -223,7 +301,7 @@ impl RobotLink for IceoryxSink<'_> {
 /// Answers every operator command waiting on `server` and returns the last pause
 /// (`Some(true)`) or resume (`Some(false)`) among them; `paused` follows. Each request is
 /// answered with the resulting flags; a malformed one changes nothing. Never blocks.
-pub fn take_command(server: &CommandServer, paused: &mut bool) -> Option<bool> {
+pub fn take_command<S: Service>(server: &CommandServer<S>, paused: &mut bool) -> Option<bool> {
     let mut taken = None;
     while let Ok(Some(request)) = server.receive() {
         let wanted = match (request.version, request.command) {

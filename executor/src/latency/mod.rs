@@ -26,7 +26,7 @@ use crate::gating::GatingConfig;
 use crate::plan::ActivePlan;
 use crate::realtime::{go_realtime, lock_memory, pin_to_cpu, prefault_stack};
 use crate::run::{HANDOVER_SLOTS, Handover, LoopConfig, run};
-use crate::sink::IceoryxSink;
+use crate::sink::{IceoryxSink, LoopService};
 use crate::stats::LoopStats;
 use kinofleet_shared::ipc::ServiceNames;
 use report::{Conditions, LatencyReport};
@@ -222,7 +222,8 @@ fn drive(
         .map_or_else(|| "not pinned".to_string(), pin_to_cpu);
     let scheduler = go_realtime(options.priority);
     prefault_stack();
-    let node = kinofleet_shared::ipc::open_node().map_err(|e| LatencyError::Ipc(e.to_string()))?;
+    let node = kinofleet_shared::ipc::open_node_of::<LoopService>()
+        .map_err(|e| LatencyError::Ipc(e.to_string()))?;
     let rejected = AtomicU64::new(0);
     let mut sink = IceoryxSink::new(&node, names.clone(), &rejected);
     let gating = GatingConfig {

@@ -50,7 +50,7 @@ pub use messages::{
     RobotPlanMsg, SCHEDULE_RESETS_CLOCKS, SETPOINT_HELD, STATE_ARRIVED, STATE_FAULT, ScheduleMsg,
     SetpointMsg, StateMsg, TAKEOVER_TRAIL, TakeoverRefusalMsg, refusal_reason,
 };
-pub use node::{CONFIG_ENV, iceoryx_config, open_node};
+pub use node::{CONFIG_ENV, iceoryx_config, open_node, open_node_of};
 pub use schedule_codec::{
     DecodeError, DecodedRobot, DecodedSchedule, EncodeError, RobotDecodeError, decode_schedule,
     encode_gates, encode_schedule,

@@ -10,6 +10,7 @@
 use super::error::IpcSetupError;
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
+use iceoryx2::service::Service;
 
 /// Environment variable naming an iceoryx2 configuration file (TOML) for every kinofleet
 /// process; unset: iceoryx2's built-in defaults.
@@ -35,11 +36,16 @@ pub fn iceoryx_config() -> Result<Config, IpcSetupError> {
 /// nodes whose process died (SIGKILL, power loss) are reclaimed, so a restarted process finds
 /// its services free again: every service admits one publisher, its owner.
 pub fn open_node() -> Result<Node<ipc::Service>, IpcSetupError> {
+    open_node_of::<ipc::Service>()
+}
+
+/// [`open_node`] for another service variant; the executor's loop uses
+/// `ipc_threadsafe::Service`, whose ports another thread may create and hand over (it talks
+/// to `ipc` processes over the same shared memory).
+pub fn open_node_of<S: Service>() -> Result<Node<S>, IpcSetupError> {
     let config = iceoryx_config()?;
     reclaim_dead_nodes(&config);
-    Ok(NodeBuilder::new()
-        .config(&config)
-        .create::<ipc::Service>()?)
+    Ok(NodeBuilder::new().config(&config).create::<S>()?)
 }
 
 /// Removes what dead nodes left behind (iceoryx2's dead-node cleanup); best effort: a node

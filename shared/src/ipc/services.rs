@@ -14,6 +14,7 @@ use super::messages::{
 use super::replan::{ReplanRequestMsg, ReplanResponseMsg};
 use iceoryx2::node::Node;
 use iceoryx2::prelude::*;
+use iceoryx2::service::Service;
 use iceoryx2::service::port_factory::{publish_subscribe, request_response};
 
 /// Setpoints a robot's endpoint may fall behind before the oldest is lost: a quarter of a
@@ -37,10 +38,10 @@ fn opening<E: Into<ServiceOpenCause>>(service: &str) -> impl FnOnce(E) -> Servic
 
 /// The schedule service. It keeps the last schedule (history 1), so an executor that starts
 /// after the planner still receives the running schedule.
-pub fn schedule_service(
-    node: &Node<ipc::Service>,
+pub fn schedule_service<S: Service>(
+    node: &Node<S>,
     names: &ServiceNames,
-) -> Result<publish_subscribe::PortFactory<ipc::Service, ScheduleMsg, ()>, ServiceError> {
+) -> Result<publish_subscribe::PortFactory<S, ScheduleMsg, ()>, ServiceError> {
     let service = names.schedule();
     node.service_builder(&name(&service)?)
         .publish_subscribe::<ScheduleMsg>()
@@ -52,11 +53,11 @@ pub fn schedule_service(
 }
 
 /// One robot's setpoint service (latest values matter; a small buffer).
-pub fn setpoint_service(
-    node: &Node<ipc::Service>,
+pub fn setpoint_service<S: Service>(
+    node: &Node<S>,
     names: &ServiceNames,
     robot: &str,
-) -> Result<publish_subscribe::PortFactory<ipc::Service, SetpointMsg, ()>, ServiceError> {
+) -> Result<publish_subscribe::PortFactory<S, SetpointMsg, ()>, ServiceError> {
     let service = names.setpoints(robot);
     node.service_builder(&name(&service)?)
         .publish_subscribe::<SetpointMsg>()
@@ -67,11 +68,11 @@ pub fn setpoint_service(
 }
 
 /// One robot's state service (the endpoint publishes; the latest state is kept).
-pub fn state_service(
-    node: &Node<ipc::Service>,
+pub fn state_service<S: Service>(
+    node: &Node<S>,
     names: &ServiceNames,
     robot: &str,
-) -> Result<publish_subscribe::PortFactory<ipc::Service, StateMsg, ()>, ServiceError> {
+) -> Result<publish_subscribe::PortFactory<S, StateMsg, ()>, ServiceError> {
     let service = names.state(robot);
     node.service_builder(&name(&service)?)
         .publish_subscribe::<StateMsg>()
@@ -85,11 +86,11 @@ pub fn state_service(
 /// The planner's path change requests (request: [`ReplanRequestMsg`]; response:
 /// [`ReplanResponseMsg`]). Several operators may ask at once; requests that arrive while the
 /// planner is busy wait in the service, none is dropped.
-pub fn replan_service(
-    node: &Node<ipc::Service>,
+pub fn replan_service<S: Service>(
+    node: &Node<S>,
     names: &ServiceNames,
 ) -> Result<
-    request_response::PortFactory<ipc::Service, ReplanRequestMsg, (), ReplanResponseMsg, ()>,
+    request_response::PortFactory<S, ReplanRequestMsg, (), ReplanResponseMsg, ()>,
     ServiceError,
 > {
     let service = names.replan();
@@ -104,11 +105,10 @@ pub fn replan_service(
 }
 
 /// The planner's status query (request: any number; response: [`PlannerStatusMsg`]).
-pub fn planner_status_service(
-    node: &Node<ipc::Service>,
+pub fn planner_status_service<S: Service>(
+    node: &Node<S>,
     names: &ServiceNames,
-) -> Result<request_response::PortFactory<ipc::Service, u64, (), PlannerStatusMsg, ()>, ServiceError>
-{
+) -> Result<request_response::PortFactory<S, u64, (), PlannerStatusMsg, ()>, ServiceError> {
     let service = names.planner_status();
     node.service_builder(&name(&service)?)
         .request_response::<u64, PlannerStatusMsg>()
@@ -118,10 +118,10 @@ pub fn planner_status_service(
 }
 
 /// The executor's status service (the latest status is kept for late subscribers).
-pub fn executor_status_service(
-    node: &Node<ipc::Service>,
+pub fn executor_status_service<S: Service>(
+    node: &Node<S>,
     names: &ServiceNames,
-) -> Result<publish_subscribe::PortFactory<ipc::Service, ExecutorStatusMsg, ()>, ServiceError> {
+) -> Result<publish_subscribe::PortFactory<S, ExecutorStatusMsg, ()>, ServiceError> {
     let service = names.status();
     node.service_builder(&name(&service)?)
         .publish_subscribe::<ExecutorStatusMsg>()
@@ -134,13 +134,10 @@ pub fn executor_status_service(
 
 /// The executor's operator commands (request: [`ExecutorCommandMsg`]; response: the
 /// executor's status flags after the command). The executor is its one server.
-pub fn executor_command_service(
-    node: &Node<ipc::Service>,
+pub fn executor_command_service<S: Service>(
+    node: &Node<S>,
     names: &ServiceNames,
-) -> Result<
-    request_response::PortFactory<ipc::Service, ExecutorCommandMsg, (), u64, ()>,
-    ServiceError,
-> {
+) -> Result<request_response::PortFactory<S, ExecutorCommandMsg, (), u64, ()>, ServiceError> {
     let service = names.executor_command();
     node.service_builder(&name(&service)?)
         .request_response::<ExecutorCommandMsg, u64>()
