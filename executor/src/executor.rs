@@ -1,7 +1,7 @@
 //! The executor's state between ticks ([`Executor`]) and one tick: plan take-over at exactly
 //! its stated time, and every robot's setpoint.
 
-use crate::gating::envelope::{safe_extrapolation, stopping_point};
+use crate::gating::envelope::{Command, safe_extrapolation, stopping_point};
 use crate::gating::{Cap, GateBook, GatingConfig, Governor, LEAD_GAIN, LOCK_TOLERANCE, Report};
 use crate::plan::{ActivePlan, holds_schedule};
 use crate::stats::{LoopStats, Percentiles};
@@ -53,6 +53,9 @@ pub struct Executor {
     last_t: Option<f64>,
     /// Whether an operator has paused the fleet.
     paused: bool,
+    /// Per robot of the running plan, where the next pending plan has it standing at its
+    /// switch (`INFINITY`: moving there, or not in it): see [`Executor::hold_for_pending`].
+    pending_stands: [f64; MAX_ROBOTS],
 }
 
 /// Largest position difference between a robot's command and the new plan at the robot's
@@ -173,6 +176,7 @@ impl Executor {
             book: GateBook::default(),
             last_t: None,
             paused: false,
+            pending_stands: [f64::INFINITY; MAX_ROBOTS],
         }
     }
 
@@ -192,6 +196,12 @@ impl Executor {
             self.install(plan);
             return;
         }
+        self.offer_pending(plan);
+        self.note_pending_stands();
+    }
+
+    /// Queues `plan` behind the pending plans that take over before it.
+    fn offer_pending(&mut self, plan: Arc<ActivePlan>) {
         while self
             .pending
             .last()
@@ -250,6 +260,7 @@ impl Executor {
         if let Some(old) = self.current.replace(plan) {
             self.retire_later(old);
         }
+        self.note_pending_stands();
     }
 
     /// Makes the first pending plan current if its take-over time has come and the running
@@ -270,6 +281,13 @@ impl Executor {
             self.install(next);
             return;
         };
+        self.switch_to(next, &current, now_ns);
+        self.note_pending_stands();
+    }
+
+    /// Makes `next` current in place of `current` at `now_ns` if the running commands can
+    /// continue on it ([`Executor::promote`]); refuses it otherwise.
+    fn switch_to(&mut self, next: Arc<ActivePlan>, current: &ActivePlan, now_ns: u64) {
         // Carry every robot's command, clock and report over by id.
         let mut carried: heapless::Vec<Governor, MAX_ROBOTS> = heapless::Vec::new();
         let mut reports = [None; MAX_ROBOTS];
@@ -298,7 +316,7 @@ impl Executor {
         let positions = self.positions_of(&next, &carried, &reports);
         book.release(&next, &positions[..next.robots.len().min(MAX_ROBOTS)], t);
         pass_behind(&mut book, &next, &carried);
-        if let Some(refusal) = takeover_conflict(&next, &carried, &current, &book) {
+        if let Some(refusal) = takeover_conflict(&next, &carried, current, &book) {
             self.refused_takeovers += 1;
             self.last_refused = next.schedule_id;
             self.last_refusal = Some(refusal);
@@ -508,7 +526,11 @@ impl Executor {
         let healthy =
             self.gating.open_loop || report.is_some_and(|r| r.healthy(now_ns, &self.gating));
         self.book.decide_obstacles(plan, i, &g, t);
-        let limit = self.book.next_stop(plan, i);
+        let limit = self.book.next_stop(plan, i).min(self.hold_for_pending(
+            i,
+            &g.command,
+            robot.limits.d_max,
+        ));
         let speed = match report {
             _ if self.paused || !healthy => 0.0,
             Some(r) if !self.gating.open_loop => {
@@ -598,6 +620,47 @@ impl Executor {
                 Release::Obstacle { .. } => None,
             })
             .fold(0.0, f64::max)
+    }
+}
+
+impl Executor {
+    /// Notes, for each robot of the running plan, where the next pending plan has it
+    /// standing at its switch or, braking then, coming to a stand after it (fleet schedule
+    /// time of the switch on that plan's time base). Called whenever the running or the next
+    /// pending plan changes, never per tick.
+    fn note_pending_stands(&mut self) {
+        self.pending_stands = [f64::INFINITY; MAX_ROBOTS];
+        let (Some(current), Some(next)) = (&self.current, self.pending.first()) else {
+            return;
+        };
+        let switch = next.schedule_time(next.takes_over_ns);
+        for (stand, robot) in self.pending_stands.iter_mut().zip(&current.robots) {
+            if let Some(new) = next.robots.iter().find(|r| r.id == robot.id) {
+                *stand = new.profile.first_stand_from(switch);
+            }
+        }
+    }
+
+    /// The stop line the next pending plan sets robot `i` (command `command`, braking at
+    /// `d_max`): where that plan has it first standing from its switch on, if the command
+    /// can still stop there (within the take-over tolerance), else none (`INFINITY`).
+    ///
+    /// A replan made while a robot was held starts it standing (or braking to a stand) where
+    /// it was held; released in the plan's lead (the robot it waited for passed), it drove
+    /// on and stood ahead of the new plan at the switch, which was then refused
+    /// (`replan_e2e`'s ten changes on cross12: r05's detour, 1.15 m ahead, in every run).
+    /// Held there until the take-over, it costs the robot at most the lead; a plan
+    /// superseded or refused frees it at its switch. For a robot that the new plan keeps
+    /// moving, the stand lies where the running plan brings it no earlier either: the line
+    /// binds only a command that would have been ahead of the new plan, and so refused.
+    fn hold_for_pending(&self, i: usize, command: &Command, d_max: f64) -> f64 {
+        let stand = self.pending_stands[i];
+        let rest = stopping_point(command, d_max);
+        if rest <= stand + TAKEOVER_POSITION_TOLERANCE {
+            stand.max(rest)
+        } else {
+            f64::INFINITY
+        }
     }
 }
 

@@ -783,3 +783,113 @@ fn a_restarted_executor_takes_over_a_robot_whose_clock_runs_ahead() {
         before = (sp.s, sp.v);
     }
 }
+
+/// `fastest_alone` to `stop_s`, standing there until `until`, then `fastest_alone` to the end:
+/// the profile a replan from the robots' states gives a robot held at `stop_s`.
+fn standing_between(
+    length: f64,
+    stop_s: f64,
+    until: f64,
+    limits: &kinofleet_shared::dynamics::Limits,
+) -> Vec<kinofleet_shared::document::Phase> {
+    use kinofleet_shared::profile::Profile;
+    let mut phases = Profile::fastest_alone(stop_s, limits).phases().to_vec();
+    let on = Profile::fastest_alone(length - stop_s, limits);
+    phases.extend(
+        on.phases()
+            .iter()
+            .map(|p| kinofleet_shared::document::Phase {
+                t: p.t + until,
+                s: p.s + stop_s,
+                ..*p
+            }),
+    );
+    phases
+}
+
+/// Regression (`replan_e2e.rs::ten_changes_in_a_row_leave_a_consistent_fleet`: r05's detour,
+/// planned while r05 was held, was refused at its take-over in every run: the gate released
+/// r05 in the plan's lead and its command stood 1.15 m ahead of the new plan). A robot the
+/// next pending plan has standing at its switch stays where it stands until the take-over,
+/// even when its gate opens meanwhile; then it follows the new plan.
+#[test]
+fn a_robot_the_pending_plan_has_standing_is_held_until_the_take_over() {
+    use kinofleet_shared::gating::{Gate, Release};
+    let fleet = scenario("cross5");
+    let doc = fastest_schedule(&fleet);
+    let mut gated = (*plan(&fleet, &doc, 1, START, 0)).clone();
+    let (length, limits) = (gated.robots[1].path.length(), gated.robots[1].limits);
+    let stop_s = length / 3.0;
+    let past_s = gated.robots[0].path.length() / 2.0;
+    gated.gates.push(Gate {
+        robot: 1,
+        stop_s,
+        clear_s: stop_s + 1.0,
+        release: Release::Robot { robot: 0, past_s },
+    });
+    gated.gate_slack.push(0.0);
+    gated.index_gates();
+    let mut ex = closed_loop();
+    ex.offer(std::sync::Arc::new(gated));
+    let n = fleet.robots.len();
+    let period = 10_000_000u64;
+    // Robot 0 stalls at its start for the first 5 s, then follows its commands (so it opens
+    // robot 1's gate well before the switch); the others always follow theirs.
+    let stall_until = START + 5_000_000_000;
+    let switch_s = 60.0;
+    let switch = START + (switch_s * 1e9) as u64;
+    let mut reports: Vec<Option<Report>> = vec![None; n];
+    let mut offered = false;
+    let mut released_before_switch = false;
+    for k in 0..10_000u64 {
+        let now = START + k * period;
+        let took = ex.take_over(now).map(|p| p.schedule_id);
+        for r in reports.iter_mut() {
+            let (s, v) = r.map_or((0.0, 0.0), |r| (r.s, r.v));
+            *r = Some(Report::on_track(s, v, now));
+        }
+        let setpoints = ex.tick(now, &reports).to_vec();
+        for sp in &setpoints {
+            if sp.robot != 0 || now >= stall_until {
+                reports[sp.robot as usize] = Some(Report::on_track(sp.s, sp.v, now));
+            }
+        }
+        let g1 = ex.governors()[1];
+        if !offered && g1.command.v == 0.0 && (g1.command.s - stop_s).abs() < 1e-6 {
+            // Robot 1 stands held at its stop line: a replan from the robots' states keeps
+            // it there until after the switch (robot 0 then long arrived).
+            let mut replanned = doc.clone();
+            replanned.robots[1].phases = standing_between(length, stop_s, switch_s + 2.0, &limits);
+            let resets = kinofleet_shared::ipc::SCHEDULE_RESETS_CLOCKS;
+            ex.offer(support::plan_with_flags(
+                &fleet,
+                &replanned,
+                (2, START, switch),
+                resets,
+            ));
+            offered = true;
+        }
+        if offered && now < switch {
+            released_before_switch |= ex.governors()[0].command.s > past_s;
+            assert!(
+                (g1.command.s - stop_s).abs() <= 1e-6,
+                "tick {k}: robot 1 left its stand at {stop_s} m for {} m before the switch",
+                g1.command.s
+            );
+        }
+        if now == switch {
+            assert_eq!(took, Some(2), "refused: {:?}", ex.refused_takeovers());
+        }
+    }
+    assert!(offered, "robot 1 was never held at its stop line");
+    assert!(
+        released_before_switch,
+        "robot 0 never opened robot 1's gate before the switch"
+    );
+    assert_eq!(ex.refused_takeovers(), (0, 0));
+    assert!(
+        ex.governors()[1].command.s > length - 1e-3,
+        "robot 1 never went on after the take-over: {:?}",
+        ex.governors()[1]
+    );
+}

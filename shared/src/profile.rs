@@ -298,6 +298,23 @@ impl Profile {
         }
     }
 
+    /// Where the body first stands at or after time `t`: its position at `t` if it stands
+    /// then, else where its speed next reaches zero (at the latest its path's end).
+    ///
+    /// When to use: the executor keeps a robot from passing where a pending plan has it
+    /// standing, or braking to a stand, at that plan's switch.
+    pub fn first_stand_from(&self, t: f64) -> f64 {
+        let now = self.state_at(t);
+        if now.v <= 0.0 {
+            return now.s;
+        }
+        let next = self.phases.partition_point(|p| p.t <= t);
+        self.phases[next..]
+            .iter()
+            .find(|p| p.v <= 0.0)
+            .map_or(now.s, |p| p.s)
+    }
+
     /// The clock at fleet time `to` of a body that follows this profile on its own clock,
     /// `tau` at fleet time `from`: the clock runs with the fleet's and, while it is behind
     /// (`tau < t`), skips ahead through every rest it meets, up to the fleet's time (a
@@ -498,6 +515,34 @@ mod tests {
             Profile::fastest_alone(20.0, &l).arrival_time(),
             20.0 + 1.0 + 2.0
         );
+    }
+
+    #[test]
+    fn first_stand_is_where_the_body_stands_or_next_comes_to_rest() {
+        let l = Limits {
+            v_max: 1.0,
+            a_max: 0.5,
+            d_max: 0.25,
+        };
+        let leg = Profile::fastest_alone(5.0, &l);
+        let (arrive, leave) = (leg.arrival_time(), leg.arrival_time() + 3.0);
+        let mut phases = leg.phases().to_vec();
+        phases.extend(leg.phases().iter().map(|p| Phase {
+            t: p.t + leave,
+            s: p.s + 5.0,
+            ..*p
+        }));
+        let p = Profile::new(phases, 10.0, Some(&l)).expect("valid");
+        assert_eq!(p.first_stand_from(-1.0), 0.0, "before the start");
+        assert_eq!(p.first_stand_from(0.0), 0.0, "at the start, at rest");
+        assert_eq!(p.first_stand_from(1.0), 5.0, "on the way to the stand");
+        assert_eq!(p.first_stand_from(arrive + 1.0), 5.0, "standing");
+        assert_eq!(
+            p.first_stand_from(leave + 1.0),
+            10.0,
+            "on the way to the goal"
+        );
+        assert_eq!(p.first_stand_from(p.arrival_time() + 1.0), 10.0, "arrived");
     }
 
     #[test]
