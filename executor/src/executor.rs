@@ -53,8 +53,9 @@ pub struct Executor {
     last_t: Option<f64>,
     /// Whether an operator has paused the fleet.
     paused: bool,
-    /// Per robot of the running plan, where the next pending plan has it standing at its
-    /// switch (`INFINITY`: moving there, or not in it): see [`Executor::hold_for_pending`].
+    /// Per robot of the running plan, where the next pending plan first has it standing from
+    /// its switch on (`INFINITY`: no pending plan, or the robot is not in it): see
+    /// [`Executor::hold_for_pending`].
     pending_stands: [f64; MAX_ROBOTS],
 }
 
@@ -650,9 +651,10 @@ impl Executor {
     /// on and stood ahead of the new plan at the switch, which was then refused
     /// (`replan_e2e`'s ten changes on cross12: r05's detour, 1.15 m ahead, in every run).
     /// Held there until the take-over, it costs the robot at most the lead; a plan
-    /// superseded or refused frees it at its switch. For a robot that the new plan keeps
-    /// moving, the stand lies where the running plan brings it no earlier either: the line
-    /// binds only a command that would have been ahead of the new plan, and so refused.
+    /// superseded or refused frees it at its switch. It never binds a command that can go on
+    /// to the new plan: a robot's stopping point (`s + v^2 / 2 d_max`) never moves back along
+    /// any motion within its limits, and at the switch the new plan's is at or before its
+    /// stand, so every command that can join it had its stopping point there before.
     fn hold_for_pending(&self, i: usize, command: &Command, d_max: f64) -> f64 {
         let stand = self.pending_stands[i];
         let rest = stopping_point(command, d_max);
