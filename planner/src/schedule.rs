@@ -437,6 +437,18 @@ struct Planning<'a> {
     config: &'a PlanConfig,
 }
 
+/// The lower bound of `problem` that needs no program: its structural bound (each robot alone,
+/// each shared-core clique) and, unless `config` asks for the structural bound alone (a
+/// replan, where time is short), the sequence bound of its cliques
+/// ([`CoordinationProblem::sequence_bound`]: up to 0.2 s on a 16-robot hub, which it proves).
+fn floor_of(problem: &CoordinationProblem, config: &PlanConfig) -> f64 {
+    let structural = problem.structural_bound();
+    match config.bound {
+        BoundModel::StructuralOnly => structural,
+        BoundModel::Ceiling | BoundModel::Improved => structural.max(problem.sequence_bound()),
+    }
+}
+
 impl Planning<'_> {
     /// The setpoint problem's zones timed by `model`, every robot leaving at once.
     fn retimed(&self, model: TimingModel) -> Result<CoordinationProblem, PlanError> {
@@ -714,11 +726,12 @@ fn choose_order(
 
     progress(Progress::Stage(Stage::Order));
     let started = Instant::now();
-    // A heuristic schedule as short as the structural bound (the slowest robot alone, the
-    // busiest shared core) is optimal: nothing for the MILP to find. Its own timing is kept:
-    // each robot waits at its start, then drives its fastest, where the earliest re-timing of
-    // its order would have followers brake and speed up again at every piece of a lane.
-    if let Some(h) = heuristic.filter(|h| h.makespan() <= setpoint.structural_bound() + 1e-9) {
+    // A heuristic schedule as short as the floor (the slowest robot alone, the busiest shared
+    // core, the best sequence through it) is optimal: nothing for the MILP to find. Its own
+    // timing is kept: each robot waits at its start, then drives its fastest, where the
+    // earliest re-timing of its order would have followers brake and speed up again at every
+    // piece of a lane.
+    if let Some(h) = heuristic.filter(|h| h.makespan() <= floor_of(setpoint, config) + 1e-9) {
         times.order = started.elapsed();
         return Ok(ChosenOrder {
             solution: CoordinationSolution {
@@ -898,7 +911,7 @@ fn prove_bound(
         BoundModel::StructuralOnly => TimingModel::Instantaneous,
     };
     let problem = planning.retimed(bound_model)?;
-    let structural = problem.structural_bound();
+    let structural = floor_of(&problem, config);
     progress(Progress::Bound(structural));
     // A schedule as short as the structural bound needs no program to prove it.
     let bound = (config.bound != BoundModel::StructuralOnly

@@ -159,13 +159,18 @@ fn replay_writes_a_page_and_names_what_it_cannot_use() {
 
 /// `plan -o` writes the heuristic's checked schedule before it proves the bound, whole (by
 /// rename): a planner stopped during a long order search still leaves a schedule that `check`
-/// accepts, marked provisional. hub16 searches its order for the whole time limit.
+/// accepts, marked provisional. A synthetic crossing of 30 robots searches its order for the
+/// whole time limit (hub16 did until the sequence bound proved it at once).
 #[test]
 fn plan_stopped_during_the_search_leaves_a_checked_schedule() {
-    let schedule = scratch("hub16.schedule.json");
+    let fleet = scratch("crossing30.json");
+    let fleet = fleet.to_str().expect("utf8");
+    let made = planner(&["synthetic", "crossing", "--robots", "30", "-o", fleet]);
+    assert_eq!(made.status.code(), Some(0), "{}", text(&made.stderr));
+    let schedule = scratch("crossing30.schedule.json");
     let _ = std::fs::remove_file(&schedule);
     let mut child = Command::new(env!("CARGO_BIN_EXE_kinofleet-planner"))
-        .args(["plan", &scenario("hub16"), "--time-limit", "300", "-o"])
+        .args(["plan", fleet, "--time-limit", "300", "-o"])
         .arg(&schedule)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
@@ -196,11 +201,7 @@ fn plan_stopped_during_the_search_leaves_a_checked_schedule() {
         doc.get("lower_bound")
             .is_none_or(serde_json::Value::is_null)
     );
-    let ok = planner(&[
-        "check",
-        &scenario("hub16"),
-        schedule.to_str().expect("utf8"),
-    ]);
+    let ok = planner(&["check", fleet, schedule.to_str().expect("utf8")]);
     assert_eq!(ok.status.code(), Some(0), "{}", text(&ok.stdout));
     let leftovers: Vec<_> = std::fs::read_dir(schedule.parent().expect("dir"))
         .expect("dir")

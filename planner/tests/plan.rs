@@ -22,7 +22,7 @@ use std::time::Duration;
 
 fn config() -> PlanConfig {
     let mut c = PlanConfig::default();
-    // hub16 does not prove optimality quickly; the tests only need a valid schedule from it.
+    // A bound on every MILP, should a change make a scenario slow to prove.
     c.solver.time_limit = Duration::from_secs(5);
     c
 }
@@ -477,14 +477,37 @@ fn microlp_and_highs_agree_on_the_optimum() {
 /// The clique cuts must never cut off a feasible schedule: schedules from many random release
 /// orders (all feasible by construction) satisfy every constraint of the cut-augmented program,
 /// for every timing model.
-#[test]
-fn core_clique_cuts_never_cut_off_a_feasible_schedule() {
+/// Up to `tries` schedules of `problem` released in random priority orders (those that keep
+/// its forced precedences and admit a schedule): feasible points to check bounds and cuts on.
+fn random_released_schedules(
+    problem: &CoordinationProblem,
+    rng: &mut common::Rng,
+    tries: usize,
+) -> Vec<kinofleet_planner::coordination::Assignment> {
     use kinofleet_planner::coordination::heuristic::release_in_order;
-    use kinofleet_planner::coordination::{CoordinationProblem, TimingModel};
-    use kinofleet_planner::segments::Segmentation;
-    use kinofleet_planner::zones::{ZoneConfig, compute_zones};
-    let mut rng = common::Rng(0xc11c);
-    let mut checked = 0;
+    let precedences = problem.forced_precedences();
+    let n = problem.robots.len();
+    (0..tries)
+        .filter_map(|_| {
+            let mut order: Vec<usize> = (0..n).collect();
+            for i in (1..n).rev() {
+                order.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
+            }
+            let mut position = vec![0; n];
+            for (p, &r) in order.iter().enumerate() {
+                position[r] = p;
+            }
+            if !precedences.iter().all(|&(u, v)| position[u] < position[v]) {
+                return None;
+            }
+            release_in_order(problem, &order)
+        })
+        .collect()
+}
+
+/// Every bundled scenario's problem in each timing model, with its core cliques.
+fn problems_with_cliques() -> Vec<(String, CoordinationProblem)> {
+    let mut problems = Vec::new();
     for (name, fleet) in all_scenarios() {
         let zones = compute_zones(&fleet, &ZoneConfig::default());
         let segments = Segmentation::new(&fleet, &zones);
@@ -495,36 +518,68 @@ fn core_clique_cuts_never_cut_off_a_feasible_schedule() {
         ] {
             let problem =
                 CoordinationProblem::new(&fleet, &segments, model).expect("feasible scenario");
-            if problem.cliques.is_empty() {
-                continue;
-            }
-            let precedences = problem.forced_precedences();
-            for _ in 0..40 {
-                let mut order: Vec<usize> = (0..fleet.robots.len()).collect();
-                for i in (1..order.len()).rev() {
-                    order.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
-                }
-                let mut position = vec![0; order.len()];
-                for (p, &r) in order.iter().enumerate() {
-                    position[r] = p;
-                }
-                if !precedences.iter().all(|&(u, v)| position[u] < position[v]) {
-                    continue;
-                }
-                let Some(schedule) = release_in_order(&problem, &order) else {
-                    continue;
-                };
-                let violation = problem.violation(&schedule);
-                assert!(
-                    violation < 1e-6,
-                    "{name} ({}): a feasible schedule violates the program by {violation}",
-                    model.name()
-                );
-                checked += 1;
+            if !problem.cliques.is_empty() {
+                problems.push((format!("{name} ({})", model.name()), problem));
             }
         }
     }
+    problems
+}
+
+#[test]
+fn core_clique_cuts_never_cut_off_a_feasible_schedule() {
+    let mut rng = common::Rng(0xc11c);
+    let mut checked = 0;
+    for (name, problem) in problems_with_cliques() {
+        for schedule in random_released_schedules(&problem, &mut rng, 40) {
+            let violation = problem.violation(&schedule);
+            assert!(
+                violation < 1e-6,
+                "{name}: a feasible schedule violates the program by {violation}"
+            );
+            checked += 1;
+        }
+    }
     assert!(checked > 200, "only {checked} schedules checked");
+}
+
+/// The sequence bound of the core cliques is a lower bound: no feasible schedule of any
+/// bundled scenario, in any timing model, ends before it.
+#[test]
+fn sequence_bound_lies_below_every_feasible_schedule() {
+    let mut rng = common::Rng(0x5e9b);
+    let (mut checked, mut above_structural) = (0, 0);
+    for (name, problem) in problems_with_cliques() {
+        let bound = problem.sequence_bound();
+        above_structural += usize::from(bound > problem.structural_bound() + 1e-6);
+        for schedule in random_released_schedules(&problem, &mut rng, 20) {
+            let makespan = schedule.makespan();
+            assert!(
+                makespan >= bound - 1e-6,
+                "{name}: a feasible schedule ends at {makespan}, before the bound {bound}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked > 100, "only {checked} schedules checked");
+    assert!(
+        above_structural > 0,
+        "the sequence bound never beat the structural one"
+    );
+}
+
+/// Regression: hub16 (16 robots through one centre) stayed at the structural bound 47.45 s
+/// for 60 s of branch and bound; the sequence through its centre proves 50.05 s at once.
+#[test]
+fn hub16_is_proven_optimal_by_the_sequence_through_its_centre() {
+    let p = plan_ok(&scenario("hub16"), &config());
+    assert!(
+        (p.schedule.makespan - p.lower_bound).abs() < 1e-9,
+        "hub16: makespan {} against lower bound {}",
+        p.schedule.makespan,
+        p.lower_bound
+    );
+    assert!(p.schedule.makespan < 50.1, "hub16: {}", p.schedule.makespan);
 }
 
 /// The progress a plan reports is what it found: the stages in order, schedules ever shorter

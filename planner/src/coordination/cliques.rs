@@ -34,6 +34,27 @@ impl CoordinationProblem {
             .fold(solo, f64::max)
     }
 
+    /// The best [`sequence_bound`] of every core clique of at most [`MAX_SEQUENCE_JOBS`]
+    /// robots, from the robots' shortest times to their cores (`-inf` without one): a lower
+    /// bound on this model's optimum, often far above [`CoordinationProblem::structural_bound`]
+    /// on a hub.
+    ///
+    /// When to use: beside the structural bound where a fraction of a second is affordable
+    /// (a full plan, not a replan): it costs `2^n n^3` steps for a clique of `n` robots, about
+    /// 0.2 s at 16.
+    pub fn sequence_bound(&self) -> f64 {
+        self.cliques
+            .iter()
+            .filter(|c| c.members.len() <= MAX_SEQUENCE_JOBS)
+            .map(|c| {
+                sequence_bound(
+                    &self.jobs(c, |r, boundary| self.robots[r].head(boundary)),
+                    &c.changeover,
+                )
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
     /// The one-machine bound of a clique from the robots' shortest times to their cores
     /// ([`CoordinationProblem::machine_bound_with_heads`] at the earliest departures).
     pub(super) fn machine_bound(&self, clique: &CoreClique) -> f64 {
@@ -99,7 +120,13 @@ impl CoordinationProblem {
         head: impl Fn(usize, usize) -> f64,
         cutoff: Option<f64>,
     ) -> f64 {
-        let jobs: Vec<Job> = clique
+        machine_sweep(&self.jobs(clique, head), &clique.changeover, cutoff)
+    }
+
+    /// A clique's members as jobs on one machine: `head(robot, core's first segment)`, core
+    /// time, and the shortest time from the core's exit to the arrival.
+    fn jobs(&self, clique: &CoreClique, head: impl Fn(usize, usize) -> f64) -> Vec<Job> {
+        clique
             .members
             .iter()
             .map(|&(r, range)| Job {
@@ -107,8 +134,7 @@ impl CoordinationProblem {
                 processing: self.core_time(r, range),
                 tail: self.robots[r].tail(range.last + 1),
             })
-            .collect();
-        machine_sweep(&jobs, &clique.changeover, cutoff)
+            .collect()
     }
 
     /// Shortest time robot `r` needs for the segments of `range`.
@@ -194,6 +220,131 @@ fn machine_sweep(jobs: &[Job], changeover: &[Vec<f64>], cutoff: Option<f64>) -> 
         }
     }
     bound
+}
+
+/// Cliques of at most this many jobs also get [`sequence_bound`] (its cost grows with
+/// `2^n n^3`: about 220 million steps at 16 jobs).
+pub const MAX_SEQUENCE_JOBS: usize = 16;
+
+/// A lower bound on the end of every sequence of `jobs` on one machine, keeping the
+/// changeover between each job and the two before it (a job starts no earlier than its head
+/// and than the end of each of the two plus their changeover), with the last job's tail:
+/// Held and Karp's dynamic program over (jobs done, last two jobs), where the end of the job
+/// before those two is bounded by the best sequence of the others ending with it. `-inf`
+/// without jobs or with more than [`MAX_SEQUENCE_JOBS`].
+///
+/// When to use: a hub, where robots cross one centre and what orders them is how long
+/// neighbours in the sequence must keep apart, which [`one_machine_bound`]'s spanning tree
+/// undercounts (a robot crossing near its neighbour's line needs a long changeover even with
+/// another robot between them).
+pub fn sequence_bound(jobs: &[Job], changeover: &[Vec<f64>]) -> f64 {
+    let n = jobs.len();
+    if n == 0 || n > MAX_SEQUENCE_JOBS {
+        return f64::NEG_INFINITY;
+    }
+    let gap: Vec<f64> = (0..n * n)
+        .map(|k| {
+            changeover
+                .get(k / n)
+                .and_then(|row| row.get(k % n))
+                .copied()
+                .unwrap_or(0.0)
+        })
+        .collect();
+    let layers = Layers::new(n);
+    // best[mask * n + j]: a lower bound on the end of a sequence of `mask` ending with `j`.
+    let mut best = vec![f64::INFINITY; (1 << n) * n];
+    for (j, job) in jobs.iter().enumerate() {
+        best[(1 << j) * n + j] = job.head + job.processing;
+    }
+    // ends[rank(mask) * n * n + prev * n + last], for the subsets of one size: a lower bound
+    // on the end of a sequence of `mask` ending with `prev` then `last`.
+    let mut ends: Vec<f64> = Vec::new();
+    for size in 2..=n {
+        let mut next = vec![f64::INFINITY; layers.count(size) * n * n];
+        for &mask in layers.masks(size) {
+            let row = layers.rank(mask) * n * n;
+            for last in bits(mask) {
+                let rest = mask & !(1 << last);
+                let rest_row = layers.rank(rest) * n * n;
+                for prev in bits(rest) {
+                    let before = rest & !(1 << prev);
+                    let after_prev = gap[prev * n + last];
+                    // The best over what came before `prev`: `prev`'s end (after that job)
+                    // and that job's own end (after the others) both hold `last` back.
+                    let held = if size == 2 {
+                        best[rest * n + prev] + after_prev
+                    } else {
+                        bits(before)
+                            .map(|pp| {
+                                let prev_end = ends[rest_row + pp * n + prev] + after_prev;
+                                let pp_end = best[before * n + pp] + gap[pp * n + last];
+                                prev_end.max(pp_end)
+                            })
+                            .fold(f64::INFINITY, f64::min)
+                    };
+                    let end = jobs[last].head.max(held) + jobs[last].processing;
+                    next[row + prev * n + last] = end;
+                    let slot = &mut best[mask * n + last];
+                    *slot = slot.min(end);
+                }
+            }
+        }
+        ends = next;
+    }
+    let full = (1 << n) - 1;
+    (0..n)
+        .map(|j| best[full * n + j] + jobs[j].tail)
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The set bits of `mask`, lowest first.
+fn bits(mut mask: usize) -> impl Iterator<Item = usize> {
+    std::iter::from_fn(move || {
+        (mask != 0).then(|| {
+            let bit = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            bit
+        })
+    })
+}
+
+/// The subsets of `n` jobs by size, each with its rank among those of its size.
+struct Layers {
+    /// Subsets of each size, in increasing order.
+    by_size: Vec<Vec<usize>>,
+    /// Each subset's rank within its size.
+    rank: Vec<usize>,
+}
+
+impl Layers {
+    /// Every subset of `n` jobs.
+    fn new(n: usize) -> Layers {
+        let mut by_size: Vec<Vec<usize>> = vec![Vec::new(); n + 1];
+        let rank = (0..1usize << n)
+            .map(|mask| {
+                let size = mask.count_ones() as usize;
+                by_size[size].push(mask);
+                by_size[size].len() - 1
+            })
+            .collect();
+        Layers { by_size, rank }
+    }
+
+    /// The subsets of `size` jobs.
+    fn masks(&self, size: usize) -> &[usize] {
+        &self.by_size[size]
+    }
+
+    /// How many subsets have `size` jobs.
+    fn count(&self, size: usize) -> usize {
+        self.by_size[size].len()
+    }
+
+    /// `mask`'s rank among the subsets of its size.
+    fn rank(&self, mask: usize) -> usize {
+        self.rank[mask]
+    }
 }
 
 /// Sets larger than this get no spanning-tree term (its cost grows with the cube of the set).
@@ -497,6 +648,92 @@ mod tests {
         assert!((one_machine_bound(&alike, &none) - 14.0).abs() < 1e-12);
         assert!((one_machine_bound(&alike, &apart) - 16.0).abs() < 1e-12);
         assert!((best_sequence(&alike, &apart) - 16.0).abs() < 1e-12);
+    }
+
+    /// Random instances of up to six jobs, with and without changeovers: the sequence bound
+    /// never exceeds the best sequence (every earlier job's changeover counted) and never
+    /// falls below the best sequence that counts only each job's predecessor.
+    #[test]
+    fn the_sequence_bound_lies_below_every_sequence() {
+        let mut rng = crate::test_support::Uniform(0x2545_f491_4f6c_dd1d_u64);
+        for case in 0..20_000 {
+            let longest_changeover = if case % 2 == 1 { 3.0 } else { 0.0 };
+            let (jobs, changeover) = random_jobs(&mut rng, 1 + case % 6, longest_changeover);
+            let bound = sequence_bound(&jobs, &changeover);
+            let best = best_sequence(&jobs, &changeover);
+            assert!(
+                bound <= best + 1e-9,
+                "{jobs:?} {changeover:?}: {bound} above {best}"
+            );
+            let min_tail = jobs.iter().map(|j| j.tail).fold(f64::INFINITY, f64::min);
+            let without_tails: Vec<Job> = jobs.iter().map(|&j| Job { tail: 0.0, ..j }).collect();
+            let neighbours_only = best_chain(&without_tails, &changeover) + min_tail;
+            assert!(
+                bound >= neighbours_only - 1e-9,
+                "{jobs:?}: {bound} below {neighbours_only}"
+            );
+        }
+    }
+
+    /// With one tail for all, three jobs are a sequence's whole history: the bound is the best
+    /// sequence. Pins the changeover two jobs back (a hub's neighbours, one robot apart).
+    #[test]
+    fn the_sequence_bound_is_exact_for_three_jobs_with_one_tail() {
+        let mut rng = crate::test_support::Uniform(0x6a09_e667_f3bc_c908_u64);
+        for case in 0..20_000 {
+            let (mut jobs, changeover) = random_jobs(&mut rng, 1 + case % 3, 3.0);
+            let tail = rng.next(0.0, 10.0);
+            for j in &mut jobs {
+                j.tail = tail;
+            }
+            let bound = sequence_bound(&jobs, &changeover);
+            let best = best_sequence(&jobs, &changeover);
+            assert!(
+                (bound - best).abs() < 1e-9,
+                "{jobs:?} {changeover:?}: {bound} for {best}"
+            );
+        }
+        // Two alike jobs that must keep 5 s apart, and one between them with no changeover:
+        // the middle one does not make up for it (the last starts at 1 + 5 and ends at 7).
+        let alike = vec![
+            Job {
+                head: 0.0,
+                processing: 1.0,
+                tail: 0.0,
+            };
+            3
+        ];
+        let mut apart = vec![vec![0.0; 3]; 3];
+        apart[0][2] = 5.0;
+        apart[2][0] = 5.0;
+        assert!((sequence_bound(&alike, &apart) - 7.0).abs() < 1e-12);
+    }
+
+    /// The end of the best sequence when each job keeps its changeover to its predecessor
+    /// only, by trying every order.
+    fn best_chain(jobs: &[Job], changeover: &[Vec<f64>]) -> f64 {
+        fn go(
+            jobs: &[Job],
+            c: &[Vec<f64>],
+            done: &mut Vec<usize>,
+            last: Option<(usize, f64)>,
+        ) -> f64 {
+            if done.len() == jobs.len() {
+                return last.map_or(f64::NEG_INFINITY, |(k, end)| end + jobs[k].tail);
+            }
+            let mut best = f64::INFINITY;
+            for k in 0..jobs.len() {
+                if !done.contains(&k) {
+                    let start =
+                        last.map_or(jobs[k].head, |(p, end)| jobs[k].head.max(end + c[p][k]));
+                    done.push(k);
+                    best = best.min(go(jobs, c, done, Some((k, start + jobs[k].processing))));
+                    done.pop();
+                }
+            }
+            best
+        }
+        go(jobs, changeover, &mut Vec::new(), None)
     }
 
     /// The bound as its definition reads: every set of a head and a tail threshold, each with
