@@ -46,6 +46,8 @@ enum SyntheticKind {
     Warehouse,
     /// Robots crossing a disc along chords at many angles.
     Crossing,
+    /// Robots on diameters of one disc, all through its centre (as hub12/hub16; no seed).
+    Hub,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -583,6 +585,7 @@ fn run_synthetic(
     let doc = match kind {
         SyntheticKind::Warehouse => kinofleet_planner::synthetic::warehouse_fleet(robots, seed),
         SyntheticKind::Crossing => kinofleet_planner::synthetic::crossing_fleet(robots, seed),
+        SyntheticKind::Hub => kinofleet_planner::synthetic::hub_fleet(robots),
     };
     let text = serde_json::to_string_pretty(&doc)
         .map_err(|e| CliError::Failed(format!("cannot serialise the scenario: {e}")))?;

@@ -438,12 +438,14 @@ struct Planning<'a> {
 }
 
 /// The lower bound of `problem` that needs no program: its structural bound (each robot alone,
-/// each shared-core clique) and, unless `config` asks for the structural bound alone (a
-/// replan, where time is short), the sequence bound of its cliques
-/// ([`CoordinationProblem::sequence_bound`]: up to 0.2 s on a 16-robot hub, which it proves).
-fn floor_of(problem: &CoordinationProblem, config: &PlanConfig) -> f64 {
+/// each shared-core clique) and, unless that already reaches `target` (a schedule's makespan)
+/// or `config` asks for the structural bound alone (a replan, where time is short), the
+/// sequence bound of its cliques ([`CoordinationProblem::sequence_bound`]: up to about 1 s,
+/// on an 18-robot hub).
+fn floor_of(problem: &CoordinationProblem, config: &PlanConfig, target: f64) -> f64 {
     let structural = problem.structural_bound();
     match config.bound {
+        _ if structural >= target - 1e-9 => structural,
         BoundModel::StructuralOnly => structural,
         BoundModel::Ceiling | BoundModel::Improved => structural.max(problem.sequence_bound()),
     }
@@ -731,7 +733,9 @@ fn choose_order(
     // timing is kept: each robot waits at its start, then drives its fastest, where the
     // earliest re-timing of its order would have followers brake and speed up again at every
     // piece of a lane.
-    if let Some(h) = heuristic.filter(|h| h.makespan() <= floor_of(setpoint, config) + 1e-9) {
+    if let Some(h) =
+        heuristic.filter(|h| h.makespan() <= floor_of(setpoint, config, h.makespan()) + 1e-9)
+    {
         times.order = started.elapsed();
         return Ok(ChosenOrder {
             solution: CoordinationSolution {
@@ -897,8 +901,8 @@ fn timed_bound(
 
 /// Stage bound: the lower-bound program of `config.bound` (the `setpoint` problem's zones
 /// timed by the bound's model, every robot leaving at once), solved exactly within the time
-/// limit from the chosen schedule, and the structural bound (each robot alone, each
-/// shared-core clique) that needs no solve.
+/// limit from the chosen schedule, and the bound that needs no solve ([`floor_of`]: each robot
+/// alone, each shared-core clique and its best sequence).
 fn prove_bound(
     planning: Planning<'_>,
     timed: &Assignment,
@@ -911,9 +915,9 @@ fn prove_bound(
         BoundModel::StructuralOnly => TimingModel::Instantaneous,
     };
     let problem = planning.retimed(bound_model)?;
-    let structural = floor_of(&problem, config);
+    let structural = floor_of(&problem, config, timed.makespan());
     progress(Progress::Bound(structural));
-    // A schedule as short as the structural bound needs no program to prove it.
+    // A schedule as short as that bound needs no program to prove it.
     let bound = (config.bound != BoundModel::StructuralOnly
         && timed.makespan() > structural + 1e-9)
         .then(|| {

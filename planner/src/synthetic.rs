@@ -48,6 +48,39 @@ pub fn crossing_fleet(n: usize, seed: u64) -> ScenarioDoc {
     fleet_doc(format!("crossing{n}"), robots)
 }
 
+/// Radius of [`hub_fleet`]'s disc, m.
+pub const HUB_RADIUS: f64 = 10.0;
+
+/// `n` robots through one hub, the pattern of the bundled hub12 and hub16: robot `i` starts on
+/// the rim of a disc of [`HUB_RADIUS`] at angle `pi i / n` and drives the diameter through the
+/// centre to the opposite rim point, so headings are `180 / n` degrees apart and every pair
+/// crosses at the centre. Coordinates are rounded to 1e-6 as in the bundled files.
+///
+/// When to use: the family of the hardest bundled scenarios for the order search and the
+/// bound (one shared centre, long zones between neighbouring headings); it has no random
+/// choice, so it takes no seed.
+pub fn hub_fleet(n: usize) -> ScenarioDoc {
+    let rounded = |x: f64| (x * 1e6).round() / 1e6;
+    let robots = (0..n)
+        .map(|i| {
+            let angle = PI * i as f64 / n as f64;
+            agv(
+                format!("h{i:02}"),
+                PathSpec {
+                    start: Some([
+                        rounded(HUB_RADIUS * angle.cos()),
+                        rounded(HUB_RADIUS * angle.sin()),
+                        rounded(angle + PI),
+                    ]),
+                    segments: Some(vec![PathPrimitive::Line(2.0 * HUB_RADIUS)]),
+                    ..PathSpec::default()
+                },
+            )
+        })
+        .collect();
+    fleet_doc(format!("hub{n}"), robots)
+}
+
 /// The synthetic fleets' robot: the bundled scenarios' 1.0 x 0.6 m footprint (the reference
 /// point 0.2 m from its back), 1 m/s, 0.5 m/s^2.
 fn agv(id: String, path: PathSpec) -> RobotSpec {
@@ -332,6 +365,20 @@ mod tests {
         let bundled: ScenarioDoc =
             serde_json::from_str(&std::fs::read_to_string(path).expect("bundled")).expect("json");
         assert_eq!(bundled, warehouse_fleet(100, 1));
+    }
+
+    /// The bundled hub12 and hub16 are this generator's output (`kinofleet-planner synthetic
+    /// hub --robots 16`), so the larger hubs the README measures are the same family.
+    #[test]
+    fn the_bundled_hubs_are_the_generators() {
+        for n in [12, 16] {
+            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join(format!("../tests/scenarios/hub{n}.json"));
+            let bundled: ScenarioDoc =
+                serde_json::from_str(&std::fs::read_to_string(path).expect("bundled"))
+                    .expect("json");
+            assert_eq!(bundled, hub_fleet(n), "hub{n}");
+        }
     }
 
     #[test]

@@ -484,24 +484,8 @@ fn random_released_schedules(
     rng: &mut common::Rng,
     tries: usize,
 ) -> Vec<kinofleet_planner::coordination::Assignment> {
-    use kinofleet_planner::coordination::heuristic::release_in_order;
-    let precedences = problem.forced_precedences();
-    let n = problem.robots.len();
     (0..tries)
-        .filter_map(|_| {
-            let mut order: Vec<usize> = (0..n).collect();
-            for i in (1..n).rev() {
-                order.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
-            }
-            let mut position = vec![0; n];
-            for (p, &r) in order.iter().enumerate() {
-                position[r] = p;
-            }
-            if !precedences.iter().all(|&(u, v)| position[u] < position[v]) {
-                return None;
-            }
-            release_in_order(problem, &order)
-        })
+        .filter_map(|_| common::random_release_once(problem, rng))
         .collect()
 }
 

@@ -39,24 +39,7 @@ fn settings() -> SolveSettings {
 
 /// A feasible schedule from a random release order respecting the start/goal rules.
 fn random_release(problem: &CoordinationProblem, rng: &mut Rng) -> Option<Assignment> {
-    let n = problem.robots.len();
-    let precedences = problem.forced_precedences();
-    for _ in 0..20 {
-        let mut order: Vec<usize> = (0..n).collect();
-        for i in (1..n).rev() {
-            order.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
-        }
-        let mut position = vec![0; n];
-        for (p, &r) in order.iter().enumerate() {
-            position[r] = p;
-        }
-        if precedences.iter().all(|&(u, v)| position[u] < position[v])
-            && let Some(a) = release_in_order(problem, &order)
-        {
-            return Some(a);
-        }
-    }
-    None
+    (0..20).find_map(|_| common::random_release_once(problem, rng))
 }
 
 /// The MILP proves `makespan` optimal.

@@ -39,9 +39,9 @@ impl CoordinationProblem {
     /// bound on this model's optimum, often far above [`CoordinationProblem::structural_bound`]
     /// on a hub.
     ///
-    /// When to use: beside the structural bound where a fraction of a second is affordable
-    /// (a full plan, not a replan): it costs `2^n n^3` steps for a clique of `n` robots, about
-    /// 0.2 s at 16.
+    /// When to use: beside the structural bound where up to a second is affordable (a full
+    /// plan, not a replan): it costs `2^n n^3` steps for a clique of `n` robots, about 0.15 s
+    /// at 16 and 0.9 s at 18 (this 2-core VM, release).
     pub fn sequence_bound(&self) -> f64 {
         self.cliques
             .iter()
@@ -223,8 +223,8 @@ fn machine_sweep(jobs: &[Job], changeover: &[Vec<f64>], cutoff: Option<f64>) -> 
 }
 
 /// Cliques of at most this many jobs also get [`sequence_bound`] (its cost grows with
-/// `2^n n^3`: about 220 million steps at 16 jobs).
-pub const MAX_SEQUENCE_JOBS: usize = 16;
+/// `2^n n^3`: about 220 million steps at 16 jobs, 1.5 billion and 100 MB at 18).
+pub const MAX_SEQUENCE_JOBS: usize = 18;
 
 /// A lower bound on the end of every sequence of `jobs` on one machine, keeping the
 /// changeover between each job and the two before it (a job starts no earlier than its head
@@ -257,17 +257,19 @@ pub fn sequence_bound(jobs: &[Job], changeover: &[Vec<f64>]) -> f64 {
     for (j, job) in jobs.iter().enumerate() {
         best[(1 << j) * n + j] = job.head + job.processing;
     }
-    // ends[rank(mask) * n * n + prev * n + last], for the subsets of one size: a lower bound
-    // on the end of a sequence of `mask` ending with `prev` then `last`.
+    // ends[rank(mask) * k * k + p * k + l] for the subsets of one size k: a lower bound on
+    // the end of a sequence of `mask` ending with its `p`-th then its `l`-th job (by position
+    // among its set bits, so a layer holds k^2 entries a subset, not n^2).
     let mut ends: Vec<f64> = Vec::new();
     for size in 2..=n {
-        let mut next = vec![f64::INFINITY; layers.count(size) * n * n];
+        let mut next = vec![f64::INFINITY; layers.count(size) * size * size];
+        let below = size - 1;
         for &mask in layers.masks(size) {
-            let row = layers.rank(mask) * n * n;
-            for last in bits(mask) {
+            let row = layers.rank(mask) * size * size;
+            for (last_at, last) in bits(mask).enumerate() {
                 let rest = mask & !(1 << last);
-                let rest_row = layers.rank(rest) * n * n;
-                for prev in bits(rest) {
+                let rest_row = layers.rank(rest) * below * below;
+                for (prev_in_rest, prev) in bits(rest).enumerate() {
                     let before = rest & !(1 << prev);
                     let after_prev = gap[prev * n + last];
                     // The best over what came before `prev`: `prev`'s end (after that job)
@@ -276,15 +278,19 @@ pub fn sequence_bound(jobs: &[Job], changeover: &[Vec<f64>]) -> f64 {
                         best[rest * n + prev] + after_prev
                     } else {
                         bits(before)
-                            .map(|pp| {
-                                let prev_end = ends[rest_row + pp * n + prev] + after_prev;
+                            .enumerate()
+                            .map(|(at, pp)| {
+                                let pp_in_rest = at + usize::from(pp > prev);
+                                let prev_end =
+                                    ends[rest_row + pp_in_rest * below + prev_in_rest] + after_prev;
                                 let pp_end = best[before * n + pp] + gap[pp * n + last];
                                 prev_end.max(pp_end)
                             })
                             .fold(f64::INFINITY, f64::min)
                     };
                     let end = jobs[last].head.max(held) + jobs[last].processing;
-                    next[row + prev * n + last] = end;
+                    let prev_at = prev_in_rest + usize::from(prev > last);
+                    next[row + prev_at * size + last_at] = end;
                     let slot = &mut best[mask * n + last];
                     *slot = slot.min(end);
                 }

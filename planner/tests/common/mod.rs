@@ -54,3 +54,26 @@ impl Rng {
         lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
 }
+
+/// A release schedule of `problem` in a random priority order that keeps its forced
+/// precedences (start/goal rules), `None` if the order drawn breaks one or admits no schedule.
+pub fn random_release_once(
+    problem: &kinofleet_planner::coordination::CoordinationProblem,
+    rng: &mut Rng,
+) -> Option<kinofleet_planner::coordination::Assignment> {
+    let n = problem.robots.len();
+    let mut order: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        order.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
+    }
+    let mut position = vec![0; n];
+    for (p, &r) in order.iter().enumerate() {
+        position[r] = p;
+    }
+    let kept = problem
+        .forced_precedences()
+        .iter()
+        .all(|&(u, v)| position[u] < position[v]);
+    kept.then(|| kinofleet_planner::coordination::heuristic::release_in_order(problem, &order))
+        .flatten()
+}
