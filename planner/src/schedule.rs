@@ -751,8 +751,16 @@ fn choose_order(
             search: None,
         });
     }
+    // The floor's program (up to a second on a large hub) comes out of the search's time.
+    let searching = PlanConfig {
+        solver: config.solver.remaining_after(started),
+        ..config.clone()
+    };
     let (solution, search) = solve_order(
-        planning,
+        Planning {
+            config: &searching,
+            ..planning
+        },
         horizon,
         heuristic,
         keep.as_ref().map(|(k, improve)| (k, *improve)),
@@ -914,6 +922,7 @@ fn prove_bound(
         BoundModel::Improved => TimingModel::Improved,
         BoundModel::StructuralOnly => TimingModel::Instantaneous,
     };
+    let started = Instant::now();
     let problem = planning.retimed(bound_model)?;
     let structural = floor_of(&problem, config, timed.makespan());
     progress(Progress::Bound(structural));
@@ -925,7 +934,8 @@ fn prove_bound(
                 &problem,
                 timed.makespan(),
                 Some(timed),
-                &config.solver,
+                // The floor's program comes out of the search's time.
+                &config.solver.remaining_after(started),
                 // A bound needs the shortest makespan only.
                 SearchObjective::Makespan,
                 &|_| {},

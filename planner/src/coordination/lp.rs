@@ -178,6 +178,17 @@ pub struct SolveSettings {
     pub mip_gap: f64,
 }
 
+impl SolveSettings {
+    /// These settings with the time spent since `started` taken off the limit: for a solve
+    /// that shares one time limit with the work before it.
+    pub fn remaining_after(&self, started: std::time::Instant) -> SolveSettings {
+        SolveSettings {
+            time_limit: self.time_limit.saturating_sub(started.elapsed()),
+            ..self.clone()
+        }
+    }
+}
+
 /// How a solve ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SolveStatus {

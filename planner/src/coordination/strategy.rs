@@ -60,10 +60,7 @@ pub fn solve_exactly(
         (Some(best), _) => Some(best),
         (None, s) => s.cloned(),
     };
-    let settings = SolveSettings {
-        time_limit: settings.time_limit.saturating_sub(started.elapsed()),
-        ..settings.clone()
-    };
+    let settings = settings.remaining_after(started);
     let horizon = incumbent.as_ref().map_or(horizon, Assignment::makespan);
     let kept = |a: Assignment, best_bound: Option<f64>| CoordinationSolution {
         makespan: a.makespan(),
