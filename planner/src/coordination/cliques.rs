@@ -41,7 +41,7 @@ impl CoordinationProblem {
     ///
     /// When to use: beside the structural bound where up to a second is affordable (a full
     /// plan, not a replan): it costs `2^n n^3` steps for a clique of `n` robots, about 0.15 s
-    /// at 16 and 0.9 s at 18 (this 2-core VM, release).
+    /// at 16 and 1.2 s at 18 (this 2-core VM, release).
     pub fn sequence_bound(&self) -> f64 {
         self.cliques
             .iter()
