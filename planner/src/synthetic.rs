@@ -360,11 +360,14 @@ mod tests {
     /// warehouse --robots 100 --seed 1`), so anyone can make larger ones the same way.
     #[test]
     fn the_bundled_warehouse100_is_the_generators() {
+        assert_eq!(bundled("warehouse100"), warehouse_fleet(100, 1));
+    }
+
+    /// The bundled scenario `name` (`tests/scenarios/<name>.json`) as a document.
+    fn bundled(name: &str) -> ScenarioDoc {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../tests/scenarios/warehouse100.json");
-        let bundled: ScenarioDoc =
-            serde_json::from_str(&std::fs::read_to_string(path).expect("bundled")).expect("json");
-        assert_eq!(bundled, warehouse_fleet(100, 1));
+            .join(format!("../tests/scenarios/{name}.json"));
+        serde_json::from_str(&std::fs::read_to_string(path).expect("bundled")).expect("json")
     }
 
     /// The bundled hub12 and hub16 are this generator's output (`kinofleet-planner synthetic
@@ -372,12 +375,7 @@ mod tests {
     #[test]
     fn the_bundled_hubs_are_the_generators() {
         for n in [12, 16] {
-            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join(format!("../tests/scenarios/hub{n}.json"));
-            let bundled: ScenarioDoc =
-                serde_json::from_str(&std::fs::read_to_string(path).expect("bundled"))
-                    .expect("json");
-            assert_eq!(bundled, hub_fleet(n), "hub{n}");
+            assert_eq!(bundled(&format!("hub{n}")), hub_fleet(n), "hub{n}");
         }
     }
 
