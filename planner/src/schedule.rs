@@ -440,7 +440,7 @@ struct Planning<'a> {
 /// The lower bound of `problem` that needs no program: its structural bound (each robot alone,
 /// each shared-core clique) and, unless that already reaches `target` (a schedule's makespan)
 /// or `config` asks for the structural bound alone (a replan, where time is short), the
-/// sequence bound of its cliques ([`CoordinationProblem::sequence_bound`]: up to about 1 s,
+/// sequence bound of its cliques ([`CoordinationProblem::sequence_bound`]: about 1.2 s
 /// on an 18-robot hub).
 fn floor_of(problem: &CoordinationProblem, config: &PlanConfig, target: f64) -> f64 {
     let structural = problem.structural_bound();
