@@ -285,31 +285,58 @@ fn the_local_search_never_lengthens_a_replan_and_its_makespan_is_the_schedules()
 }
 
 /// What the executor would report at `t_s` with robot `stalled` standing at `s_stalled` since
-/// before: every robot whose schedule would by now have passed the stop line of a gate whose
-/// releasing robot stands short of its release is held at that line (transitively); the others
-/// are on time.
+/// before ([`hold_gated`] of that one stall).
 fn measured_with_stall(
     run: &RunningPlan,
     stalled: usize,
     s_stalled: f64,
     t_s: f64,
 ) -> Vec<Option<Measured>> {
-    let gates = kinofleet_planner::gates::gates(&run.fleet, &run.zones, &run.schedule);
     let mut measured = vec![None; run.fleet.robots.len()];
     measured[stalled] = Some(Measured::Standing { s: s_stalled });
+    hold_gated(run, measured, t_s)
+}
+
+/// What the executor would report at `t_s` when the robots `measured` names stand or run late:
+/// every other robot whose gate's releasing robot is one of them (or held in turn) and short of
+/// its release is held at that gate's stop line if it could not stop before the line from
+/// where its schedule has it (it would have braked to the line by now); the others are on time.
+///
+/// Regression (`--split-fill 1.0`, a stall test's `NoCrossingOrder`): only robots already past
+/// the line were held, so r02, scheduled 0.045 m short of a zone at 0.98 m/s right behind a
+/// 1.5 s late r09, was reported on time: no schedule has it stop there, so no crossing order
+/// existed, and the executor's gate would have braked it long before.
+fn hold_gated(
+    run: &RunningPlan,
+    mut measured: Vec<Option<Measured>>,
+    t_s: f64,
+) -> Vec<Option<Measured>> {
+    let gates = kinofleet_planner::gates::gates(&run.fleet, &run.zones, &run.schedule);
+    let at = |m: &[Option<Measured>], i: usize| match m[i] {
+        Some(Measured::Standing { s }) => (s, 0.0),
+        Some(Measured::Behind { lag }) => {
+            let st = run.state_at(i, t_s - lag);
+            (st.s, st.v)
+        }
+        _ => {
+            let st = run.state_at(i, t_s);
+            (st.s, st.v)
+        }
+    };
     loop {
-        let at = |m: &[Option<Measured>], i: usize| match m[i] {
-            Some(Measured::Standing { s }) => s,
-            _ => run.state_at(i, t_s).s,
-        };
         let mut changed = false;
         for g in &gates {
             let Release::Robot { robot, past_s } = g.release else {
                 continue;
             };
-            let blocked = matches!(measured[robot], Some(Measured::Standing { .. }))
-                && at(&measured, robot) < past_s;
-            if blocked && at(&measured, g.robot) > g.stop_s {
+            let off_schedule = matches!(
+                measured[robot],
+                Some(Measured::Standing { .. } | Measured::Behind { .. })
+            );
+            let blocked = off_schedule && at(&measured, robot).0 < past_s;
+            let (s, v) = at(&measured, g.robot);
+            let stops_at = s + v * v / (2.0 * run.fleet.robots[g.robot].dynamics.limits.d_max);
+            if blocked && stops_at > g.stop_s + 1e-6 {
                 measured[g.robot] = Some(Measured::Standing { s: g.stop_s });
                 changed = true;
             }
@@ -429,6 +456,7 @@ fn a_stalled_robot_and_the_robots_it_holds_are_replanned_from_their_measured_sta
     assert!(held > 0, "the stall holds nobody: pick another instant");
     if measured[late].is_none() {
         measured[late] = Some(Measured::Behind { lag: 1.5 });
+        measured = hold_gated(&run, measured, t_s);
     }
     let done = replan_measured(&run, &[], t_s, budget(), &measured, &[]).expect("replans");
     let new = &done.running;
