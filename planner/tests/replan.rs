@@ -312,17 +312,7 @@ fn hold_gated(
     t_s: f64,
 ) -> Vec<Option<Measured>> {
     let gates = kinofleet_planner::gates::gates(&run.fleet, &run.zones, &run.schedule);
-    let at = |m: &[Option<Measured>], i: usize| match m[i] {
-        Some(Measured::Standing { s }) => (s, 0.0),
-        Some(Measured::Behind { lag }) => {
-            let st = run.state_at(i, t_s - lag);
-            (st.s, st.v)
-        }
-        _ => {
-            let st = run.state_at(i, t_s);
-            (st.s, st.v)
-        }
-    };
+    let at = |m: &[Option<Measured>], i: usize| measured_state(run, i, m[i].as_ref(), t_s);
     loop {
         let mut changed = false;
         for g in &gates {
@@ -344,6 +334,28 @@ fn hold_gated(
         if !changed {
             return measured;
         }
+    }
+}
+
+/// Where `measured` (robot `i`'s report at `t_s`, `None`: on time) has the robot: arc length
+/// and speed, those of its schedule for a robot on time or `lag` behind.
+fn measured_state(
+    run: &RunningPlan,
+    i: usize,
+    measured: Option<&Measured>,
+    t_s: f64,
+) -> (f64, f64) {
+    let scheduled = |t: f64| {
+        let st = run.state_at(i, t);
+        (st.s, st.v)
+    };
+    match measured {
+        Some(
+            Measured::Standing { s } | Measured::Stopping { s, .. } | Measured::Lost { s, .. },
+        ) => (*s, 0.0),
+        Some(Measured::Moving { s, v }) => (*s, *v),
+        Some(Measured::Behind { lag }) => scheduled(t_s - lag),
+        None => scheduled(t_s),
     }
 }
 
@@ -461,20 +473,7 @@ fn a_stalled_robot_and_the_robots_it_holds_are_replanned_from_their_measured_sta
     let done = replan_measured(&run, &[], t_s, budget(), &measured, &[]).expect("replans");
     let new = &done.running;
     for (i, m) in measured.iter().enumerate() {
-        let expected = match m {
-            Some(
-                Measured::Standing { s } | Measured::Stopping { s, .. } | Measured::Lost { s, .. },
-            ) => (*s, 0.0),
-            Some(Measured::Moving { s, v }) => (*s, *v),
-            Some(Measured::Behind { lag }) => {
-                let st = run.state_at(i, t_s - lag);
-                (st.s, st.v)
-            }
-            None => {
-                let st = run.state_at(i, t_s);
-                (st.s, st.v)
-            }
-        };
+        let expected = measured_state(&run, i, m.as_ref(), t_s);
         let at = profile(new, i).state_at(t_s + 1e-9);
         assert!(
             (at.s - expected.0).abs() < 0.021 && (at.v - expected.1).abs() < 1e-3,
