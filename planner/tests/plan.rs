@@ -489,21 +489,37 @@ fn random_released_schedules(
         .collect()
 }
 
-/// Every bundled scenario's problem in each timing model, with its core cliques.
+/// Zones with every climbing region cut into its staircase, crossings too (`plan
+/// --split-fill` above every fill): the cliques' cores are then short strips of regions whose
+/// other pieces keep the order apart ([`CoordinationProblem::sequence_bound`]).
+fn every_staircase() -> ZoneConfig {
+    ZoneConfig {
+        split_fill: f64::INFINITY,
+        ..ZoneConfig::default()
+    }
+}
+
+/// Every bundled scenario's problem in each timing model, with its core cliques, under the
+/// default zones and under [`every_staircase`].
 fn problems_with_cliques() -> Vec<(String, CoordinationProblem)> {
     let mut problems = Vec::new();
     for (name, fleet) in all_scenarios() {
-        let zones = compute_zones(&fleet, &ZoneConfig::default());
-        let segments = Segmentation::new(&fleet, &zones);
-        for model in [
-            TimingModel::Setpoint,
-            TimingModel::Ceiling,
-            TimingModel::Improved,
+        for (cut, zone_config) in [
+            ("boxes", ZoneConfig::default()),
+            ("staircases", every_staircase()),
         ] {
-            let problem =
-                CoordinationProblem::new(&fleet, &segments, model).expect("feasible scenario");
-            if !problem.cliques.is_empty() {
-                problems.push((format!("{name} ({})", model.name()), problem));
+            let zones = compute_zones(&fleet, &zone_config);
+            let segments = Segmentation::new(&fleet, &zones);
+            for model in [
+                TimingModel::Setpoint,
+                TimingModel::Ceiling,
+                TimingModel::Improved,
+            ] {
+                let problem =
+                    CoordinationProblem::new(&fleet, &segments, model).expect("feasible scenario");
+                if !problem.cliques.is_empty() {
+                    problems.push((format!("{name} ({}, {cut})", model.name()), problem));
+                }
             }
         }
     }
@@ -536,6 +552,10 @@ fn sequence_bound_lies_below_every_feasible_schedule() {
     for (name, problem) in problems_with_cliques() {
         let bound = problem.sequence_bound();
         above_structural += usize::from(bound > problem.structural_bound() + 1e-6);
+        eprintln!(
+            "DEBUG {name}: structural {:.3} sequence {bound:.3}",
+            problem.structural_bound()
+        );
         for schedule in random_released_schedules(&problem, &mut rng, 20) {
             let makespan = schedule.makespan();
             assert!(
@@ -683,4 +703,27 @@ fn retimed_problem_equals_the_one_built_for_its_model() {
     }
     // The comparison covers the cliques and their changeovers too.
     assert!(cliques > 0);
+}
+
+/// Regression (hub12 with every climbing region cut, `plan --split-fill 10`): a clique's
+/// changeover came from the one piece holding both cores, a 0.5 m strip of a staircase, and
+/// the structural bound fell from 41.15 s (boxes) to 27.25 s. Every piece of the region that
+/// the first robot leaves after its core and the second enters before its own bounds the
+/// changeover too: 35.35 s, 36.60 s with the sequence bound (the schedule: 40.15 s). Some
+/// changeovers stay short (robot 0 to robots 1-3 in the 12-robot clique: 0.50/0.05/0.05 s
+/// against the box's 4.00/1.60/0.80 s): on a steeply climbing staircase no other piece
+/// qualifies. That both bounds stay below every feasible schedule is checked above.
+#[test]
+fn hub12s_clique_bound_over_staircases_takes_every_piece_of_the_region() {
+    let fleet = scenario("hub12");
+    let zones = compute_zones(&fleet, &every_staircase());
+    let segments = Segmentation::new(&fleet, &zones);
+    let problem =
+        CoordinationProblem::new(&fleet, &segments, TimingModel::Setpoint).expect("feasible");
+    let structural = problem.structural_bound();
+    assert!(
+        structural > 35.0,
+        "hub12 over staircases: structural bound {structural}"
+    );
+    assert!(problem.sequence_bound() > structural);
 }

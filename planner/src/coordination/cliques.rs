@@ -63,46 +63,83 @@ impl CoordinationProblem {
 
     /// Every clique's changeover times ([`CoreClique::changeover`]).
     pub(super) fn fill_changeovers(&mut self) {
-        let changeovers: Vec<Vec<Vec<f64>>> =
-            self.cliques.iter().map(|c| self.changeovers(c)).collect();
+        let mut regions = RegionPieces::default();
+        for (z, pz) in self.pairs.iter().enumerate() {
+            regions.entry(pz.lead).or_default().push(z);
+        }
+        let changeovers: Vec<Vec<Vec<f64>>> = self
+            .cliques
+            .iter()
+            .map(|c| self.changeovers(c, &regions))
+            .collect();
         for (clique, changeover) in self.cliques.iter_mut().zip(changeovers) {
             clique.changeover = changeover;
         }
     }
 
-    /// A clique's changeover times: member `x` first in their zone leaves it at least its
-    /// core-exit-to-zone-exit time after leaving its core, and `y` needs its
-    /// zone-entry-to-core-entry time after entering it.
-    fn changeovers(&self, clique: &CoreClique) -> Vec<Vec<f64>> {
+    /// A clique's changeover times ([`CoordinationProblem::changeover`] of every two members).
+    fn changeovers(&self, clique: &CoreClique, regions: &RegionPieces) -> Vec<Vec<f64>> {
         let n = clique.members.len();
         (0..n)
-            .map(|x| (0..n).map(|y| self.changeover(clique, x, y)).collect())
+            .map(|x| {
+                (0..n)
+                    .map(|y| self.changeover(clique, x, y, regions))
+                    .collect()
+            })
             .collect()
     }
 
-    /// The changeover between members `x` and `y` of a clique (0 for `x == y` or without a
-    /// zone holding both cores).
-    fn changeover(&self, clique: &CoreClique, x: usize, y: usize) -> f64 {
+    /// The changeover between members `x` and `y` of a clique: the shorter of the two
+    /// [`CoordinationProblem::passing_gap`]s over the pieces of the region whose zone holds
+    /// both cores (0 for `x == y` or without such a zone).
+    fn changeover(&self, clique: &CoreClique, x: usize, y: usize, regions: &RegionPieces) -> f64 {
         let Some(z) = clique.zone_of[x.min(y)][x.max(y)].filter(|_| x != y) else {
             return 0.0;
         };
-        let pz = &self.pairs[z];
-        let margins = |(r, core): (usize, SegmentRange)| {
-            let zone = if pz.a == r { pz.on_a } else { pz.on_b };
-            let time = |segments: std::ops::Range<usize>| -> f64 {
-                self.robots[r].segments()[segments]
-                    .iter()
-                    .map(|w| w.min)
-                    .sum()
-            };
-            (
-                time(zone.first..core.first),
-                time(core.last + 1..zone.last + 1),
-            )
+        let pieces = regions
+            .get(&self.pairs[z].lead)
+            .map_or(&[][..], Vec::as_slice);
+        let (mx, my) = (clique.members[x], clique.members[y]);
+        self.passing_gap(mx, my, pieces)
+            .min(self.passing_gap(my, mx, pieces))
+    }
+
+    /// The shortest time from `first` (robot, core) leaving its core to `second` reaching its
+    /// own when `first` passes the region of `pieces` (pair zones) first. Every piece of it
+    /// that `first` leaves after its core and `second` enters before its core bounds it:
+    /// `first` leaves the piece no earlier than its core exit plus the shortest time from there
+    /// to the piece's exit, `second` enters it no earlier than that, and reaches its core no
+    /// earlier than the shortest time after. The largest over those pieces is taken.
+    ///
+    /// Regression (hub12 with `--split-fill 10`): only the piece holding both cores was used,
+    /// a short strip of a staircase, and hub12's structural bound fell from 41.15 s (boxes) to
+    /// 27.25 s; with every piece, 35.35 s.
+    fn passing_gap(
+        &self,
+        (first, first_core): (usize, SegmentRange),
+        (second, second_core): (usize, SegmentRange),
+        pieces: &[usize],
+    ) -> f64 {
+        let time = |r: usize, segments: std::ops::Range<usize>| -> f64 {
+            self.robots[r].segments()[segments]
+                .iter()
+                .map(|w| w.min)
+                .sum()
         };
-        let (x_in, x_out) = margins(clique.members[x]);
-        let (y_in, y_out) = margins(clique.members[y]);
-        (x_out + y_in).min(y_out + x_in)
+        pieces
+            .iter()
+            .filter_map(|&p| {
+                let pz = &self.pairs[p];
+                let on = |r: usize| if pz.a == r { pz.on_a } else { pz.on_b };
+                let (on_first, on_second) = (on(first), on(second));
+                (on_first.last >= first_core.last && on_second.first <= second_core.first).then(
+                    || {
+                        time(first, first_core.last + 1..on_first.last + 1)
+                            + time(second, on_second.first..second_core.first)
+                    },
+                )
+            })
+            .fold(0.0, f64::max)
     }
 
     /// The one-machine bound of a clique whose member `r` reaches its core (boundary
@@ -433,6 +470,9 @@ impl ZonesOnRobot {
         others
     }
 }
+
+/// The pair zones of each region (its pieces, ascending), by the region's lead zone.
+type RegionPieces = IndexMap<usize, Vec<usize>>;
 
 /// A pair zone as (zone index, range on the lower robot, range on the higher robot).
 type PairZoneRanges = (usize, SegmentRange, SegmentRange);
