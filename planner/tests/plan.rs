@@ -706,15 +706,14 @@ fn retimed_problem_equals_the_one_built_for_its_model() {
 }
 
 /// Regression (hub12 with every climbing region cut, `plan --split-fill 10`): a clique's
-/// changeover came from the one piece holding both cores, a 0.5 m strip of a staircase, and
-/// the structural bound fell from 41.15 s (boxes) to 27.25 s. Every piece of the region that
-/// the first robot leaves after its core and the second enters before its own bounds the
-/// changeover too: 35.35 s, 36.60 s with the sequence bound (the schedule: 40.15 s). Some
-/// changeovers stay short (robot 0 to robots 1-3 in the 12-robot clique: 0.50/0.05/0.05 s
-/// against the box's 4.00/1.60/0.80 s): on a steeply climbing staircase no other piece
-/// qualifies. That both bounds stay below every feasible schedule is checked above.
+/// changeover came from the one piece holding both cores, a 0.5 m strip of a staircase, and the
+/// structural bound fell from 41.15 s (boxes) to 27.25 s. Every piece of the region that the
+/// first robot leaves after its core and the second enters before its own bounds it too
+/// (35.35 s), and the sequence bound takes each pair's time in the order the sequence passes
+/// them, not the shorter of both orders: hub12 is proven optimal at 40.15 s, below the 42.35 s
+/// of its boxes. That the bounds stay below every feasible schedule is checked above.
 #[test]
-fn hub12s_clique_bound_over_staircases_takes_every_piece_of_the_region() {
+fn hub12_over_staircases_is_proven_by_every_piece_in_the_order_passed() {
     let fleet = scenario("hub12");
     let zones = compute_zones(&fleet, &every_staircase());
     let segments = Segmentation::new(&fleet, &zones);
@@ -725,5 +724,18 @@ fn hub12s_clique_bound_over_staircases_takes_every_piece_of_the_region() {
         structural > 35.0,
         "hub12 over staircases: structural bound {structural}"
     );
-    assert!(problem.sequence_bound() > structural);
+    let p = plan_ok(
+        &fleet,
+        &PlanConfig {
+            zones: every_staircase(),
+            ..config()
+        },
+    );
+    assert!(
+        (p.schedule.makespan - p.lower_bound).abs() < 1e-9,
+        "hub12 over staircases: makespan {} against lower bound {}",
+        p.schedule.makespan,
+        p.lower_bound
+    );
+    assert!(p.schedule.makespan < 42.0, "hub12: {}", p.schedule.makespan);
 }

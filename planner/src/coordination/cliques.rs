@@ -18,9 +18,14 @@ pub struct CoreClique {
     /// For members `x < y` (positions in `members`): the pair zone whose box holds both cores.
     pub zone_of: Vec<Vec<Option<usize>>>,
     /// For members `x, y`: the shortest time between one leaving its core and the other
-    /// reaching its own, whoever goes first (their zone is larger than both cores); 0 where
-    /// unknown. Filled by [`CoordinationProblem::new`] from the segment windows.
+    /// reaching its own, whoever goes first (the smaller of `passing[x][y]` and
+    /// `passing[y][x]`); 0 where unknown. Filled by [`CoordinationProblem::new`] from the
+    /// segment windows.
     pub changeover: Vec<Vec<f64>>,
+    /// For members `x, y`: the shortest time from `x` leaving its core to `y` reaching its own
+    /// when `x` passes their region first ([`CoordinationProblem::passing_gap`]), which it does
+    /// exactly when it passes its core first; 0 where unknown.
+    pub passing: Vec<Vec<f64>>,
 }
 
 impl CoordinationProblem {
@@ -49,7 +54,7 @@ impl CoordinationProblem {
             .map(|c| {
                 sequence_bound(
                     &self.jobs(c, |r, boundary| self.robots[r].head(boundary)),
-                    &c.changeover,
+                    &c.passing,
                 )
             })
             .fold(f64::NEG_INFINITY, f64::max)
@@ -61,47 +66,44 @@ impl CoordinationProblem {
         self.machine_bound_with_heads(clique, |r, boundary| self.robots[r].head(boundary), None)
     }
 
-    /// Every clique's changeover times ([`CoreClique::changeover`]).
+    /// Every clique's passing and changeover times ([`CoreClique::passing`],
+    /// [`CoreClique::changeover`]).
     pub(super) fn fill_changeovers(&mut self) {
         let mut regions = RegionPieces::default();
         for (z, pz) in self.pairs.iter().enumerate() {
             regions.entry(pz.lead).or_default().push(z);
         }
-        let changeovers: Vec<Vec<Vec<f64>>> = self
+        let passing: Vec<Vec<Vec<f64>>> = self
             .cliques
             .iter()
-            .map(|c| self.changeovers(c, &regions))
+            .map(|c| self.passing_gaps(c, &regions))
             .collect();
-        for (clique, changeover) in self.cliques.iter_mut().zip(changeovers) {
-            clique.changeover = changeover;
+        for (clique, passing) in self.cliques.iter_mut().zip(passing) {
+            let n = passing.len();
+            clique.changeover = (0..n)
+                .map(|x| (0..n).map(|y| passing[x][y].min(passing[y][x])).collect())
+                .collect();
+            clique.passing = passing;
         }
     }
 
-    /// A clique's changeover times ([`CoordinationProblem::changeover`] of every two members).
-    fn changeovers(&self, clique: &CoreClique, regions: &RegionPieces) -> Vec<Vec<f64>> {
+    /// A clique's passing times: [`CoordinationProblem::passing_gap`] of every two members
+    /// over the pieces of the region whose zone holds both cores (0 for a member and itself or
+    /// without such a zone).
+    fn passing_gaps(&self, clique: &CoreClique, regions: &RegionPieces) -> Vec<Vec<f64>> {
         let n = clique.members.len();
-        (0..n)
-            .map(|x| {
-                (0..n)
-                    .map(|y| self.changeover(clique, x, y, regions))
-                    .collect()
-            })
-            .collect()
-    }
-
-    /// The changeover between members `x` and `y` of a clique: the shorter of the two
-    /// [`CoordinationProblem::passing_gap`]s over the pieces of the region whose zone holds
-    /// both cores (0 for `x == y` or without such a zone).
-    fn changeover(&self, clique: &CoreClique, x: usize, y: usize, regions: &RegionPieces) -> f64 {
-        let Some(z) = clique.zone_of[x.min(y)][x.max(y)].filter(|_| x != y) else {
-            return 0.0;
+        let gap = |x: usize, y: usize| {
+            let Some(z) = clique.zone_of[x.min(y)][x.max(y)].filter(|_| x != y) else {
+                return 0.0;
+            };
+            let pieces = regions
+                .get(&self.pairs[z].lead)
+                .map_or(&[][..], Vec::as_slice);
+            self.passing_gap(clique.members[x], clique.members[y], pieces)
         };
-        let pieces = regions
-            .get(&self.pairs[z].lead)
-            .map_or(&[][..], Vec::as_slice);
-        let (mx, my) = (clique.members[x], clique.members[y]);
-        self.passing_gap(mx, my, pieces)
-            .min(self.passing_gap(my, mx, pieces))
+        (0..n)
+            .map(|x| (0..n).map(|y| gap(x, y)).collect())
+            .collect()
     }
 
     /// The shortest time from `first` (robot, core) leaving its core to `second` reaching its
@@ -265,7 +267,8 @@ pub const MAX_SEQUENCE_JOBS: usize = 18;
 
 /// A lower bound on the end of every sequence of `jobs` on one machine, keeping the
 /// changeover between each job and the two before it (a job starts no earlier than its head
-/// and than the end of each of the two plus their changeover), with the last job's tail:
+/// and than the end of each of the two plus their changeover: `changeover[x][y]` when `x` runs
+/// before `y`, not necessarily `changeover[y][x]`), with the last job's tail:
 /// Held and Karp's dynamic program over (jobs done, last two jobs), where the end of the job
 /// before those two is bounded by the best sequence of the others ending with it. `-inf`
 /// without jobs or with more than [`MAX_SEQUENCE_JOBS`].
@@ -599,6 +602,7 @@ fn complete_clique(members: &[(usize, SegmentRange)], by_pair: &ZonesByPair) -> 
         members: members.to_vec(),
         zone_of,
         changeover: Vec::new(),
+        passing: Vec::new(),
     })
 }
 
@@ -606,11 +610,13 @@ fn complete_clique(members: &[(usize, SegmentRange)], by_pair: &ZonesByPair) -> 
 mod tests {
     use super::*;
 
-    /// `n` random jobs and symmetric changeovers of up to `longest_changeover` between them.
+    /// `n` random jobs and changeovers of up to `longest_changeover` between them, the same
+    /// both ways unless `directed`.
     fn random_jobs(
         rng: &mut crate::test_support::Uniform,
         n: usize,
         longest_changeover: f64,
+        directed: bool,
     ) -> (Vec<Job>, Vec<Vec<f64>>) {
         let jobs: Vec<Job> = (0..n)
             .map(|_| Job {
@@ -625,9 +631,10 @@ mod tests {
         let changeover = (0..n)
             .map(|x| {
                 (0..n)
-                    .map(|y| match x == y {
-                        true => 0.0,
-                        false => drawn[x.min(y) * n + x.max(y)],
+                    .map(|y| match (x == y, directed) {
+                        (true, _) => 0.0,
+                        (false, true) => drawn[x * n + y],
+                        (false, false) => drawn[x.min(y) * n + x.max(y)],
                     })
                     .collect()
             })
@@ -668,7 +675,7 @@ mod tests {
         let mut rng = crate::test_support::Uniform(0x9e37_79b9_7f4a_7c15_u64);
         for case in 0..20_000 {
             let longest_changeover = if case % 2 == 1 { 1.0 } else { 0.0 };
-            let (jobs, changeover) = random_jobs(&mut rng, 1 + case % 6, longest_changeover);
+            let (jobs, changeover) = random_jobs(&mut rng, 1 + case % 6, longest_changeover, false);
             let bound = one_machine_bound(&jobs, &changeover);
             let best = best_sequence(&jobs, &changeover);
             assert!(bound <= best + 1e-9, "{jobs:?}: bound {bound} above {best}");
@@ -696,15 +703,17 @@ mod tests {
         assert!((best_sequence(&alike, &apart) - 16.0).abs() < 1e-12);
     }
 
-    /// Random instances of up to six jobs, with and without changeovers: the sequence bound
-    /// never exceeds the best sequence (every earlier job's changeover counted) and never
+    /// Random instances of up to six jobs, with and without changeovers (in a quarter of them
+    /// different each way, as a clique's passing times are): the sequence bound never exceeds the best sequence (every earlier job's changeover counted) and never
     /// falls below the best sequence that counts only each job's predecessor.
     #[test]
     fn the_sequence_bound_lies_below_every_sequence() {
         let mut rng = crate::test_support::Uniform(0x2545_f491_4f6c_dd1d_u64);
         for case in 0..20_000 {
             let longest_changeover = if case % 2 == 1 { 3.0 } else { 0.0 };
-            let (jobs, changeover) = random_jobs(&mut rng, 1 + case % 6, longest_changeover);
+            let directed = case % 4 == 3;
+            let (jobs, changeover) =
+                random_jobs(&mut rng, 1 + case % 6, longest_changeover, directed);
             let bound = sequence_bound(&jobs, &changeover);
             let best = best_sequence(&jobs, &changeover);
             assert!(
@@ -727,7 +736,7 @@ mod tests {
     fn the_sequence_bound_is_exact_for_three_jobs_with_one_tail() {
         let mut rng = crate::test_support::Uniform(0x6a09_e667_f3bc_c908_u64);
         for case in 0..20_000 {
-            let (mut jobs, changeover) = random_jobs(&mut rng, 1 + case % 3, 3.0);
+            let (mut jobs, changeover) = random_jobs(&mut rng, 1 + case % 3, 3.0, case % 2 == 1);
             let tail = rng.next(0.0, 10.0);
             for j in &mut jobs {
                 j.tail = tail;
@@ -817,7 +826,7 @@ mod tests {
         let mut rng = crate::test_support::Uniform(0x2545_f491_4f6c_dd1d_u64);
         let mut above = 0;
         for case in 0..20_000 {
-            let (jobs, changeover) = random_jobs(&mut rng, 1 + case % 12, 3.0);
+            let (jobs, changeover) = random_jobs(&mut rng, 1 + case % 12, 3.0, false);
             let reference = bound_of_every_set(&jobs, &changeover);
             let bound = one_machine_bound(&jobs, &changeover);
             assert!(
