@@ -576,14 +576,23 @@ fn sequence_bound_lies_below_every_feasible_schedule() {
 /// for 60 s of branch and bound; the sequence through its centre proves 50.05 s at once.
 #[test]
 fn hub16_is_proven_optimal_by_the_sequence_through_its_centre() {
-    let p = plan_ok(&scenario("hub16"), &config());
+    assert_proven_below("hub16", &plan_ok(&scenario("hub16"), &config()), 50.1);
+}
+
+/// `p` (of scenario `name`) is proven optimal (its makespan is its lower bound) and shorter
+/// than `longest` seconds.
+fn assert_proven_below(name: &str, p: &Plan, longest: f64) {
     assert!(
         (p.schedule.makespan - p.lower_bound).abs() < 1e-9,
-        "hub16: makespan {} against lower bound {}",
+        "{name}: makespan {} against lower bound {}",
         p.schedule.makespan,
         p.lower_bound
     );
-    assert!(p.schedule.makespan < 50.1, "hub16: {}", p.schedule.makespan);
+    assert!(
+        p.schedule.makespan < longest,
+        "{name}: {}",
+        p.schedule.makespan
+    );
 }
 
 /// The progress a plan reports is what it found: the stages in order, schedules ever shorter
@@ -724,18 +733,9 @@ fn hub12_over_staircases_is_proven_by_every_piece_in_the_order_passed() {
         structural > 35.0,
         "hub12 over staircases: structural bound {structural}"
     );
-    let p = plan_ok(
-        &fleet,
-        &PlanConfig {
-            zones: every_staircase(),
-            ..config()
-        },
-    );
-    assert!(
-        (p.schedule.makespan - p.lower_bound).abs() < 1e-9,
-        "hub12 over staircases: makespan {} against lower bound {}",
-        p.schedule.makespan,
-        p.lower_bound
-    );
-    assert!(p.schedule.makespan < 42.0, "hub12: {}", p.schedule.makespan);
+    let config = PlanConfig {
+        zones: every_staircase(),
+        ..config()
+    };
+    assert_proven_below("hub12 over staircases", &plan_ok(&fleet, &config), 42.0);
 }
