@@ -28,9 +28,11 @@ pub const PIECE_LENGTH: f64 = 0.5;
 /// only when its area is at most this fraction of the box's. Lanes and aisles (well under
 /// 0.25 at every step) are cut; crossings, even shallow ones (0.3 to 0.6), keep their box.
 /// The value sits in the widest gap between the bundled scenarios' fills at steps 0.05, 0.025
-/// and 0.0125 m, so the choice does not flip with the step. Cutting the shallow crossings too
-/// (`plan --split-fill 0.5`) shortens cross10 from 36.53 to 33.98 s and hub12 from 42.35 to
-/// 40.15 s, but hub12's MILPs then run out of their 30 s without a proof.
+/// and 0.0125 m, so the choice does not flip with the step. Cutting every climbing region
+/// (`plan --split-fill 1.0`) shortens 12 of the 16 bundled scenarios (cross10 from 36.53 to
+/// 32.98 s, hub12 from 42.35 to 40.15 s), each proven optimal, but the fills of crossings move
+/// with the step by 5-15 %, so no threshold above 0.41 is stable (README, "What the boxes of
+/// crossings cost").
 pub const SPLIT_FILL: f64 = 0.285;
 
 /// How much longer the other body's side of a region must be for the staircase to be cut
