@@ -552,10 +552,6 @@ fn sequence_bound_lies_below_every_feasible_schedule() {
     for (name, problem) in problems_with_cliques() {
         let bound = problem.sequence_bound();
         above_structural += usize::from(bound > problem.structural_bound() + 1e-6);
-        eprintln!(
-            "DEBUG {name}: structural {:.3} sequence {bound:.3}",
-            problem.structural_bound()
-        );
         for schedule in random_released_schedules(&problem, &mut rng, 20) {
             let makespan = schedule.makespan();
             assert!(

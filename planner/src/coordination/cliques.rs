@@ -704,8 +704,9 @@ mod tests {
     }
 
     /// Random instances of up to six jobs, with and without changeovers (in a quarter of them
-    /// different each way, as a clique's passing times are): the sequence bound never exceeds the best sequence (every earlier job's changeover counted) and never
-    /// falls below the best sequence that counts only each job's predecessor.
+    /// different each way, as a clique's passing times are): the sequence bound never exceeds
+    /// the best sequence (every earlier job's changeover counted) and never falls below the
+    /// best sequence that counts only each job's predecessor.
     #[test]
     fn the_sequence_bound_lies_below_every_sequence() {
         let mut rng = crate::test_support::Uniform(0x2545_f491_4f6c_dd1d_u64);
