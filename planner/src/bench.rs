@@ -1,7 +1,7 @@
 //! `kinofleet-planner bench`: the planning pipeline on many scenarios, repeated, reported as a
 //! table of medians (and maxima) per stage. Benchmarks, not tests: nothing here asserts a time.
 
-use crate::schedule::{Plan, PlanConfig, Progress, plan};
+use crate::schedule::{Plan, PlanConfig, Progress, Refine, plan, refine_zones};
 use kinofleet_shared::Fleet;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -44,23 +44,37 @@ struct Anytime {
     within_1_percent: Option<Duration>,
 }
 
-/// Plans `fleet` once, timing every schedule the planner reports from the start of the call.
-fn plan_timed(fleet: &Fleet, config: &PlanConfig) -> Result<(Plan, Duration, Anytime), String> {
+/// Plans `fleet` once (then over finer zones when `refine` asks: [`refine_zones`]), timing every schedule the planner reports from the start of the call.
+/// A refined plan that is not taken leaves its schedules out: they need not clear the first
+/// zones.
+fn plan_timed(
+    fleet: &Fleet,
+    config: &PlanConfig,
+    refine: Refine,
+) -> Result<(Plan, Duration, Anytime), String> {
     let started = Instant::now();
     let schedules = std::sync::Mutex::new(Vec::new());
-    let p = plan(fleet, config, &|event| {
+    let record = |event| {
         if let Progress::Schedule(makespan) = event {
             let mut found = schedules
                 .lock()
                 .unwrap_or_else(std::sync::PoisonError::into_inner);
             found.push((started.elapsed(), makespan));
         }
-    })
-    .map_err(|e| format!("{}: {e}", fleet.name))?;
+    };
+    let mut p = plan(fleet, config, &record).map_err(|e| format!("{}: {e}", fleet.name))?;
+    let first_zones = schedules
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+        .len();
+    refine_zones(fleet, &mut p, config, refine, &record);
     let wall = started.elapsed();
-    let schedules = schedules
+    let mut schedules = schedules
         .into_inner()
         .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if !p.refinement.as_ref().is_some_and(|r| r.taken) {
+        schedules.truncate(first_zones);
+    }
     let good = p.lower_bound * 1.01 + 1e-9;
     let anytime = Anytime {
         first: schedules.first().copied(),
@@ -69,8 +83,14 @@ fn plan_timed(fleet: &Fleet, config: &PlanConfig) -> Result<(Plan, Duration, Any
     Ok((p, wall, anytime))
 }
 
-/// Plans every scenario `repeat` times and returns a Markdown table.
-pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<String, String> {
+/// Plans every scenario `repeat` times (each refined over finer zones when `refine` asks:
+/// [`refine_zones`]) and returns a Markdown table.
+pub fn run(
+    scenarios: &[PathBuf],
+    repeat: usize,
+    config: &PlanConfig,
+    refine: Refine,
+) -> Result<String, String> {
     let mut out = String::new();
     let _ = writeln!(
         out,
@@ -82,11 +102,11 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
     );
     let _ = writeln!(
         out,
-        "| scenario | robots | zones | binaries | zones ms | first schedule s | within 1 % s | lower-bound solve s | setpoint solve s | plan wall s | makespan s | first makespan s | lower bound s | gap % | setpoint status |"
+        "| scenario | robots | zones | binaries | zones ms | first schedule s | within 1 % s | lower-bound solve s | setpoint solve s | plan wall s | makespan s | first makespan s | lower bound s | gap % | setpoint status | finer zones |"
     );
     let _ = writeln!(
         out,
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for path in scenarios {
         let fleet = Fleet::load(path).map_err(|e| e.to_string())?;
@@ -99,8 +119,8 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
         let mut last = None;
         let mut first_makespan = None;
         for _ in 0..repeat.max(1) {
-            let (p, elapsed, anytime) =
-                plan_timed(&fleet, config).map_err(|e| format!("{}: {e}", path.display()))?;
+            let (p, elapsed, anytime) = plan_timed(&fleet, config, refine)
+                .map_err(|e| format!("{}: {e}", path.display()))?;
             wall.push(elapsed);
             first.extend(anytime.first.map(|(t, _)| t));
             first_makespan = anytime.first.map(|(_, m)| m);
@@ -121,7 +141,7 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
         let first_makespan = first_makespan.map_or_else(|| "-".to_string(), |m| format!("{m:.3}"));
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {:.1} / {:.1} | {first} | {good} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} | {first_makespan} | {:.3} | {:.2} | {} |",
+            "| {} | {} | {} | {} | {:.1} / {:.1} | {first} | {good} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} | {first_makespan} | {:.3} | {:.2} | {} | {} |",
             fleet.name,
             fleet.robots.len(),
             p.zones.zones.len(),
@@ -137,10 +157,29 @@ pub fn run(scenarios: &[PathBuf], repeat: usize, config: &PlanConfig) -> Result<
             p.schedule.makespan,
             p.lower_bound,
             100.0 * p.gap,
-            p.order.status.name()
+            p.order.status.name(),
+            refinement_text(&p)
         );
     }
     Ok(out)
+}
+
+/// The table's "finer zones" cell: `-` when the plan was not refined, else whether the
+/// refined plan was taken, with the first zones' count, makespan and gap.
+fn refinement_text(p: &Plan) -> String {
+    let Some(r) = &p.refinement else {
+        return "-".to_string();
+    };
+    let (makespan, bound, zones) = r.coarse;
+    let first = format!(
+        "first {zones} zones: {makespan:.3} s, gap {:.2} %",
+        100.0 * (makespan - bound) / makespan.max(1e-9)
+    );
+    match (&r.failed, r.taken) {
+        (Some(why), _) => format!("failed ({why}); {first}"),
+        (None, true) => format!("taken; {first}"),
+        (None, false) => format!("not shorter; {first}"),
+    }
 }
 
 /// Request `k` of `count` in the replanning benchmark: its switch time (spread over `horizon`

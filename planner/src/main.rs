@@ -7,8 +7,9 @@ use kinofleet_planner::check::{DEFAULT_TIME_STEP, check};
 use kinofleet_planner::coordination::lp::{Backend, SolveSettings};
 use kinofleet_planner::replan::{self, OrderBudget};
 use kinofleet_planner::schedule::{
-    BoundModel, OrderModel, Plan, PlanConfig, PlanError, Progress, Stage, plan, plan_anytime,
-    prove_order_bound, shorten_with_free_speeds,
+    BoundModel, OrderModel, Plan, PlanConfig, PlanError, Progress, Refine, Stage, needs_refinement,
+    plan, plan_anytime, prove_order_bound, provisional_copy, refine_zones,
+    shorten_with_free_speeds, split_fill_in,
 };
 use kinofleet_planner::serve::{self, ServeOptions};
 use kinofleet_planner::zones::ZoneConfig;
@@ -138,6 +139,10 @@ enum Command {
         /// valid).
         #[arg(long)]
         free_speeds: bool,
+        /// When to plan again over every climbing region's staircase, keeping the result if
+        /// shorter (or as short with a smaller gap).
+        #[arg(long, value_enum, default_value = "unproven")]
+        refine: RefineArg,
     },
     /// Plans a scenario, publishes the schedule over iceoryx2 and answers status requests
     /// until interrupted.
@@ -216,6 +221,9 @@ enum Command {
         /// MILP backend.
         #[arg(long, value_enum, default_value = "microlp")]
         solver: SolverArg,
+        /// When to plan again over finer zones (as `plan --refine`).
+        #[arg(long, value_enum, default_value = "unproven")]
+        refine: RefineArg,
     },
     /// Verifies a recorded trace (kinofleet-sim --trace) against its scenario: real
     /// footprints never overlap, every robot arrives, setpoint speeds are continuous.
@@ -371,6 +379,7 @@ fn run(command: Command) -> Result<ExitCode, CliError> {
             svg,
             order_bound,
             free_speeds,
+            refine,
         } => {
             let config = PlanConfig {
                 zones: ZoneConfig { step, split_fill },
@@ -387,6 +396,7 @@ fn run(command: Command) -> Result<ExitCode, CliError> {
             let extras = PlanExtras {
                 order_bound,
                 free_speeds,
+                refine: refine.into(),
             };
             run_plan(
                 &scenario,
@@ -439,11 +449,13 @@ fn run(command: Command) -> Result<ExitCode, CliError> {
             repeat,
             time_limit,
             solver,
+            refine,
         } => {
             let mut config = PlanConfig::default();
             config.solver.backend = solver.backend()?;
             config.solver.time_limit = Duration::from_secs_f64(time_limit);
-            let table = bench::run(&scenarios, repeat, &config).map_err(CliError::BadInput)?;
+            let table = bench::run(&scenarios, repeat, &config, refine.into())
+                .map_err(CliError::BadInput)?;
             print!("{table}");
             Ok(ExitCode::SUCCESS)
         }
@@ -494,6 +506,27 @@ fn run(command: Command) -> Result<ExitCode, CliError> {
             step,
             tracking_margin,
         } => run_replay(&scenario, &input, &output, step, tracking_margin),
+    }
+}
+
+/// `--refine`: when to plan again over finer zones.
+#[derive(Clone, Copy, ValueEnum)]
+enum RefineArg {
+    /// Never: the --split-fill zones' plan stands.
+    Never,
+    /// When the plan is not proven optimal over its zones.
+    Unproven,
+    /// Whenever the zones were cut coarser (often shorter, even where proven).
+    Always,
+}
+
+impl From<RefineArg> for Refine {
+    fn from(when: RefineArg) -> Refine {
+        match when {
+            RefineArg::Never => Refine::Never,
+            RefineArg::Unproven => Refine::Unproven,
+            RefineArg::Always => Refine::Always,
+        }
     }
 }
 
@@ -615,6 +648,7 @@ fn plan_with_progress(
     fleet: &Fleet,
     config: &PlanConfig,
     on_schedule: Option<&(dyn Fn(&ScheduleDoc) + Sync)>,
+    refine: Refine,
 ) -> Result<Plan, PlanError> {
     let spinner = indicatif::ProgressBar::hidden();
     spinner.set_style(
@@ -641,10 +675,19 @@ fn plan_with_progress(
             line.update(event);
             label.set_message(line.to_string());
         };
-        let result = match on_schedule {
+        let mut result = match on_schedule {
             Some(sink) => plan_anytime(fleet, config, &progress, sink),
             None => plan(fleet, config, &progress),
         };
+        if let Ok(plan) = result.as_mut()
+            && needs_refinement(plan, config, refine)
+        {
+            // The finer zones' run may be stopped: the first zones' schedule is kept meanwhile.
+            if let Some(sink) = on_schedule {
+                sink(&provisional_copy(&plan.schedule, "first zones"));
+            }
+            refine_zones(fleet, plan, config, refine, &progress);
+        }
         drop(done);
         spinner.finish_and_clear();
         let _ = watcher.join();
@@ -656,6 +699,8 @@ fn plan_with_progress(
 #[derive(Debug, Default)]
 struct ProgressLine {
     stage: Option<Stage>,
+    /// Planning again over finer zones.
+    refining: bool,
     makespan: Option<f64>,
     bound: Option<f64>,
 }
@@ -664,6 +709,11 @@ impl ProgressLine {
     /// Takes in one progress event.
     fn update(&mut self, event: Progress) {
         match event {
+            // The finer zones' bounds hold for their own zones only; their schedules are
+            // valid over them too, since every staircase lies inside its box.
+            Progress::Stage(Stage::Refinement) => {
+                (self.stage, self.refining, self.bound) = (Some(Stage::Refinement), true, None);
+            }
             Progress::Stage(stage) => self.stage = Some(stage),
             Progress::Schedule(m) => self.makespan = Some(self.makespan.map_or(m, |b| b.min(m))),
             Progress::Bound(b) => self.bound = Some(self.bound.map_or(b, |x| x.max(b))),
@@ -673,9 +723,10 @@ impl ProgressLine {
 
 impl std::fmt::Display for ProgressLine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let again = if self.refining { "finer zones, " } else { "" };
         write!(
             f,
-            "planning: {}",
+            "planning: {again}{}",
             self.stage.map_or("starting", Stage::label)
         )?;
         if let Some(m) = self.makespan {
@@ -708,6 +759,8 @@ struct PlanExtras {
     order_bound: bool,
     /// `--free-speeds`.
     free_speeds: bool,
+    /// `--refine`.
+    refine: Refine,
 }
 
 fn run_plan(
@@ -730,8 +783,8 @@ fn run_plan(
     };
     let sink = output.map(|path| move |doc: &ScheduleDoc| provisional(path, doc));
     let sink = sink.as_ref().map(|f| f as &(dyn Fn(&ScheduleDoc) + Sync));
-    let mut plan =
-        plan_with_progress(&fleet, config, sink).map_err(|e| plan_failure(scenario, e))?;
+    let mut plan = plan_with_progress(&fleet, config, sink, extras.refine)
+        .map_err(|e| plan_failure(scenario, e))?;
     if extras.free_speeds {
         shorten_with_free_speeds(&fleet, &mut plan, config)
             .map_err(|e| plan_failure(scenario, e))?;
@@ -822,7 +875,12 @@ fn run_replay(
         ..ReplayConfig::default()
     };
     let doc = match serde_json::from_str::<ScheduleDoc>(&text) {
-        Ok(schedule) => replay::from_schedule(&fleet, &schedule, &config(0.0)),
+        Ok(schedule) => {
+            // Drawn over the zones it was planned on (a refined plan's staircases).
+            let mut config = config(0.0);
+            config.zones.split_fill = split_fill_in(&schedule).unwrap_or(config.zones.split_fill);
+            replay::from_schedule(&fleet, &schedule, &config)
+        }
         Err(as_schedule) => {
             let trace = TraceDoc::parse(&text).map_err(|as_trace| {
                 CliError::bad_input(format!(

@@ -98,6 +98,8 @@ pub enum Stage {
     Bound,
     /// Synthesising and checking profiles.
     Profiles,
+    /// Planning again over finer zones ([`refine_zones`]); the stages above follow once more.
+    Refinement,
 }
 
 impl Stage {
@@ -109,6 +111,7 @@ impl Stage {
             Stage::Order => "crossing order",
             Stage::Bound => "lower bound",
             Stage::Profiles => "profiles and check",
+            Stage::Refinement => "starting",
         }
     }
 }
@@ -240,6 +243,8 @@ pub struct Plan {
     pub order_bound: Option<KinodynamicBound>,
     /// After [`shorten_with_free_speeds`]: how free boundary speeds did.
     pub free_speeds: Option<FreeSpeedOutcome>,
+    /// After [`refine_zones`]: how planning over finer zones did.
+    pub refinement: Option<Refinement>,
 }
 
 /// What replanning hands the planner besides the fleet: the zones, already computed, and the
@@ -344,10 +349,18 @@ impl<'a> Observers<'a> {
     /// Hands `checked` to `on_schedule`, marked provisional, saying which schedule it is.
     fn provisional(&self, checked: &CheckedDocument, from: &str) {
         if let Some(sink) = self.on_schedule {
-            let mut doc = checked.document.clone();
-            doc.stats = Some(serde_json::json!({ "provisional": true, "from": from }));
-            sink(&doc);
+            sink(&provisional_copy(&checked.document, from));
         }
+    }
+}
+
+/// `doc` as a provisional document ([`plan_anytime`]): no lower bound, and stats that say
+/// `"provisional": true` and which schedule it is (`from`).
+pub fn provisional_copy(doc: &ScheduleDoc, from: &str) -> ScheduleDoc {
+    ScheduleDoc {
+        lower_bound: None,
+        stats: Some(serde_json::json!({ "provisional": true, "from": from })),
+        ..doc.clone()
     }
 }
 
@@ -418,6 +431,7 @@ fn plan_observed(
         order_search: chosen.search,
         order_bound: None,
         free_speeds: None,
+        refinement: None,
     };
     plan.schedule.stats = Some(stats_json(&plan, config));
     Ok(plan)
@@ -550,6 +564,154 @@ pub fn prove_order_bound(
     plan.order_bound = Some(bound);
     plan.schedule.stats = Some(stats_json(plan, config));
     Ok(())
+}
+
+/// The split fill of [`refine_zones`]' zones: every region whose staircase climbs is cut,
+/// crossings included (no threshold the fill could straddle).
+pub const REFINED_SPLIT_FILL: f64 = f64::INFINITY;
+
+/// A plan whose gap is at most this (or the solver's MIP gap, if larger) counts as proven
+/// optimal, and [`refine_zones`] leaves it alone.
+pub const PROVEN_GAP: f64 = 1e-6;
+
+/// When [`refine_zones`] plans a fleet again over finer zones.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Refine {
+    /// Never: the plan over the configured zones stands.
+    Never,
+    /// When the plan is not proven optimal over its zones (`plan` and `bench` by default).
+    #[default]
+    Unproven,
+    /// Whenever the zones were cut coarser: a crossing's staircase lets robots pass closer
+    /// than its box, and the schedule is often shorter even where the boxes' plan is proven.
+    Always,
+}
+
+/// How [`refine_zones`] went.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Refinement {
+    /// The plan over the first zones: its makespan and lower bound, s, and its zone count.
+    pub coarse: (f64, f64, usize),
+    /// The plan over the finer zones, when it succeeded: its makespan and lower bound, s,
+    /// and its zone count.
+    pub refined: Option<(f64, f64, usize)>,
+    /// Whether the refined plan replaced the first.
+    pub taken: bool,
+    /// Why planning over the finer zones failed, if it did.
+    pub failed: Option<String>,
+    /// Wall time.
+    pub elapsed: Duration,
+}
+
+/// Plans `plan`'s fleet again over finer zones, every climbing region cut into its staircase
+/// ([`REFINED_SPLIT_FILL`]), when `when` asks for it ([`needs_refinement`]).
+/// The refined plan replaces `plan` when its makespan is shorter, or as short with a smaller
+/// gap; `plan` stays otherwise, and when the refined one fails. The outcome goes into
+/// `plan.refinement` and the stats. The refined run has `config`'s time limits again.
+///
+/// Why it is sound: each staircase piece lies inside its region's box, so every schedule that
+/// clears the boxes clears the staircases too, and the refined model's optimum is never
+/// longer. Its lower bound holds for schedules over the staircases, the zones the refined
+/// schedule is checked and executed with.
+///
+/// When to use: offline planning, where a box kept over a crossing (`--split-fill`) may be
+/// what keeps the gap open (cross8's 2.48 % at the default fill). Not in `serve`, whose
+/// replans reuse the running plan's zones.
+pub fn refine_zones(
+    fleet: &Fleet,
+    plan: &mut Plan,
+    config: &PlanConfig,
+    when: Refine,
+    progress: &(dyn Fn(Progress) + Sync),
+) {
+    if !needs_refinement(plan, config, when) {
+        return;
+    }
+    let started = Instant::now();
+    progress(Progress::Stage(Stage::Refinement));
+    let refined_config = PlanConfig {
+        zones: ZoneConfig {
+            split_fill: REFINED_SPLIT_FILL,
+            ..config.zones
+        },
+        ..config.clone()
+    };
+    let summary = |p: &Plan| (p.schedule.makespan, p.lower_bound, p.zones.zones.len());
+    let mut outcome = Refinement {
+        coarse: summary(plan),
+        refined: None,
+        taken: false,
+        failed: None,
+        elapsed: Duration::ZERO,
+    };
+    match self::plan(fleet, &refined_config, progress) {
+        Ok(refined) => {
+            outcome.refined = Some(summary(&refined));
+            outcome.taken = refines(&refined, plan);
+            if outcome.taken {
+                *plan = refined;
+            }
+        }
+        Err(e) => outcome.failed = Some(e.to_string()),
+    }
+    outcome.elapsed = started.elapsed();
+    plan.refinement = Some(outcome);
+    plan.schedule.stats = Some(stats_json(plan, config));
+}
+
+/// The split fill `plan`'s zones were cut with: [`REFINED_SPLIT_FILL`] after a taken
+/// refinement, else `config`'s.
+pub fn split_fill_of(plan: &Plan, config: &PlanConfig) -> f64 {
+    if plan.refinement.as_ref().is_some_and(|r| r.taken) {
+        REFINED_SPLIT_FILL
+    } else {
+        config.zones.split_fill
+    }
+}
+
+/// A schedule's `stats.split_fill`: the number, or [`EVERY_CLIMBING_REGION`] when infinite
+/// (JSON has no infinity).
+fn split_fill_json(fill: f64) -> serde_json::Value {
+    if fill.is_finite() {
+        serde_json::json!(fill)
+    } else {
+        serde_json::json!(EVERY_CLIMBING_REGION)
+    }
+}
+
+/// `stats.split_fill` of a schedule whose zones cut every climbing region.
+pub const EVERY_CLIMBING_REGION: &str = "every climbing region";
+
+/// The split fill a schedule document says its zones were cut with (`stats.split_fill`),
+/// if it says.
+///
+/// When to use: drawing or explaining a schedule with the zones it was planned on (`replay`).
+pub fn split_fill_in(doc: &ScheduleDoc) -> Option<f64> {
+    match doc.stats.as_ref()?.get("split_fill")? {
+        serde_json::Value::String(s) if s == EVERY_CLIMBING_REGION => Some(f64::INFINITY),
+        value => value.as_f64().filter(|f| *f >= 0.0),
+    }
+}
+
+/// Whether [`refine_zones`] would plan `plan` again when `when`: its zones were cut with a
+/// lower split fill than [`REFINED_SPLIT_FILL`] and, for [`Refine::Unproven`], it is not
+/// proven optimal over them.
+pub fn needs_refinement(plan: &Plan, config: &PlanConfig, when: Refine) -> bool {
+    let unproven = plan.gap > config.solver.mip_gap.max(PROVEN_GAP);
+    config.zones.split_fill < REFINED_SPLIT_FILL
+        && match when {
+            Refine::Never => false,
+            Refine::Unproven => unproven,
+            Refine::Always => true,
+        }
+}
+
+/// Whether `refined` should replace `coarse`: a shorter makespan, or as short with a smaller
+/// gap.
+fn refines(refined: &Plan, coarse: &Plan) -> bool {
+    const SAME: f64 = 1e-9;
+    let (r, c) = (refined.schedule.makespan, coarse.schedule.makespan);
+    r < c - SAME || (r <= c + SAME && refined.gap < coarse.gap)
 }
 
 /// Sequential-LP steps of [`shorten_with_free_speeds`] (on the bundled scenarios the last
@@ -1219,6 +1381,7 @@ fn stats_json(plan: &Plan, config: &PlanConfig) -> serde_json::Value {
     let status = |s: SolveStatus| s.name();
     serde_json::json!({
         "zones": plan.zones.zones.len(),
+        "split_fill": split_fill_json(split_fill_of(plan, config)),
         "segments": plan.segments.segment_count(),
         "binaries": plan.order.binaries,
         "backend": config.solver.backend.name(),
@@ -1236,6 +1399,13 @@ fn stats_json(plan: &Plan, config: &PlanConfig) -> serde_json::Value {
             "rounds": b.rounds,
             "samples": b.samples,
             "time_s": secs(b.elapsed),
+        })),
+        "refinement": plan.refinement.as_ref().map(|r| serde_json::json!({
+            "coarse": { "makespan": r.coarse.0, "lower_bound": r.coarse.1, "zones": r.coarse.2 },
+            "refined": r.refined.map(|(m, b, z)| serde_json::json!({ "makespan": m, "lower_bound": b, "zones": z })),
+            "taken": r.taken,
+            "failed": r.failed,
+            "time_s": secs(r.elapsed),
         })),
         "free_speeds": plan.free_speeds.as_ref().map(|f| serde_json::json!({
             "setpoint_makespan": f.setpoint_makespan,

@@ -210,3 +210,51 @@ fn plan_stopped_during_the_search_leaves_a_checked_schedule() {
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
 }
+
+/// `plan` refines by default: cross8's boxes leave a 2.48 % gap, its staircases none, and
+/// the file says which zones it was planned on; `--refine never` keeps the first zones' plan.
+#[test]
+fn plan_refines_an_unproven_crossing_unless_told_not_to() {
+    let read = |path: &PathBuf| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(path).expect("read")).expect("json")
+    };
+    let refined = scratch("cross8.refined.json");
+    let out = planner(&[
+        "plan",
+        &scenario("cross8"),
+        "-o",
+        refined.to_str().expect("utf8"),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("finer zones  taken"), "{stdout}");
+    assert!(stdout.contains("gap               0.00 %"), "{stdout}");
+    let doc = read(&refined);
+    assert_eq!(doc["lower_bound"], doc["makespan"]);
+    assert_eq!(
+        doc["stats"]["split_fill"],
+        serde_json::json!("every climbing region")
+    );
+    let ok = planner(&[
+        "check",
+        &scenario("cross8"),
+        refined.to_str().expect("utf8"),
+    ]);
+    assert_eq!(ok.status.code(), Some(0), "{}", text(&ok.stdout));
+
+    let first = scratch("cross8.first.json");
+    let out = planner(&[
+        "plan",
+        &scenario("cross8"),
+        "--refine",
+        "never",
+        "-o",
+        first.to_str().expect("utf8"),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(!stdout.contains("finer zones"), "{stdout}");
+    let doc = read(&first);
+    assert!(doc["stats"]["gap"].as_f64().expect("gap") > 0.01, "{doc}");
+    assert_eq!(doc["stats"]["split_fill"], serde_json::json!(0.285));
+}

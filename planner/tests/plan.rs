@@ -9,7 +9,8 @@ use kinofleet_planner::check::{DEFAULT_TIME_STEP, Violation, check};
 use kinofleet_planner::coordination::lp::SolveStatus;
 use kinofleet_planner::coordination::{CoordinationProblem, ProblemError, TimingModel};
 use kinofleet_planner::schedule::{
-    BoundModel, OrderModel, Plan, PlanConfig, PlanError, Progress, Stage, plan, plan_anytime,
+    BoundModel, OrderModel, Plan, PlanConfig, PlanError, Progress, REFINED_SPLIT_FILL, Refine,
+    Stage, needs_refinement, plan, plan_anytime, refine_zones, split_fill_in,
 };
 use kinofleet_planner::segments::Segmentation;
 use kinofleet_planner::zones::Other;
@@ -494,7 +495,7 @@ fn random_released_schedules(
 /// other pieces keep the order apart ([`CoordinationProblem::sequence_bound`]).
 fn every_staircase() -> ZoneConfig {
     ZoneConfig {
-        split_fill: f64::INFINITY,
+        split_fill: REFINED_SPLIT_FILL,
         ..ZoneConfig::default()
     }
 }
@@ -734,4 +735,114 @@ fn hub12_over_staircases_is_proven_by_every_piece_in_the_order_passed() {
         ..config()
     };
     assert_proven_below("hub12 over staircases", &plan_ok(&fleet, &config), 42.0);
+}
+
+/// Regression: the boxes kept over cross8's and cross10's crossings (default `--split-fill`)
+/// left gaps no order search closes, 2.48 % (34.487 s against a 33.633 s bound) and 1.23 %.
+/// Planned again over every climbing region's staircase, both are proven optimal at shorter
+/// makespans, and the schedules pass the independent check, which knows no zones.
+#[test]
+fn crossings_left_open_by_their_boxes_are_proven_over_finer_zones() {
+    for name in ["cross8", "cross10"] {
+        let fleet = scenario(name);
+        let mut p = plan_ok(&fleet, &config());
+        let (first_makespan, first_gap) = (p.schedule.makespan, p.gap);
+        assert!(first_gap > 0.01, "{name}: the boxes' gap is {first_gap}");
+        assert!(needs_refinement(&p, &config(), Refine::Unproven), "{name}");
+        assert!(!needs_refinement(&p, &config(), Refine::Never), "{name}");
+        let mut stages = std::sync::Mutex::new(Vec::new());
+        refine_zones(&fleet, &mut p, &config(), Refine::Unproven, &|event| {
+            if let Progress::Stage(stage) = event {
+                stages.lock().expect("not poisoned").push(stage);
+            }
+        });
+        assert_eq!(
+            stages.get_mut().expect("not poisoned")[0],
+            Stage::Refinement
+        );
+        let refinement = p.refinement.clone().expect("refined");
+        assert!(refinement.taken, "{name}: {refinement:?}");
+        assert_eq!(refinement.failed, None, "{name}");
+        assert_eq!(refinement.coarse.0, first_makespan, "{name}");
+        assert_proven_below(name, &p, first_makespan - 0.2);
+        assert_eq!(p.schedule.lower_bound, Some(p.lower_bound), "{name}");
+        assert_eq!(
+            p.zones.zones.len(),
+            compute_zones(&fleet, &every_staircase()).zones.len(),
+            "{name}: planned over every staircase"
+        );
+        let report = check(&fleet, &p.schedule, DEFAULT_TIME_STEP);
+        assert!(report.is_valid(), "{name}: {:?}", report.violations);
+        assert_eq!(split_fill_in(&p.schedule), Some(f64::INFINITY), "{name}");
+        let stats = p.schedule.stats.as_ref().expect("stats");
+        assert_eq!(stats["refinement"]["taken"], json!(true), "{name}");
+    }
+}
+
+/// A plan proven optimal over its zones is not planned again, and one already over every
+/// staircase has nothing finer to go to.
+#[test]
+fn proven_or_already_fine_plans_are_not_refined() {
+    for name in ["cross5", "hub12"] {
+        let fleet = scenario(name);
+        let mut p = plan_ok(&fleet, &config());
+        let before = serde_json::to_value(&p.schedule).expect("serialises");
+        assert!(!needs_refinement(&p, &config(), Refine::Unproven), "{name}");
+        refine_zones(&fleet, &mut p, &config(), Refine::Unproven, &|_| {});
+        assert!(p.refinement.is_none(), "{name}");
+        assert_eq!(
+            serde_json::to_value(&p.schedule).expect("serialises"),
+            before
+        );
+        assert_eq!(
+            split_fill_in(&p.schedule),
+            Some(ZoneConfig::default().split_fill)
+        );
+    }
+    let fine = PlanConfig {
+        zones: every_staircase(),
+        ..config()
+    };
+    let mut p = plan_ok(&scenario("cross8"), &fine);
+    p.gap = 0.5; // as if the bound had not been proven
+    assert!(!needs_refinement(&p, &fine, Refine::Always));
+    refine_zones(&scenario("cross8"), &mut p, &fine, Refine::Always, &|_| {});
+    assert!(p.refinement.is_none());
+}
+
+/// What a schedule says of its zones is read back only when it is a usable fill.
+#[test]
+fn the_split_fill_a_schedule_names_is_read_back_only_when_usable() {
+    let mut doc = plan_ok(&scenario("cross5"), &config()).schedule;
+    for (said, read) in [
+        (json!(0.5), Some(0.5)),
+        (json!("every climbing region"), Some(f64::INFINITY)),
+        (json!(-1.0), None),
+        (json!("all of them"), None),
+        (json!(null), None),
+    ] {
+        doc.stats = Some(json!({ "split_fill": said }));
+        assert_eq!(split_fill_in(&doc), read, "{said}");
+    }
+    doc.stats = None;
+    assert_eq!(split_fill_in(&doc), None);
+}
+
+/// `Refine::Always` plans a proven plan again: hub12 is proven at 42.35 s over its boxes, and
+/// its staircases let the robots through the centre closer, proven at 40.15 s.
+#[test]
+fn always_refining_shortens_a_hub_already_proven_over_its_boxes() {
+    let fleet = scenario("hub12");
+    let mut p = plan_ok(&fleet, &config());
+    let boxes = p.schedule.makespan;
+    assert_proven_below("hub12 over boxes", &p, 42.4);
+    refine_zones(&fleet, &mut p, &config(), Refine::Always, &|_| {});
+    assert!(
+        p.refinement.as_ref().is_some_and(|r| r.taken),
+        "{:?}",
+        p.refinement
+    );
+    assert_proven_below("hub12 refined", &p, boxes - 1.0);
+    let report = check(&fleet, &p.schedule, DEFAULT_TIME_STEP);
+    assert!(report.is_valid(), "{:?}", report.violations);
 }

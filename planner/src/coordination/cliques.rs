@@ -122,11 +122,8 @@ impl CoordinationProblem {
         (second, second_core): (usize, SegmentRange),
         pieces: &[usize],
     ) -> f64 {
-        let time = |r: usize, segments: std::ops::Range<usize>| -> f64 {
-            self.robots[r].segments()[segments]
-                .iter()
-                .map(|w| w.min)
-                .sum()
+        let time = |r: usize, segments: std::ops::Range<usize>| {
+            self.robots[r].shortest_between(segments.start, segments.end)
         };
         pieces
             .iter()
@@ -178,10 +175,7 @@ impl CoordinationProblem {
 
     /// Shortest time robot `r` needs for the segments of `range`.
     pub(super) fn core_time(&self, r: usize, range: SegmentRange) -> f64 {
-        self.robots[r].segments()[range.first..=range.last]
-            .iter()
-            .map(|w| w.min)
-            .sum()
+        self.robots[r].shortest_between(range.first, range.last + 1)
     }
 }
 

@@ -101,6 +101,12 @@ impl RobotTiming {
         self.heads[k]
     }
 
+    /// Shortest time from boundary `from` to boundary `to` (`from <= to`): the segments
+    /// between them at their shortest.
+    pub fn shortest_between(&self, from: usize, to: usize) -> f64 {
+        self.heads[to] - self.heads[from]
+    }
+
     /// Shortest time from boundary `k` to arrival.
     pub fn tail(&self, k: usize) -> f64 {
         self.tails[k]
