@@ -12,7 +12,7 @@ use kinofleet_planner::check::{check, check_from};
 use kinofleet_planner::replan::{
     Measured, OrderBudget, PathChange, ReplanError, RunningPlan, measure, replan, replan_measured,
 };
-use kinofleet_planner::schedule::{PlanConfig, plan};
+use kinofleet_planner::schedule::{PlanConfig, PlanError, plan};
 use kinofleet_planner::synthetic::{DetourShape, detour_path};
 use kinofleet_planner::zones::{Other, Zone};
 use kinofleet_shared::gating::Release;
@@ -698,6 +698,9 @@ fn a_moving_robot_that_cannot_wait_at_full_speed_is_planned_ready_to_stop() {
         let done = replan(&run, &changes, t_s, budget())
             .unwrap_or_else(|e| panic!("request {k} at t = {t_s:.2}: {e}"));
         assert_joined(&run, &done.running, t_s);
+        if !done.ready_to_stop.is_empty() {
+            assert_out_of_time_without_a_budget(&run, &changes, t_s, k);
+        }
         ready.extend(done.ready_to_stop.iter().map(|id| (k, id.clone())));
         run = done.running;
     }
@@ -706,6 +709,32 @@ fn a_moving_robot_that_cannot_wait_at_full_speed_is_planned_ready_to_stop() {
         "no request needed the fallback: the test lost its case"
     );
     eprintln!("planned ready to stop: {ready:?}");
+}
+
+/// Regression (hub12 over every staircase, `bench-replan` request 20: "no crossing order of
+/// the collision zones admits a schedule (search exhausted)", accepted with a longer budget):
+/// the search at the robots' speeds was exhausted, but the ready-to-stop attempts ran out of
+/// time, and the refusal claimed a proof. A replan the fallback solves (request `k`), given no
+/// time, must say it ran out of time (which `serve` answers with a longer lead), or succeed.
+fn assert_out_of_time_without_a_budget(
+    run: &RunningPlan,
+    changes: &[PathChange],
+    t_s: f64,
+    k: usize,
+) {
+    let no_time = OrderBudget {
+        search: Duration::ZERO,
+        improve: Duration::ZERO,
+    };
+    let hurried = replan(run, changes, t_s, no_time);
+    assert!(
+        matches!(
+            hurried,
+            Ok(_) | Err(ReplanError::Plan(PlanError::OutOfTime(_)))
+        ),
+        "request {k} without a budget: {:?}",
+        hurried.err().map(|e| e.to_string())
+    );
 }
 
 /// The first delay replan of `kinofleet-demo tests/scenarios/cross12.json --time-scale 2

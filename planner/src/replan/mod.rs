@@ -527,7 +527,9 @@ fn others_done(running: &RunningPlan, measured: &[Option<Measured>]) -> f64 {
 /// (request to take-over 298 ms). Then the first attempt that found a schedule searched its
 /// order until the whole deadline (40 of 50 ms) and the rest had none: p90 125-134 ms.
 /// Only robots `may_stop` names (per remainder robot) are planned ready to stop. Returns the
-/// plan and the robots planned ready to stop (remainder indices).
+/// plan and the robots planned ready to stop (remainder indices). When no attempt found a
+/// schedule and one of them ran out of time, the error is [`PlanError::OutOfTime`], not the
+/// first search's refusal: only attempts that were all exhausted prove there is no order.
 fn plan_remainder_or_stop(
     running: &RunningPlan,
     remainder: &remainder::Remainder,
@@ -547,10 +549,16 @@ fn plan_remainder_or_stop(
     let moving: Vec<usize> = (0..robots.len())
         .filter(|&i| robots[i].start_speed > 0.0 && may_stop[i])
         .collect();
+    // An attempt that runs out of time proves nothing: the refusal must then say so.
+    let timed_out = std::cell::Cell::new(false);
     // An attempt's search runs until its time limit unless it proves its order optimal, so
     // each gets its share of what is left: `share` attempts, this one included, still to run.
     let attempt = |ready: &[usize], share: usize| {
         let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            timed_out.set(true);
+            return None;
+        }
         let mut warm = warm.clone();
         warm.starts.ready_to_stop = (0..robots.len()).map(|i| ready.contains(&i)).collect();
         warm.improve = Duration::ZERO;
@@ -558,9 +566,14 @@ fn plan_remainder_or_stop(
             search: left / u32::try_from(share.max(1)).unwrap_or(u32::MAX),
             improve: Duration::ZERO,
         };
-        (!left.is_zero())
-            .then(|| plan_remainder(running, remainder, warm, budget).ok())
-            .flatten()
+        match plan_remainder(running, remainder, warm, budget) {
+            Ok(plan) => Some(plan),
+            Err(PlanError::OutOfTime(_)) => {
+                timed_out.set(true);
+                None
+            }
+            Err(_) => None,
+        }
     };
     let mut best: Option<(Plan, Vec<usize>)> = None;
     for (k, &i) in moving.iter().enumerate() {
@@ -585,7 +598,15 @@ fn plan_remainder_or_stop(
             (plan, ready)
         });
     }
-    best.ok_or(refusal)
+    // Without a proof from every attempt, the budget ran out (`serve` then tries again with
+    // a longer lead); with one, the first search's refusal stands.
+    best.ok_or_else(|| {
+        if timed_out.get() {
+            PlanError::OutOfTime(budget.search + budget.improve)
+        } else {
+            refusal
+        }
+    })
 }
 
 /// Stage 4: the remainder planned by the planner's pipeline from the reused zones and the
