@@ -94,11 +94,12 @@ pub fn run(
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "backend {}, time limit {:.0} s per MILP, {} repeats (median / max), {}. First schedule and within 1 %: wall time from the start of planning to the first valid schedule and to the first within 1 % of the final lower bound (-: none was).\n",
+        "backend {}, time limit {:.0} s per MILP, {} repeats (median / max), {}, refine {:?}. First schedule and within 1 %: wall time from the start of planning to the first valid schedule and to the first within 1 % of the final lower bound (-: none was); zones, times and figures are the final plan's, plan wall includes both plans where one was refined.\n",
         config.solver.backend.name(),
         config.solver.time_limit.as_secs_f64(),
         repeat,
-        machine()
+        machine(),
+        refine
     );
     let _ = writeln!(
         out,
