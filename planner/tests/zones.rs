@@ -496,3 +496,91 @@ fn parallel_lanes_far_apart_have_no_zone_and_a_head_on_pair_has_one() {
     // reaches 10.8, that is s = 8.4; the zone must start at or before that.
     assert!(z.on_other.start <= 8.4 && z.on_other.start > 8.0, "{z:?}");
 }
+
+/// A pair's regions, each as its pieces, in the order of their first piece's start on the
+/// robot's path.
+fn regions_by_pair(zones: &[Zone]) -> std::collections::BTreeMap<(usize, Other), Vec<Vec<Zone>>> {
+    let mut pairs: std::collections::BTreeMap<(usize, Other), Vec<Vec<Zone>>> =
+        std::collections::BTreeMap::new();
+    for z in zones {
+        let regions = pairs.entry((z.robot, z.other)).or_default();
+        match regions.iter_mut().find(|r| r[0].same_region(z)) {
+            Some(region) => region.push(*z),
+            None => regions.push(vec![*z]),
+        }
+    }
+    for regions in pairs.values_mut() {
+        regions.sort_by(|a, b| {
+            let start = |r: &[Zone]| r.iter().map(|z| z.on_robot.start).fold(f64::MAX, f64::min);
+            start(a).total_cmp(&start(b))
+        });
+    }
+    pairs
+}
+
+/// The zones `plan --refine` plans on (every climbing region cut, crossings too) keep their
+/// regions under a halved step: the same pairs, the same regions per pair, and each region's
+/// bounds (the box it would have) within a step. How a region is cut may change: a region whose
+/// low end climbs while its top end stays within a cell of flat is a box at one step and a
+/// staircase at the other (cross12 r09/r10: one box at 0.05 m, 13 pieces at 0.025 m, apart by
+/// 0.19 m at one corner), and piece counts change by a sliver strip where a region starts just
+/// below a multiple of the piece length (hub12 r00/r03: 5 pieces at 0.05 m, 6 at 0.025 m).
+#[test]
+fn refined_zones_keep_their_regions_under_a_halved_step() {
+    for ((name, fleet), steps) in all_scenarios().into_iter().flat_map(|scenario| {
+        [
+            (scenario.clone(), [0.05, 0.025]),
+            (scenario, [0.025, 0.0125]),
+        ]
+    }) {
+        let [coarse, fine] = steps.map(|step| {
+            compute_zones(
+                &fleet,
+                &ZoneConfig {
+                    step,
+                    split_fill: kinofleet_planner::schedule::REFINED_SPLIT_FILL,
+                },
+            )
+        });
+        let (cs, fs) = (regions_by_pair(&coarse.zones), regions_by_pair(&fine.zones));
+        assert_eq!(
+            cs.keys().collect::<Vec<_>>(),
+            fs.keys().collect::<Vec<_>>(),
+            "{name}: pairs with zones at {steps:?} m"
+        );
+        for (pair, c_regions) in &cs {
+            let f_regions = &fs[pair];
+            assert_eq!(
+                c_regions.len(),
+                f_regions.len(),
+                "{name} {pair:?}: regions at {steps:?} m"
+            );
+            let step = coarse.robot_steps[pair.0];
+            for (c, f) in c_regions.iter().zip(f_regions) {
+                for (x, y) in region_bounds(c).into_iter().zip(region_bounds(f)) {
+                    assert!(
+                        (x - y).abs() <= 1.1 * step,
+                        "{name} {pair:?}: a region's bound moves {x} -> {y} at {steps:?} m"
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// The bounds of a region's pieces: its start and end on the robot's path, then on the
+/// other's.
+fn region_bounds(pieces: &[Zone]) -> [f64; 4] {
+    let fold = |f: fn(&Zone) -> f64, min: bool| {
+        pieces.iter().map(f).fold(
+            if min { f64::MAX } else { f64::MIN },
+            if min { f64::min } else { f64::max },
+        )
+    };
+    [
+        fold(|z| z.on_robot.start, true),
+        fold(|z| z.on_robot.end, false),
+        fold(|z| z.on_other.start, true),
+        fold(|z| z.on_other.end, false),
+    ]
+}
