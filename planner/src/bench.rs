@@ -171,10 +171,11 @@ fn refinement_text(p: &Plan) -> String {
     let Some(r) = &p.refinement else {
         return "-".to_string();
     };
-    let (makespan, bound, zones) = r.coarse;
     let first = format!(
-        "first {zones} zones: {makespan:.3} s, gap {:.2} %",
-        100.0 * (makespan - bound) / makespan.max(1e-9)
+        "first {} zones: {:.3} s, gap {:.2} %",
+        r.coarse.zones,
+        r.coarse.makespan,
+        100.0 * r.coarse.gap()
     );
     match (&r.failed, r.taken) {
         (Some(why), _) => format!("failed ({why}); {first}"),

@@ -222,20 +222,25 @@ pub fn plan_summary(fleet: &Fleet, plan: &crate::schedule::Plan) -> String {
     );
     let _ = writeln!(out, "gap          {:9.2} %", 100.0 * plan.gap);
     if let Some(r) = &plan.refinement {
-        let (makespan, bound, zones) = r.coarse;
+        let first = r.coarse;
         let result = match (&r.failed, r.taken) {
             (Some(why), _) => format!("failed ({why}), the first zones' schedule stays"),
             (None, true) => "taken: the zones above cut every climbing region".to_string(),
             (None, false) => format!(
                 "not shorter ({}), the first zones' schedule stays",
-                r.refined
-                    .map_or("-".to_string(), |(m, _, z)| format!("{z} zones, {m:.3} s"))
+                r.refined.map_or("-".to_string(), |p| format!(
+                    "{} zones, {:.3} s",
+                    p.zones, p.makespan
+                ))
             ),
         };
         let _ = writeln!(
             out,
-            "finer zones  {result}; first {zones} zones: {makespan:.3} s, bound {bound:.3} s, gap {:.2} % ({:.2} s)",
-            100.0 * (makespan - bound) / makespan.max(1e-9),
+            "finer zones  {result}; first {} zones: {:.3} s, bound {:.3} s, gap {:.2} % ({:.2} s)",
+            first.zones,
+            first.makespan,
+            first.lower_bound,
+            100.0 * first.gap(),
             r.elapsed.as_secs_f64()
         );
     }

@@ -413,11 +413,7 @@ fn plan_observed(
     let milp_bound = bound.as_ref().and_then(|b| b.best_bound).unwrap_or(0.0);
     let lower_bound = milp_bound.max(structural_bound).min(makespan);
     schedule.lower_bound = Some(lower_bound);
-    let gap = if makespan > 0.0 {
-        (makespan - lower_bound) / makespan
-    } else {
-        0.0
-    };
+    let gap = relative_gap(makespan, lower_bound);
     let mut plan = Plan {
         schedule,
         zones,
@@ -587,14 +583,45 @@ pub enum Refine {
     Always,
 }
 
+/// A plan in brief: what [`Refinement`] keeps of each of its two plans.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanOutline {
+    /// Makespan, s.
+    pub makespan: f64,
+    /// Proven lower bound, s.
+    pub lower_bound: f64,
+    /// Number of zones.
+    pub zones: usize,
+}
+
+impl PlanOutline {
+    /// The outline of `plan`.
+    pub fn of(plan: &Plan) -> PlanOutline {
+        PlanOutline {
+            makespan: plan.schedule.makespan,
+            lower_bound: plan.lower_bound,
+            zones: plan.zones.zones.len(),
+        }
+    }
+
+    /// Its [`relative_gap`].
+    pub fn gap(&self) -> f64 {
+        relative_gap(self.makespan, self.lower_bound)
+    }
+
+    /// As schedule stats.
+    fn json(&self) -> serde_json::Value {
+        serde_json::json!({ "makespan": self.makespan, "lower_bound": self.lower_bound, "zones": self.zones })
+    }
+}
+
 /// How [`refine_zones`] went.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Refinement {
-    /// The plan over the first zones: its makespan and lower bound, s, and its zone count.
-    pub coarse: (f64, f64, usize),
-    /// The plan over the finer zones, when it succeeded: its makespan and lower bound, s,
-    /// and its zone count.
-    pub refined: Option<(f64, f64, usize)>,
+    /// The plan over the first zones.
+    pub coarse: PlanOutline,
+    /// The plan over the finer zones, when it succeeded.
+    pub refined: Option<PlanOutline>,
     /// Whether the refined plan replaced the first.
     pub taken: bool,
     /// Why planning over the finer zones failed, if it did.
@@ -636,9 +663,8 @@ pub fn refine_zones(
         },
         ..config.clone()
     };
-    let summary = |p: &Plan| (p.schedule.makespan, p.lower_bound, p.zones.zones.len());
     let mut outcome = Refinement {
-        coarse: summary(plan),
+        coarse: PlanOutline::of(plan),
         refined: None,
         taken: false,
         failed: None,
@@ -646,7 +672,7 @@ pub fn refine_zones(
     };
     match self::plan(fleet, &refined_config, progress) {
         Ok(refined) => {
-            outcome.refined = Some(summary(&refined));
+            outcome.refined = Some(PlanOutline::of(&refined));
             outcome.taken = refines(&refined, plan);
             if outcome.taken {
                 *plan = refined;
@@ -829,11 +855,17 @@ fn take_schedule(plan: &mut Plan, document: ScheduleDoc) {
         ..document
     };
     plan.lower_bound = plan.lower_bound.min(makespan);
-    plan.gap = if makespan > 0.0 {
-        (makespan - plan.lower_bound) / makespan
+    plan.gap = relative_gap(makespan, plan.lower_bound);
+}
+
+/// The relative gap of a schedule to its proven lower bound: `(makespan - lower_bound) /
+/// makespan`, 0 for an empty schedule.
+pub fn relative_gap(makespan: f64, lower_bound: f64) -> f64 {
+    if makespan > 0.0 {
+        (makespan - lower_bound) / makespan
     } else {
         0.0
-    };
+    }
 }
 
 /// The fleet as planned: footprints grown by the tracking margin (the fleet itself at 0).
@@ -1401,8 +1433,8 @@ fn stats_json(plan: &Plan, config: &PlanConfig) -> serde_json::Value {
             "time_s": secs(b.elapsed),
         })),
         "refinement": plan.refinement.as_ref().map(|r| serde_json::json!({
-            "coarse": { "makespan": r.coarse.0, "lower_bound": r.coarse.1, "zones": r.coarse.2 },
-            "refined": r.refined.map(|(m, b, z)| serde_json::json!({ "makespan": m, "lower_bound": b, "zones": z })),
+            "coarse": r.coarse.json(),
+            "refined": r.refined.as_ref().map(PlanOutline::json),
             "taken": r.taken,
             "failed": r.failed,
             "time_s": secs(r.elapsed),

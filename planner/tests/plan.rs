@@ -763,7 +763,7 @@ fn crossings_left_open_by_their_boxes_are_proven_over_finer_zones() {
         let refinement = p.refinement.clone().expect("refined");
         assert!(refinement.taken, "{name}: {refinement:?}");
         assert_eq!(refinement.failed, None, "{name}");
-        assert_eq!(refinement.coarse.0, first_makespan, "{name}");
+        assert_eq!(refinement.coarse.makespan, first_makespan, "{name}");
         assert_proven_below(name, &p, first_makespan - 0.2);
         assert_eq!(p.schedule.lower_bound, Some(p.lower_bound), "{name}");
         assert_eq!(
